@@ -1,0 +1,37 @@
+"""scp_arm — optimal control of a planar 2R arm by convex optimisation.
+
+The accel problem is one convex QP; nonconvex problems are solved by sequential
+convex programming. Plotting (``scp_arm.plotting``) is imported on demand only.
+"""
+
+from .errors import InvalidParameterError, ScpArmError, UnsupportedProblemError
+from .model import AccelModel, Arm, IKResult, IKSolution, TorqueModel
+from .problem import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem, preset
+from .result import IterationRecord, Result, Status, Verification
+from .solve import solve, solve_accel
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AccelModel",
+    "Arm",
+    "Constraints",
+    "ControlMode",
+    "IKResult",
+    "IKSolution",
+    "InvalidParameterError",
+    "IterationRecord",
+    "JointBC",
+    "Objective",
+    "PoseBC",
+    "Problem",
+    "Result",
+    "ScpArmError",
+    "Status",
+    "TorqueModel",
+    "UnsupportedProblemError",
+    "Verification",
+    "preset",
+    "solve",
+    "solve_accel",
+]

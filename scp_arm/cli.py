@@ -1,0 +1,176 @@
+"""The ``scp-arm`` command line (SPEC §7).
+
+Exit status: 0 optimal, 1 infeasible (reason on stderr), 2 bad input (one line,
+no traceback), 3 solver failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any, NoReturn
+
+from .errors import ScpArmError
+from .model import Arm
+from .problem import PRESETS, ControlMode, JointBC, Objective, PoseBC, Problem, preset
+from .result import Result, Status
+
+EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_SOLVER = 0, 1, 2, 3
+_EXIT = {Status.OPTIMAL: EXIT_OK, Status.INFEASIBLE: EXIT_INFEASIBLE,
+         Status.MAX_ITERATIONS: EXIT_SOLVER, Status.SOLVER_ERROR: EXIT_SOLVER}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _margin(text: str) -> float | None:
+    if text.lower() in ("none", "off"):
+        return None
+    return float(text)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="scp-arm", description="Optimal control of a planar 2R arm by convex optimisation.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("solve", help="solve one problem (a preset of SPEC §3, flags override it)")
+    s.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
+    g = s.add_argument_group("grid and boundary conditions")
+    g.add_argument("--N", type=int, help="number of intervals (>= 2)")
+    g.add_argument("--T", type=float, help="horizon [s] (> 0); initial guess for --objective time")
+    g.add_argument("--theta0", type=float, nargs=2, metavar=("TH1", "TH2"), help="start angles [rad]")
+    g.add_argument("--thetaf", type=float, nargs=2, metavar=("TH1", "TH2"), help="goal angles [rad]")
+    g.add_argument("--pose0", type=float, nargs="+", metavar="V", help="start pose x y [yaw] [m, m, rad]")
+    g.add_argument("--posef", type=float, nargs="+", metavar="V", help="goal pose x y [yaw] [m, m, rad]")
+    g = s.add_argument_group("problem structure")
+    g.add_argument("--control", choices=[m.value for m in ControlMode])
+    g.add_argument("--objective", choices=[m.value for m in Objective])
+    g.add_argument("--substeps", type=int, help="RK4 steps per interval for torque dynamics (>= 1)")
+    g = s.add_argument_group("constraints")
+    g.add_argument("--amax", type=float, nargs="+", metavar="A", help="|θ̈_i| <= A [rad/s²] (1 or 2 values)")
+    g.add_argument("--tau-max", type=float, nargs="+", metavar="TAU", help="|τ_i| <= TAU [N·m] (1 or 2 values)")
+    g.add_argument("--vmax", type=float, nargs="+", metavar="V", help="|θ̇_i| <= V [rad/s] (1 or 2 values)")
+    grp = g.add_mutually_exclusive_group()
+    grp.add_argument("--ground", dest="ground", action="store_true", default=None,
+                     help="elbow and end effector at y >= ground margin")
+    grp.add_argument("--no-ground", dest="ground", action="store_false", help="drop the ground constraints")
+    g.add_argument("--ground-margin", type=float, help="ground margin [m] (>= 0)")
+    g.add_argument("--theta2-margin", type=_margin, default=argparse.SUPPRESS,
+                   help="self-collision margin [rad]: -π+m <= θ2 <= π-m; 'none' drops it")
+    g = s.add_argument_group("arm parameters")
+    for name, unit in (("m1", "kg"), ("m2", "kg"), ("l1", "m"), ("l2", "m"), ("g", "m/s²")):
+        g.add_argument(f"--{name}", type=float, help=f"[{unit}]")
+    g = s.add_argument_group("solver and output")
+    g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel", help="QP solver")
+    g.add_argument("--json", metavar="FILE", help="write the result as JSON ('-' for stdout)")
+    g.add_argument("--plot", metavar="FILE", help="write θ, θ̇ and the control against t (PNG, PDF, SVG)")
+    g.add_argument("--no-continuous-check", action="store_true",
+                   help="skip the solve_ivp part of the verification")
+    return p
+
+
+def build_problem(args: argparse.Namespace) -> Problem:
+    """The problem named by the CLI flags: the preset's row of SPEC §3 with overrides."""
+    arm_kw = {k: getattr(args, k) for k in ("m1", "m2", "l1", "l2", "g") if getattr(args, k) is not None}
+    base = preset(args.problem, Arm(**arm_kw))
+    changes: dict[str, Any] = {}
+    for key in ("N", "T", "substeps"):
+        if getattr(args, key) is not None:
+            changes[key] = getattr(args, key)
+    if args.control is not None:
+        changes["control"] = ControlMode(args.control)
+    if args.objective is not None:
+        changes["objective"] = Objective(args.objective)
+    if args.theta0 is not None:
+        changes["start"] = JointBC(tuple(args.theta0), label="theta0")
+    if args.thetaf is not None:
+        changes["goal"] = JointBC(tuple(args.thetaf), label="thetaf")
+    for flag, key in (("pose0", "start"), ("posef", "goal")):
+        vals = getattr(args, flag)
+        if vals is not None:
+            if len(vals) not in (2, 3):
+                raise _bad(f"--{flag}", vals, "takes x y [yaw]: 2 or 3 numbers")
+            changes[key] = PoseBC(vals[0], vals[1], vals[2] if len(vals) == 3 else None, label=flag)
+    cons = base.constraints
+    control = changes.get("control", base.control)
+    objective = changes.get("objective", base.objective)
+    ckw: dict[str, Any] = {}
+    if control is ControlMode.TORQUE and objective is Objective.TIME and base.control is ControlMode.ACCEL:
+        ckw["amax"] = None  # SPEC §7: the time preset under torque control needs --tau-max instead
+    for flag in ("amax", "tau_max", "vmax"):
+        vals = getattr(args, flag)
+        if vals is not None:
+            if len(vals) not in (1, 2):
+                raise _bad(f"--{flag.replace('_', '-')}", vals, "takes one value or two (one per joint)")
+            ckw[flag] = tuple(vals) if len(vals) == 2 else (vals[0], vals[0])
+    if args.ground is not None:
+        ckw["ground"] = args.ground
+    if args.ground_margin is not None:
+        ckw["ground_margin"] = args.ground_margin
+    if hasattr(args, "theta2_margin"):
+        ckw["theta2_margin"] = args.theta2_margin
+    if ckw:
+        changes["constraints"] = replace(cons, **ckw)
+    return base.replace(**changes) if changes else base
+
+
+def _bad(name: str, value: Any, allowed: str) -> ScpArmError:
+    from .errors import InvalidParameterError
+
+    return InvalidParameterError(name, value, allowed)
+
+
+def _summary(r: Result) -> str:
+    v = r.verification
+    obj = "T" if r.problem == "time" else "J"
+    parts = [f"{r.problem}: {r.status.value}", f"{obj} = {r.objective:.10g}", f"T = {r.T:.9g} s", f"N = {r.N}",
+             f"iterations {r.iterations}", f"solve {1e3 * r.solve_time_s:.1f} ms"]
+    if v is not None:
+        parts += [f"defect {v.max_dynamics_defect:.2e}", f"violation {v.max_constraint_violation:.2e}"]
+        if not math.isnan(v.max_flow_defect):
+            parts += [f"flow defect {v.max_flow_defect:.2e}", f"open-loop drift {v.open_loop_drift:.2e}"]
+    return "  ".join(parts)
+
+
+def _solve(args: argparse.Namespace) -> int:
+    from .solve import solve
+
+    problem = build_problem(args)
+    result = solve(problem, solver=args.solver, verify_continuous=not args.no_continuous_check)
+    out = sys.stderr if args.json == "-" else sys.stdout
+    print(_summary(result), file=out)
+    if result.status is not Status.OPTIMAL:
+        print(f"scp-arm: {result.status.value}: {result.message}", file=sys.stderr)
+    if args.json == "-":
+        sys.stdout.write(result.to_json() + "\n")
+    elif args.json:
+        from ._io import atomic_write_text
+
+        atomic_write_text(args.json, result.to_json() + "\n")
+    if args.plot and result.status is Status.OPTIMAL:
+        from .plotting import plot_trajectory, save_figure
+
+        save_figure(plot_trajectory(result, problem), args.plot)
+    return _EXIT[result.status]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "solve":
+            return _solve(args)
+    except ScpArmError as exc:
+        print(f"scp-arm: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return EXIT_BAD_INPUT  # pragma: no cover - argparse requires a command
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,39 @@
+"""Exceptions raised by scp_arm; every one derives from :class:`ScpArmError`.
+
+Solver failures are *not* exceptions: they come back as a status in
+:class:`scp_arm.result.Result`. Exceptions are for input the toolkit refuses.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class ScpArmError(Exception):
+    """Base class of every error scp_arm raises on purpose."""
+
+
+class InvalidParameterError(ScpArmError, ValueError):
+    """A parameter is outside its allowed range.
+
+    The message names the parameter, the value given and what is allowed, e.g.
+    ``m1 = -1.0 is invalid: must be a finite number > 0``.
+    """
+
+    def __init__(self, parameter: str, value: Any, allowed: str) -> None:
+        self.parameter = parameter
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"{parameter} = {_fmt(value)} is invalid: {allowed}")
+
+
+class UnsupportedProblemError(ScpArmError):
+    """The problem is well posed but no solver of this version handles it."""
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    if isinstance(value, float):
+        return f"{value:.10g}"
+    return repr(value) if isinstance(value, str) else str(value)

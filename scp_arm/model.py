@@ -1,0 +1,455 @@
+"""The planar 2R arm under gravity: kinematics, dynamics and their Jacobians.
+
+This module knows nothing of solvers. Notation, fixed once for the package:
+
+* ``theta`` — joint angles [θ1, θ2] in rad, shape ``(..., 2)``;
+* ``x`` — state [θ1, θ2, θ̇1, θ̇2] (rad, rad/s), shape ``(..., 4)``;
+* ``u`` — control, shape ``(..., 2)``: joint accelerations θ̈ [rad/s²] under
+  acceleration control, joint torques τ [N·m] under torque control;
+* leading dimensions ``...`` broadcast: every function is vectorised over many
+  configurations or time steps at once.
+
+Point masses sit at the end of each link (Lynch & Park, *Modern Robotics*, ch. 8);
+gravity acts along −y; joint 1 is at the origin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import InvalidParameterError
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "AccelModel",
+    "Arm",
+    "IKResult",
+    "IKSolution",
+    "StateSpaceModel",
+    "TorqueModel",
+    "wrap_angle",
+]
+
+
+def wrap_angle(a: ArrayLike) -> Array:
+    """Wrap angles [rad] to the interval (−π, π]."""
+    a = np.asarray(a, dtype=float)
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+def _check_positive(name: str, value: float) -> float:
+    try:
+        v = _as_float(name, value)
+    except InvalidParameterError:
+        v = math.nan
+    if not v > 0.0:
+        raise InvalidParameterError(name, value, "must be a finite number > 0")
+    return v
+
+
+def _as_float(name: str, value: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(name, value, "must be a finite number") from None
+    if not math.isfinite(v):
+        raise InvalidParameterError(name, value, "must be a finite number")
+    return v
+
+
+@dataclass(frozen=True)
+class IKSolution:
+    """One inverse-kinematics branch: joint angles [rad] and the yaw [rad] they give."""
+
+    theta: tuple[float, float]
+    yaw: float
+    elbow: str  # "up" (θ2 > 0), "down" (θ2 < 0) or "straight"/"folded" on the boundary
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """All inverse-kinematics branches for an end-effector position.
+
+    ``solutions`` holds 0 (unreachable), 1 (on the workspace boundary) or 2 branches.
+    ``distance`` is the distance [m] from the target to the workspace annulus
+    (0 when reachable).
+    """
+
+    target: tuple[float, float]
+    solutions: tuple[IKSolution, ...]
+    distance: float
+
+    @property
+    def reachable(self) -> bool:
+        return len(self.solutions) > 0
+
+
+@dataclass(frozen=True)
+class Arm:
+    """Parameters of the arm; validated on construction.
+
+    m1, m2 — point masses at the end of link 1 and link 2 [kg], > 0;
+    l1, l2 — link lengths [m], > 0;
+    g — gravitational acceleration along −y [m/s²], finite (0 allowed).
+    """
+
+    m1: float = 3.0
+    m2: float = 1.0
+    l1: float = 0.5
+    l2: float = 0.3
+    g: float = 9.81
+
+    def __post_init__(self) -> None:
+        for name in ("m1", "m2", "l1", "l2"):
+            object.__setattr__(self, name, _check_positive(name, getattr(self, name)))
+        object.__setattr__(self, "g", _as_float("g", self.g))
+
+    # ------------------------------------------------------------------ kinematics
+    def transforms(self, theta: ArrayLike) -> tuple[Array, Array, Array]:
+        """SE(2) homogeneous transforms 0T1, 1T2 and 0T2 = 0T1·1T2, each ``(..., 3, 3)``."""
+        th = np.asarray(theta, dtype=float)
+        t01 = _se2(th[..., 0], self.l1)
+        t12 = _se2(th[..., 1], self.l2)
+        return t01, t12, t01 @ t12
+
+    def fk(self, theta: ArrayLike) -> Array:
+        """End-effector pose [x (m), y (m), yaw (rad)], shape ``(..., 3)``.
+
+        Read off 0T2: x = T[0,2], y = T[1,2], yaw = atan2(T[1,0], T[0,0]) in (−π, π].
+        """
+        t02 = self.transforms(theta)[2]
+        yaw = wrap_angle(np.arctan2(t02[..., 1, 0], t02[..., 0, 0]))
+        return np.stack([t02[..., 0, 2], t02[..., 1, 2], yaw], axis=-1)
+
+    def ee_position(self, theta: ArrayLike) -> Array:
+        """End-effector position [m], ``(..., 2)`` (closed form, no matrices)."""
+        th = np.asarray(theta, dtype=float)
+        a1, a12 = th[..., 0], th[..., 0] + th[..., 1]
+        return np.stack(
+            [self.l1 * np.cos(a1) + self.l2 * np.cos(a12),
+             self.l1 * np.sin(a1) + self.l2 * np.sin(a12)], axis=-1)
+
+    def elbow_position(self, theta: ArrayLike) -> Array:
+        """Elbow (mass m1) position [m], ``(..., 2)``."""
+        th = np.asarray(theta, dtype=float)
+        return np.stack([self.l1 * np.cos(th[..., 0]), self.l1 * np.sin(th[..., 0])], axis=-1)
+
+    def ee_jacobian(self, theta: ArrayLike) -> Array:
+        """∂(x_ee, y_ee)/∂(θ1, θ2) [m/rad], shape ``(..., 2, 2)``."""
+        th = np.asarray(theta, dtype=float)
+        a1, a12 = th[..., 0], th[..., 0] + th[..., 1]
+        s1, c1, s12, c12 = np.sin(a1), np.cos(a1), np.sin(a12), np.cos(a12)
+        jac = np.empty(th.shape[:-1] + (2, 2))
+        jac[..., 0, 0] = -self.l1 * s1 - self.l2 * s12
+        jac[..., 0, 1] = -self.l2 * s12
+        jac[..., 1, 0] = self.l1 * c1 + self.l2 * c12
+        jac[..., 1, 1] = self.l2 * c12
+        return jac
+
+    def elbow_jacobian(self, theta: ArrayLike) -> Array:
+        """∂(x_elbow, y_elbow)/∂(θ1, θ2) [m/rad], shape ``(..., 2, 2)``."""
+        th = np.asarray(theta, dtype=float)
+        jac = np.zeros(th.shape[:-1] + (2, 2))
+        jac[..., 0, 0] = -self.l1 * np.sin(th[..., 0])
+        jac[..., 1, 0] = self.l1 * np.cos(th[..., 0])
+        return jac
+
+    def ik(self, x: float, y: float, *, tol: float = 1e-9) -> IKResult:
+        """Closed-form inverse kinematics for the end-effector position (x, y) [m].
+
+        Returns every branch with its yaw: two inside the workspace annulus
+        |l1 − l2| ≤ r ≤ l1 + l2, one on its boundary (|cos θ2| within ``tol`` of 1,
+        θ2 = 0 stretched or θ2 = π folded), none outside (then ``distance`` > 0).
+        """
+        x = _as_float("x", x)
+        y = _as_float("y", y)
+        l1, l2 = self.l1, self.l2
+        r = math.hypot(x, y)
+        r_out, r_in = l1 + l2, abs(l1 - l2)
+        if r < 1e-15 and l1 == l2:
+            raise InvalidParameterError(
+                "(x, y)", (x, y), "the origin is reached by every θ1 when l1 = l2; no finite set of branches")
+        c2 = (r * r - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+        if c2 > 1.0 + tol or c2 < -1.0 - tol:
+            dist = max(r - r_out, r_in - r, 0.0)
+            return IKResult((x, y), (), dist)
+        if c2 >= 1.0 - tol:
+            branches = [(0.0, "straight")]
+        elif c2 <= -1.0 + tol:
+            branches = [(math.pi, "folded")]
+        else:
+            t2 = math.acos(c2)
+            branches = [(t2, "up"), (-t2, "down")]
+        sols = []
+        for t2, kind in branches:
+            t1 = math.atan2(y, x) - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2))
+            t1 = float(wrap_angle(t1))
+            sols.append(IKSolution((t1, t2), float(wrap_angle(t1 + t2)), kind))
+        return IKResult((x, y), tuple(sols), 0.0)
+
+    # -------------------------------------------------------------------- dynamics
+    def mass_matrix(self, theta: ArrayLike) -> Array:
+        """Inertia matrix M(θ) [kg·m²], shape ``(..., 2, 2)``, symmetric positive definite."""
+        th = np.asarray(theta, dtype=float)
+        m1, m2, l1, l2 = self.m1, self.m2, self.l1, self.l2
+        c2 = np.cos(th[..., 1])
+        m = np.empty(th.shape[:-1] + (2, 2))
+        m[..., 0, 0] = m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2)
+        m[..., 0, 1] = m[..., 1, 0] = m2 * (l1 * l2 * c2 + l2**2)
+        m[..., 1, 1] = m2 * l2**2
+        return m
+
+    def coriolis(self, theta: ArrayLike, dtheta: ArrayLike) -> Array:
+        """Coriolis and centripetal torques c(θ, θ̇) [N·m], ``(..., 2)``."""
+        th, dth = np.broadcast_arrays(np.asarray(theta, float), np.asarray(dtheta, float))
+        k = self.m2 * self.l1 * self.l2 * np.sin(th[..., 1])
+        d1, d2 = dth[..., 0], dth[..., 1]
+        return np.stack([-k * (2 * d1 * d2 + d2**2), k * d1**2], axis=-1)
+
+    def coriolis_matrix(self, theta: ArrayLike, dtheta: ArrayLike) -> Array:
+        """C(θ, θ̇) from the Christoffel symbols of M, ``(..., 2, 2)``; c = C θ̇."""
+        th, dth = np.broadcast_arrays(np.asarray(theta, float), np.asarray(dtheta, float))
+        # dM/dθ2 only (M does not depend on θ1): dM11 = −2h, dM12 = −h, dM22 = 0
+        h = self.m2 * self.l1 * self.l2 * np.sin(th[..., 1])
+        d1, d2 = dth[..., 0], dth[..., 1]
+        cm = np.empty(th.shape[:-1] + (2, 2))
+        # Γ_ijk = ½(∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i);  C_ij = Σ_k Γ_ijk q̇_k
+        cm[..., 0, 0] = -h * d2
+        cm[..., 0, 1] = -h * (d1 + d2)
+        cm[..., 1, 0] = h * d1
+        cm[..., 1, 1] = 0.0
+        return cm
+
+    def gravity(self, theta: ArrayLike) -> Array:
+        """Gravity torques g(θ) = ∂V/∂θ [N·m], ``(..., 2)``."""
+        th = np.asarray(theta, dtype=float)
+        c1, c12 = np.cos(th[..., 0]), np.cos(th[..., 0] + th[..., 1])
+        g2 = self.m2 * self.g * self.l2 * c12
+        return np.stack([(self.m1 + self.m2) * self.l1 * self.g * c1 + g2, g2], axis=-1)
+
+    def energy(self, x: ArrayLike) -> Array:
+        """Total mechanical energy ½θ̇ᵀMθ̇ + V(θ) [J], ``(...)``; V = 0 on y = 0."""
+        x = np.asarray(x, dtype=float)
+        th, dth = x[..., :2], x[..., 2:]
+        kin = 0.5 * np.einsum("...i,...ij,...j->...", dth, self.mass_matrix(th), dth)
+        y1 = self.elbow_position(th)[..., 1]
+        y2 = self.ee_position(th)[..., 1]
+        return kin + self.g * (self.m1 * y1 + self.m2 * y2)
+
+    def inverse_dynamics(self, theta: ArrayLike, dtheta: ArrayLike, ddtheta: ArrayLike) -> Array:
+        """τ = M(θ)θ̈ + c(θ, θ̇) + g(θ) [N·m], ``(..., 2)``."""
+        m = self.mass_matrix(theta)
+        acc = np.einsum("...ij,...j->...i", m, np.asarray(ddtheta, dtype=float))
+        return acc + self.coriolis(theta, dtheta) + self.gravity(theta)
+
+    def joint_acceleration(self, x: ArrayLike, tau: ArrayLike) -> Array:
+        """θ̈ = M(θ)⁻¹(τ − c − g) [rad/s²], ``(..., 2)``."""
+        x = np.asarray(x, dtype=float)
+        th, dth = x[..., :2], x[..., 2:]
+        rhs = np.asarray(tau, dtype=float) - self.coriolis(th, dth) - self.gravity(th)
+        return _solve2(self.mass_matrix(th), rhs)
+
+    def forward_dynamics(self, x: ArrayLike, tau: ArrayLike) -> Array:
+        """ẋ = f(x, τ) = [θ̇; M(θ)⁻¹(τ − c − g)], ``(..., 4)``."""
+        x = np.asarray(x, dtype=float)
+        return np.concatenate([x[..., 2:], self.joint_acceleration(x, tau)], axis=-1)
+
+    def forward_dynamics_jacobians(self, x: ArrayLike, tau: ArrayLike) -> tuple[Array, Array]:
+        """Analytic ∂f/∂x ``(..., 4, 4)`` and ∂f/∂τ ``(..., 4, 2)`` of :meth:`forward_dynamics`.
+
+        With θ̈ = M⁻¹r, r = τ − c − g:  ∂θ̈/∂q = M⁻¹(∂r/∂q − (∂M/∂q) θ̈), ∂θ̈/∂τ = M⁻¹.
+        """
+        x = np.asarray(x, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        shape = np.broadcast_shapes(x.shape[:-1], tau.shape[:-1])
+        x = np.broadcast_to(x, shape + (4,))
+        tau = np.broadcast_to(tau, shape + (2,))
+        th, dth = x[..., :2], x[..., 2:]
+        m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
+        minv = _inv2(self.mass_matrix(th))
+        acc = np.einsum("...ij,...j->...i", minv, tau - self.coriolis(th, dth) - self.gravity(th))
+        s2, c2 = np.sin(th[..., 1]), np.cos(th[..., 1])
+        s1 = np.sin(th[..., 0])
+        s12 = np.sin(th[..., 0] + th[..., 1])
+        d1, d2 = dth[..., 0], dth[..., 1]
+        k = m2 * l1 * l2
+        # ∂r/∂q for q in (θ1, θ2, θ̇1, θ̇2): r = τ − c − g, columns stacked as (..., 2, 4)
+        dr = np.zeros(shape + (2, 4))
+        gs12 = m2 * g * l2 * s12
+        dr[..., 0, 0] = (m1 + m2) * l1 * g * s1 + gs12
+        dr[..., 1, 0] = gs12
+        dr[..., 0, 1] = k * c2 * (2 * d1 * d2 + d2**2) + gs12
+        dr[..., 1, 1] = -k * c2 * d1**2 + gs12
+        dr[..., 0, 2] = 2 * k * s2 * d2
+        dr[..., 0, 3] = 2 * k * s2 * (d1 + d2)
+        dr[..., 1, 2] = -2 * k * s2 * d1
+        # −(∂M/∂θ2) θ̈ enters column θ2: ∂M11 = −2k s2, ∂M12 = −k s2, ∂M22 = 0
+        dr[..., 0, 1] += 2 * k * s2 * acc[..., 0] + k * s2 * acc[..., 1]
+        dr[..., 1, 1] += k * s2 * acc[..., 0]
+        fx = np.zeros(shape + (4, 4))
+        fx[..., 0, 2] = fx[..., 1, 3] = 1.0
+        fx[..., 2:, :] = minv @ dr
+        fu = np.zeros(shape + (4, 2))
+        fu[..., 2:, :] = minv
+        return fx, fu
+
+
+def _broadcast_control(x: ArrayLike, u: ArrayLike) -> Array:
+    """u broadcast against the leading dimensions of x, ``(..., 2)``."""
+    shape = np.broadcast_shapes(np.shape(x)[:-1] + (2,), np.shape(u))
+    return np.broadcast_to(np.asarray(u, dtype=float), shape).copy()
+
+
+def _se2(angle: Array, length: float) -> Array:
+    c, s = np.cos(angle), np.sin(angle)
+    t = np.zeros(np.shape(angle) + (3, 3))
+    t[..., 0, 0], t[..., 0, 1], t[..., 0, 2] = c, -s, length * c
+    t[..., 1, 0], t[..., 1, 1], t[..., 1, 2] = s, c, length * s
+    t[..., 2, 2] = 1.0
+    return t
+
+
+def _inv2(m: Array) -> Array:
+    det = m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
+    inv = np.empty_like(m)
+    inv[..., 0, 0] = m[..., 1, 1] / det
+    inv[..., 1, 1] = m[..., 0, 0] / det
+    inv[..., 0, 1] = -m[..., 0, 1] / det
+    inv[..., 1, 0] = -m[..., 1, 0] / det
+    return inv
+
+
+def _solve2(m: Array, b: Array) -> Array:
+    return np.einsum("...ij,...j->...i", _inv2(m), b)
+
+
+# ------------------------------------------------------------- state-space models
+class StateSpaceModel(Protocol):
+    """ẋ = f(x, u) with analytic Jacobians; the interface every transcription uses."""
+
+    @property
+    def nx(self) -> int:
+        """State dimension (4)."""
+        ...
+
+    @property
+    def nu(self) -> int:
+        """Control dimension (2)."""
+        ...
+
+    @property
+    def name(self) -> str:
+        ...
+
+    @property
+    def arm(self) -> Arm:
+        ...
+
+    def f(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """ẋ, ``(..., nx)``."""
+        ...
+
+    def jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array]:
+        """(∂f/∂x ``(..., nx, nx)``, ∂f/∂u ``(..., nx, nu)``)."""
+        ...
+
+    def torques(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """Joint torques τ [N·m] along (x, u), ``(..., 2)``."""
+        ...
+
+    def accelerations(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """Joint accelerations θ̈ [rad/s²] along (x, u), ``(..., 2)``."""
+        ...
+
+
+@dataclass(frozen=True)
+class AccelModel:
+    """Acceleration control u = θ̈: the linear ẋ = Ax + Bu, y = Cx + Du of Q1.
+
+    A = [[0, I], [0, 0]], B = [[0], [I]], C = I4, D = 0 (4×2). The arm is kept
+    so that torques τ = M θ̈ + c + g can be recovered along a trajectory.
+    """
+
+    arm: Arm = Arm()
+    nx: int = 4
+    nu: int = 2
+    name: str = "accel"
+    linear: bool = True
+
+    @property
+    def A(self) -> Array:  # noqa: N802 - control-theory names
+        a = np.zeros((4, 4))
+        a[0, 2] = a[1, 3] = 1.0
+        return a
+
+    @property
+    def B(self) -> Array:  # noqa: N802
+        b = np.zeros((4, 2))
+        b[2, 0] = b[3, 1] = 1.0
+        return b
+
+    @property
+    def C(self) -> Array:  # noqa: N802
+        return np.eye(4)
+
+    @property
+    def D(self) -> Array:  # noqa: N802
+        return np.zeros((4, 2))
+
+    def f(self, x: ArrayLike, u: ArrayLike) -> Array:
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        return np.concatenate(np.broadcast_arrays(x[..., 2:], u), axis=-1)
+
+    def jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array]:
+        shape = np.broadcast_shapes(np.shape(x)[:-1], np.shape(u)[:-1])
+        return (np.broadcast_to(self.A, shape + (4, 4)).copy(),
+                np.broadcast_to(self.B, shape + (4, 2)).copy())
+
+    def output(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """y = Cx + Du, ``(..., 4)``."""
+        return np.asarray(x, dtype=float) @ self.C.T + np.asarray(u, dtype=float) @ self.D.T
+
+    def torques(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """Joint torques [N·m] that realise θ̈ = u at state x, ``(..., 2)``."""
+        x = np.asarray(x, dtype=float)
+        return self.arm.inverse_dynamics(x[..., :2], x[..., 2:], u)
+
+    def accelerations(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """θ̈ [rad/s²] under control u: u itself."""
+        return _broadcast_control(x, u)
+
+
+@dataclass(frozen=True)
+class TorqueModel:
+    """Torque control u = τ: the nonlinear ẋ = [θ̇; M(θ)⁻¹(τ − c − g)] of Q1; y = x."""
+
+    arm: Arm = Arm()
+    nx: int = 4
+    nu: int = 2
+    name: str = "torque"
+    linear: bool = False
+
+    def f(self, x: ArrayLike, u: ArrayLike) -> Array:
+        return self.arm.forward_dynamics(x, u)
+
+    def jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array]:
+        return self.arm.forward_dynamics_jacobians(x, u)
+
+    def output(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """y = x, ``(..., 4)``."""
+        return np.array(np.broadcast_to(np.asarray(x, float), np.shape(x)))
+
+    def torques(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """Joint torques [N·m]: u itself."""
+        return _broadcast_control(x, u)
+
+    def accelerations(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """θ̈ = M⁻¹(τ − c − g) [rad/s²], ``(..., 2)``."""
+        return self.arm.joint_acceleration(x, u)

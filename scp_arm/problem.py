@@ -1,0 +1,338 @@
+"""What to solve: small frozen dataclasses, validated on construction (SPEC §3).
+
+A :class:`Problem` is control mode × objective × boundary conditions × constraints
+on a transcription grid (N intervals over a horizon T). The report's questions are
+presets of it (:func:`preset`), not separate programs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from .errors import InvalidParameterError
+from .model import AccelModel, Arm, StateSpaceModel, TorqueModel, wrap_angle
+from .transcription import RK4, LinearStep
+
+__all__ = [
+    "PRESETS",
+    "Constraints",
+    "ControlMode",
+    "JointBC",
+    "Objective",
+    "PoseBC",
+    "Problem",
+    "preset",
+]
+
+#: numerical slack for checks of boundary conditions against bounds [rad or m]
+BC_TOL = 1e-12
+
+
+class ControlMode(str, Enum):
+    """What the control u is: joint accelerations θ̈ or joint torques τ."""
+
+    ACCEL = "accel"
+    TORQUE = "torque"
+
+
+class Objective(str, Enum):
+    """ENERGY: J = (1/T) Σ h‖u_k‖² (mean-square effort). TIME: J = T."""
+
+    ENERGY = "energy"
+    TIME = "time"
+
+
+def _pair(name: str, value: Any, *, positive: bool = False) -> tuple[float, float]:
+    arr = np.atleast_1d(np.asarray(value, dtype=object))
+    if arr.shape == (1,):
+        arr = np.repeat(arr, 2)
+    if arr.shape != (2,):
+        raise InvalidParameterError(name, value, "must be one number or two numbers (one per joint)")
+    out = []
+    for v in arr:
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(name, value, "must be finite numbers") from None
+        if not math.isfinite(f) or (positive and not f > 0):
+            raise InvalidParameterError(
+                name, value, "must be finite numbers > 0" if positive else "must be finite numbers")
+        out.append(f)
+    return out[0], out[1]
+
+
+def _finite(name: str, value: Any) -> float:
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(name, value, "must be a finite number") from None
+    if not math.isfinite(f):
+        raise InvalidParameterError(name, value, "must be a finite number")
+    return f
+
+
+@dataclass(frozen=True)
+class JointBC:
+    """A boundary condition in joint space: θ [rad] and θ̇ [rad/s] (rest by default)."""
+
+    theta: tuple[float, float]
+    dtheta: tuple[float, float] = (0.0, 0.0)
+    label: str = "theta"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "theta", _pair(self.label, self.theta))
+        object.__setattr__(self, "dtheta", _pair(f"d{self.label}", self.dtheta))
+
+    @property
+    def state(self) -> np.ndarray:
+        """[θ1, θ2, θ̇1, θ̇2], shape (4,)."""
+        return np.array(self.theta + self.dtheta)
+
+
+@dataclass(frozen=True)
+class PoseBC:
+    """A boundary condition on the end-effector pose: x, y [m], yaw [rad] or None (free).
+
+    Joint velocities are θ̇ = ``dtheta`` (rest by default).
+    """
+
+    x: float
+    y: float
+    yaw: float | None = None
+    dtheta: tuple[float, float] = (0.0, 0.0)
+    label: str = "pose"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "x", _finite(f"{self.label}.x", self.x))
+        object.__setattr__(self, "y", _finite(f"{self.label}.y", self.y))
+        if self.yaw is not None:
+            object.__setattr__(self, "yaw", float(wrap_angle(_finite(f"{self.label}.yaw", self.yaw))))
+        object.__setattr__(self, "dtheta", _pair(f"{self.label}.dtheta", self.dtheta))
+
+
+BoundaryCondition = JointBC | PoseBC
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Path constraints, each enforced at every node.
+
+    theta2_margin — self-collision: −π + margin ≤ θ2 ≤ π − margin [rad], margin in [0, π); None: off;
+    ground — elbow and end effector at y ≥ ground_margin [m] (nonconvex);
+    amax — |θ̈_i| ≤ amax_i [rad/s²] (one value for both joints, or two); None: off;
+    tau_max — |τ_i| ≤ tau_max_i [N·m]; None: off;
+    vmax — |θ̇_i| ≤ vmax_i [rad/s]; None: off.
+    """
+
+    theta2_margin: float | None = 0.1
+    ground: bool = False
+    ground_margin: float = 0.0
+    amax: tuple[float, float] | None = None
+    tau_max: tuple[float, float] | None = None
+    vmax: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.theta2_margin is not None:
+            m = _finite("theta2_margin", self.theta2_margin)
+            if not 0.0 <= m < math.pi:
+                raise InvalidParameterError("theta2_margin", m, "must be in [0, π)")
+            object.__setattr__(self, "theta2_margin", m)
+        gm = _finite("ground_margin", self.ground_margin)
+        if gm < 0.0:
+            raise InvalidParameterError("ground_margin", gm, "must be >= 0 [m]")
+        object.__setattr__(self, "ground_margin", gm)
+        object.__setattr__(self, "ground", bool(self.ground))
+        for name in ("amax", "tau_max", "vmax"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, _pair(name, v, positive=True))
+
+    @property
+    def theta2_bounds(self) -> tuple[float, float] | None:
+        """(lower, upper) bound on θ2 [rad] or None."""
+        if self.theta2_margin is None:
+            return None
+        return (-math.pi + self.theta2_margin, math.pi - self.theta2_margin)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One optimal-control problem on a uniform grid of N intervals over T seconds.
+
+    For ``objective = TIME`` the final time is free and ``T`` is its initial guess.
+    ``substeps`` is the number of RK4 steps per interval for nonlinear dynamics.
+    """
+
+    name: str = "accel"
+    arm: Arm = field(default_factory=Arm)
+    control: ControlMode = ControlMode.ACCEL
+    objective: Objective = Objective.ENERGY
+    start: BoundaryCondition = field(default_factory=lambda: JointBC((0.1, 0.5), label="theta0"))
+    goal: BoundaryCondition = field(default_factory=lambda: JointBC((1.0, 1.9), label="thetaf"))
+    T: float = 2.0
+    N: int = 100
+    constraints: Constraints = field(default_factory=Constraints)
+    substeps: int = 1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "control", _enum(ControlMode, "control", self.control))
+        object.__setattr__(self, "objective", _enum(Objective, "objective", self.objective))
+        if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 2:
+            raise InvalidParameterError("N", self.N, "must be an integer >= 2")
+        object.__setattr__(self, "N", int(self.N))
+        t = _finite("T", self.T)
+        if t <= 0.0:
+            raise InvalidParameterError("T", self.T, "must be a finite number > 0 [s]")
+        object.__setattr__(self, "T", t)
+        if isinstance(self.substeps, bool) or int(self.substeps) != self.substeps or self.substeps < 1:
+            raise InvalidParameterError("substeps", self.substeps, "must be an integer >= 1")
+        object.__setattr__(self, "substeps", int(self.substeps))
+        for bc, which in ((self.start, "start"), (self.goal, "goal")):
+            if not isinstance(bc, (JointBC, PoseBC)):
+                raise InvalidParameterError(which, bc, "must be a JointBC or a PoseBC")
+            if isinstance(bc, JointBC):
+                self._check_joint_bc(bc)
+            self._check_bc_velocity(bc)
+        self._check_rest_to_rest_time()
+
+    # --------------------------------------------------------------- derived data
+    @property
+    def h(self) -> float:
+        """Interval length T/N [s]."""
+        return self.T / self.N
+
+    @property
+    def model(self) -> StateSpaceModel:
+        """The continuous-time model of the control mode."""
+        if self.control is ControlMode.ACCEL:
+            return AccelModel(self.arm)
+        return TorqueModel(self.arm)
+
+    @property
+    def joint_space(self) -> bool:
+        """True when both boundary conditions are given in joint space."""
+        return isinstance(self.start, JointBC) and isinstance(self.goal, JointBC)
+
+    def step(self, h: float | None = None) -> LinearStep | RK4:
+        """The discrete map x_{k+1} = F(x_k, u_k) of the transcription (SPEC §2):
+        exact ZOH for acceleration control, ``substeps`` RK4 steps for torque control."""
+        h = self.h if h is None else h
+        if self.control is ControlMode.ACCEL:
+            return LinearStep.of(self.model, h)
+        return RK4(self.model, h, self.substeps)
+
+    def nonconvex_parts(self) -> list[str]:
+        """The parts of the problem that are not convex in (x, u), by structure."""
+        parts = []
+        if self.control is ControlMode.TORQUE:
+            parts.append("dynamics: nonlinear equality x_{k+1} = F(x_k, τ_k)")
+        if self.objective is Objective.TIME:
+            parts.append("free final time: h·u and h·x bilinear in the discrete dynamics")
+        if self.constraints.ground:
+            parts.append("ground: y_elbow(θ), y_ee(θ) ≥ margin (sine constraints)")
+        if self.control is ControlMode.ACCEL and self.constraints.tau_max is not None:
+            parts.append("torque limits under acceleration control: τ = M(θ)θ̈ + c + g")
+        if self.control is ControlMode.TORQUE and self.constraints.amax is not None:
+            parts.append("acceleration limits under torque control: θ̈ = M⁻¹(τ − c − g)")
+        if not self.joint_space:
+            parts.append("end-effector pose boundary conditions (nonlinear equalities)")
+        return parts
+
+    def replace(self, **changes: Any) -> Problem:
+        """A copy with fields changed (validated again)."""
+        return replace(self, **changes)
+
+    # ----------------------------------------------------------------- validation
+    def _check_joint_bc(self, bc: JointBC) -> None:
+        c = self.constraints
+        bounds = c.theta2_bounds
+        if bounds is not None and not (bounds[0] - BC_TOL <= bc.theta[1] <= bounds[1] + BC_TOL):
+            raise InvalidParameterError(
+                bc.label, bc.theta,
+                f"θ2 = {bc.theta[1]:.6g} lies outside the self-collision bounds "
+                f"[{bounds[0]:.6g}, {bounds[1]:.6g}] rad (theta2_margin = {c.theta2_margin:g})")
+        if c.ground:
+            y_elbow = float(self.arm.elbow_position(bc.theta)[1])
+            y_ee = float(self.arm.ee_position(bc.theta)[1])
+            low = min(y_elbow, y_ee)
+            if low < c.ground_margin - BC_TOL:
+                raise InvalidParameterError(
+                    bc.label, bc.theta,
+                    f"puts the {'elbow' if y_elbow <= y_ee else 'end effector'} at y = {low:.6g} m, "
+                    f"below the ground constraint y >= {c.ground_margin:g} m")
+
+    def _check_bc_velocity(self, bc: BoundaryCondition) -> None:
+        vmax = self.constraints.vmax
+        if vmax is None:
+            return
+        for i in range(2):
+            if abs(bc.dtheta[i]) > vmax[i] + BC_TOL:
+                raise InvalidParameterError(
+                    f"{bc.label} velocity", bc.dtheta, f"|θ̇{i + 1}| must be <= vmax = {vmax[i]:g} rad/s")
+
+    def _check_rest_to_rest_time(self) -> None:
+        """With |θ̈_i| ≤ amax under acceleration control, rest to rest over Δθ_i needs
+        T ≥ 2√(|Δθ_i|/amax_i) (bang-bang); a fixed T shorter than that is contradictory."""
+        c = self.constraints
+        if (c.amax is None or self.control is not ControlMode.ACCEL or self.objective is not Objective.ENERGY
+                or not self.joint_space):
+            return
+        assert isinstance(self.start, JointBC) and isinstance(self.goal, JointBC)
+        if any(self.start.dtheta) or any(self.goal.dtheta):
+            return
+        delta = np.subtract(self.goal.theta, self.start.theta)
+        t_min = float(np.max(2.0 * np.sqrt(np.abs(delta) / np.asarray(c.amax))))
+        if self.T < t_min * (1.0 - 1e-12):
+            raise InvalidParameterError(
+                "T", self.T,
+                f"rest to rest over Δθ = [{delta[0]:.6g}, {delta[1]:.6g}] rad with |θ̈| <= amax "
+                f"needs T >= {t_min:.9g} s")
+
+
+def _enum(kind: type[Enum], name: str, value: Any) -> Any:
+    try:
+        return kind(value)
+    except ValueError:
+        allowed = ", ".join(repr(m.value) for m in kind)  # type: ignore[attr-defined]
+        raise InvalidParameterError(name, value, f"must be one of {allowed}") from None
+
+
+# ----------------------------------------------------------------------- presets
+def _accel(arm: Arm) -> Problem:
+    return Problem(name="accel", arm=arm)
+
+
+def _torque(arm: Arm) -> Problem:
+    return Problem(name="torque", arm=arm, control=ControlMode.TORQUE)
+
+
+def _time(arm: Arm) -> Problem:
+    return Problem(
+        name="time", arm=arm, objective=Objective.TIME, T=1.0,
+        constraints=Constraints(theta2_margin=0.01, ground=True, amax=(10.0, 10.0)))
+
+
+def _ee_pose(arm: Arm) -> Problem:
+    return Problem(
+        name="ee-pose", arm=arm, control=ControlMode.TORQUE,
+        start=PoseBC(0.8, 0.0, 0.0, label="pose0"), goal=PoseBC(0.4, 0.4, 1.8, label="posef"),
+        constraints=Constraints(theta2_margin=0.1, ground=True))
+
+
+PRESETS = {"accel": _accel, "torque": _torque, "time": _time, "ee-pose": _ee_pose}
+
+
+def preset(name: str, arm: Arm | None = None, **changes: Any) -> Problem:
+    """The problem of one row of SPEC §3 (``accel``, ``torque``, ``time``, ``ee-pose``).
+
+    ``changes`` override fields of :class:`Problem`; the result is validated again.
+    """
+    if name not in PRESETS:
+        raise InvalidParameterError("problem", name, f"must be one of {', '.join(PRESETS)}")
+    base = PRESETS[name](arm if arm is not None else Arm())
+    return replace(base, **changes) if changes else base

@@ -1,0 +1,130 @@
+"""Discrete transcriptions of a :class:`~scp_arm.model.StateSpaceModel` (SPEC §2).
+
+N uniform intervals of length h, zero-order-hold controls u_0..u_{N−1}, states at
+the N+1 nodes: x_{k+1} = F(x_k, u_k).
+
+* :func:`zoh` — exact discretisation of a linear model (matrix exponential);
+* :class:`RK4` — classic Runge–Kutta steps (``substeps`` per interval) of any
+  model, with Jacobians chained exactly through the stages (no finite differences).
+
+Shapes: ``x`` ``(K, nx)``, ``u`` ``(K, nu)``; Jacobians ``(K, nx, nx)`` and ``(K, nx, nu)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike
+
+from .errors import InvalidParameterError
+from .model import Array, StateSpaceModel
+
+__all__ = ["RK4", "LinearStep", "zoh"]
+
+
+def zoh(a: ArrayLike, b: ArrayLike, h: float) -> tuple[Array, Array]:
+    """Exact ZOH discretisation (Ad, Bd) of ẋ = Ax + Bu over a step h [s].
+
+    exp([[A, B], [0, 0]] h) = [[Ad, Bd], [0, I]]. For the double integrator this is
+    Ad = [[I, hI], [0, I]], Bd = [[h²/2 I], [h I]].
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if not (np.isfinite(h) and h > 0):
+        raise InvalidParameterError("h", h, "must be a finite number > 0")
+    nx, nu = b.shape
+    big = np.zeros((nx + nu, nx + nu))
+    big[:nx, :nx] = a
+    big[:nx, nx:] = b
+    e = scipy.linalg.expm(big * h)
+    return e[:nx, :nx], e[:nx, nx:]
+
+
+@dataclass(frozen=True)
+class LinearStep:
+    """x_{k+1} = Ad x_k + Bd u_k (exact for a linear model under ZOH)."""
+
+    ad: Array
+    bd: Array
+
+    @classmethod
+    def of(cls, model: StateSpaceModel, h: float) -> LinearStep:
+        fx, fu = model.jacobians(np.zeros(model.nx), np.zeros(model.nu))
+        ad, bd = zoh(fx, fu, h)
+        return cls(ad, bd)
+
+    def __call__(self, x: ArrayLike, u: ArrayLike) -> Array:
+        return np.asarray(x, float) @ self.ad.T + np.asarray(u, float) @ self.bd.T
+
+    def jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array]:
+        """(F(x, u), ∂F/∂x, ∂F/∂u) broadcast over the leading dimension of x."""
+        xn = self(x, u)
+        lead = xn.shape[:-1]
+        return (xn, np.broadcast_to(self.ad, lead + self.ad.shape).copy(),
+                np.broadcast_to(self.bd, lead + self.bd.shape).copy())
+
+
+@dataclass(frozen=True)
+class RK4:
+    """``substeps`` classic RK4 steps of length h/substeps over one interval of length h [s]."""
+
+    model: StateSpaceModel
+    h: float
+    substeps: int = 1
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.h) and self.h > 0):
+            raise InvalidParameterError("h", self.h, "must be a finite number > 0")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise InvalidParameterError("substeps", self.substeps, "must be an integer >= 1")
+
+    def __call__(self, x: ArrayLike, u: ArrayLike) -> Array:
+        """F(x, u): the state after one interval, ``(..., nx)``."""
+        f = self.model.f
+        dt = self.h / self.substeps
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        for _ in range(self.substeps):
+            k1 = f(x, u)
+            k2 = f(x + 0.5 * dt * k1, u)
+            k3 = f(x + 0.5 * dt * k2, u)
+            k4 = f(x + dt * k3, u)
+            x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return x
+
+    def jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array]:
+        """(F(x, u), ∂F/∂x ``(..., nx, nx)``, ∂F/∂u ``(..., nx, nu)``), exact.
+
+        Stage j: k_j = f(x + c_j dt k_{j−1}, u), so
+        ∂k_j/∂x = A_j (I + c_j dt ∂k_{j−1}/∂x),  ∂k_j/∂u = A_j c_j dt ∂k_{j−1}/∂u + B_j;
+        substeps compose by the chain rule.
+        """
+        m = self.model
+        dt = self.h / self.substeps
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+        x = np.broadcast_to(x, lead + (m.nx,))
+        eye = np.eye(m.nx)
+        jx = np.broadcast_to(eye, lead + (m.nx, m.nx)).copy()  # ∂x_s/∂x_0
+        ju = np.zeros(lead + (m.nx, m.nu))  # ∂x_s/∂u
+        for _ in range(self.substeps):
+            a, b = m.jacobians(x, u)
+            k, kx, ku = m.f(x, u), a, b
+            ks, kxs, kus = [k], [kx], [ku]
+            for c in (0.5, 0.5, 1.0):
+                xs = x + c * dt * k
+                a, b = m.jacobians(xs, u)
+                k, kx, ku = m.f(xs, u), a @ (eye + c * dt * kx), a @ (c * dt * ku) + b
+                ks.append(k)
+                kxs.append(kx)
+                kus.append(ku)
+            w = (dt / 6.0, dt / 3.0, dt / 3.0, dt / 6.0)
+            step_x = eye + sum(wi * kx for wi, kx in zip(w, kxs))
+            step_u = sum(wi * ku for wi, ku in zip(w, kus))
+            x = x + sum(wi * k for wi, k in zip(w, ks))
+            ju = step_x @ ju + step_u
+            jx = step_x @ jx
+        return x, jx, ju

@@ -1,0 +1,43 @@
+"""Shared test settings: hypothesis profiles (deterministic on CI) and helpers."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
+
+settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("dev", max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("ci" if os.environ.get("CI") else os.environ.get("HYPOTHESIS_PROFILE", "dev"))
+
+angles = st.floats(-np.pi, np.pi, allow_nan=False)
+rates = st.floats(-5.0, 5.0, allow_nan=False)
+torques = st.floats(-40.0, 40.0, allow_nan=False)
+
+
+@st.composite
+def arms(draw: st.DrawFn):
+    """Random physical arm parameters (masses 0.1–10 kg, lengths 0.1–1 m, g 0–20)."""
+    from scp_arm import Arm
+
+    return Arm(m1=draw(st.floats(0.1, 10.0)), m2=draw(st.floats(0.1, 10.0)),
+               l1=draw(st.floats(0.1, 1.0)), l2=draw(st.floats(0.1, 1.0)), g=draw(st.floats(0.0, 20.0)))
+
+
+@st.composite
+def states(draw: st.DrawFn) -> np.ndarray:
+    return np.array([draw(angles), draw(angles), draw(rates), draw(rates)])
+
+
+def fd_jacobian(fun, z: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Central finite-difference Jacobian of fun: R^n -> R^m at z, shape (m, n)."""
+    z = np.asarray(z, dtype=float)
+    cols = []
+    for i in range(z.size):
+        dz = np.zeros_like(z)
+        dz[i] = eps
+        cols.append((np.asarray(fun(z + dz)) - np.asarray(fun(z - dz))) / (2 * eps))
+    return np.stack(cols, axis=-1)

@@ -1,0 +1,72 @@
+"""The scp-arm command line: JSON contract, exit codes, bad input, files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from scp_arm.cli import main
+
+KEYS = {"problem", "status", "objective", "T", "N", "t", "x", "u", "iterations", "solve_time_s", "verification"}
+
+
+def test_solve_accel_json_to_stdout(capsys):
+    assert main(["solve", "accel", "--N", "50", "--json", "-"]) == 0
+    out = capsys.readouterr()
+    data = json.loads(out.out)
+    assert KEYS <= set(data)
+    assert {"max_dynamics_defect", "max_constraint_violation"} <= set(data["verification"])
+    assert data["status"] == "optimal" and data["N"] == 50 and data["problem"] == "accel"
+    assert len(data["x"]) == 51 and len(data["x"][0]) == 4 and len(data["u"]) == 50 and len(data["u"][0]) == 2
+    assert data["objective"] == pytest.approx(12 * (0.81 + 1.96) / 16 * 2500 / 2499, rel=1e-8)
+    assert "accel: optimal" in out.err  # the summary goes to stderr when stdout carries JSON
+
+
+def test_solve_writes_json_and_plot_files(tmp_path, capsys):
+    js, png = tmp_path / "r.json", tmp_path / "sub" / "fig.png"
+    rc = main(["solve", "accel", "--N", "30", "--T", "3", "--theta0", "0", "0", "--thetaf", "1", "1",
+               "--json", str(js), "--plot", str(png), "--solver", "osqp"])
+    assert rc == 0
+    data = json.loads(js.read_text())
+    assert data["solver"] == "osqp" and data["T"] == 3.0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["fig.png", "r.json", "sub"]  # no temp files left
+    assert "J = " in capsys.readouterr().out
+
+
+def test_infeasible_exits_1_with_reason(tmp_path, capsys):
+    rc = main(["solve", "accel", "--N", "11", "--T", str(2 * (1.4 / 2.0) ** 0.5), "--amax", "2",
+               "--json", str(tmp_path / "r.json")])
+    assert rc == 1
+    assert "infeasible" in capsys.readouterr().err
+    assert json.loads((tmp_path / "r.json").read_text())["status"] == "infeasible"
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--N", "1"], "N = 1"), (["--T", "0"], "T = 0"), (["--T", "nan"], "T = nan"),
+    (["--m1", "-3"], "m1 = -3"), (["--l2", "0"], "l2 = 0"), (["--amax", "1"], "needs T >= "),
+    (["--thetaf", "1", "3.1"], "thetaf"), (["--amax", "1", "2", "3"], "--amax"),
+    (["--theta2-margin", "-1"], "theta2_margin"), (["--N", "abc"], "--N"), (["--solver", "ipopt"], "--solver"),
+    (["--posef", "1"], "--posef"),
+])
+def test_bad_input_exits_2_with_one_line(args, needle, tmp_path, capsys):
+    js = tmp_path / "never.json"
+    try:
+        rc = main(["solve", "accel", *args, "--json", str(js)])
+    except SystemExit as ex:  # argparse's own errors (type and choice checks)
+        rc = ex.code
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0]
+    assert not js.exists()
+
+
+def test_console_script_bad_input_has_no_traceback():
+    proc = subprocess.run([sys.executable, "-m", "scp_arm.cli", "solve", "accel", "--m2", "nan"],
+                          capture_output=True, text=True, check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "scp-arm: error: m2 = nan is invalid: must be a finite number > 0"
+    assert proc.stdout == ""

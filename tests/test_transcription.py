@@ -1,0 +1,80 @@
+"""ZOH discretisation and the RK4 step with chained Jacobians."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import fd_jacobian, states, torques
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from scp_arm import AccelModel, Arm, InvalidParameterError, TorqueModel
+from scp_arm.transcription import RK4, LinearStep, zoh
+
+ARM = Arm()
+
+
+@pytest.mark.parametrize("h", [1e-3, 0.02, 0.5, 3.0])
+def test_zoh_of_double_integrator_is_closed_form(h):
+    m = AccelModel(ARM)
+    ad, bd = zoh(m.A, m.B, h)
+    eye = np.eye(2)
+    np.testing.assert_allclose(ad, np.block([[eye, h * eye], [0 * eye, eye]]), atol=1e-15)
+    np.testing.assert_allclose(bd, np.vstack([h * h / 2 * eye, h * eye]), atol=1e-15)
+
+
+def test_zoh_rejects_bad_step():
+    with pytest.raises(InvalidParameterError, match="h = "):
+        zoh(np.zeros((4, 4)), np.zeros((4, 2)), -0.1)
+
+
+def test_rk4_is_exact_on_the_double_integrator():
+    # θ is quadratic in t under constant θ̈; RK4 integrates it exactly
+    m = AccelModel(ARM)
+    x = np.array([[0.1, 0.5, -1.0, 2.0], [3.0, -1.0, 0.0, 0.5]])
+    u = np.array([[4.0, -2.0], [0.3, 0.1]])
+    step = RK4(m, 0.37)
+    np.testing.assert_allclose(step(x, u), LinearStep.of(m, 0.37)(x, u), atol=1e-15)
+
+
+@given(states(), st.tuples(torques, torques), st.sampled_from([1, 2, 4]), st.floats(0.005, 0.1))
+def test_rk4_jacobians_against_finite_differences(x, tau, substeps, h):
+    step = RK4(TorqueModel(ARM), h, substeps)
+    tau = np.array(tau)
+    xn, jx, ju = step.jacobians(x, tau)
+    np.testing.assert_allclose(xn, step(x, tau), atol=1e-14)
+    njx = fd_jacobian(lambda z: step(z, tau), x)
+    nju = fd_jacobian(lambda v: step(x, v), tau)
+    np.testing.assert_allclose(jx, njx, atol=1e-7 * (1 + np.abs(njx).max()))
+    np.testing.assert_allclose(ju, nju, atol=1e-7 * (1 + np.abs(nju).max()))
+
+
+def test_rk4_jacobians_vectorised_over_steps():
+    rng = np.random.default_rng(3)
+    x, u = rng.normal(size=(5, 4)), rng.normal(size=(5, 2)) * 10
+    step = RK4(TorqueModel(ARM), 0.02, 2)
+    xn, jx, ju = step.jacobians(x, u)
+    for k in range(5):
+        xk, jxk, juk = step.jacobians(x[k], u[k])
+        np.testing.assert_allclose(xn[k], xk)
+        np.testing.assert_allclose(jx[k], jxk)
+        np.testing.assert_allclose(ju[k], juk)
+
+
+def test_rk4_local_error_falls_at_fifth_order():
+    model = TorqueModel(ARM)
+    x0, tau = np.array([0.1, 0.5, 0.4, -0.3]), np.array([20.0, 3.0])
+    errs = []
+    hs = [0.08, 0.04, 0.02]
+    for h in hs:
+        exact = solve_ivp(lambda _t, x: model.f(x, tau), (0, h), x0, method="DOP853", rtol=1e-13, atol=1e-14).y[:, -1]
+        errs.append(np.max(np.abs(RK4(model, h)(x0, tau) - exact)))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 4.6) and np.all(orders < 5.4)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5])
+def test_rk4_rejects_bad_substeps(bad):
+    with pytest.raises(InvalidParameterError, match="substeps"):
+        RK4(TorqueModel(ARM), 0.1, bad)
