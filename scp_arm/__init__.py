@@ -8,7 +8,8 @@ from .errors import InvalidParameterError, ScpArmError, UnsupportedProblemError
 from .model import AccelModel, Arm, IKResult, IKSolution, TorqueModel
 from .problem import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem, preset
 from .result import IterationRecord, Result, Status, Verification
-from .solve import solve, solve_accel
+from .scp import SCPSettings
+from .solve import solve, solve_accel, solve_torque
 
 __version__ = "0.1.0"
 
@@ -26,6 +27,7 @@ __all__ = [
     "PoseBC",
     "Problem",
     "Result",
+    "SCPSettings",
     "ScpArmError",
     "Status",
     "TorqueModel",
@@ -34,4 +36,5 @@ __all__ = [
     "preset",
     "solve",
     "solve_accel",
+    "solve_torque",
 ]

@@ -1,0 +1,126 @@
+"""CasADi/IPOPT on the same transcription: a cross-check and benchmark peer, never a solver of ours.
+
+Requires the optional ``casadi`` package (extras ``test`` and ``bench``). Multiple shooting,
+``substeps`` classic RK4 steps per interval, ZOH controls, the same objective, bounds and
+boundary conditions as :func:`scp_arm.nlp.build_nlp`; CasADi functions expanded to SX
+(``expand=True``), IPOPT with MUMPS and its default options.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .model import Array
+from .problem import ControlMode, JointBC, Objective, Problem
+
+__all__ = ["IpoptResult", "solve_ipopt"]
+
+
+@dataclass(frozen=True)
+class IpoptResult:
+    """IPOPT's answer: status string, objective J, x ``(N+1, 4)``, u ``(N, 2)``, times [s]."""
+
+    status: str
+    success: bool
+    objective: float
+    x: Array
+    u: Array
+    iterations: int
+    build_time_s: float
+    solve_time_s: float  # wall time of the solver call
+    ipopt_time_s: float  # IPOPT's own time from its statistics (t_wall_total)
+    multipliers: Array  # dynamics multipliers (N, 4)
+
+
+def _dynamics_sx(problem: Problem) -> Any:
+    import casadi as ca
+
+    arm = problem.arm
+    m1, m2, l1, l2, g = arm.m1, arm.m2, arm.l1, arm.l2, arm.g
+    x = ca.SX.sym("x", 4)
+    u = ca.SX.sym("u", 2)
+    th1, th2, d1, d2 = x[0], x[1], x[2], x[3]
+    if problem.control is ControlMode.ACCEL:
+        acc = u
+    else:
+        c2, s2 = ca.cos(th2), ca.sin(th2)
+        m11 = m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2)
+        m12 = m2 * (l1 * l2 * c2 + l2**2)
+        m22 = m2 * l2**2
+        cc1 = -m2 * l1 * l2 * s2 * (2 * d1 * d2 + d2**2)
+        cc2 = m2 * l1 * l2 * d1**2 * s2
+        g2 = m2 * g * l2 * ca.cos(th1 + th2)
+        g1 = (m1 + m2) * l1 * g * ca.cos(th1) + g2
+        r1, r2 = u[0] - cc1 - g1, u[1] - cc2 - g2
+        det = m11 * m22 - m12 * m12
+        acc = ca.vertcat((m22 * r1 - m12 * r2) / det, (-m12 * r1 + m11 * r2) / det)
+    return ca.Function("f", [x, u], [ca.vertcat(d1, d2, acc)])
+
+
+def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, print_level: int = 0,
+                tol: float = 1e-10) -> IpoptResult:
+    """Solve a joint-space, fixed-horizon, energy problem with IPOPT from the given guess."""
+    import casadi as ca
+
+    if not problem.joint_space or problem.objective is not Objective.ENERGY:
+        raise ValueError("the IPOPT peer handles joint-space energy problems")
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    t0 = time.perf_counter()
+    N, h, ns = problem.N, problem.h, problem.substeps
+    f = _dynamics_sx(problem)
+    xs, us = ca.SX.sym("xs", 4), ca.SX.sym("us", 2)
+    xk, dt = xs, h / ns
+    for _ in range(ns):
+        k1 = f(xk, us)
+        k2 = f(xk + dt / 2 * k1, us)
+        k3 = f(xk + dt / 2 * k2, us)
+        k4 = f(xk + dt * k3, us)
+        xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    step = ca.Function("F", [xs, us], [xk])
+    X = ca.SX.sym("X", 4, N + 1)
+    U = ca.SX.sym("U", 2, N)
+    step_all = step.map(N)
+    dyn = step_all(X[:, :N], U) - X[:, 1:]
+    g = ca.vertcat(ca.vec(dyn), X[:, 0] - problem.start.state, X[:, N] - problem.goal.state)
+    J = ca.sumsqr(U) / N
+    w = ca.vertcat(ca.vec(X), ca.vec(U))
+    lbw = np.full(w.shape[0], -np.inf)
+    ubw = np.full(w.shape[0], np.inf)
+    c = problem.constraints
+    xl = np.full((4, N + 1), -np.inf)
+    xu = np.full((4, N + 1), np.inf)
+    if c.theta2_bounds is not None:
+        xl[1, :], xu[1, :] = c.theta2_bounds
+    if c.vmax is not None:
+        xl[2:, :] = -np.asarray(c.vmax)[:, None]
+        xu[2:, :] = np.asarray(c.vmax)[:, None]
+    ul = np.full((2, N), -np.inf)
+    uu = np.full((2, N), np.inf)
+    lim = c.amax if problem.control is ControlMode.ACCEL else c.tau_max
+    if lim is not None:
+        ul[:] = -np.asarray(lim)[:, None]
+        uu[:] = np.asarray(lim)[:, None]
+    lbw[: 4 * (N + 1)], ubw[: 4 * (N + 1)] = xl.T.ravel(), xu.T.ravel()
+    lbw[4 * (N + 1):], ubw[4 * (N + 1):] = ul.T.ravel(), uu.T.ravel()
+    nlp = {"x": w, "f": J, "g": g}
+    opts = {"expand": True, "print_time": False,
+            "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps"}}
+    solver = ca.nlpsol("ipopt", "ipopt", nlp, opts)
+    w0 = np.concatenate([np.asarray(x_guess).ravel(), np.asarray(u_guess).ravel()])
+    build = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
+    wall = time.perf_counter() - t1
+    stats = solver.stats()
+    wopt = np.asarray(sol["x"]).ravel()
+    x = wopt[: 4 * (N + 1)].reshape(N + 1, 4)
+    u = wopt[4 * (N + 1):].reshape(N, 2)
+    lam = np.asarray(sol["lam_g"]).ravel()[: 4 * N].reshape(N, 4)
+    t_ipopt = float(stats.get("t_wall_total", stats.get("t_wall_solver", wall)))
+    return IpoptResult(status=str(stats["return_status"]), success=bool(stats["success"]),
+                       objective=float(sol["f"]), x=x, u=u, iterations=int(stats["iter_count"]),
+                       build_time_s=build, solve_time_s=wall, ipopt_time_s=t_ipopt, multipliers=lam)

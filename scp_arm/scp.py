@@ -1,0 +1,698 @@
+"""The sequential-convex-programming engine (SCvx style), shared by every nonconvex problem.
+
+It solves a multiple-shooting nonlinear program over nodes k = 0..N,
+
+    minimise    J(x, u, p)                                   (convex quadratic: see CostModel)
+    subject to  x_{k+1} = F(x_k, u_k, p),   k = 0..N−1       (nonlinear dynamics)
+                x_0[i] = x0[i], x_N[i] = xN[i]  where given  (boundary conditions)
+                lo ≤ (x, u, p) ≤ hi                           (bounds, convex)
+                g(x_k) ≤ 0 (k = 0..N),  c(x_k, u_k) ≤ 0 (k = 0..N−1)   (nonconvex inequalities)
+
+by a sequence of convex QPs. At the iterate z̄ the dynamics and the nonconvex inequalities
+are linearised; virtual controls ν on the dynamics and slacks s on the inequalities carry an
+exact ℓ1 penalty λ; an ∞-norm trust region, scaled per component, bounds the step. The ratio
+ρ = actual / predicted decrease of the penalised *nonlinear* merit decides acceptance and the
+radius. When ρ is poor the engine tries a second-order correction (the same QP with the
+right-hand side shifted by the defect just measured), which removes the Maratos effect of
+ℓ1 merits. The QP has the same sparsity at every iteration: it is assembled once as sparse
+matrices for Clarabel, and each iteration overwrites values (``solver.update``) — nothing is
+re-canonicalised.
+
+Shapes: x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``; the engine knows no arm and no problem.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .model import Array
+from .result import IterationRecord
+
+__all__ = ["NLP", "SCPOutcome", "SCPSettings", "dynamics_hessian", "psd_part", "solve_scp"]
+
+
+# --------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class SCPSettings:
+    """Tuning of the SCP loop; units are scaled (each component divided by its scale)."""
+
+    max_iterations: int = 100  # convex solves allowed, SOC solves included; range (10, 1000)
+    penalty: float | None = None  # ℓ1 weight λ on scaled virtual controls in the QP; None: 1e3·(1 + |J0|)
+    filter_beta: float = 0.99  # filter: a trial is acceptable when θ ≤ β θ_j ...; range (0.9, 0.9999)
+    filter_gamma: float = 1e-5  # ... or J ≤ J_j − γ θ (θ: scaled ℓ1 infeasibility); range (1e-8, 1e-2)
+    f_type_kappa: float = 1e-4  # a step is cost-reducing ("f-type") when ΔJ_pred ≥ κ θ²; range (1e-6, 1)
+    theta_max_factor: float = 1e4  # largest infeasibility admitted: factor × θ(initial guess)
+    trust_radius: float = 1.0  # initial ∞-norm radius η0 (scaled); range (1e-3, 10)
+    trust_min: float = 1e-8  # η_min: below it the loop has stalled; range (1e-10, 1e-4)
+    trust_max: float = 10.0  # η_max; range (1, 100)
+    rho1: float = 0.1  # f-type steps need ρ = actual/predicted cost decrease ≥ rho1; below: shrink; (0.01, 0.3)
+    rho2: float = 0.7  # ρ ≥ rho2: accept and grow; range (0.5, 0.9)
+    shrink: float = 2.0  # radius divisor on shrink; range (1.5, 10)
+    grow: float = 2.0  # radius factor on growth; range (1.5, 10)
+    second_order_correction: bool = True  # re-solve with the measured defect when ρ < rho1
+    hessian: str = "cost"  # QP Hessian: "cost" (exact cost Hessian) or "lagrangian" (+ Σ μᵀ∇²F, PSD part per interval)
+    polish: bool = True  # Newton–Lagrange steps on the identified active set once SCP is close
+    polish_defect: float = 1e-4  # try the polish once the defect is below this [state units]; (1e-6, 1e-2)
+    polish_max_move: float = 0.1  # the polished point must lie within this scaled ∞-distance of the SCP iterate
+    hessian_eps: float = 1e-6  # relative step of the central differences of the exact Jacobians in ∇²(μᵀF)
+    defect_tol: float = 1e-8  # max |F(x_k, u_k, p) − x_{k+1}| for convergence [state units]
+    constraint_tol: float = 1e-8  # max nonconvex-inequality violation for convergence
+    predicted_tol: float = 1e-10  # predicted merit decrease / (1 + |J|) below which the iterate is stationary
+    step_tol: float = 1e-9  # scaled ∞-norm step below which the iterate is stationary
+    qp_tol: float = 1e-10  # Clarabel gap and feasibility tolerance; range (1e-12, 1e-7)
+    scale_floor: float = 1e-2  # smallest scale of a component (units of that component)
+    verbose: bool = False  # one line per iteration through ``log``
+
+
+# ------------------------------------------------------------------------------- NLP
+@dataclass
+class NLP:
+    """The nonlinear program in the engine's terms (no arm, no problem semantics).
+
+    ``dynamics(x, u, p)`` with x ``(N, nx)`` (nodes 0..N−1), u ``(N, nu)`` returns
+    (F ``(N, nx)``, ∂F/∂x ``(N, nx, nx)``, ∂F/∂u ``(N, nx, nu)``, ∂F/∂p ``(N, nx, np)``).
+    ``cost_hess_u`` ``(N, nu)``: J = Σ cost_hess_u/2·u² + Σ cost_lin_p·p (+ constants).
+    ``state_ineq(x)`` with x ``(N+1, nx)`` returns (g ``(N+1, m)``, ∂g/∂x ``(N+1, m, nx)``), g ≤ 0.
+    ``stage_ineq(x, u)`` with x ``(N, nx)`` returns (c ``(N, q)``, ∂c/∂x, ∂c/∂u), c ≤ 0.
+    Boundary values are NaN where free; bounds ±inf where absent.
+    """
+
+    N: int
+    nx: int
+    nu: int
+    n_p: int
+    dynamics: Callable[[Array, Array, Array], tuple[Array, Array, Array, Array]]
+    x0: Array
+    xN: Array
+    x_lo: Array
+    x_hi: Array
+    u_lo: Array
+    u_hi: Array
+    p_lo: Array
+    p_hi: Array
+    cost_hess_u: Array
+    cost_lin_p: Array
+    state_ineq: Callable[[Array], tuple[Array, Array]] | None = None
+    n_state_ineq: int = 0
+    stage_ineq: Callable[[Array, Array], tuple[Array, Array, Array]] | None = None
+    n_stage_ineq: int = 0
+
+    def cost(self, u: Array, p: Array) -> float:
+        return float(0.5 * np.sum(self.cost_hess_u * u * u) + self.cost_lin_p @ p)
+
+
+@dataclass
+class SCPOutcome:
+    """What the engine returns; the caller wraps it into a :class:`~scp_arm.result.Result`."""
+
+    status: str  # "optimal", "max_iterations", "solver_error"
+    message: str
+    x: Array
+    u: Array
+    p: Array
+    cost: float
+    iterations: int
+    history: list[IterationRecord] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    penalty: float = math.nan
+
+
+# ------------------------------------------------------------------------- the QP
+class _Pattern:
+    """A CSC matrix with a fixed sparsity pattern filled from COO values (duplicates summed)."""
+
+    def __init__(self, rows: Array, cols: Array, shape: tuple[int, int]) -> None:
+        key = np.asarray(cols, dtype=np.int64) * shape[0] + np.asarray(rows, dtype=np.int64)
+        uniq, self.idx = np.unique(key, return_inverse=True)
+        self.nnz = uniq.size
+        r, c = uniq % shape[0], uniq // shape[0]
+        indptr = np.searchsorted(c, np.arange(shape[1] + 1))
+        self.matrix = sp.csc_matrix((np.zeros(self.nnz), r, indptr), shape=shape)
+
+    def fill(self, vals: Array) -> None:
+        self.matrix.data[:] = np.bincount(self.idx, weights=vals, minlength=self.nnz)
+
+
+class _SubQP:
+    """The convex subproblem with a fixed sparsity pattern, in Clarabel's form
+    min ½yᵀPy + qᵀy  s.t.  Ay + s = b, s ∈ {0}^m_eq × R+^m_ineq.
+
+    y = [dx (N+1)·nx | du N·nu | dp np | ν⁺ N·nx | ν⁻ N·nx | s_g (N+1)·m | s_c N·q].
+    """
+
+    def __init__(self, nlp: NLP, settings: SCPSettings) -> None:
+        self.nlp, self.settings = nlp, settings
+        N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
+        mg, mc = nlp.n_state_ineq, nlp.n_stage_ineq
+        sizes = [(N + 1) * nx, N * nu, n_p, N * nx, N * nx, (N + 1) * mg, N * mc]
+        offs = np.concatenate([[0], np.cumsum(sizes)])
+        self.o_x, self.o_u, self.o_p, self.o_vp, self.o_vm, self.o_sg, self.o_sc, self.n = offs
+        self.n = int(self.n)
+        self.n_box = int(offs[3])  # dx, du, dp carry the trust-region box
+        rows: list[Array] = []
+        cols: list[Array] = []
+        vals_slots: list[tuple[str, slice]] = []
+        self._slots: dict[str, slice] = {}
+        nnz = 0
+
+        def add(name: str, r: Array, c: Array) -> None:
+            nonlocal nnz
+            rows.append(np.asarray(r, dtype=np.int64).ravel())
+            cols.append(np.asarray(c, dtype=np.int64).ravel())
+            k = rows[-1].size
+            self._slots[name] = slice(nnz, nnz + k)
+            vals_slots.append((name, self._slots[name]))
+            nnz += k
+
+        k = np.arange(N)
+        ix = np.arange(nx)
+        # (a) dynamics rows r = k·nx + i:  dx_{k+1} − A dx_k − B du_k − P dp − ν⁺ + ν⁻ = r_k
+        rdyn = (k[:, None] * nx + ix[None, :])  # (N, nx)
+        add("dyn_next", rdyn, self.o_x + (k[:, None] + 1) * nx + ix[None, :])
+        add("dyn_A", np.repeat(rdyn[:, :, None], nx, 2), self.o_x + k[:, None, None] * nx + ix[None, None, :]
+            + 0 * rdyn[:, :, None])
+        iu = np.arange(nu)
+        add("dyn_B", np.repeat(rdyn[:, :, None], nu, 2), self.o_u + k[:, None, None] * nu + iu[None, None, :]
+            + 0 * rdyn[:, :, None])
+        if n_p:
+            ip = np.arange(n_p)
+            add("dyn_P", np.repeat(rdyn[:, :, None], n_p, 2), self.o_p + ip[None, None, :] + 0 * rdyn[:, :, None])
+        add("dyn_vp", rdyn, self.o_vp + rdyn)
+        add("dyn_vm", rdyn, self.o_vm + rdyn)
+        row = N * nx
+        # (b) boundary conditions
+        self.bc0 = np.flatnonzero(np.isfinite(nlp.x0))
+        self.bcN = np.flatnonzero(np.isfinite(nlp.xN))
+        add("bc0", row + np.arange(self.bc0.size), self.o_x + self.bc0)
+        row += self.bc0.size
+        add("bcN", row + np.arange(self.bcN.size), self.o_x + N * nx + self.bcN)
+        row += self.bcN.size
+        self.m_eq = row
+        # (c, d) trust-region box on dx, du, dp: d ≤ ub, −d ≤ −lb
+        nb = self.n_box
+        add("box_hi", row + np.arange(nb), np.arange(nb))
+        row += nb
+        add("box_lo", row + np.arange(nb), np.arange(nb))
+        row += nb
+        # (e) ν± ≥ 0 and slacks ≥ 0: −v ≤ 0
+        nv = self.n - self.o_vp
+        add("nonneg", row + np.arange(nv), self.o_vp + np.arange(nv))
+        row += nv
+        # (f) state inequalities: G_k dx_k − s_g ≤ −g
+        if mg:
+            kk = np.arange(N + 1)
+            rg = row + kk[:, None] * mg + np.arange(mg)[None, :]  # (N+1, mg)
+            add("g_x", np.repeat(rg[:, :, None], nx, 2), self.o_x + kk[:, None, None] * nx + ix[None, None, :]
+                + 0 * rg[:, :, None])
+            add("g_s", rg, self.o_sg + (rg - row))
+            self.row_g = row
+            row += (N + 1) * mg
+        # (g) stage inequalities: C_x dx_k + C_u du_k − s_c ≤ −c
+        if mc:
+            rc = row + k[:, None] * mc + np.arange(mc)[None, :]
+            add("c_x", np.repeat(rc[:, :, None], nx, 2), self.o_x + k[:, None, None] * nx + ix[None, None, :]
+                + 0 * rc[:, :, None])
+            add("c_u", np.repeat(rc[:, :, None], nu, 2), self.o_u + k[:, None, None] * nu + iu[None, None, :]
+                + 0 * rc[:, :, None])
+            add("c_s", rc, self.o_sc + (rc - row))
+            self.row_c = row
+            row += N * mc
+        self.m = row
+        self._A = _Pattern(np.concatenate(rows), np.concatenate(cols), (self.m, self.n))
+        self.A = self._A.matrix
+        self.vals = np.zeros(nnz)
+        # constant entries
+        self.vals[self._slots["dyn_next"]] = 1.0
+        self.vals[self._slots["dyn_vp"]] = -1.0
+        self.vals[self._slots["dyn_vm"]] = 1.0
+        self.vals[self._slots["bc0"]] = 1.0
+        self.vals[self._slots["bcN"]] = 1.0
+        self.vals[self._slots["box_hi"]] = 1.0
+        self.vals[self._slots["box_lo"]] = -1.0
+        self.vals[self._slots["nonneg"]] = -1.0
+        if mg:
+            self.vals[self._slots["g_s"]] = -1.0
+        if mc:
+            self.vals[self._slots["c_s"]] = -1.0
+        # P: one (nx+nu+np)-square block per interval over (dx_k, du_k, dp), upper triangle
+        nz = nx + nu + n_p
+        blk = np.concatenate([self.o_x + k[:, None] * nx + ix[None, :], self.o_u + k[:, None] * nu + iu[None, :],
+                              np.broadcast_to(self.o_p + np.arange(n_p), (N, n_p))], axis=1)  # (N, nz)
+        ta, tb = np.triu_indices(nz)
+        self._tri = (ta, tb)
+        self._P = _Pattern(blk[:, ta].ravel(), blk[:, tb].ravel(), (self.n, self.n))
+        fa, fb = np.meshgrid(np.arange(nz), np.arange(nz), indexing="ij")
+        self._full = (fa.ravel(), fb.ravel())
+        self._H = _Pattern(blk[:, fa.ravel()].ravel(), blk[:, fb.ravel()].ravel(), (self.n_box, self.n_box))
+        self.P = self._P.matrix
+        hess = np.zeros((N, nz, nz))
+        hess[:, nx + iu, nx + iu] = nlp.cost_hess_u
+        self.cost_hess = hess
+        self.set_hessian(hess)
+        self.q = np.zeros(self.n)
+        self.b = np.zeros(self.m)
+        self.cones = [clarabel.ZeroConeT(self.m_eq), clarabel.NonnegativeConeT(self.m - self.m_eq)]
+        st = clarabel.DefaultSettings()
+        st.verbose = False
+        st.presolve_enable = False
+        st.input_sparse_dropzeros = False
+        st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = settings.qp_tol
+        st.tol_ktratio = 1e-8
+        st.max_iter = 200
+        self._clarabel_settings = st
+        self.solver: Any = None
+
+    def set_jacobians(self, A: Array, B: Array, P: Array, G: Array | None, Cx: Array | None,
+                      Cu: Array | None) -> None:
+        s = self._slots
+        self.vals[s["dyn_A"]] = -A.ravel()
+        self.vals[s["dyn_B"]] = -B.ravel()
+        if self.nlp.n_p:
+            self.vals[s["dyn_P"]] = -P.ravel()
+        if G is not None:
+            self.vals[s["g_x"]] = G.ravel()
+        if Cx is not None and Cu is not None:
+            self.vals[s["c_x"]] = Cx.ravel()
+            self.vals[s["c_u"]] = Cu.ravel()
+        self._A.fill(self.vals)
+
+    def set_hessian(self, hess: Array) -> None:
+        """P from per-interval blocks ``(N, nz, nz)`` (symmetric, PSD)."""
+        ta, tb = self._tri
+        self._P.fill(hess[:, ta, tb].ravel())
+
+    def full_hessian(self, hess: Array) -> sp.csc_matrix:
+        """The symmetric (possibly indefinite) matrix of per-interval blocks on (dx, du, dp)."""
+        fa, fb = self._full
+        self._H.fill(hess[:, fa, fb].ravel())
+        return self._H.matrix.copy()
+
+    def solve(self) -> tuple[str, Array, Array, float]:
+        """Solve with the current values; returns (status, y, dual z, objective)."""
+        if self.solver is None:
+            self.solver = clarabel.DefaultSolver(self.P, self.q, self.A, self.b, self.cones,
+                                                 self._clarabel_settings)
+        else:
+            self.solver.update(P=self.P.data, q=self.q, A=self.A.data, b=self.b)
+        sol = self.solver.solve()
+        status = str(sol.status)
+        y = np.asarray(sol.x)
+        z = np.asarray(sol.z)
+        py = self.P @ y
+        obj = float(0.5 * (y @ py + y @ (self.P.T @ y) - y @ (self.P.diagonal() * y)) + self.q @ y)
+        return status, y, z, obj
+
+
+# ------------------------------------------------------------------ second derivatives
+def dynamics_hessian(nlp: NLP, x: Array, u: Array, p: Array, w: Array, eps: Array) -> Array:
+    """∇²_{(x_k, u_k, p)} (w_kᵀ F(x_k, u_k, p)) for every interval, ``(N, nz, nz)``, symmetrised.
+
+    Central differences (steps ``eps`` per component) of the exact Jacobians — the Jacobians
+    themselves are analytic; only this curvature model is differenced. x ``(N, nx)``.
+    """
+    nx, nu, n_p = nlp.nx, nlp.nu, nlp.n_p
+    nz = nx + nu + n_p
+    hess = np.zeros((x.shape[0], nz, nz))
+    for j in range(nz):
+        cols = []
+        for sgn in (1.0, -1.0):
+            args = [x.copy(), u.copy(), p.copy()]
+            if j < nx:
+                args[0][:, j] += sgn * eps[j]
+            elif j < nx + nu:
+                args[1][:, j - nx] += sgn * eps[j]
+            else:
+                args[2][j - nx - nu] += sgn * eps[j]
+            _, A, B, P = nlp.dynamics(*args)
+            grad = [np.einsum("ki,kij->kj", w, A), np.einsum("ki,kij->kj", w, B)]
+            if n_p:
+                grad.append(np.einsum("ki,kij->kj", w, P))
+            cols.append(np.concatenate(grad, axis=1))
+        hess[:, :, j] = (cols[0] - cols[1]) / (2.0 * eps[j])
+    return 0.5 * (hess + hess.transpose(0, 2, 1))
+
+
+def psd_part(hess: Array) -> Array:
+    """The projection of each symmetric block of ``(K, n, n)`` on the PSD cone (negative eigenvalues → 0)."""
+    vals, vecs = np.linalg.eigh(hess)
+    return np.einsum("kij,kj,klj->kil", vecs, np.maximum(vals, 0.0), vecs)
+
+
+# ----------------------------------------------------------------------- Newton polish
+def _newton_polish(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array, scale: Array,
+                   st: SCPSettings, say: Callable[[str], None] | None = None
+                   ) -> tuple[bool, Array, Array, Array, str, int]:
+    """Newton–Lagrange steps on the KKT system of the active set identified by SCP.
+
+    Bounds that are active at (x, u, p) and the boundary conditions fix their variables;
+    active nonconvex inequalities become equalities. The Hessian is the exact Lagrangian
+    Hessian (``dynamics_hessian`` with the current multipliers, not convexified). Succeeds
+    when the defect vanishes, no bound is violated, every active bound and inequality has a
+    multiplier of the right sign and the point moved only locally. Returns
+    (ok, x, u, p, reason, newton_steps).
+    """
+    N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
+    nb = qp.n_box
+    lo = np.concatenate([nlp.x_lo.ravel(), nlp.u_lo.ravel(), nlp.p_lo])
+    hi = np.concatenate([nlp.x_hi.ravel(), nlp.u_hi.ravel(), nlp.p_hi])
+    z = np.concatenate([x.ravel(), u.ravel(), p])
+    z_start = z.copy()
+    tol_act = 1e-7 * scale
+    at_hi = hi - z <= tol_act
+    at_lo = z - lo <= tol_act
+    fixed = at_hi | at_lo
+    fixed[qp.o_x + qp.bc0] = True
+    fixed[qp.o_x + N * nx + qp.bcN] = True
+    z[at_hi] = hi[at_hi]
+    z[at_lo] = lo[at_lo]
+    free = np.flatnonzero(~fixed)
+    g_rows = np.zeros(0, dtype=np.int64)
+    if nlp.state_ineq is not None:
+        g0, _ = nlp.state_ineq(z[:qp.o_u].reshape(N + 1, nx))
+        g_rows = np.flatnonzero(g0.ravel() >= -1e-7)
+    mu = mu.ravel().copy()
+    mu_g = np.zeros(g_rows.size)
+    eps = np.concatenate([scale[:nx], scale[qp.o_u:qp.o_u + nu], scale[qp.o_p:]]) * st.hessian_eps
+    steps = 0
+    for steps in range(1, 9):
+        xx = z[:qp.o_u].reshape(N + 1, nx)
+        uu = z[qp.o_u:qp.o_p].reshape(N, nu)
+        pp = z[qp.o_p:]
+        F, A, B, P = nlp.dynamics(xx[:-1], uu, pp)
+        c = (xx[1:] - F).ravel()
+        G = None
+        if g_rows.size:
+            g_all, G = nlp.state_ineq(xx)  # type: ignore[misc]
+            c = np.concatenate([c, g_all.ravel()[g_rows]])
+        qp.set_jacobians(A, B, P, G, None, None)
+        cm = qp.A[: N * nx, :nb]
+        if g_rows.size:
+            cm = sp.vstack([cm, qp.A[qp.row_g + g_rows, :nb]])
+        grad = np.zeros(nb)
+        grad[qp.o_u:qp.o_p] = (nlp.cost_hess_u * uu).ravel()
+        grad[qp.o_p:] = nlp.cost_lin_p
+        hess = dynamics_hessian(nlp, xx[:-1], uu, pp, -mu.reshape(N, nx), eps) + qp.cost_hess
+        H = qp.full_hessian(hess)
+        cf = cm[:, free]
+        kkt = sp.bmat([[H[free][:, free], cf.T], [cf, None]], format="csc")
+        rhs = np.concatenate([-grad[free], -c])
+        try:
+            sol = spla.splu(kkt).solve(rhs)
+        except RuntimeError as exc:  # singular KKT matrix
+            return False, x, u, p, f"singular KKT system: {exc}", steps
+        if not np.all(np.isfinite(sol)):
+            return False, x, u, p, "non-finite Newton step", steps
+        d = sol[: free.size]
+        z[free] += d
+        lam_all = sol[free.size:]
+        mu, mu_g = lam_all[: N * nx], lam_all[N * nx:]
+        if say is not None:
+            say(f"     newton {steps}: |c| {np.max(np.abs(c)):.2e}  step {np.max(np.abs(d) / scale[free]):.2e}")
+        if np.max(np.abs(d) / scale[free]) <= 1e-12:
+            break
+    xx = z[:qp.o_u].reshape(N + 1, nx)
+    uu = z[qp.o_u:qp.o_p].reshape(N, nu)
+    pp = z[qp.o_p:]
+    F, A, B, P = nlp.dynamics(xx[:-1], uu, pp)
+    defect = float(np.max(np.abs(F - xx[1:])))
+    if defect > 1e-2 * st.defect_tol:
+        return False, x, u, p, f"Newton did not converge (defect {defect:.1e})", steps
+    if np.any(z < lo - 1e-12 * scale) or np.any(z > hi + 1e-12 * scale):
+        return False, x, u, p, "a bound inactive in SCP is violated after the polish", steps
+    if float(np.max(np.abs(z - z_start) / scale)) > st.polish_max_move:
+        return False, x, u, p, "the polish moved away from the SCP iterate", steps
+    if nlp.state_ineq is not None:
+        g_all, G = nlp.state_ineq(xx)
+        if np.max(g_all) > 1e-2 * st.constraint_tol:
+            return False, x, u, p, "a nonconvex inequality is violated after the polish", steps
+    # multipliers of the active bounds: (∇f + Cᵀμ)_b ≤ 0 at an upper bound, ≥ 0 at a lower bound
+    qp.set_jacobians(A, B, P, G if g_rows.size else None, None, None)
+    cm = qp.A[: N * nx, :nb]
+    grad = np.zeros(nb)
+    grad[qp.o_u:qp.o_p] = (nlp.cost_hess_u * uu).ravel()
+    grad[qp.o_p:] = nlp.cost_lin_p
+    r = grad + cm.T @ mu
+    if g_rows.size:
+        r = r + qp.A[qp.row_g + g_rows, :nb].T @ mu_g
+        if np.min(mu_g, initial=0.0) < -1e-8 * (1 + np.max(np.abs(mu_g))):
+            return False, x, u, p, "an active inequality has a multiplier of the wrong sign", steps
+    tol_r = 1e-8 * (1.0 + float(np.max(np.abs(grad))))
+    bc_fixed = np.zeros(nb, dtype=bool)
+    bc_fixed[qp.o_x + qp.bc0] = True
+    bc_fixed[qp.o_x + N * nx + qp.bcN] = True
+    if np.any(r[at_hi & ~bc_fixed] > tol_r) or np.any(r[at_lo & ~bc_fixed] < -tol_r):
+        return False, x, u, p, "an active bound has a multiplier of the wrong sign", steps
+    return True, xx.copy(), uu.copy(), pp.copy(), "ok", steps
+
+
+# ------------------------------------------------------------------------- the loop
+def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SCPSettings | None = None,
+              log: Callable[[str], None] | None = None) -> SCPOutcome:
+    """Run SCvx from the initial guess (x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``)."""
+    st = settings or SCPSettings()
+    t_start = time.perf_counter()
+    timings = {"jacobians": 0.0, "qp_build": 0.0, "qp_solve": 0.0, "merit": 0.0}
+    N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
+    x = np.array(x, dtype=float)
+    u = np.array(u, dtype=float)
+    p = np.zeros(0) if p is None else np.array(p, dtype=float)
+    # the guess is made to satisfy boundary conditions and bounds exactly (they are convex)
+    x[0] = np.where(np.isfinite(nlp.x0), nlp.x0, x[0])
+    x[N] = np.where(np.isfinite(nlp.xN), nlp.xN, x[N])
+    x = np.clip(x, nlp.x_lo, nlp.x_hi)
+    u = np.clip(u, nlp.u_lo, nlp.u_hi)
+    p = np.clip(p, nlp.p_lo, nlp.p_hi)
+    t0 = time.perf_counter()
+    qp = _SubQP(nlp, st)
+    timings["qp_build"] += time.perf_counter() - t0
+    sx = np.maximum(np.max(np.abs(x), axis=0), st.scale_floor)
+    su = np.maximum(np.max(np.abs(u), axis=0), st.scale_floor)
+    spp = np.maximum(np.abs(p), st.scale_floor)
+    scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), spp])
+    wv = np.tile(1.0 / sx, N)  # penalty weight of each virtual control component
+    lam = st.penalty if st.penalty is not None else 1e3 * (1.0 + abs(nlp.cost(u, p)))
+    eta = st.trust_radius
+    history: list[IterationRecord] = []
+    z_lo = np.concatenate([nlp.x_lo.ravel(), nlp.u_lo.ravel(), nlp.p_lo])
+    z_hi = np.concatenate([nlp.x_hi.ravel(), nlp.u_hi.ravel(), nlp.p_hi])
+
+    def evaluate(xx: Array, uu: Array, pp: Array, jac: bool) -> dict[str, Any]:
+        t = time.perf_counter()
+        F, A, B, P = nlp.dynamics(xx[:-1], uu, pp)
+        ev: dict[str, Any] = {"defect": F - xx[1:], "A": A, "B": B, "P": P}
+        if nlp.state_ineq is not None:
+            ev["g"], ev["G"] = nlp.state_ineq(xx)
+        if nlp.stage_ineq is not None:
+            ev["c"], ev["Cx"], ev["Cu"] = nlp.stage_ineq(xx[:-1], uu)
+        ev["cost"] = nlp.cost(uu, pp)
+        timings["jacobians" if jac else "merit"] += time.perf_counter() - t
+        return ev
+
+    def merit(ev: dict[str, Any], lam_: float) -> float:
+        m = ev["cost"] + lam_ * float(wv @ np.abs(ev["defect"]).ravel())
+        if "g" in ev:
+            m += lam_ * float(np.sum(np.maximum(ev["g"], 0.0)))
+        if "c" in ev:
+            m += lam_ * float(np.sum(np.maximum(ev["c"], 0.0)))
+        return m
+
+    def infeas(ev: dict[str, Any]) -> tuple[float, float]:
+        d = float(np.max(np.abs(ev["defect"])))
+        v = 0.0
+        for key in ("g", "c"):
+            if key in ev and ev[key].size:
+                v = max(v, float(np.max(ev[key])))
+        return d, max(v, 0.0)
+
+    def fill_rhs(ev: dict[str, Any], shift_dyn: Array | None = None, shift_g: Array | None = None,
+                 shift_c: Array | None = None) -> None:
+        """b and q for the linearisation in ev at z̄ = (x, u, p), trust radius eta."""
+        r = -ev["defect"] if shift_dyn is None else shift_dyn
+        # dynamics row: dx_{k+1} − A dx − B du − P dp − ν = F − x_{k+1} (= defect) ... sign:
+        # x_{k+1}+dx_{k+1} = F + A dx + B du + P dp + ν  ⇒  dx_{k+1} − A dx − … − ν = defect
+        qp.b[: N * nx] = -r.ravel()
+        i = N * nx
+        qp.b[i:i + qp.bc0.size] = nlp.x0[qp.bc0] - x[0, qp.bc0]
+        i += qp.bc0.size
+        qp.b[i:i + qp.bcN.size] = nlp.xN[qp.bcN] - x[N, qp.bcN]
+        i += qp.bcN.size
+        zbar = np.concatenate([x.ravel(), u.ravel(), p])
+        ub = np.minimum(z_hi - zbar, eta * scale)
+        lb = np.maximum(z_lo - zbar, -eta * scale)
+        nb = qp.n_box
+        qp.b[i:i + nb] = ub
+        qp.b[i + nb:i + 2 * nb] = -lb
+        i += 2 * nb
+        qp.b[i:i + qp.n - qp.o_vp] = 0.0
+        if nlp.state_ineq is not None:
+            g = ev["g"] if shift_g is None else shift_g
+            qp.b[qp.row_g:qp.row_g + g.size] = -g.ravel()
+        if nlp.stage_ineq is not None:
+            c = ev["c"] if shift_c is None else shift_c
+            qp.b[qp.row_c:qp.row_c + c.size] = -c.ravel()
+        qp.q[:] = 0.0
+        qp.q[qp.o_u:qp.o_u + N * nu] = (nlp.cost_hess_u * u).ravel()
+        qp.q[qp.o_p:qp.o_p + n_p] = nlp.cost_lin_p
+        qp.q[qp.o_vp:qp.o_vm] = lam * wv
+        qp.q[qp.o_vm:qp.o_sg] = lam * wv
+        qp.q[qp.o_sg:] = lam
+
+    def lagrangian_hessian(xx: Array, uu: Array, pp: Array, w: Array) -> Array:
+        t = time.perf_counter()
+        hess = dynamics_hessian(nlp, xx[:-1], uu, pp, w, np.concatenate([sx, su, spp]) * st.hessian_eps)
+        hess = psd_part(hess + qp.cost_hess)
+        timings["hessian"] = timings.get("hessian", 0.0) + time.perf_counter() - t
+        return hess
+
+    def split(y: Array) -> tuple[Array, Array, Array, Array]:
+        dx = y[qp.o_x:qp.o_u].reshape(N + 1, nx)
+        du = y[qp.o_u:qp.o_p].reshape(N, nu)
+        dp = y[qp.o_p:qp.o_vp]
+        nu_ = (y[qp.o_vp:qp.o_vm] - y[qp.o_vm:qp.o_sg]).reshape(N, nx)
+        return dx, du, dp, nu_
+
+    def run_qp() -> tuple[str, Array, Array, float]:
+        t = time.perf_counter()
+        out = qp.solve()
+        timings["qp_solve"] += time.perf_counter() - t
+        return out
+
+    def say(msg: str) -> None:
+        if st.verbose and log is not None:
+            log(msg)
+
+    def theta(ev_: dict[str, Any]) -> float:
+        """Scaled ℓ1 infeasibility: Σ |defect|/scale + Σ max(g, 0) + Σ max(c, 0)."""
+        return (merit(ev_, 1.0) - ev_["cost"])
+
+    def acceptable(th: float, f: float, filt: list[tuple[float, float]]) -> bool:
+        if th > theta_max:
+            return False
+        return all(th <= st.filter_beta * tj or f <= fj - st.filter_gamma * th for tj, fj in filt)
+
+    ev = evaluate(x, u, p, jac=True)
+    theta_max = max(st.theta_max_factor * theta(ev), 1.0)
+    filt: list[tuple[float, float]] = []
+    polish_below = st.polish_defect
+    newton_steps = 0
+    duals: Array | None = None  # dynamics multipliers of the last QP with ν = 0 (Clarabel's sign)
+    solves = 0
+    status, message = "max_iterations", f"no convergence within {st.max_iterations} convex solves"
+    it = 0
+    while solves < st.max_iterations:
+        it += 1
+        t = time.perf_counter()
+        qp.set_jacobians(ev["A"], ev["B"], ev["P"], ev.get("G"), ev.get("Cx"), ev.get("Cu"))
+        if st.hessian == "lagrangian" and duals is not None:
+            qp.set_hessian(lagrangian_hessian(x, u, p, -duals))
+        fill_rhs(ev)
+        timings["qp_build"] += time.perf_counter() - t
+        qstatus, y, zdual, qobj = run_qp()
+        solves += 1
+        if qstatus not in ("Solved", "AlmostSolved"):
+            status, message = "solver_error", f"convex subproblem {it}: Clarabel status {qstatus}"
+            break
+        dx, du, dp, nu_ = split(y)
+        th_model = float(wv @ np.abs(nu_).ravel()) + float(np.sum(y[qp.o_sg:]))
+        dq = -(qobj - lam * th_model)  # predicted decrease of the cost model
+        th0, f0 = theta(ev), ev["cost"]
+        if th_model <= 1e-9 * (1.0 + th0):
+            duals = zdual[: N * nx].reshape(N, nx)
+        step = float(np.max(np.abs(np.concatenate([dx.ravel(), du.ravel(), dp]) / scale)))
+        defect, viol = infeas(ev)
+        # stationary and feasible: stop at z̄ (the verified iterate), not at z̄ + d
+        if (defect <= st.defect_tol and viol <= st.constraint_tol
+                and (abs(dq) <= st.predicted_tol * (1.0 + abs(f0)) or step <= st.step_tol)):
+            history.append(IterationRecord(it, f0, th0, defect, eta, math.nan, True, time.perf_counter() - t))
+            status, message = "optimal", (f"converged: predicted decrease {dq:.2e}, step {step:.2e}, "
+                                          f"defect {defect:.2e}")
+            say(f"{it:3d}  J {f0:.10g}  defect {defect:.2e}  radius {eta:.2e}  converged")
+            break
+        f_type = dq > 0 and dq >= st.f_type_kappa * th0 * th0
+
+        def judge(ev_t: dict[str, Any]) -> tuple[bool, float]:
+            th_t, f_t = theta(ev_t), ev_t["cost"]
+            ok = acceptable(th_t, f_t, [*filt, (th0, f0)])
+            if f_type:
+                r = (f0 - f_t) / dq
+                ok = ok and r >= st.rho1
+            else:
+                r = (th0 - th_t) / max(th0 - th_model, 1e-300)
+            return ok, r
+
+        ev_new = evaluate(x + dx, u + du, p + dp, jac=True)
+        cand = (x + dx, u + du, p + dp)
+        ok, rho = judge(ev_new)
+        used_soc = False
+        if not ok and st.second_order_correction and solves < st.max_iterations:
+            # second-order correction: shift the linearised constraints by the error just measured
+            lin_dyn = ev["defect"] + np.einsum("kij,kj->ki", ev["A"], dx[:-1]) + np.einsum(
+                "kij,kj->ki", ev["B"], du) + (np.einsum("kij,j->ki", ev["P"], dp) if n_p else 0.0) - dx[1:]
+            shift_dyn = ev["defect"] + (ev_new["defect"] - lin_dyn)
+            shift_g = shift_c = None
+            if "g" in ev:
+                shift_g = ev_new["g"] - np.einsum("kij,kj->ki", ev["G"], dx)
+            if "c" in ev:
+                shift_c = ev_new["c"] - np.einsum("kij,kj->ki", ev["Cx"], dx[:-1]) - np.einsum(
+                    "kij,kj->ki", ev["Cu"], du)
+            fill_rhs(ev, -shift_dyn, shift_g, shift_c)
+            s_status, y2, _z2, _ = run_qp()
+            solves += 1
+            if s_status in ("Solved", "AlmostSolved"):
+                dx2, du2, dp2, _ = split(y2)
+                ev2 = evaluate(x + dx2, u + du2, p + dp2, jac=True)
+                ok2, rho2 = judge(ev2)
+                if ok2:
+                    cand, ev_new, ok, rho, used_soc = (x + dx2, u + du2, p + dp2), ev2, ok2, rho2, True
+        polished = False
+        if ok:
+            if not f_type:
+                filt = [(tj, fj) for tj, fj in filt if not (tj >= th0 and fj >= f0)] + [(th0, f0)]
+            x, u, p = cand
+            ev = ev_new
+            if (st.polish and duals is not None and th_model <= 1e-9 * (1.0 + th0)
+                    and infeas(ev)[0] <= polish_below):
+                tp = time.perf_counter()
+                good, xp, up, pp_, why, nsteps = _newton_polish(nlp, qp, x, u, p, duals, scale, st, say if st.verbose else None)
+                timings["polish"] = timings.get("polish", 0.0) + time.perf_counter() - tp
+                newton_steps += nsteps
+                if good:
+                    x, u, p = xp, up, pp_
+                    ev = evaluate(x, u, p, jac=True)
+                    polished = True
+                else:
+                    polish_below = infeas(ev)[0] / 100.0
+                    say(f"     polish declined: {why}")
+            if rho >= st.rho2:
+                eta = min(eta * st.grow, st.trust_max)
+            elif rho < st.rho1:
+                eta = max(eta / st.shrink, st.trust_min)
+        else:
+            eta = max(min(eta, step) / st.shrink, st.trust_min)
+        history.append(IterationRecord(it, ev["cost"], theta(ev), infeas(ev)[0], eta, rho, ok,
+                                       time.perf_counter() - t))
+        say(f"{it:3d}  J {ev['cost']:.10g}  defect {infeas(ev)[0]:.2e}  radius {eta:.2e}  rho {rho:+.3f}"
+            f"  {'f' if f_type else 'h'}{'  soc' if used_soc else ''}{'' if ok else '  rejected'}"
+            f"{'  polished' if polished else ''}")
+        if polished:
+            defect, viol = infeas(ev)
+            status, message = "optimal", (f"converged: Newton polish ({newton_steps} steps) on the active set after "
+                                          f"{solves} convex solves; defect {defect:.2e}")
+            break
+        if eta <= st.trust_min and not ok:
+            status, message = "max_iterations", (f"stalled: trust region collapsed to {eta:.1e} at defect "
+                                                 f"{infeas(ev)[0]:.2e}")
+            break
+    timings["total"] = time.perf_counter() - t_start
+    timings["newton_steps"] = float(newton_steps)
+    return SCPOutcome(status=status, message=message, x=x, u=u, p=p, cost=ev["cost"], iterations=solves,
+                      history=history, timings=timings, penalty=lam)
