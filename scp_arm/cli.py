@@ -70,6 +70,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel", help="QP solver")
     g.add_argument("--json", metavar="FILE", help="write the result as JSON ('-' for stdout)")
     g.add_argument("--plot", metavar="FILE", help="write θ, θ̇ and the control against t (PNG, PDF, SVG)")
+    g.add_argument("--convergence-plot", metavar="FILE", help="write the SCP convergence history (SCP problems)")
+    g.add_argument("--verbose", action="store_true", help="one line per SCP iteration on stderr")
     g.add_argument("--no-continuous-check", action="store_true",
                    help="skip the solve_ivp part of the verification")
     return p
@@ -139,10 +141,13 @@ def _summary(r: Result) -> str:
 
 
 def _solve(args: argparse.Namespace) -> int:
+    from .scp import SCPSettings
     from .solve import solve
 
     problem = build_problem(args)
-    result = solve(problem, solver=args.solver, verify_continuous=not args.no_continuous_check)
+    result = solve(problem, solver=args.solver, verify_continuous=not args.no_continuous_check,
+                   scp_settings=SCPSettings(verbose=args.verbose),
+                   log=lambda line: print(line, file=sys.stderr))
     out = sys.stderr if args.json == "-" else sys.stdout
     print(_summary(result), file=out)
     if result.status is not Status.OPTIMAL:
@@ -157,6 +162,10 @@ def _solve(args: argparse.Namespace) -> int:
         from .plotting import plot_trajectory, save_figure
 
         save_figure(plot_trajectory(result, problem), args.plot)
+    if args.convergence_plot and result.history:
+        from .plotting import plot_convergence, save_figure
+
+        save_figure(plot_convergence(result), args.convergence_plot)
     return _EXIT[result.status]
 
 

@@ -17,6 +17,17 @@ from .scp import NLP
 __all__ = ["build_nlp"]
 
 
+def _control_scale(problem: Problem) -> Array:
+    """Characteristic control size: 1 rad/s² under acceleration control; under torque
+    control the gravity torques at the boundary conditions (at least 1 N·m)."""
+    if problem.control is ControlMode.ACCEL:
+        return np.ones(2)
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    arm = problem.arm
+    hold = np.maximum(np.abs(arm.gravity(problem.start.theta)), np.abs(arm.gravity(problem.goal.theta)))
+    return np.maximum(hold, 1.0)
+
+
 def build_nlp(problem: Problem) -> NLP:
     """The multiple-shooting NLP of a joint-space problem with a fixed horizon."""
     if not problem.joint_space:
@@ -54,6 +65,7 @@ def build_nlp(problem: Problem) -> NLP:
         x0=problem.start.state, xN=problem.goal.state, x_lo=x_lo, x_hi=x_hi, u_lo=u_lo, u_hi=u_hi,
         p_lo=np.zeros(0), p_hi=np.zeros(0),
         cost_hess_u=np.full((N, 2), 2.0 / N), cost_lin_p=np.zeros(0),
+        x_scale=np.array([0.5, 0.5, 1.0, 1.0]), u_scale=_control_scale(problem),
     )
     if c.ground:
         margin = c.ground_margin

@@ -107,7 +107,7 @@ def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, print_level
     lbw[: 4 * (N + 1)], ubw[: 4 * (N + 1)] = xl.T.ravel(), xu.T.ravel()
     lbw[4 * (N + 1):], ubw[4 * (N + 1):] = ul.T.ravel(), uu.T.ravel()
     nlp = {"x": w, "f": J, "g": g}
-    opts = {"expand": True, "print_time": False,
+    opts: dict[str, Any] = {"expand": True, "print_time": False,
             "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps"}}
     solver = ca.nlpsol("ipopt", "ipopt", nlp, opts)
     w0 = np.concatenate([np.asarray(x_guess).ravel(), np.asarray(u_guess).ravel()])

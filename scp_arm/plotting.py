@@ -13,7 +13,7 @@ from ._io import atomic_write
 from .problem import ControlMode, Problem
 from .result import Result
 
-__all__ = ["plot_trajectory", "save_figure"]
+__all__ = ["plot_convergence", "plot_trajectory", "save_figure"]
 
 _JOINT_COLOURS = ("tab:blue", "tab:orange")
 
@@ -52,6 +52,35 @@ def plot_trajectory(result: Result, problem: Problem | None = None, *, title: st
     obj = "T" if result.problem == "time" else "J"
     fig.suptitle(title or f"{result.problem}: {obj} = {result.objective:.6g}, N = {result.N}, "
                  f"status {result.status.value}")
+    return fig
+
+
+def plot_convergence(result: Result, *, title: str | None = None) -> Figure:
+    """SCP progress per convex solve: cost, dynamics defect and trust radius (log scales)."""
+    fig = Figure(figsize=(7.0, 6.5), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    hist = result.history
+    it = np.array([h.iteration for h in hist])
+    cost = np.array([h.cost for h in hist])
+    defect = np.array([max(h.defect, 1e-17) for h in hist])
+    radius = np.array([h.trust_radius for h in hist])
+    acc = np.array([h.accepted for h in hist], dtype=bool)
+    axes[0].plot(it, cost, "o-", ms=3)
+    axes[0].plot(it[~acc], cost[~acc], "x", color="tab:red", label="rejected step")
+    axes[0].set_ylabel("J" if result.problem != "time" else "T [s]")
+    axes[1].semilogy(it, defect, "o-", ms=3, color="tab:purple")
+    axes[1].axhline(1e-8, color="k", ls="--", lw=0.8, label="tolerance 1e-8")
+    axes[1].set_ylabel("max |F(x_k,u_k) − x_{k+1}|")
+    axes[2].semilogy(it, radius, "o-", ms=3, color="tab:green")
+    axes[2].set_ylabel("trust radius (scaled)")
+    axes[2].set_xlabel("SCP iteration")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    if (~acc).any():
+        axes[0].legend(fontsize=8)
+    axes[1].legend(fontsize=8)
+    fig.suptitle(title or f"{result.problem}: SCP convergence ({result.iterations} convex solves, "
+                 f"{result.status.value})")
     return fig
 
 

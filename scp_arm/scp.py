@@ -37,7 +37,7 @@ import scipy.sparse.linalg as spla
 from .model import Array
 from .result import IterationRecord
 
-__all__ = ["NLP", "SCPOutcome", "SCPSettings", "dynamics_hessian", "psd_part", "solve_scp"]
+__all__ = ["NLP", "SCPOutcome", "SCPSettings", "dynamics_hessian", "psd_part", "reduced_hessian_positive", "solve_scp"]
 
 
 # --------------------------------------------------------------------------- settings
@@ -49,6 +49,8 @@ class SCPSettings:
     penalty: float | None = None  # ℓ1 weight λ on scaled virtual controls in the QP; None: 1e3·(1 + |J0|)
     filter_beta: float = 0.99  # filter: a trial is acceptable when θ ≤ β θ_j ...; range (0.9, 0.9999)
     filter_gamma: float = 1e-5  # ... or J ≤ J_j − γ θ (θ: scaled ℓ1 infeasibility); range (1e-8, 1e-2)
+    theta_growth: float = 4.0  # a cost step may multiply the infeasibility θ by this before the radius shrinks
+    theta_small: float = 1e-3  # ... unless θ stays below this (scaled ℓ1 units); (1e-6, 1e-1)
     f_type_kappa: float = 1e-4  # a step is cost-reducing ("f-type") when ΔJ_pred ≥ κ θ²; range (1e-6, 1)
     theta_max_factor: float = 1e4  # largest infeasibility admitted: factor × θ(initial guess)
     trust_radius: float = 1.0  # initial ∞-norm radius η0 (scaled); range (1e-3, 10)
@@ -62,7 +64,8 @@ class SCPSettings:
     hessian: str = "cost"  # QP Hessian: "cost" (exact cost Hessian) or "lagrangian" (+ Σ μᵀ∇²F, PSD part per interval)
     polish: bool = True  # Newton–Lagrange steps on the identified active set once SCP is close
     polish_defect: float = 1e-4  # try the polish once the defect is below this [state units]; (1e-6, 1e-2)
-    polish_max_move: float = 0.1  # the polished point must lie within this scaled ∞-distance of the SCP iterate
+    polish_rounds: int = 12  # active-set corrections (add violated, release wrong-sign bounds); (1, 20)
+    polish_max_move: float = 1.0  # the polished point must lie within this scaled ∞-distance of the SCP iterate
     hessian_eps: float = 1e-6  # relative step of the central differences of the exact Jacobians in ∇²(μᵀF)
     defect_tol: float = 1e-8  # max |F(x_k, u_k, p) − x_{k+1}| for convergence [state units]
     constraint_tol: float = 1e-8  # max nonconvex-inequality violation for convergence
@@ -92,7 +95,7 @@ class NLP:
     n_p: int
     dynamics: Callable[[Array, Array, Array], tuple[Array, Array, Array, Array]]
     x0: Array
-    xN: Array
+    xN: Array  # noqa: N815 - the state at node N
     x_lo: Array
     x_hi: Array
     u_lo: Array
@@ -105,6 +108,9 @@ class NLP:
     n_state_ineq: int = 0
     stage_ineq: Callable[[Array, Array], tuple[Array, Array, Array]] | None = None
     n_stage_ineq: int = 0
+    x_scale: Array | None = None  # characteristic size of each state component (floor of the scaling)
+    u_scale: Array | None = None  # ... of each control component
+    p_scale: Array | None = None  # ... of each parameter
 
     def cost(self, u: Array, p: Array) -> float:
         return float(0.5 * np.sum(self.cost_hess_u * u * u) + self.cost_lin_p @ p)
@@ -158,13 +164,13 @@ class _SubQP:
         self.o_x, self.o_u, self.o_p, self.o_vp, self.o_vm, self.o_sg, self.o_sc, self.n = offs
         self.n = int(self.n)
         self.n_box = int(offs[3])  # dx, du, dp carry the trust-region box
-        rows: list[Array] = []
-        cols: list[Array] = []
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
         vals_slots: list[tuple[str, slice]] = []
         self._slots: dict[str, slice] = {}
         nnz = 0
 
-        def add(name: str, r: Array, c: Array) -> None:
+        def add(name: str, r: np.ndarray, c: np.ndarray) -> None:
             nonlocal nnz
             rows.append(np.asarray(r, dtype=np.int64).ravel())
             cols.append(np.asarray(c, dtype=np.int64).ravel())
@@ -348,110 +354,157 @@ def psd_part(hess: Array) -> Array:
 
 
 # ----------------------------------------------------------------------- Newton polish
+def reduced_hessian_positive(hess: sp.csc_matrix, jac: sp.csc_matrix, rho: float | None = None) -> bool:
+    """Second-order sufficiency: is dᵀ H d > 0 for every d ≠ 0 with J d = 0?
+
+    Checked as positive definiteness of H + ρJᵀJ (Finsler's lemma: PD for some ρ implies the
+    claim), read off the pivots of a symmetric LDLᵀ-type factorisation (SuperLU in symmetric
+    mode, no off-diagonal pivoting: the pivot signs are the inertia by Sylvester's law).
+    A ``False`` is inconclusive only in the sense that a larger ρ might succeed.
+    """
+    if rho is None:
+        hmax = float(abs(hess).max()) if hess.nnz else 1.0
+        jmax = float(abs(jac).max()) if jac.nnz else 1.0
+        rho = 1e4 * (1.0 + hmax) / (jmax * jmax)
+    m = sp.csc_matrix(hess + rho * (jac.T @ jac))
+    try:
+        lu = spla.splu(m, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:
+        return False
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        return False  # pragma: no cover - SuperLU pivoted off the diagonal: no inertia to read
+    return bool(np.all(lu.U.diagonal() > 0.0))
+
+
 def _newton_polish(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array, scale: Array,
                    st: SCPSettings, say: Callable[[str], None] | None = None
                    ) -> tuple[bool, Array, Array, Array, str, int]:
     """Newton–Lagrange steps on the KKT system of the active set identified by SCP.
 
-    Bounds that are active at (x, u, p) and the boundary conditions fix their variables;
-    active nonconvex inequalities become equalities. The Hessian is the exact Lagrangian
-    Hessian (``dynamics_hessian`` with the current multipliers, not convexified). Succeeds
-    when the defect vanishes, no bound is violated, every active bound and inequality has a
-    multiplier of the right sign and the point moved only locally. Returns
-    (ok, x, u, p, reason, newton_steps).
+    Bounds active at (x, u, p) and the boundary conditions fix their variables; active
+    nonconvex inequalities become equalities. The Hessian is the exact Lagrangian Hessian
+    (``dynamics_hessian`` with the current multipliers, not convexified). A bound whose
+    multiplier comes out with the wrong sign is released, a violated bound is added, and the
+    round repeated (``polish_rounds`` at most). Succeeds when the defect vanishes, no bound or inequality is violated,
+    every active one has a multiplier of the right sign and the point moved only locally.
+    Returns (ok, x, u, p, reason, newton_steps).
     """
-    N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
+    N, nx, nu = nlp.N, nlp.nx, nlp.nu
     nb = qp.n_box
     lo = np.concatenate([nlp.x_lo.ravel(), nlp.u_lo.ravel(), nlp.p_lo])
     hi = np.concatenate([nlp.x_hi.ravel(), nlp.u_hi.ravel(), nlp.p_hi])
-    z = np.concatenate([x.ravel(), u.ravel(), p])
-    z_start = z.copy()
+    z_start = np.concatenate([x.ravel(), u.ravel(), p])
     tol_act = 1e-7 * scale
-    at_hi = hi - z <= tol_act
-    at_lo = z - lo <= tol_act
-    fixed = at_hi | at_lo
-    fixed[qp.o_x + qp.bc0] = True
-    fixed[qp.o_x + N * nx + qp.bcN] = True
-    z[at_hi] = hi[at_hi]
-    z[at_lo] = lo[at_lo]
-    free = np.flatnonzero(~fixed)
-    g_rows = np.zeros(0, dtype=np.int64)
-    if nlp.state_ineq is not None:
-        g0, _ = nlp.state_ineq(z[:qp.o_u].reshape(N + 1, nx))
-        g_rows = np.flatnonzero(g0.ravel() >= -1e-7)
-    mu = mu.ravel().copy()
-    mu_g = np.zeros(g_rows.size)
-    eps = np.concatenate([scale[:nx], scale[qp.o_u:qp.o_u + nu], scale[qp.o_p:]]) * st.hessian_eps
-    steps = 0
-    for steps in range(1, 9):
-        xx = z[:qp.o_u].reshape(N + 1, nx)
-        uu = z[qp.o_u:qp.o_p].reshape(N, nu)
-        pp = z[qp.o_p:]
-        F, A, B, P = nlp.dynamics(xx[:-1], uu, pp)
-        c = (xx[1:] - F).ravel()
-        G = None
-        if g_rows.size:
-            g_all, G = nlp.state_ineq(xx)  # type: ignore[misc]
-            c = np.concatenate([c, g_all.ravel()[g_rows]])
-        qp.set_jacobians(A, B, P, G, None, None)
-        cm = qp.A[: N * nx, :nb]
-        if g_rows.size:
-            cm = sp.vstack([cm, qp.A[qp.row_g + g_rows, :nb]])
-        grad = np.zeros(nb)
-        grad[qp.o_u:qp.o_p] = (nlp.cost_hess_u * uu).ravel()
-        grad[qp.o_p:] = nlp.cost_lin_p
-        hess = dynamics_hessian(nlp, xx[:-1], uu, pp, -mu.reshape(N, nx), eps) + qp.cost_hess
-        H = qp.full_hessian(hess)
-        cf = cm[:, free]
-        kkt = sp.bmat([[H[free][:, free], cf.T], [cf, None]], format="csc")
-        rhs = np.concatenate([-grad[free], -c])
-        try:
-            sol = spla.splu(kkt).solve(rhs)
-        except RuntimeError as exc:  # singular KKT matrix
-            return False, x, u, p, f"singular KKT system: {exc}", steps
-        if not np.all(np.isfinite(sol)):
-            return False, x, u, p, "non-finite Newton step", steps
-        d = sol[: free.size]
-        z[free] += d
-        lam_all = sol[free.size:]
-        mu, mu_g = lam_all[: N * nx], lam_all[N * nx:]
-        if say is not None:
-            say(f"     newton {steps}: |c| {np.max(np.abs(c)):.2e}  step {np.max(np.abs(d) / scale[free]):.2e}")
-        if np.max(np.abs(d) / scale[free]) <= 1e-12:
-            break
-    xx = z[:qp.o_u].reshape(N + 1, nx)
-    uu = z[qp.o_u:qp.o_p].reshape(N, nu)
-    pp = z[qp.o_p:]
-    F, A, B, P = nlp.dynamics(xx[:-1], uu, pp)
-    defect = float(np.max(np.abs(F - xx[1:])))
-    if defect > 1e-2 * st.defect_tol:
-        return False, x, u, p, f"Newton did not converge (defect {defect:.1e})", steps
-    if np.any(z < lo - 1e-12 * scale) or np.any(z > hi + 1e-12 * scale):
-        return False, x, u, p, "a bound inactive in SCP is violated after the polish", steps
-    if float(np.max(np.abs(z - z_start) / scale)) > st.polish_max_move:
-        return False, x, u, p, "the polish moved away from the SCP iterate", steps
-    if nlp.state_ineq is not None:
-        g_all, G = nlp.state_ineq(xx)
-        if np.max(g_all) > 1e-2 * st.constraint_tol:
-            return False, x, u, p, "a nonconvex inequality is violated after the polish", steps
-    # multipliers of the active bounds: (∇f + Cᵀμ)_b ≤ 0 at an upper bound, ≥ 0 at a lower bound
-    qp.set_jacobians(A, B, P, G if g_rows.size else None, None, None)
-    cm = qp.A[: N * nx, :nb]
-    grad = np.zeros(nb)
-    grad[qp.o_u:qp.o_p] = (nlp.cost_hess_u * uu).ravel()
-    grad[qp.o_p:] = nlp.cost_lin_p
-    r = grad + cm.T @ mu
-    if g_rows.size:
-        r = r + qp.A[qp.row_g + g_rows, :nb].T @ mu_g
-        if np.min(mu_g, initial=0.0) < -1e-8 * (1 + np.max(np.abs(mu_g))):
-            return False, x, u, p, "an active inequality has a multiplier of the wrong sign", steps
-    tol_r = 1e-8 * (1.0 + float(np.max(np.abs(grad))))
+    at_hi = hi - z_start <= tol_act
+    at_lo = z_start - lo <= tol_act
     bc_fixed = np.zeros(nb, dtype=bool)
     bc_fixed[qp.o_x + qp.bc0] = True
     bc_fixed[qp.o_x + N * nx + qp.bcN] = True
-    if np.any(r[at_hi & ~bc_fixed] > tol_r) or np.any(r[at_lo & ~bc_fixed] < -tol_r):
-        return False, x, u, p, "an active bound has a multiplier of the wrong sign", steps
-    return True, xx.copy(), uu.copy(), pp.copy(), "ok", steps
+    g_rows = c_rows = np.zeros(0, dtype=np.int64)
+    if nlp.state_ineq is not None:
+        g_rows = np.flatnonzero(nlp.state_ineq(x)[0].ravel() >= -1e-7)
+    if nlp.stage_ineq is not None:
+        c_rows = np.flatnonzero(nlp.stage_ineq(x[:-1], u)[0].ravel() >= -1e-7)
+    eps = np.concatenate([scale[:nx], scale[qp.o_u:qp.o_u + nu], scale[qp.o_p:]]) * st.hessian_eps
+    ineq_rows = np.concatenate([qp.row_g + g_rows if g_rows.size else g_rows,
+                                qp.row_c + c_rows if c_rows.size else c_rows])
+    steps = 0
+
+    def unpack(z: Array) -> tuple[Array, Array, Array]:
+        return z[:qp.o_u].reshape(N + 1, nx), z[qp.o_u:qp.o_p].reshape(N, nu), z[qp.o_p:]
+
+    def linearise(z: Array) -> tuple[Array, sp.csc_matrix, Array]:
+        """(constraint values c, their Jacobian on (dx, du, dp), the cost gradient)."""
+        xx, uu, pp = unpack(z)
+        F, A, B, P = nlp.dynamics(xx[:-1], uu, pp)
+        vals = [(xx[1:] - F).ravel()]
+        G = Cx = Cu = None
+        if nlp.state_ineq is not None:
+            g_all, G = nlp.state_ineq(xx)
+            vals.append(g_all.ravel()[g_rows])
+        if nlp.stage_ineq is not None:
+            c_all, Cx, Cu = nlp.stage_ineq(xx[:-1], uu)
+            vals.append(c_all.ravel()[c_rows])
+        qp.set_jacobians(A, B, P, G, Cx, Cu)
+        jac = qp.A[np.concatenate([np.arange(N * nx), ineq_rows]), :nb]
+        grad = np.zeros(nb)
+        grad[qp.o_u:qp.o_p] = (nlp.cost_hess_u * uu).ravel()
+        grad[qp.o_p:] = nlp.cost_lin_p
+        return np.concatenate(vals), jac, grad
+
+    for _round in range(st.polish_rounds):
+        fixed = at_hi | at_lo | bc_fixed
+        free = np.flatnonzero(~fixed)
+        z = z_start.copy()
+        z[at_hi] = hi[at_hi]
+        z[at_lo] = lo[at_lo]
+        lam = np.concatenate([mu.ravel(), np.zeros(ineq_rows.size)])
+        hess_mat = None
+        last_step = math.inf
+        for _ in range(8):
+            steps += 1
+            c, jac, grad = linearise(z)
+            if hess_mat is None or last_step > 1e-6:  # reuse the Hessian once the steps are small
+                xx, uu, pp = unpack(z)
+                hess = dynamics_hessian(nlp, xx[:-1], uu, pp, -lam[: N * nx].reshape(N, nx), eps) + qp.cost_hess
+                hess_mat = qp.full_hessian(hess)[free][:, free]
+            cf = jac[:, free]
+            kkt = sp.bmat([[hess_mat, cf.T], [cf, None]], format="csc")
+            try:
+                sol = spla.splu(kkt).solve(np.concatenate([-grad[free], -c]))
+            except RuntimeError as exc:  # singular KKT matrix
+                return False, x, u, p, f"singular KKT system: {exc}", steps
+            if not np.all(np.isfinite(sol)):
+                return False, x, u, p, "non-finite Newton step", steps
+            d = sol[: free.size]
+            z[free] += d
+            lam = sol[free.size:]
+            last_step = float(np.max(np.abs(d) / scale[free]))
+            if say is not None:
+                say(f"     newton {steps}: |c| {np.max(np.abs(c)):.2e}  step {last_step:.2e}")
+            if last_step <= 1e-12:
+                break
+        c, jac, grad = linearise(z)
+        defect = float(np.max(np.abs(c[: N * nx])))
+        if defect > 1e-2 * st.defect_tol:
+            return False, x, u, p, f"Newton did not converge (defect {defect:.1e})", steps
+        over, under = z > hi + 1e-12 * scale, z < lo - 1e-12 * scale
+        if say is not None:
+            say(f"     round {_round}: active {int(at_hi.sum() + at_lo.sum())}, violated {int(over.sum() + under.sum())}")
+        if over.any() or under.any():  # add the violated bounds to the active set, try again
+            at_hi |= over
+            at_lo |= under
+            mu = lam[: N * nx]
+            continue
+        if float(np.max(np.abs(z - z_start) / scale)) > st.polish_max_move:
+            return False, x, u, p, "the polish moved away from the SCP iterate", steps
+        if not reduced_hessian_positive(hess_mat, jac[:, free]):
+            return False, x, u, p, "second-order sufficiency not shown (reduced Hessian not positive)", steps
+        xx, uu, pp = unpack(z)
+        worst = 0.0
+        if nlp.state_ineq is not None:
+            worst = max(worst, float(np.max(nlp.state_ineq(xx)[0])))
+        if nlp.stage_ineq is not None:
+            worst = max(worst, float(np.max(nlp.stage_ineq(xx[:-1], uu)[0])))
+        if worst > 1e-2 * st.constraint_tol:
+            return False, x, u, p, "a nonconvex inequality is violated after the polish", steps
+        lam_ineq = lam[N * nx:]
+        if lam_ineq.size and np.min(lam_ineq) < -1e-8 * (1 + np.max(np.abs(lam_ineq))):
+            return False, x, u, p, "an active inequality has a multiplier of the wrong sign", steps
+        # multipliers of active bounds: (∇f + Jᵀλ)_b ≤ 0 at an upper bound, ≥ 0 at a lower bound
+        r = grad + jac.T @ lam
+        tol_r = 1e-8 * (1.0 + float(np.max(np.abs(grad))))
+        wrong_hi = at_hi & ~bc_fixed & (r > tol_r)
+        wrong_lo = at_lo & ~bc_fixed & (r < -tol_r)
+        if say is not None:
+            say(f"     round {_round}: wrong sign {int(wrong_hi.sum() + wrong_lo.sum())} {np.flatnonzero(wrong_hi | wrong_lo)}")
+        if not (wrong_hi.any() or wrong_lo.any()):
+            return True, xx.copy(), uu.copy(), pp.copy(), "ok", steps
+        # release the bound with the most wrong-signed multiplier (one at a time avoids cycling)
+        worst_idx = int(np.argmax(np.where(wrong_hi, r, 0.0) - np.where(wrong_lo, r, 0.0)))
+        at_hi[worst_idx] = at_lo[worst_idx] = False
+        mu = lam[: N * nx]
+    return False, x, u, p, f"the active set did not settle in {st.polish_rounds} rounds", steps
 
 
 # ------------------------------------------------------------------------- the loop
@@ -474,9 +527,10 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     t0 = time.perf_counter()
     qp = _SubQP(nlp, st)
     timings["qp_build"] += time.perf_counter() - t0
-    sx = np.maximum(np.max(np.abs(x), axis=0), st.scale_floor)
-    su = np.maximum(np.max(np.abs(u), axis=0), st.scale_floor)
-    spp = np.maximum(np.abs(p), st.scale_floor)
+    # scales: the guess's magnitude per component, floored by the NLP's characteristic sizes
+    sx = np.maximum(np.max(np.abs(x), axis=0), st.scale_floor if nlp.x_scale is None else nlp.x_scale)
+    su = np.maximum(np.max(np.abs(u), axis=0), st.scale_floor if nlp.u_scale is None else nlp.u_scale)
+    spp = np.maximum(np.abs(p), st.scale_floor if nlp.p_scale is None else nlp.p_scale)
     scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), spp])
     wv = np.tile(1.0 / sx, N)  # penalty weight of each virtual control component
     lam = st.penalty if st.penalty is not None else 1e3 * (1.0 + abs(nlp.cost(u, p)))
@@ -619,19 +673,31 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             break
         f_type = dq > 0 and dq >= st.f_type_kappa * th0 * th0
 
-        def judge(ev_t: dict[str, Any]) -> tuple[bool, float]:
+        def judge(ev_t: dict[str, Any], f_type: bool = f_type, th0: float = th0, f0: float = f0,
+                  dq: float = dq, th_model: float = th_model,
+                  filt: list[tuple[float, float]] = filt) -> tuple[bool, float, float]:
+            """(accept?, ρ, ρ for the radius).
+
+            Acceptance: the filter plus sufficient decrease — of J for cost steps (ρ = actual /
+            predicted decrease of J), of θ for restoration steps. The radius follows ρ, except
+            that a cost step which multiplies the infeasibility by more than ``theta_growth``
+            (beyond ``theta_small``) counts as a poor model: the linearised dynamics were
+            trusted too far.
+            """
             th_t, f_t = theta(ev_t), ev_t["cost"]
-            ok = acceptable(th_t, f_t, [*filt, (th0, f0)])
+            ok = acceptable(th_t, f_t, filt)
             if f_type:
                 r = (f0 - f_t) / dq
-                ok = ok and r >= st.rho1
+                ok = ok and r >= st.rho1 and acceptable(th_t, f_t, [(th0, f0)])
+                r_tr = r if th_t <= max(st.theta_growth * th0, st.theta_small) else 0.0
             else:
-                r = (th0 - th_t) / max(th0 - th_model, 1e-300)
-            return ok, r
+                r = r_tr = (th0 - th_t) / max(th0 - th_model, 1e-300)
+                ok = ok and r >= st.rho1
+            return ok, r, r_tr
 
         ev_new = evaluate(x + dx, u + du, p + dp, jac=True)
         cand = (x + dx, u + du, p + dp)
-        ok, rho = judge(ev_new)
+        ok, rho, rho_tr = judge(ev_new)
         used_soc = False
         if not ok and st.second_order_correction and solves < st.max_iterations:
             # second-order correction: shift the linearised constraints by the error just measured
@@ -650,9 +716,9 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             if s_status in ("Solved", "AlmostSolved"):
                 dx2, du2, dp2, _ = split(y2)
                 ev2 = evaluate(x + dx2, u + du2, p + dp2, jac=True)
-                ok2, rho2 = judge(ev2)
+                ok2, rho2, rho2_tr = judge(ev2)
                 if ok2:
-                    cand, ev_new, ok, rho, used_soc = (x + dx2, u + du2, p + dp2), ev2, ok2, rho2, True
+                    cand, ev_new, ok, rho, rho_tr, used_soc = (x + dx2, u + du2, p + dp2), ev2, ok2, rho2, rho2_tr, True
         polished = False
         if ok:
             if not f_type:
@@ -662,7 +728,8 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             if (st.polish and duals is not None and th_model <= 1e-9 * (1.0 + th0)
                     and infeas(ev)[0] <= polish_below):
                 tp = time.perf_counter()
-                good, xp, up, pp_, why, nsteps = _newton_polish(nlp, qp, x, u, p, duals, scale, st, say if st.verbose else None)
+                good, xp, up, pp_, why, nsteps = _newton_polish(nlp, qp, x, u, p, duals, scale, st,
+                                                                say if st.verbose else None)
                 timings["polish"] = timings.get("polish", 0.0) + time.perf_counter() - tp
                 newton_steps += nsteps
                 if good:
@@ -672,10 +739,10 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                 else:
                     polish_below = infeas(ev)[0] / 100.0
                     say(f"     polish declined: {why}")
-            if rho >= st.rho2:
+            if rho_tr >= st.rho2:
                 eta = min(eta * st.grow, st.trust_max)
-            elif rho < st.rho1:
-                eta = max(eta / st.shrink, st.trust_min)
+            elif rho_tr < st.rho1:
+                eta = max(min(eta, step) / st.shrink, st.trust_min)
         else:
             eta = max(min(eta, step) / st.shrink, st.trust_min)
         history.append(IterationRecord(it, ev["cost"], theta(ev), infeas(ev)[0], eta, rho, ok,

@@ -23,7 +23,7 @@ from .result import Result, Status
 from .scp import SCPSettings, solve_scp
 from .verify import finalize
 
-__all__ = ["solve", "solve_accel", "solve_torque", "initial_guess"]
+__all__ = ["initial_guess", "solve", "solve_accel", "solve_torque"]
 
 _STATUS = {"optimal": Status.OPTIMAL, "max_iterations": Status.MAX_ITERATIONS, "solver_error": Status.SOLVER_ERROR}
 

@@ -113,8 +113,11 @@ def test_solver_failure_is_a_status_not_optimal():
     assert "osqp" in r.message
 
 
-def test_nonconvex_variants_are_refused_with_a_reason():
-    with pytest.raises(UnsupportedProblemError, match="ground"):
-        solve(preset("accel", constraints=Constraints(ground=True)))
-    with pytest.raises(UnsupportedProblemError, match="dynamics"):
-        solve(preset("torque"))
+def test_nonconvex_variants_go_to_scp_and_inactive_ground_changes_nothing():
+    # the default move never comes near the ground: SCP must return the QP optimum
+    r = solve(preset("accel", N=50, constraints=Constraints(ground=True)))
+    assert r.status is Status.OPTIMAL and r.extra["method"] == "scp"
+    assert r.objective == pytest.approx(closed_form(50)[1], rel=1e-9)
+    assert r.verification.violations["ground_ee"] == 0.0
+    with pytest.raises(UnsupportedProblemError, match="not available"):
+        solve(preset("accel", constraints=Constraints(tau_max=30.0)))
