@@ -61,7 +61,10 @@ class SCPSettings:
     shrink: float = 2.0  # radius divisor on shrink; range (1.5, 10)
     grow: float = 2.0  # radius factor on growth; range (1.5, 10)
     second_order_correction: bool = True  # re-solve with the measured defect when ρ < rho1
-    hessian: str = "cost"  # QP Hessian: "cost" (exact cost Hessian) or "lagrangian" (+ Σ μᵀ∇²F, PSD part per interval)
+    hessian: str = "exact"  # QP Hessian: "cost" (cost only), "exact" (cost + Σ μᵀ∇²F, convexified by ρCᵀC when
+    #   positive on the constraints' null space, else "cost"), "lagrangian" (PSD part per interval; for study)
+    exact_below: float = 1e-1  # use the exact Hessian once the defect is below this [state units]
+    aug_factor: float = 1e3  # ρ = factor · (1 + max|H|) in the augmentation ρCᵀC (then 100ρ); (10, 1e6)
     polish: bool = True  # Newton–Lagrange steps on the identified active set once SCP is close
     polish_defect: float = 1e-4  # try the polish once the defect is below this [state units]; (1e-6, 1e-2)
     polish_rounds: int = 12  # active-set corrections (add violated, release wrong-sign bounds); (1, 20)
@@ -249,13 +252,27 @@ class _SubQP:
             self.vals[self._slots["g_s"]] = -1.0
         if mc:
             self.vals[self._slots["c_s"]] = -1.0
-        # P: one (nx+nu+np)-square block per interval over (dx_k, du_k, dp), upper triangle
+        # P: the union of three fixed patterns (upper triangle), values summed:
+        #  (1) one (nx+nu+np)-square block per interval over (dx_k, du_k, dp): the Hessian;
+        #  (2) one (2nx+nu)-square block per interval over (dx_k, du_k, dx_{k+1}): ρ C_kᵀC_k,
+        #      the augmentation that makes an exact Lagrangian Hessian convex (see set_hessian);
+        #  (3) the diagonal of the boundary-condition variables: ρ EᵀE.
         nz = nx + nu + n_p
         blk = np.concatenate([self.o_x + k[:, None] * nx + ix[None, :], self.o_u + k[:, None] * nu + iu[None, :],
                               np.broadcast_to(self.o_p + np.arange(n_p), (N, n_p))], axis=1)  # (N, nz)
         ta, tb = np.triu_indices(nz)
         self._tri = (ta, tb)
-        self._P = _Pattern(blk[:, ta].ravel(), blk[:, tb].ravel(), (self.n, self.n))
+        ablk = np.concatenate([self.o_x + k[:, None] * nx + ix[None, :], self.o_u + k[:, None] * nu + iu[None, :],
+                               self.o_x + (k[:, None] + 1) * nx + ix[None, :]], axis=1)  # (N, 2nx+nu)
+        na = 2 * nx + nu
+        aa, ab = np.meshgrid(np.arange(na), np.arange(na), indexing="ij")
+        keep = ablk[0, aa.ravel()] <= ablk[0, ab.ravel()]  # same relative order at every k
+        self._aug = (aa.ravel()[keep], ab.ravel()[keep])
+        self._bc_idx = np.concatenate([self.o_x + self.bc0, self.o_x + N * nx + self.bcN])
+        prow = np.concatenate([blk[:, ta].ravel(), ablk[:, self._aug[0]].ravel(), self._bc_idx])
+        pcol = np.concatenate([blk[:, tb].ravel(), ablk[:, self._aug[1]].ravel(), self._bc_idx])
+        self._P = _Pattern(prow, pcol, (self.n, self.n))
+        self._n_aug = N * self._aug[0].size
         fa, fb = np.meshgrid(np.arange(nz), np.arange(nz), indexing="ij")
         self._full = (fa.ravel(), fb.ravel())
         self._H = _Pattern(blk[:, fa.ravel()].ravel(), blk[:, fb.ravel()].ravel(), (self.n_box, self.n_box))
@@ -263,9 +280,11 @@ class _SubQP:
         hess = np.zeros((N, nz, nz))
         hess[:, nx + iu, nx + iu] = nlp.cost_hess_u
         self.cost_hess = hess
+        self.aug_rho = 0.0
         self.set_hessian(hess)
         self.q = np.zeros(self.n)
         self.b = np.zeros(self.m)
+        self.set_hessian(hess)
         self.cones = [clarabel.ZeroConeT(self.m_eq), clarabel.NonnegativeConeT(self.m - self.m_eq)]
         st = clarabel.DefaultSettings()
         st.verbose = False
@@ -291,10 +310,33 @@ class _SubQP:
             self.vals[s["c_u"]] = Cu.ravel()
         self._A.fill(self.vals)
 
-    def set_hessian(self, hess: Array) -> None:
-        """P from per-interval blocks ``(N, nz, nz)`` (symmetric, PSD)."""
+    def set_hessian(self, hess: Array, A: Array | None = None, B: Array | None = None, rho: float = 0.0) -> None:
+        """P from per-interval Hessian blocks ``(N, nz, nz)``, plus ρ(CᵀC + EᵀE) when ρ > 0.
+
+        C_k = [−A_k, −B_k, I] is the dynamics Jacobian of interval k and E selects the
+        boundary-condition variables. On the linearised constraints (C d = r, E d = e) the
+        term ½ρ‖Cd − r‖² + ½ρ‖Ed − e‖² vanishes, so it changes no feasible step's model, while
+        making P positive definite (Finsler) when the Lagrangian Hessian is positive on their
+        null space; ``fill_rhs`` adds the matching linear term.
+        """
         ta, tb = self._tri
-        self._P.fill(hess[:, ta, tb].ravel())
+        self.aug_rho = rho
+        if rho > 0.0 and A is not None and B is not None:
+            nx = A.shape[1]
+            ck = np.concatenate([-A, -B, np.broadcast_to(np.eye(nx), A.shape)], axis=2)  # (N, nx, 2nx+nu)
+            aug = rho * np.einsum("kia,kib->kab", ck, ck)
+            vals_aug = aug[:, self._aug[0], self._aug[1]].ravel()
+        else:
+            vals_aug = np.zeros(self._n_aug)
+        vals_bc = np.full(self._bc_idx.size, rho)
+        self._P.fill(np.concatenate([hess[:, ta, tb].ravel(), vals_aug, vals_bc]))
+
+    def box_hessian_positive(self) -> bool:
+        """Is P, restricted to (dx, du, dp), positive definite? (ν and slacks carry no curvature.)"""
+        nb = self.n_box
+        pu = self.P[:nb, :nb]
+        full = sp.csc_matrix(pu + pu.T - sp.diags(pu.diagonal()))
+        return reduced_hessian_positive(full, sp.csc_matrix((0, nb)), rho=0.0)
 
     def full_hessian(self, hess: Array) -> sp.csc_matrix:
         """The symmetric (possibly indefinite) matrix of per-interval blocks on (dx, du, dp)."""
@@ -470,7 +512,8 @@ def _newton_polish(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array
             return False, x, u, p, f"Newton did not converge (defect {defect:.1e})", steps
         over, under = z > hi + 1e-12 * scale, z < lo - 1e-12 * scale
         if say is not None:
-            say(f"     round {_round}: active {int(at_hi.sum() + at_lo.sum())}, violated {int(over.sum() + under.sum())}")
+            say(f"     round {_round}: {int(at_hi.sum() + at_lo.sum())} active bounds, "
+                f"{int(over.sum() + under.sum())} violated")
         if over.any() or under.any():  # add the violated bounds to the active set, try again
             at_hi |= over
             at_lo |= under
@@ -497,7 +540,7 @@ def _newton_polish(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array
         wrong_hi = at_hi & ~bc_fixed & (r > tol_r)
         wrong_lo = at_lo & ~bc_fixed & (r < -tol_r)
         if say is not None:
-            say(f"     round {_round}: wrong sign {int(wrong_hi.sum() + wrong_lo.sum())} {np.flatnonzero(wrong_hi | wrong_lo)}")
+            say(f"     round {_round}: {int(wrong_hi.sum() + wrong_lo.sum())} with wrong-signed multipliers")
         if not (wrong_hi.any() or wrong_lo.any()):
             return True, xx.copy(), uu.copy(), pp.copy(), "ok", steps
         # release the bound with the most wrong-signed multiplier (one at a time avoids cycling)
@@ -599,6 +642,8 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         qp.q[qp.o_vp:qp.o_vm] = lam * wv
         qp.q[qp.o_vm:qp.o_sg] = lam * wv
         qp.q[qp.o_sg:] = lam
+        if qp.aug_rho > 0.0:  # the linear part of ½ρ‖C d − r‖² + ½ρ‖E d − e‖²
+            qp.q[:nb] -= qp.aug_rho * (qp.A[: qp.m_eq, :nb].T @ qp.b[: qp.m_eq])
 
     def lagrangian_hessian(xx: Array, uu: Array, pp: Array, w: Array) -> Array:
         t = time.perf_counter()
@@ -646,18 +691,37 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         it += 1
         t = time.perf_counter()
         qp.set_jacobians(ev["A"], ev["B"], ev["P"], ev.get("G"), ev.get("Cx"), ev.get("Cu"))
+        hess_used = qp.cost_hess
         if st.hessian == "lagrangian" and duals is not None:
-            qp.set_hessian(lagrangian_hessian(x, u, p, -duals))
+            hess_used = lagrangian_hessian(x, u, p, -duals)
+            qp.set_hessian(hess_used)
+        elif st.hessian == "exact" and duals is not None and infeas(ev)[0] <= st.exact_below:
+            th_ = time.perf_counter()
+            hl = dynamics_hessian(nlp, x[:-1], u, p, -duals, np.concatenate([sx, su, spp]) * st.hessian_eps)
+            hl = hl + qp.cost_hess
+            rho_aug = st.aug_factor * (1.0 + float(np.max(np.abs(hl))))
+            for _try in range(2):  # ρ, then 100ρ (Finsler's ρ grows as the null-space curvature shrinks)
+                qp.set_hessian(hl, ev["A"], ev["B"], rho_aug)
+                if qp.box_hessian_positive():
+                    hess_used = hl
+                    break
+                rho_aug *= 100.0
+            else:
+                say("     exact Hessian not positive on the constraints' null space: cost Hessian used")
+                qp.set_hessian(qp.cost_hess)
+            timings["hessian"] = timings.get("hessian", 0.0) + time.perf_counter() - th_
         fill_rhs(ev)
         timings["qp_build"] += time.perf_counter() - t
-        qstatus, y, zdual, qobj = run_qp()
+        qstatus, y, zdual, _qobj = run_qp()
         solves += 1
         if qstatus not in ("Solved", "AlmostSolved"):
             status, message = "solver_error", f"convex subproblem {it}: Clarabel status {qstatus}"
             break
         dx, du, dp, nu_ = split(y)
         th_model = float(wv @ np.abs(nu_).ravel()) + float(np.sum(y[qp.o_sg:]))
-        dq = -(qobj - lam * th_model)  # predicted decrease of the cost model
+        dz = np.concatenate([dx[:-1], du, np.broadcast_to(dp, (N, n_p))], axis=1)
+        dq = -(float(np.sum(nlp.cost_hess_u * u * du)) + float(nlp.cost_lin_p @ dp)
+               + 0.5 * float(np.einsum("ka,kab,kb->", dz, hess_used, dz)))  # predicted decrease of J's model
         th0, f0 = theta(ev), ev["cost"]
         if th_model <= 1e-9 * (1.0 + th0):
             duals = zdual[: N * nx].reshape(N, nx)
@@ -749,7 +813,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                                        time.perf_counter() - t))
         say(f"{it:3d}  J {ev['cost']:.10g}  defect {infeas(ev)[0]:.2e}  radius {eta:.2e}  rho {rho:+.3f}"
             f"  {'f' if f_type else 'h'}{'  soc' if used_soc else ''}{'' if ok else '  rejected'}"
-            f"{'  polished' if polished else ''}")
+            f"{'  polished' if polished else ''}{'  exact' if hess_used is not qp.cost_hess else ''}")
         if polished:
             defect, viol = infeas(ev)
             status, message = "optimal", (f"converged: Newton polish ({newton_steps} steps) on the active set after "
