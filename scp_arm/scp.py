@@ -692,6 +692,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         t = time.perf_counter()
         qp.set_jacobians(ev["A"], ev["B"], ev["P"], ev.get("G"), ev.get("Cx"), ev.get("Cu"))
         hess_used = qp.cost_hess
+        hess_before = timings.get("hessian", 0.0)
         if st.hessian == "lagrangian" and duals is not None:
             hess_used = lagrangian_hessian(x, u, p, -duals)
             qp.set_hessian(hess_used)
@@ -711,7 +712,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                 qp.set_hessian(qp.cost_hess)
             timings["hessian"] = timings.get("hessian", 0.0) + time.perf_counter() - th_
         fill_rhs(ev)
-        timings["qp_build"] += time.perf_counter() - t
+        timings["qp_build"] += time.perf_counter() - t - (timings.get("hessian", 0.0) - hess_before)
         qstatus, y, zdual, _qobj = run_qp()
         solves += 1
         if qstatus not in ("Solved", "AlmostSolved"):
@@ -820,8 +821,12 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                                           f"{solves} convex solves; defect {defect:.2e}")
             break
         if eta <= st.trust_min and not ok:
+            d_now = infeas(ev)[0]
+            why = (" — the virtual controls do not vanish: no dynamically feasible trajectory was found "
+                   "near this iterate (the constraints may admit none; this is not a proof)"
+                   if d_now > st.defect_tol else "")
             status, message = "max_iterations", (f"stalled: trust region collapsed to {eta:.1e} at defect "
-                                                 f"{infeas(ev)[0]:.2e}")
+                                                 f"{d_now:.2e}{why}")
             break
     timings["total"] = time.perf_counter() - t_start
     timings["newton_steps"] = float(newton_steps)

@@ -146,3 +146,23 @@ def test_other_moves_converge_and_verify():
         r = solve(preset("torque", N=40, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf")))
         assert r.status is Status.OPTIMAL, (a, b, r.message)
         assert r.verification.max_dynamics_defect <= 1e-8
+
+
+def test_reduced_hessian_check_is_finsler():
+    import scipy.sparse as sp
+
+    from scp_arm.scp import reduced_hessian_positive
+
+    # H = diag(1, −1) is indefinite, but positive on the null space of J = [0, 1]
+    h = sp.csc_matrix(np.diag([1.0, -1.0]))
+    assert reduced_hessian_positive(h, sp.csc_matrix([[0.0, 1.0]]))
+    # ... and not on the null space of J = [1, 0]
+    assert not reduced_hessian_positive(h, sp.csc_matrix([[1.0, 0.0]]))
+    assert not reduced_hessian_positive(h, sp.csc_matrix((0, 2)), rho=0.0)
+
+
+@pytest.mark.parametrize("hessian", ["cost", "exact"])
+def test_both_qp_hessians_reach_the_same_optimum(hessian, torque100):
+    r = solve_torque(N=100, scp_settings=SCPSettings(hessian=hessian))
+    assert r.status is Status.OPTIMAL
+    assert r.objective == pytest.approx(torque100.objective, rel=1e-10)

@@ -1,0 +1,48 @@
+"""Torque-controlled minimum-energy move: SCP against IPOPT on the same transcription.
+
+Medians over repetitions after a warm-up, measured in one run. Run:
+    python analysis/bench_torque.py [reps]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from scp_arm import preset, solve
+from scp_arm.peers import solve_ipopt
+from scp_arm.solve import initial_guess
+
+
+def main(reps: int = 5) -> None:
+    print("| N | J (SCP) | J (IPOPT, same guess) | convex solves | Newton steps | SCP solve [ms] | "
+          "IPOPT wall [ms] | IPOPT own [ms] | IPOPT it | guess | Jacobians | Hessian | QP build | QP solve | polish |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for n in (50, 100, 200):
+        problem = preset("torque", N=n)
+        solve(problem, verify_continuous=False)  # warm-up (imports, caches)
+        runs = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            r = solve(problem, verify_continuous=False)
+            runs.append((time.perf_counter() - t0, r))
+        wall = np.median([t for t, _ in runs])
+        r = runs[0][1]
+        tm = r.extra["timings_s"]
+        total = r.solve_time_s
+        x0, u0, _ = initial_guess(problem)
+        solve_ipopt(problem, x0, u0)  # warm-up
+        peers = [solve_ipopt(problem, x0, u0) for _ in range(reps)]
+        pw = np.median([p.solve_time_s for p in peers])
+        po = np.median([p.ipopt_time_s for p in peers])
+        keys = ("initial_guess", "jacobians", "hessian", "qp_build", "qp_solve", "polish")
+        share = {k: 100.0 * tm.get(k, 0.0) / total for k in keys}
+        print(f"| {n} | {r.objective:.10f} | {peers[0].objective:.10f} | {r.iterations} | "
+              f"{int(tm.get('newton_steps', 0))} | {1e3 * wall:.0f} | {1e3 * pw:.0f} | {1e3 * po:.0f} | "
+              f"{peers[0].iterations} | " + " | ".join(f"{share[k]:.0f} %" for k in keys) + " |")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5)
