@@ -130,13 +130,21 @@ def _bad(name: str, value: Any, allowed: str) -> ScpArmError:
 
 def _summary(r: Result) -> str:
     v = r.verification
-    obj = "T" if r.problem == "time" else "J"
-    parts = [f"{r.problem}: {r.status.value}", f"{obj} = {r.objective:.10g}", f"T = {r.T:.9g} s", f"N = {r.N}",
+    obj = "T" if r.extra.get("certificate") is not None else "J"
+    head = [f"T = {r.T:.10g} s"] if obj == "T" else [f"J = {r.objective:.10g}", f"T = {r.T:.9g} s"]
+    parts = [f"{r.problem}: {r.status.value}", *head, f"N = {r.N}",
              f"iterations {r.iterations}", f"solve {1e3 * r.solve_time_s:.1f} ms"]
     if v is not None:
         parts += [f"defect {v.max_dynamics_defect:.2e}", f"violation {v.max_constraint_violation:.2e}"]
         if not math.isnan(v.max_flow_defect):
             parts += [f"flow defect {v.max_flow_defect:.2e}", f"open-loop drift {v.open_loop_drift:.2e}"]
+    cert = r.extra.get("certificate")
+    if cert is not None:
+        if cert["lower_bound_s"] is None:
+            parts.append("no lower bound")
+        else:
+            parts.append(f"lower bound {cert['lower_bound_s']:.10g} s, gap {cert['gap_s']:.2e} s"
+                         + (" (globally optimal)" if cert["globally_optimal"] else ""))
     return "  ".join(parts)
 
 

@@ -1,8 +1,10 @@
 """Transcribe a :class:`~scp_arm.problem.Problem` into the engine's :class:`~scp_arm.scp.NLP`.
 
 This is the only place that knows both the arm and the engine: dynamics from the
-transcription (exact ZOH or RK4 with exact Jacobians), bounds from the convex
-constraints, and the nonconvex constraints (ground, mixed limits) with their Jacobians.
+transcription (exact ZOH or RK4 with exact Jacobians), the interval length h as a
+variable for free final time, bounds from the convex constraints, and the nonconvex
+constraints (ground; torque limits under acceleration control; acceleration limits under
+torque control) with their analytic Jacobians.
 """
 
 from __future__ import annotations
@@ -13,15 +15,19 @@ from .errors import UnsupportedProblemError
 from .model import Array
 from .problem import ControlMode, JointBC, Objective, Problem
 from .scp import NLP
+from .transcription import RK4, LinearStep
 
-__all__ = ["build_nlp"]
+__all__ = ["H_BOUNDS", "build_nlp"]
+
+#: bounds of the interval length h relative to T/N of the problem (free final time)
+H_BOUNDS = (1e-3, 1e2)
 
 
 def _control_scale(problem: Problem) -> Array:
     """Characteristic control size: 1 rad/s² under acceleration control; under torque
     control the gravity torques at the boundary conditions (at least 1 N·m)."""
     if problem.control is ControlMode.ACCEL:
-        return np.ones(2)
+        return np.ones(2) if problem.constraints.amax is None else np.asarray(problem.constraints.amax)
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
     arm = problem.arm
     hold = np.maximum(np.abs(arm.gravity(problem.start.theta)), np.abs(arm.gravity(problem.goal.theta)))
@@ -29,19 +35,27 @@ def _control_scale(problem: Problem) -> Array:
 
 
 def build_nlp(problem: Problem) -> NLP:
-    """The multiple-shooting NLP of a joint-space problem with a fixed horizon."""
+    """The multiple-shooting NLP of a joint-space problem (fixed or free final time)."""
     if not problem.joint_space:
         raise UnsupportedProblemError("build_nlp needs joint-space boundary conditions (compile poses by IK first)")
-    if problem.objective is not Objective.ENERGY:
-        raise UnsupportedProblemError("the free-final-time transcription is not available in this version")
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
-    N, c, arm = problem.N, problem.constraints, problem.arm
-    step = problem.step()
+    N, c, arm, model = problem.N, problem.constraints, problem.arm, problem.model
+    free_time = problem.objective is Objective.TIME
+    n_p = 1 if free_time else 0
+    fixed_step = problem.step()
     empty_p = np.zeros((N, 4, 0))
 
-    def dynamics(x: Array, u: Array, _p: Array) -> tuple[Array, Array, Array, Array]:
-        F, A, B = step.jacobians(x, u)
-        return F, A, B, empty_p
+    def dynamics(x: Array, u: Array, p: Array) -> tuple[Array, Array, Array, Array]:
+        if not free_time:
+            F, A, B = fixed_step.jacobians(x, u)
+            return F, A, B, empty_p
+        h = float(p[0])
+        if problem.control is ControlMode.ACCEL:
+            step = LinearStep.of(model, h)
+            F, A, B = step.jacobians(x, u)
+            return F, A, B, step.dh(model, x, u)[:, :, None]
+        F, A, B, Fh = RK4(model, h, problem.substeps).jacobians_h(x, u)
+        return F, A, B, Fh[:, :, None]
 
     x_lo = np.full((N + 1, 4), -np.inf)
     x_hi = np.full((N + 1, 4), np.inf)
@@ -56,21 +70,25 @@ def build_nlp(problem: Problem) -> NLP:
     if direct_limit is not None:
         u_hi[:] = np.asarray(direct_limit)
         u_lo[:] = -np.asarray(direct_limit)
-    mixed = c.tau_max if problem.control is ControlMode.ACCEL else c.amax
-    if mixed is not None:
-        raise UnsupportedProblemError("limits on the non-control quantity (τ under accel, θ̈ under torque) "
-                                      "are not available in this version")
+    if free_time:
+        h0 = problem.h
+        p_lo, p_hi = np.array([H_BOUNDS[0] * h0]), np.array([H_BOUNDS[1] * h0])
+        cost_hess_u, cost_lin_p = np.zeros((N, 2)), np.array([float(N)])  # J = T = N h
+    else:
+        p_lo = p_hi = np.zeros(0)
+        cost_hess_u, cost_lin_p = np.full((N, 2), 2.0 / N), np.zeros(0)
     nlp = NLP(
-        N=N, nx=4, nu=2, n_p=0, dynamics=dynamics,
+        N=N, nx=4, nu=2, n_p=n_p, dynamics=dynamics,
         x0=problem.start.state, xN=problem.goal.state, x_lo=x_lo, x_hi=x_hi, u_lo=u_lo, u_hi=u_hi,
-        p_lo=np.zeros(0), p_hi=np.zeros(0),
-        cost_hess_u=np.full((N, 2), 2.0 / N), cost_lin_p=np.zeros(0),
+        p_lo=p_lo, p_hi=p_hi, cost_hess_u=cost_hess_u, cost_lin_p=cost_lin_p,
         x_scale=np.array([0.5, 0.5, 1.0, 1.0]), u_scale=_control_scale(problem),
+        p_scale=np.array([problem.h]) if free_time else None,
     )
     if c.ground:
         margin = c.ground_margin
 
         def ground(x: Array) -> tuple[Array, Array]:
+            """g = margin − (y_elbow, y_ee) ≤ 0 at every node, with ∂g/∂x."""
             th = x[:, :2]
             g = np.stack([margin - arm.elbow_position(th)[:, 1], margin - arm.ee_position(th)[:, 1]], axis=1)
             jac = np.zeros((x.shape[0], 2, 4))
@@ -79,4 +97,26 @@ def build_nlp(problem: Problem) -> NLP:
             return g, jac
 
         nlp.state_ineq, nlp.n_state_ineq = ground, 2
+    mixed = c.tau_max if problem.control is ControlMode.ACCEL else c.amax
+    if mixed is not None:
+        limit = np.asarray(mixed)
+        torque_model = problem.replace(control=ControlMode.TORQUE).model
+
+        def mixed_limits(x: Array, u: Array) -> tuple[Array, Array, Array]:
+            """c = (q − limit, −q − limit) ≤ 0 per interval for q = τ (accel control) or θ̈
+            (torque control), with ∂c/∂x and ∂c/∂u. Inverse dynamics by the implicit function
+            theorem: θ̈(x, τ(x, a)) = a ⇒ ∂τ/∂x = −M ∂θ̈/∂x, ∂τ/∂a = M."""
+            if problem.control is ControlMode.ACCEL:
+                tau = arm.inverse_dynamics(x[:, :2], x[:, 2:], u)
+                fx, _ = torque_model.jacobians(x, tau)
+                m = arm.mass_matrix(x[:, :2])
+                q, qx, qu = tau, -m @ fx[:, 2:, :], m
+            else:
+                q = arm.joint_acceleration(x, u)
+                fx, fu = torque_model.jacobians(x, u)
+                qx, qu = fx[:, 2:, :], fu[:, 2:, :]
+            vals = np.concatenate([q - limit, -q - limit], axis=1)
+            return vals, np.concatenate([qx, -qx], axis=1), np.concatenate([qu, -qu], axis=1)
+
+        nlp.stage_ineq, nlp.n_stage_ineq = mixed_limits, 4
     return nlp

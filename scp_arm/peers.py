@@ -61,36 +61,65 @@ def _dynamics_sx(problem: Problem) -> Any:
     return ca.Function("f", [x, u], [ca.vertcat(d1, d2, acc)])
 
 
-def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, print_level: int = 0,
-                tol: float = 1e-10) -> IpoptResult:
-    """Solve a joint-space, fixed-horizon, energy problem with IPOPT from the given guess."""
+def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: float | None = None,
+                print_level: int = 0, tol: float = 1e-10) -> IpoptResult:
+    """Solve a joint-space problem (energy or free final time) with IPOPT from the given guess.
+
+    Constraints as in :func:`scp_arm.nlp.build_nlp`: θ2 and velocity bounds, direct control
+    limits as bounds, ground (elbow and end effector y ≥ margin) and mixed limits (τ under
+    acceleration control, θ̈ under torque control) as nonlinear inequalities at the nodes.
+    """
     import casadi as ca
 
-    if not problem.joint_space or problem.objective is not Objective.ENERGY:
-        raise ValueError("the IPOPT peer handles joint-space energy problems")
+    if not problem.joint_space:
+        raise ValueError("the IPOPT peer handles joint-space problems (compile poses by IK first)")
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
     t0 = time.perf_counter()
-    N, h, ns = problem.N, problem.h, problem.substeps
+    N, ns = problem.N, problem.substeps
+    free_time = problem.objective is Objective.TIME
     f = _dynamics_sx(problem)
-    xs, us = ca.SX.sym("xs", 4), ca.SX.sym("us", 2)
-    xk, dt = xs, h / ns
+    xs, us, hs = ca.SX.sym("xs", 4), ca.SX.sym("us", 2), ca.SX.sym("hs")
+    xk, dt = xs, hs / ns
     for _ in range(ns):
         k1 = f(xk, us)
         k2 = f(xk + dt / 2 * k1, us)
         k3 = f(xk + dt / 2 * k2, us)
         k4 = f(xk + dt * k3, us)
         xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    step = ca.Function("F", [xs, us], [xk])
+    step = ca.Function("F", [xs, us, hs], [xk])
     X = ca.SX.sym("X", 4, N + 1)
     U = ca.SX.sym("U", 2, N)
+    H = ca.SX.sym("H") if free_time else problem.h
     step_all = step.map(N)
-    dyn = step_all(X[:, :N], U) - X[:, 1:]
-    g = ca.vertcat(ca.vec(dyn), X[:, 0] - problem.start.state, X[:, N] - problem.goal.state)
-    J = ca.sumsqr(U) / N
-    w = ca.vertcat(ca.vec(X), ca.vec(U))
-    lbw = np.full(w.shape[0], -np.inf)
-    ubw = np.full(w.shape[0], np.inf)
+    dyn = step_all(X[:, :N], U, ca.repmat(H, 1, N)) - X[:, 1:]
+    g_list = [ca.vec(dyn), X[:, 0] - problem.start.state, X[:, N] - problem.goal.state]
+    lbg = [np.zeros(4 * N + 8)]
+    ubg = [np.zeros(4 * N + 8)]
     c = problem.constraints
+    arm = problem.arm
+    if c.ground:
+        th1, th12 = X[0, :], X[0, :] + X[1, :]
+        y_el = arm.l1 * ca.sin(th1)
+        y_ee = y_el + arm.l2 * ca.sin(th12)
+        g_list += [ca.vec(y_el), ca.vec(y_ee)]
+        lbg += [np.full(2 * (N + 1), c.ground_margin)]
+        ubg += [np.full(2 * (N + 1), np.inf)]
+    mixed = c.tau_max if problem.control is ControlMode.ACCEL else c.amax
+    if mixed is not None:
+        if problem.control is ControlMode.ACCEL:  # τ = M u + c + g, by symbolic inverse dynamics
+            q_fun = _inverse_dynamics_sx(problem)
+        else:
+            q_fun = ca.Function("acc", [xs, us], [f(xs, us)[2:]])
+        q = q_fun.map(N)(X[:, :N], U)
+        g_list.append(ca.vec(q))
+        lim = np.tile(np.asarray(mixed), N)
+        lbg.append(-lim)
+        ubg.append(lim)
+    J = N * H if free_time else ca.sumsqr(U) / N
+    w = ca.vertcat(ca.vec(X), ca.vec(U), H) if free_time else ca.vertcat(ca.vec(X), ca.vec(U))
+    nw = w.shape[0]
+    lbw = np.full(nw, -np.inf)
+    ubw = np.full(nw, np.inf)
     xl = np.full((4, N + 1), -np.inf)
     xu = np.full((4, N + 1), np.inf)
     if c.theta2_bounds is not None:
@@ -104,23 +133,49 @@ def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, print_level
     if lim is not None:
         ul[:] = -np.asarray(lim)[:, None]
         uu[:] = np.asarray(lim)[:, None]
-    lbw[: 4 * (N + 1)], ubw[: 4 * (N + 1)] = xl.T.ravel(), xu.T.ravel()
-    lbw[4 * (N + 1):], ubw[4 * (N + 1):] = ul.T.ravel(), uu.T.ravel()
-    nlp = {"x": w, "f": J, "g": g}
+    nx_all = 4 * (N + 1)
+    lbw[:nx_all], ubw[:nx_all] = xl.T.ravel(), xu.T.ravel()
+    lbw[nx_all:nx_all + 2 * N], ubw[nx_all:nx_all + 2 * N] = ul.T.ravel(), uu.T.ravel()
+    if free_time:
+        lbw[-1], ubw[-1] = 1e-3 * problem.h, 1e2 * problem.h
+    nlp = {"x": w, "f": J, "g": ca.vertcat(*g_list)}
     opts: dict[str, Any] = {"expand": True, "print_time": False,
-            "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps"}}
+                            "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps"}}
     solver = ca.nlpsol("ipopt", "ipopt", nlp, opts)
-    w0 = np.concatenate([np.asarray(x_guess).ravel(), np.asarray(u_guess).ravel()])
+    parts = [np.asarray(x_guess).ravel(), np.asarray(u_guess).ravel()]
+    if free_time:
+        parts.append(np.array([(T_guess if T_guess is not None else problem.T) / N]))
+    w0 = np.concatenate(parts)
     build = time.perf_counter() - t0
     t1 = time.perf_counter()
-    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
+    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     wall = time.perf_counter() - t1
     stats = solver.stats()
     wopt = np.asarray(sol["x"]).ravel()
-    x = wopt[: 4 * (N + 1)].reshape(N + 1, 4)
-    u = wopt[4 * (N + 1):].reshape(N, 2)
+    x = wopt[:nx_all].reshape(N + 1, 4)
+    u = wopt[nx_all:nx_all + 2 * N].reshape(N, 2)
     lam = np.asarray(sol["lam_g"]).ravel()[: 4 * N].reshape(N, 4)
     t_ipopt = float(stats.get("t_wall_total", stats.get("t_wall_solver", wall)))
     return IpoptResult(status=str(stats["return_status"]), success=bool(stats["success"]),
                        objective=float(sol["f"]), x=x, u=u, iterations=int(stats["iter_count"]),
                        build_time_s=build, solve_time_s=wall, ipopt_time_s=t_ipopt, multipliers=lam)
+
+
+def _inverse_dynamics_sx(problem: Problem) -> Any:
+    import casadi as ca
+
+    arm = problem.arm
+    m1, m2, l1, l2, g = arm.m1, arm.m2, arm.l1, arm.l2, arm.g
+    x = ca.SX.sym("x", 4)
+    a = ca.SX.sym("a", 2)
+    th1, th2, d1, d2 = x[0], x[1], x[2], x[3]
+    c2, s2 = ca.cos(th2), ca.sin(th2)
+    m11 = m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2)
+    m12 = m2 * (l1 * l2 * c2 + l2**2)
+    m22 = m2 * l2**2
+    cc1 = -m2 * l1 * l2 * s2 * (2 * d1 * d2 + d2**2)
+    cc2 = m2 * l1 * l2 * d1**2 * s2
+    g2 = m2 * g * l2 * ca.cos(th1 + th2)
+    g1 = (m1 + m2) * l1 * g * ca.cos(th1) + g2
+    tau = ca.vertcat(m11 * a[0] + m12 * a[1] + cc1 + g1, m12 * a[0] + m22 * a[1] + cc2 + g2)
+    return ca.Function("tau", [x, a], [tau])

@@ -199,6 +199,9 @@ class Problem:
                 self._check_joint_bc(bc)
             self._check_bc_velocity(bc)
         self._check_rest_to_rest_time()
+        if self.objective is Objective.TIME and self.constraints.amax is None and self.constraints.tau_max is None:
+            raise InvalidParameterError(
+                "objective", "time", "a time-optimal problem needs a bound on the control: set amax or tau_max")
 
     # --------------------------------------------------------------- derived data
     @property

@@ -63,6 +63,8 @@ class SCPSettings:
     second_order_correction: bool = True  # re-solve with the measured defect when ρ < rho1
     hessian: str = "exact"  # QP Hessian: "cost" (cost only), "exact" (cost + Σ μᵀ∇²F, convexified by ρCᵀC when
     #   positive on the constraints' null space, else "cost"), "lagrangian" (PSD part per interval; for study)
+    proximal: float | None = None  # weight w of ½w‖d/scale‖² in the QP; None: 0, or 1e-6(1+|J0|)
+    #   when J has flat directions (free final time)
     exact_below: float = 1e-1  # use the exact Hessian once the defect is below this [state units]
     aug_factor: float = 1e3  # ρ = factor · (1 + max|H|) in the augmentation ρCᵀC (then 100ρ); (10, 1e6)
     polish: bool = True  # Newton–Lagrange steps on the identified active set once SCP is close
@@ -263,14 +265,17 @@ class _SubQP:
         ta, tb = np.triu_indices(nz)
         self._tri = (ta, tb)
         ablk = np.concatenate([self.o_x + k[:, None] * nx + ix[None, :], self.o_u + k[:, None] * nu + iu[None, :],
-                               self.o_x + (k[:, None] + 1) * nx + ix[None, :]], axis=1)  # (N, 2nx+nu)
-        na = 2 * nx + nu
+                               self.o_x + (k[:, None] + 1) * nx + ix[None, :],
+                               np.broadcast_to(self.o_p + np.arange(n_p), (N, n_p))], axis=1)  # (N, 2nx+nu+np)
+        na = 2 * nx + nu + n_p
         aa, ab = np.meshgrid(np.arange(na), np.arange(na), indexing="ij")
         keep = ablk[0, aa.ravel()] <= ablk[0, ab.ravel()]  # same relative order at every k
         self._aug = (aa.ravel()[keep], ab.ravel()[keep])
         self._bc_idx = np.concatenate([self.o_x + self.bc0, self.o_x + N * nx + self.bcN])
-        prow = np.concatenate([blk[:, ta].ravel(), ablk[:, self._aug[0]].ravel(), self._bc_idx])
-        pcol = np.concatenate([blk[:, tb].ravel(), ablk[:, self._aug[1]].ravel(), self._bc_idx])
+        diag = np.arange(self.n_box)  # (4) a proximal diagonal on (dx, du, dp)
+        prow = np.concatenate([blk[:, ta].ravel(), ablk[:, self._aug[0]].ravel(), self._bc_idx, diag])
+        pcol = np.concatenate([blk[:, tb].ravel(), ablk[:, self._aug[1]].ravel(), self._bc_idx, diag])
+        self.prox = np.zeros(self.n_box)
         self._P = _Pattern(prow, pcol, (self.n, self.n))
         self._n_aug = N * self._aug[0].size
         fa, fb = np.meshgrid(np.arange(nz), np.arange(nz), indexing="ij")
@@ -310,26 +315,32 @@ class _SubQP:
             self.vals[s["c_u"]] = Cu.ravel()
         self._A.fill(self.vals)
 
-    def set_hessian(self, hess: Array, A: Array | None = None, B: Array | None = None, rho: float = 0.0) -> None:
+    def set_hessian(self, hess: Array, A: Array | None = None, B: Array | None = None, rho: float = 0.0,
+                    P: Array | None = None, active: Array | None = None) -> None:
         """P from per-interval Hessian blocks ``(N, nz, nz)``, plus ρ(CᵀC + EᵀE) when ρ > 0.
 
         C_k = [−A_k, −B_k, I] is the dynamics Jacobian of interval k and E selects the
-        boundary-condition variables. On the linearised constraints (C d = r, E d = e) the
-        term ½ρ‖Cd − r‖² + ½ρ‖Ed − e‖² vanishes, so it changes no feasible step's model, while
-        making P positive definite (Finsler) when the Lagrangian Hessian is positive on their
-        null space; ``fill_rhs`` adds the matching linear term.
+        boundary-condition variables and, with ``active`` (a 0/1 mask over (dx, du, dp)), the
+        variables sitting on a bound (their linearised constraint on the face is d = 0). On the
+        linearised constraints (C d = r, E d = e) the term ½ρ‖Cd − r‖² + ½ρ‖Ed − e‖² vanishes,
+        so it changes no feasible step's model, while making P positive definite (Finsler) when
+        the Lagrangian Hessian is positive on their null space; ``fill_rhs`` adds the linear term.
         """
         ta, tb = self._tri
         self.aug_rho = rho
         if rho > 0.0 and A is not None and B is not None:
             nx = A.shape[1]
-            ck = np.concatenate([-A, -B, np.broadcast_to(np.eye(nx), A.shape)], axis=2)  # (N, nx, 2nx+nu)
+            parts = [-A, -B, np.broadcast_to(np.eye(nx), A.shape)]
+            if P is not None and P.shape[2]:
+                parts.append(-P)
+            ck = np.concatenate(parts, axis=2)  # C_k = [−A, −B, I, −P], (N, nx, 2nx+nu+np)
             aug = rho * np.einsum("kia,kib->kab", ck, ck)
             vals_aug = aug[:, self._aug[0], self._aug[1]].ravel()
         else:
             vals_aug = np.zeros(self._n_aug)
         vals_bc = np.full(self._bc_idx.size, rho)
-        self._P.fill(np.concatenate([hess[:, ta, tb].ravel(), vals_aug, vals_bc]))
+        diag = self.prox if active is None else self.prox + rho * active
+        self._P.fill(np.concatenate([hess[:, ta, tb].ravel(), vals_aug, vals_bc, diag]))
 
     def box_hessian_positive(self) -> bool:
         """Is P, restricted to (dx, du, dp), positive definite? (ν and slacks carry no curvature.)"""
@@ -421,6 +432,13 @@ def reduced_hessian_positive(hess: sp.csc_matrix, jac: sp.csc_matrix, rho: float
 def _newton_polish(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array, scale: Array,
                    st: SCPSettings, say: Callable[[str], None] | None = None
                    ) -> tuple[bool, Array, Array, Array, str, int]:
+    with np.errstate(all="ignore"):  # a diverging Newton run is detected and declined, not warned about
+        return _newton_polish_impl(nlp, qp, x, u, p, mu, scale, st, say)
+
+
+def _newton_polish_impl(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array, scale: Array,
+                        st: SCPSettings, say: Callable[[str], None] | None
+                        ) -> tuple[bool, Array, Array, Array, str, int]:
     """Newton–Lagrange steps on the KKT system of the active set identified by SCP.
 
     Bounds active at (x, u, p) and the boundary conditions fix their variables; active
@@ -499,6 +517,8 @@ def _newton_polish(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array
             if not np.all(np.isfinite(sol)):
                 return False, x, u, p, "non-finite Newton step", steps
             d = sol[: free.size]
+            if not np.all(np.isfinite(z[free] + d)) or np.max(np.abs(d) / scale[free]) > 1e3:
+                return False, x, u, p, "the Newton iteration diverged", steps
             z[free] += d
             lam = sol[free.size:]
             last_step = float(np.max(np.abs(d) / scale[free]))
@@ -506,11 +526,14 @@ def _newton_polish(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array
                 say(f"     newton {steps}: |c| {np.max(np.abs(c)):.2e}  step {last_step:.2e}")
             if last_step <= 1e-12:
                 break
-        c, jac, grad = linearise(z)
-        defect = float(np.max(np.abs(c[: N * nx])))
-        if defect > 1e-2 * st.defect_tol:
-            return False, x, u, p, f"Newton did not converge (defect {defect:.1e})", steps
+            if np.any(z[qp.o_p:] < lo[qp.o_p:]) or np.any(z[qp.o_p:] > hi[qp.o_p:]):
+                break  # a parameter left its bounds (h ≤ 0 has no dynamics): fix it and retry
         over, under = z > hi + 1e-12 * scale, z < lo - 1e-12 * scale
+        if not (over.any() or under.any()):
+            c, jac, grad = linearise(z)
+            defect = float(np.max(np.abs(c[: N * nx])))
+            if defect > 1e-2 * st.defect_tol:
+                return False, x, u, p, f"Newton did not converge (defect {defect:.1e})", steps
         if say is not None:
             say(f"     round {_round}: {int(at_hi.sum() + at_lo.sum())} active bounds, "
                 f"{int(over.sum() + under.sum())} violated")
@@ -572,10 +595,18 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     timings["qp_build"] += time.perf_counter() - t0
     # scales: the guess's magnitude per component, floored by the NLP's characteristic sizes
     sx = np.maximum(np.max(np.abs(x), axis=0), st.scale_floor if nlp.x_scale is None else nlp.x_scale)
+    # (scales, then the proximal weight: set below once the scales are known)
     su = np.maximum(np.max(np.abs(u), axis=0), st.scale_floor if nlp.u_scale is None else nlp.u_scale)
     spp = np.maximum(np.abs(p), st.scale_floor if nlp.p_scale is None else nlp.p_scale)
     scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), spp])
     wv = np.tile(1.0 / sx, N)  # penalty weight of each virtual control component
+    # a proximal term ½w‖d/scale‖² regularises QPs whose cost has no curvature in some
+    # directions (free final time: J = N h is linear); it vanishes at a fixed point (d = 0)
+    prox_w = st.proximal if st.proximal is not None else (
+        0.0 if np.all(nlp.cost_hess_u > 0) else 1e-6 * (1.0 + abs(nlp.cost(u, p))))
+    if prox_w > 0.0:
+        qp.prox = prox_w / (scale * scale)
+        qp.set_hessian(qp.cost_hess)
     lam = st.penalty if st.penalty is not None else 1e3 * (1.0 + abs(nlp.cost(u, p)))
     eta = st.trust_radius
     history: list[IterationRecord] = []
@@ -701,8 +732,10 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             hl = dynamics_hessian(nlp, x[:-1], u, p, -duals, np.concatenate([sx, su, spp]) * st.hessian_eps)
             hl = hl + qp.cost_hess
             rho_aug = st.aug_factor * (1.0 + float(np.max(np.abs(hl))))
+            zb = np.concatenate([x.ravel(), u.ravel(), p])
+            on_bound = ((z_hi - zb <= 1e-9 * scale) | (zb - z_lo <= 1e-9 * scale)).astype(float)
             for _try in range(2):  # ρ, then 100ρ (Finsler's ρ grows as the null-space curvature shrinks)
-                qp.set_hessian(hl, ev["A"], ev["B"], rho_aug)
+                qp.set_hessian(hl, ev["A"], ev["B"], rho_aug, ev["P"], on_bound)
                 if qp.box_hessian_positive():
                     hess_used = hl
                     break

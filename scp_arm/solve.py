@@ -18,7 +18,7 @@ from .convex import AccelQP, QPSettings
 from .errors import InvalidParameterError, UnsupportedProblemError
 from .model import Arm, Array
 from .nlp import build_nlp
-from .problem import Constraints, ControlMode, Problem, preset
+from .problem import Constraints, ControlMode, JointBC, Objective, Problem, preset
 from .result import Result, Status
 from .scp import SCPSettings, solve_scp
 from .verify import finalize
@@ -32,8 +32,13 @@ def initial_guess(problem: Problem) -> tuple[Array, Array, str]:
     """(x ``(N+1, 4)``, u ``(N, 2)``, description): the acceleration-controlled minimum-energy
     QP for the same grid, boundary conditions, θ2 and velocity bounds; torques by inverse dynamics."""
     c = problem.constraints
+    T0 = problem.T
+    if problem.objective is Objective.TIME:
+        lb = time_lower_bound(problem)[0]
+        if lb is not None:
+            T0 = max(T0, 1.05 * lb)  # a horizon at which the acceleration QP is feasible
     relaxed = problem.replace(
-        control=ControlMode.ACCEL,
+        control=ControlMode.ACCEL, objective=Objective.ENERGY, T=T0,
         constraints=Constraints(theta2_margin=c.theta2_margin, vmax=c.vmax,
                                 amax=c.amax if problem.control is ControlMode.ACCEL else None))
     res = AccelQP(relaxed).solve(verify_continuous=False)
@@ -47,6 +52,29 @@ def initial_guess(problem: Problem) -> tuple[Array, Array, str]:
         u = problem.arm.inverse_dynamics(x[:-1, :2], x[:-1, 2:], u)
         return x, u, "acceleration QP pushed through inverse dynamics"
     return x, u, "acceleration QP without the nonconvex constraints"
+
+
+def time_lower_bound(problem: Problem) -> tuple[float | None, str]:
+    """A lower bound on the final time of a time-optimal problem, and its justification.
+
+    Under acceleration control with |θ̈_i| ≤ a_i, rest to rest over Δθ_i, joint i alone needs
+    T ≥ 2√(|Δθ_i|/a_i) (bang-bang is time-optimal for a double integrator; the ZOH controls of
+    the transcription are a subset of the measurable ones), so T* ≥ max_i of that. It ignores
+    every other constraint (ground, θ2 limits): the bound of the convex relaxation. With
+    nonzero end velocities or without acceleration limits no bound is claimed.
+    """
+    c = problem.constraints
+    if not (isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)):
+        return None, "pose boundary conditions: compile them to joint space first"
+    if c.amax is None:
+        return None, ("no acceleration limit: torque limits alone give no closed-form bound here "
+                      "(the reachable accelerations depend on the velocities through c(θ, θ̇))")
+    if any(problem.start.dtheta) or any(problem.goal.dtheta):
+        return None, "nonzero boundary velocities: the rest-to-rest bang-bang bound does not apply"
+    delta = np.abs(np.subtract(problem.goal.theta, problem.start.theta))
+    lb = float(np.max(2.0 * np.sqrt(delta / np.asarray(c.amax))))
+    return lb, ("per-joint bang-bang: T ≥ max_i 2√(|Δθ_i|/amax_i), the relaxation without the "
+                "nonconvex constraints" + (" and without the torque limits" if c.tau_max is not None else ""))
 
 
 def solve(problem: Problem, *, solver: str = "clarabel", verify_continuous: bool = True,
@@ -75,8 +103,15 @@ def _solve_scp(problem: Problem, *, verify_continuous: bool, settings: SCPSettin
                                         f"must be ({problem.N + 1}, 4) and ({problem.N}, 2)")
         how = "given by the caller"
     t_guess = time.perf_counter() - t0
-    out = solve_scp(nlp, x0, u0, settings=settings, log=log)
+    free_time = problem.objective is Objective.TIME
+    p0 = None
+    if free_time:
+        lb = time_lower_bound(problem)[0]
+        T0 = max(problem.T, 1.05 * lb) if (lb is not None and guess is None) else problem.T
+        p0 = np.array([T0 / problem.N])
+    out = solve_scp(nlp, x0, u0, p0, settings=settings, log=log)
     elapsed = time.perf_counter() - t0
+    T = float(out.p[0]) * problem.N if free_time else problem.T
     extra: dict[str, Any] = {
         "method": "scp",
         "initial_guess": how,
@@ -84,7 +119,14 @@ def _solve_scp(problem: Problem, *, verify_continuous: bool, settings: SCPSettin
         "penalty": out.penalty,
         "nonconvex_parts": problem.nonconvex_parts(),
     }
-    return finalize(problem, status=_STATUS[out.status], message=out.message, x=out.x, u=out.u, T=problem.T,
+    if free_time:
+        lb, why = time_lower_bound(problem)
+        gap = None if lb is None else T - lb
+        extra["certificate"] = {
+            "lower_bound_s": lb, "gap_s": gap, "justification": why,
+            "globally_optimal": bool(gap is not None and out.status == "optimal" and gap <= 1e-9 * max(T, 1.0)),
+        }
+    return finalize(problem, status=_STATUS[out.status], message=out.message, x=out.x, u=out.u, T=T,
                     solver="scp+clarabel", iterations=out.iterations, solve_time_s=elapsed,
                     history=tuple(out.history), extra=extra, verify_continuous=verify_continuous)
 
@@ -95,6 +137,12 @@ def solve_accel(arm: Arm | None = None, *, solver: str = "clarabel", **changes: 
     ``changes`` override :class:`~scp_arm.problem.Problem` fields (N, T, start, goal, constraints, ...).
     """
     return solve(preset("accel", arm, **changes), solver=solver)
+
+
+def solve_time(arm: Arm | None = None, *, scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
+    """The time-optimal move (SPEC §3 row ``time``): free final time by SCP on (h, x, u); the
+    result carries ``extra["certificate"]`` with the lower bound and the gap."""
+    return solve(preset("time", arm, **changes), scp_settings=scp_settings)
 
 
 def solve_torque(arm: Arm | None = None, *, scp_settings: SCPSettings | None = None, **changes: Any) -> Result:

@@ -65,6 +65,10 @@ class LinearStep:
         return (xn, np.broadcast_to(self.ad, lead + self.ad.shape).copy(),
                 np.broadcast_to(self.bd, lead + self.bd.shape).copy())
 
+    def dh(self, model: StateSpaceModel, x: ArrayLike, u: ArrayLike) -> Array:
+        """∂F/∂h = e^{Ah}(Ax + Bu) = Ad·f(x, u): the derivative of the exact step in its length."""
+        return model.f(x, u) @ self.ad.T
+
 
 @dataclass(frozen=True)
 class RK4:
@@ -101,6 +105,15 @@ class RK4:
         ∂k_j/∂x = A_j (I + c_j dt ∂k_{j−1}/∂x),  ∂k_j/∂u = A_j c_j dt ∂k_{j−1}/∂u + B_j;
         substeps compose by the chain rule.
         """
+        xn, jx, ju, _ = self.jacobians_h(x, u)
+        return xn, jx, ju
+
+    def jacobians_h(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array, Array]:
+        """As :meth:`jacobians`, plus ∂F/∂h ``(..., nx)`` (free final time: h is a variable).
+
+        With dt = h/s and stage inputs x_s = x + c dt k_prev:
+        ∂x_s/∂h = ∂x/∂h + (c/s) k_prev + c dt ∂k_prev/∂h,  ∂k/∂h = A(x_s) ∂x_s/∂h.
+        """
         m = self.model
         dt = self.h / self.substeps
         x = np.asarray(x, dtype=float)
@@ -110,21 +123,29 @@ class RK4:
         eye = np.eye(m.nx)
         jx = np.broadcast_to(eye, lead + (m.nx, m.nx)).copy()  # ∂x_s/∂x_0
         ju = np.zeros(lead + (m.nx, m.nu))  # ∂x_s/∂u
+        jh = np.zeros(lead + (m.nx,))  # ∂x_s/∂h
+        s = float(self.substeps)
         for _ in range(self.substeps):
             a, b = m.jacobians(x, u)
             k, kx, ku = m.f(x, u), a, b
-            ks, kxs, kus = [k], [kx], [ku]
+            kh = np.einsum("...ij,...j->...i", a, jh)
+            ks, kxs, kus, khs = [k], [kx], [ku], [kh]
             for c in (0.5, 0.5, 1.0):
                 xs = x + c * dt * k
+                xs_h = jh + (c / s) * k + c * dt * kh
                 a, b = m.jacobians(xs, u)
                 k, kx, ku = m.f(xs, u), a @ (eye + c * dt * kx), a @ (c * dt * ku) + b
+                kh = np.einsum("...ij,...j->...i", a, xs_h)
                 ks.append(k)
                 kxs.append(kx)
                 kus.append(ku)
+                khs.append(kh)
             w = (dt / 6.0, dt / 3.0, dt / 3.0, dt / 6.0)
             step_x = eye + sum(wi * kx for wi, kx in zip(w, kxs))
             step_u = sum(wi * ku for wi, ku in zip(w, kus))
-            x = x + sum(wi * k for wi, k in zip(w, ks))
+            incr = sum(wi * k for wi, k in zip(w, ks))
+            jh = jh + incr / self.h + sum(wi * kh for wi, kh in zip(w, khs))
+            x = x + incr
             ju = step_x @ ju + step_u
             jx = step_x @ jx
-        return x, jx, ju
+        return x, jx, ju, jh

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from scp_arm import Constraints, JointBC, Status, UnsupportedProblemError, preset, solve, solve_accel
+from scp_arm import Constraints, JointBC, Status, preset, solve, solve_accel
 from scp_arm.convex import AccelQP, QPSettings
 
 DELTA = np.array([0.9, 1.4])  # θf − θ0 of the preset
@@ -119,5 +119,8 @@ def test_nonconvex_variants_go_to_scp_and_inactive_ground_changes_nothing():
     assert r.status is Status.OPTIMAL and r.extra["method"] == "scp"
     assert r.objective == pytest.approx(closed_form(50)[1], rel=1e-9)
     assert r.verification.violations["ground_ee"] == 0.0
-    with pytest.raises(UnsupportedProblemError, match="not available"):
-        solve(preset("accel", constraints=Constraints(tau_max=30.0)))
+    # torque limits under acceleration control are nonconvex (τ = Mθ̈ + c + g): SCP, and they hold
+    r = solve(preset("accel", N=40, constraints=Constraints(tau_max=25.0)))
+    assert r.status is Status.OPTIMAL and r.extra["method"] == "scp"
+    assert r.verification.violations["tau_max"] <= 1e-8
+    assert "torque limits" in " ".join(r.extra["nonconvex_parts"])
