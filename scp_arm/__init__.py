@@ -9,7 +9,7 @@ from .model import AccelModel, Arm, IKResult, IKSolution, TorqueModel
 from .problem import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem, preset
 from .result import IterationRecord, Result, Status, Verification
 from .scp import SCPSettings
-from .solve import solve, solve_accel, solve_time, solve_torque
+from .solve import solve, solve_accel, solve_ee_pose, solve_time, solve_torque
 
 __version__ = "0.1.0"
 
@@ -36,6 +36,7 @@ __all__ = [
     "preset",
     "solve",
     "solve_accel",
+    "solve_ee_pose",
     "solve_time",
     "solve_torque",
 ]

@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any, NoReturn
 
+import numpy as np
+
 from .errors import ScpArmError
 from .model import Arm
 from .problem import PRESETS, ControlMode, JointBC, Objective, PoseBC, Problem, preset
@@ -129,6 +131,8 @@ def _bad(name: str, value: Any, allowed: str) -> ScpArmError:
 
 
 def _summary(r: Result) -> str:
+    if r.status is Status.INFEASIBLE and not np.all(np.isfinite(r.x)):
+        return f"{r.problem}: infeasible  N = {r.N}  ({r.solver}, {1e3 * r.solve_time_s:.1f} ms)"
     v = r.verification
     obj = "T" if r.extra.get("certificate") is not None else "J"
     head = [f"T = {r.T:.10g} s"] if obj == "T" else [f"J = {r.objective:.10g}", f"T = {r.T:.9g} s"]
@@ -166,6 +170,12 @@ def _solve(args: argparse.Namespace) -> int:
         from ._io import atomic_write_text
 
         atomic_write_text(args.json, result.to_json() + "\n")
+    branches = result.extra.get("branches")
+    if branches:
+        for b in branches:
+            obj = "—" if b.get("objective") is None else f"{b['objective']:.10g}"
+            print(f"  branch start {b['start_branch']:>8} → goal {b['goal_branch']:>8}: {b['status']}, J = {obj}, "
+                  f"{b.get('guesses_tried', 0)} guesses, {b.get('path_class', b.get('reason', ''))}", file=out)
     if args.plot and result.status is Status.OPTIMAL:
         from .plotting import plot_trajectory, save_figure
 

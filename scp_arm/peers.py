@@ -112,9 +112,9 @@ def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: fl
             q_fun = ca.Function("acc", [xs, us], [f(xs, us)[2:]])
         q = q_fun.map(N)(X[:, :N], U)
         g_list.append(ca.vec(q))
-        lim = np.tile(np.asarray(mixed), N)
-        lbg.append(-lim)
-        ubg.append(lim)
+        mixed_lim = np.tile(np.asarray(mixed), N)
+        lbg.append(-mixed_lim)
+        ubg.append(mixed_lim)
     J = N * H if free_time else ca.sumsqr(U) / N
     w = ca.vertcat(ca.vec(X), ca.vec(U), H) if free_time else ca.vertcat(ca.vec(X), ca.vec(U))
     nw = w.shape[0]

@@ -202,6 +202,10 @@ class Problem:
         if self.objective is Objective.TIME and self.constraints.amax is None and self.constraints.tau_max is None:
             raise InvalidParameterError(
                 "objective", "time", "a time-optimal problem needs a bound on the control: set amax or tau_max")
+        if (self.objective is Objective.TIME and isinstance(self.start, JointBC) and isinstance(self.goal, JointBC)
+                and np.allclose(self.start.state, self.goal.state, rtol=0.0, atol=1e-12)):
+            raise InvalidParameterError(
+                "thetaf", self.goal.theta, "equals the start at rest: the minimum time is 0, nothing to optimise")
 
     # --------------------------------------------------------------- derived data
     @property

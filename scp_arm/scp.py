@@ -347,6 +347,8 @@ class _SubQP:
         nb = self.n_box
         pu = self.P[:nb, :nb]
         full = sp.csc_matrix(pu + pu.T - sp.diags(pu.diagonal()))
+        if not np.all(np.isfinite(full.data)):
+            return False
         return reduced_hessian_positive(full, sp.csc_matrix((0, nb)), rho=0.0)
 
     def full_hessian(self, hess: Array) -> sp.csc_matrix:

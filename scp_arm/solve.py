@@ -85,6 +85,12 @@ def solve(problem: Problem, *, solver: str = "clarabel", verify_continuous: bool
     ``guess`` (x ``(N+1, 4)``, u ``(N, 2)``) replaces the default initial guess of SCP;
     ``log`` receives one line per SCP iteration when ``scp_settings.verbose`` is set.
     """
+    if not problem.joint_space:
+        from .poses import solve_pose
+
+        return solve_pose(problem, lambda sub, g: solve(
+            sub, solver=solver, verify_continuous=verify_continuous, qp_settings=qp_settings,
+            scp_settings=scp_settings, guess=g, log=log))
     if not problem.nonconvex_parts():
         return AccelQP(problem, qp_settings).solve(solver=solver, verify_continuous=verify_continuous)
     return _solve_scp(problem, verify_continuous=verify_continuous, settings=scp_settings, guess=guess, log=log)
@@ -143,6 +149,13 @@ def solve_time(arm: Arm | None = None, *, scp_settings: SCPSettings | None = Non
     """The time-optimal move (SPEC §3 row ``time``): free final time by SCP on (h, x, u); the
     result carries ``extra["certificate"]`` with the lower bound and the gap."""
     return solve(preset("time", arm, **changes), scp_settings=scp_settings)
+
+
+def solve_ee_pose(arm: Arm | None = None, *, scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
+    """The end-effector pose problem (SPEC §3 row ``ee-pose``): IK compiles the poses into joint
+    boundary conditions; infeasible (with the reason) when a pose admits none, else the best
+    IK combination, every combination reported in ``extra["branches"]``."""
+    return solve(preset("ee-pose", arm, **changes), scp_settings=scp_settings)
 
 
 def solve_torque(arm: Arm | None = None, *, scp_settings: SCPSettings | None = None, **changes: Any) -> Result:

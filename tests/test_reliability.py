@@ -1,0 +1,104 @@
+"""Reliability over random problems: every result is either optimal AND verified in continuous
+time, or carries a non-optimal status with a reason. Zero unverified "optimal" results.
+
+Continuous-time verification here: the exact flow from every node (solve_ivp, rtol 1e-10)
+meets the next node within FLOW_TOL, and the path constraints hold between the nodes within
+REFINED_TOL (8 points per interval). Constraints are imposed at the nodes (SPEC §2), so an
+active bound may be exceeded between two nodes by at most the parabola bound h²/8 · max|q̈|,
+q the constrained quantity (θ2: |θ̈2|; heights y: ≤ (l1 + l2)(|θ̈|₁ + |θ̇|₁²)) — 1e-2 and more
+at N = 30. That is the transcription, reported in every result; the check below asserts the
+excursion stays within that bound (with a factor 2), and the flow defect below FLOW_TOL
+(four RK4 substeps per interval at N = 30).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+
+import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from scp_arm import Arm, Constraints, JointBC, PoseBC, Status, preset, solve
+
+FLOW_TOL = 1e-3
+COUNTS: Counter[str] = Counter()
+TIMES: list[float] = []
+ARM = Arm()
+
+
+def excursion_bound(result) -> float:
+    """2 · h²/8 · (a bound on the second time derivative of every constrained quantity)."""
+    h = result.T / result.N
+    x = result.x
+    acc = ARM.joint_acceleration(x[:-1], result.u) if result.control == "torque" else result.u
+    a1 = float(np.max(np.sum(np.abs(acc), axis=1)))
+    v1 = float(np.max(np.sum(np.abs(x[:, 2:]), axis=1)))
+    qdd = max(float(np.max(np.abs(acc))), (ARM.l1 + ARM.l2) * (a1 + v1 * v1))
+    return 2.0 * h * h / 8.0 * qdd + 1e-9
+
+
+def check(result) -> None:
+    COUNTS[result.status.value] += 1
+    if result.status is Status.OPTIMAL:
+        v = result.verification
+        assert v is not None
+        assert v.max_dynamics_defect <= 1e-8 and v.max_constraint_violation <= 1e-8
+        assert v.max_flow_defect <= FLOW_TOL, v.max_flow_defect
+        assert v.max_refined_violation <= excursion_bound(result), (v.max_refined_violation,
+                                                                    excursion_bound(result))
+    else:
+        assert result.message, "a non-optimal result must say why"
+
+
+theta2 = st.floats(-math.pi + 0.2, math.pi - 0.2)
+theta1 = st.floats(-0.5, math.pi + 0.5)
+
+
+@settings(max_examples=8)
+@given(theta1, theta2, theta1, theta2)
+def test_random_joint_moves_torque(a1, a2, b1, b2):
+    t0 = time.perf_counter()
+    r = solve(preset("torque", N=30, substeps=4, start=JointBC((a1, a2), label="theta0"),
+                     goal=JointBC((b1, b2), label="thetaf")))
+    TIMES.append(time.perf_counter() - t0)
+    check(r)
+
+
+@st.composite
+def positions(draw):
+    r = draw(st.floats(0.25, 0.78))
+    phi = draw(st.floats(0.15, math.pi - 0.15))
+    return r * math.cos(phi), r * math.sin(phi)
+
+
+@settings(max_examples=5)
+@given(positions(), positions())
+def test_random_pose_moves_with_ground(p0, pf):
+    t0 = time.perf_counter()
+    problem = preset("accel", N=30, start=PoseBC(*p0, None, label="pose0"),
+                     goal=PoseBC(*pf, None, label="posef"), constraints=Constraints(ground=True))
+    r = solve(problem)
+    TIMES.append(time.perf_counter() - t0)
+    check(r)
+    for b in r.extra["branches"]:
+        assert b["status"] == "optimal" or b.get("reason") or b.get("guesses")
+
+
+@settings(max_examples=5)
+@given(theta1, theta2, theta1, theta2)
+def test_random_time_optimal_accel(a1, a2, b1, b2):
+    assume(max(abs(b1 - a1), abs(b2 - a2)) > 0.05)
+    start, goal = JointBC((a1, a2), label="theta0"), JointBC((b1, b2), label="thetaf")
+    r = solve(preset("time", N=30, start=start, goal=goal, constraints=Constraints(amax=10.0)))
+    check(r)
+    if r.status is Status.OPTIMAL:  # without ground constraints the bound is attained on an even grid
+        assert r.extra["certificate"]["gap_s"] <= 1e-7
+
+
+def teardown_module() -> None:
+    total = sum(COUNTS.values())
+    med = float(np.median(TIMES)) if TIMES else math.nan
+    print(f"\nreliability: {total} problems, {dict(COUNTS)}, median solve {med:.2f} s")
