@@ -16,6 +16,7 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[str], None], *, 
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are ordinary files
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -76,6 +76,10 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--verbose", action="store_true", help="one line per SCP iteration on stderr")
     g.add_argument("--no-continuous-check", action="store_true",
                    help="skip the solve_ivp part of the verification")
+    rp = sub.add_parser("report", help="regenerate the report folder: every figure, table and number")
+    rp.add_argument("--out", default="report", help="output folder (replaced atomically at the end)")
+    rp.add_argument("--N", type=int, default=100, help="intervals of the presets (>= 2)")
+    rp.add_argument("--no-gif", action="store_true", help="skip the animations")
     return p
 
 
@@ -193,6 +197,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "solve":
             return _solve(args)
+        if args.command == "report":
+            from .report import build_report
+
+            summary = build_report(args.out, N=args.N, gif=not args.no_gif,
+                                   log=lambda line: print(line, file=sys.stderr))
+            print(f"report written to {summary.out} ({len(summary.files)} files, {summary.seconds:.1f} s)")
+            return EXIT_OK
     except ScpArmError as exc:
         print(f"scp-arm: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -5,15 +5,18 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from ._io import atomic_write
+from .model import Arm, Array
 from .problem import ControlMode, Problem
 from .result import Result
 
-__all__ = ["plot_convergence", "plot_trajectory", "save_figure"]
+__all__ = ["plot_convergence", "plot_feasible_region", "plot_pose_analysis", "plot_snapshots", "plot_trajectory",
+           "save_animation", "save_figure"]
 
 _JOINT_COLOURS = ("tab:blue", "tab:orange")
 
@@ -88,3 +91,133 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, dpi: int = 110) ->
     """Write a figure atomically (temporary file in the same folder, then rename)."""
     fmt = Path(path).suffix.lstrip(".") or "png"
     return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=fmt), suffix=f".{fmt}")
+
+
+def plot_feasible_region(arm: Arm, theta2_bounds: tuple[float, float] | None, certificate: dict | None = None,
+                         path: Array | None = None, margin: float = 0.0, resolution: int = 361) -> Figure:
+    """Feasible (θ1, θ2) under the ground and self-collision constraints, sampled on a grid,
+    with the nonconvexity certificate (two feasible points, an infeasible midpoint) and a path.
+    The report's Figure 1.5."""
+    from .analysis import ground_values
+
+    fig = Figure(figsize=(7.0, 5.6), layout="constrained")
+    ax = fig.subplots()
+    t1 = np.linspace(-np.pi, np.pi, resolution)
+    t2 = np.linspace(-np.pi, np.pi, resolution)
+    g1, g2 = np.meshgrid(t1, t2)
+    feas = ground_values(arm, np.stack([g1, g2], axis=-1), margin) >= 0.0
+    if theta2_bounds is not None:
+        feas &= (g2 >= theta2_bounds[0]) & (g2 <= theta2_bounds[1])
+    ax.contourf(g1, g2, feas.astype(float), levels=[-0.5, 0.5, 1.5], colors=["#f3d1d1", "#cfe8cf"])
+    ax.contour(g1, g2, feas.astype(float), levels=[0.5], colors="k", linewidths=0.8)
+    if certificate is not None:
+        a, b, m = (np.asarray(certificate[k]) for k in ("a", "b", "midpoint"))
+        ax.plot(*np.column_stack([a, b]), "k--", lw=1.0)
+        ax.plot(*a, "o", color="tab:green", ms=8, label=f"feasible a, g = {certificate['g_a']:+.3f}")
+        ax.plot(*b, "o", color="tab:green", ms=8, mfc="none", mew=2, label=f"feasible b, g = {certificate['g_b']:+.3f}")
+        ax.plot(*m, "X", color="tab:red", ms=10, label=f"midpoint, g = {certificate['g_midpoint']:+.3f} < 0")
+    if path is not None:
+        ax.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=2, label="time-optimal path")
+        ax.plot(path[0, 0], path[0, 1], "s", color="tab:blue")
+        ax.plot(path[-1, 0], path[-1, 1], "*", color="tab:blue", ms=12)
+    ax.set_xlabel("θ1 [rad]")
+    ax.set_ylabel("θ2 [rad]")
+    ax.set_title("feasible region: elbow and end effector y ≥ 0, |θ2| ≤ π − margin (green)")
+    ax.legend(fontsize=8, loc="lower left")
+    return fig
+
+
+def _draw_arm(ax: Any, arm: Arm, theta: Array, **kw: Any) -> None:
+    el = arm.elbow_position(theta)
+    ee = arm.ee_position(theta)
+    ax.plot([0.0, el[0], ee[0]], [0.0, el[1], ee[1]], "-o", **kw)
+
+
+def plot_pose_analysis(arm: Arm, start: tuple[float, float, float], goal: tuple[float, float, float]) -> Figure:
+    """Workspace annulus, both IK configurations of the goal position with their yaw, the
+    requested yaw, and the start pose (the report's Figure 1.6)."""
+    fig = Figure(figsize=(6.5, 6.5), layout="constrained")
+    ax = fig.subplots()
+    phi = np.linspace(0.0, 2.0 * np.pi, 400)
+    r_out, r_in = arm.l1 + arm.l2, abs(arm.l1 - arm.l2)
+    ax.fill(r_out * np.cos(phi), r_out * np.sin(phi), color="#e8eef8", zorder=0)
+    ax.fill(r_in * np.cos(phi), r_in * np.sin(phi), color="white", zorder=0)
+    ax.plot(r_out * np.cos(phi), r_out * np.sin(phi), color="0.6", lw=0.8)
+    ax.plot(r_in * np.cos(phi), r_in * np.sin(phi), color="0.6", lw=0.8)
+    ax.axhline(0.0, color="saddlebrown", lw=2)
+    ik0 = arm.ik(start[0], start[1])
+    for s in ik0.solutions:
+        _draw_arm(ax, arm, np.array(s.theta), color="tab:gray", lw=3, label=f"start θ = [{s.theta[0]:.3f}, "
+                  f"{s.theta[1]:.3f}], yaw {s.yaw:.3f}")
+    ik = arm.ik(goal[0], goal[1])
+    colours = ("tab:blue", "tab:orange")
+    for s, col in zip(ik.solutions, colours):
+        th = np.array(s.theta)
+        _draw_arm(ax, arm, th, color=col, lw=2.5, label=f"goal branch θ = [{th[0]:.4f}, {th[1]:.4f}], yaw {s.yaw:.4f}")
+        ee = arm.ee_position(th)
+        ax.annotate("", xy=(ee[0] + 0.12 * np.cos(s.yaw), ee[1] + 0.12 * np.sin(s.yaw)), xytext=tuple(ee),
+                    arrowprops={"arrowstyle": "->", "color": col, "lw": 2})
+    if goal[2] is not None:
+        ax.annotate("", xy=(goal[0] + 0.15 * np.cos(goal[2]), goal[1] + 0.15 * np.sin(goal[2])),
+                    xytext=(goal[0], goal[1]), arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2, "ls": "--"})
+        ax.plot([], [], "--", color="tab:red", label=f"requested yaw {goal[2]:g} rad")
+    ax.plot(goal[0], goal[1], "k*", ms=12)
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.9, 0.9)
+    ax.set_ylim(-0.5, 0.9)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title("end-effector pose analysis")
+    return fig
+
+
+def plot_snapshots(result: Result, arm: Arm, *, frames: int = 12, title: str | None = None) -> Figure:
+    """A stroboscopic picture of the motion: the arm at evenly spaced nodes, darker with time."""
+    fig = Figure(figsize=(6.0, 5.0), layout="constrained")
+    ax = fig.subplots()
+    idx = np.linspace(0, result.N, frames).round().astype(int)
+    for j, k in enumerate(idx):
+        shade = 0.2 + 0.8 * j / max(len(idx) - 1, 1)
+        _draw_arm(ax, arm, result.x[k, :2], color=(0.1, 0.3, 0.7, shade), lw=2, ms=4)
+    ee = arm.ee_position(result.x[:, :2])
+    ax.plot(ee[:, 0], ee[:, 1], ":", color="tab:orange", label="end-effector path")
+    ax.axhline(0.0, color="saddlebrown", lw=2)
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.9, 0.9)
+    ax.set_ylim(-0.6, 0.9)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title(title or f"{result.problem}: {frames} snapshots over {result.T:.4g} s")
+    return fig
+
+
+def save_animation(result: Result, arm: Arm, path: str | os.PathLike[str], *, frames: int = 30,
+                   dpi: int = 60) -> Path:
+    """An animated GIF of the motion (Pillow writer), written atomically."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=(4.0, 3.4))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.set_aspect("equal")
+    ax.set_xlim(-0.9, 0.9)
+    ax.set_ylim(-0.6, 0.9)
+    ax.axhline(0.0, color="saddlebrown", lw=2)
+    (line,) = ax.plot([], [], "-o", color="tab:blue", lw=3)
+    (trail,) = ax.plot([], [], ":", color="tab:orange")
+    label = ax.text(-0.85, 0.8, "", fontsize=8)
+    idx = np.linspace(0, result.N, frames).round().astype(int)
+    ee_all = arm.ee_position(result.x[:, :2])
+
+    def draw(j: int) -> tuple[Any, ...]:
+        k = idx[j]
+        th = result.x[k, :2]
+        el, ee = arm.elbow_position(th), arm.ee_position(th)
+        line.set_data([0.0, el[0], ee[0]], [0.0, el[1], ee[1]])
+        trail.set_data(ee_all[: k + 1, 0], ee_all[: k + 1, 1])
+        label.set_text(f"{result.problem}  t = {result.t[k]:.3f} s")
+        return line, trail, label
+
+    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
+    return atomic_write(path, lambda tmp: anim.save(tmp, writer=PillowWriter(fps=10), dpi=dpi), suffix=".gif")
