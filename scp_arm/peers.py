@@ -36,29 +36,37 @@ class IpoptResult:
     multipliers: Array  # dynamics multipliers (N, 4)
 
 
-def _dynamics_sx(problem: Problem) -> Any:
+def _mcg_sx(problem: Problem, x: Any) -> tuple[Any, ...]:
+    """Symbolic M11, M12, M22, c1, c2, g1, g2 of the arm at state x (CasADi SX)."""
     import casadi as ca
 
     arm = problem.arm
     m1, m2, l1, l2, g = arm.m1, arm.m2, arm.l1, arm.l2, arm.g
+    th1, th2, d1, d2 = x[0], x[1], x[2], x[3]
+    c2, s2 = ca.cos(th2), ca.sin(th2)
+    m11 = m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2)
+    m12 = m2 * (l1 * l2 * c2 + l2**2)
+    m22 = m2 * l2**2
+    cc1 = -m2 * l1 * l2 * s2 * (2 * d1 * d2 + d2**2)
+    cc2 = m2 * l1 * l2 * d1**2 * s2
+    g2 = m2 * g * l2 * ca.cos(th1 + th2)
+    g1 = (m1 + m2) * l1 * g * ca.cos(th1) + g2
+    return m11, m12, m22, cc1, cc2, g1, g2
+
+
+def _dynamics_sx(problem: Problem) -> Any:
+    import casadi as ca
+
     x = ca.SX.sym("x", 4)
     u = ca.SX.sym("u", 2)
-    th1, th2, d1, d2 = x[0], x[1], x[2], x[3]
     if problem.control is ControlMode.ACCEL:
         acc = u
     else:
-        c2, s2 = ca.cos(th2), ca.sin(th2)
-        m11 = m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2)
-        m12 = m2 * (l1 * l2 * c2 + l2**2)
-        m22 = m2 * l2**2
-        cc1 = -m2 * l1 * l2 * s2 * (2 * d1 * d2 + d2**2)
-        cc2 = m2 * l1 * l2 * d1**2 * s2
-        g2 = m2 * g * l2 * ca.cos(th1 + th2)
-        g1 = (m1 + m2) * l1 * g * ca.cos(th1) + g2
+        m11, m12, m22, cc1, cc2, g1, g2 = _mcg_sx(problem, x)
         r1, r2 = u[0] - cc1 - g1, u[1] - cc2 - g2
         det = m11 * m22 - m12 * m12
         acc = ca.vertcat((m22 * r1 - m12 * r2) / det, (-m12 * r1 + m11 * r2) / det)
-    return ca.Function("f", [x, u], [ca.vertcat(d1, d2, acc)])
+    return ca.Function("f", [x, u], [ca.vertcat(x[2], x[3], acc)])
 
 
 def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: float | None = None,
@@ -164,18 +172,8 @@ def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: fl
 def _inverse_dynamics_sx(problem: Problem) -> Any:
     import casadi as ca
 
-    arm = problem.arm
-    m1, m2, l1, l2, g = arm.m1, arm.m2, arm.l1, arm.l2, arm.g
     x = ca.SX.sym("x", 4)
     a = ca.SX.sym("a", 2)
-    th1, th2, d1, d2 = x[0], x[1], x[2], x[3]
-    c2, s2 = ca.cos(th2), ca.sin(th2)
-    m11 = m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2)
-    m12 = m2 * (l1 * l2 * c2 + l2**2)
-    m22 = m2 * l2**2
-    cc1 = -m2 * l1 * l2 * s2 * (2 * d1 * d2 + d2**2)
-    cc2 = m2 * l1 * l2 * d1**2 * s2
-    g2 = m2 * g * l2 * ca.cos(th1 + th2)
-    g1 = (m1 + m2) * l1 * g * ca.cos(th1) + g2
+    m11, m12, m22, cc1, cc2, g1, g2 = _mcg_sx(problem, x)
     tau = ca.vertcat(m11 * a[0] + m12 * a[1] + cc1 + g1, m12 * a[0] + m22 * a[1] + cc2 + g2)
     return ca.Function("tau", [x, a], [tau])

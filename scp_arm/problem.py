@@ -16,6 +16,7 @@ import numpy as np
 
 from .errors import InvalidParameterError
 from .model import AccelModel, Arm, StateSpaceModel, TorqueModel, wrap_angle
+from .model import _as_float as _finite
 from .transcription import RK4, LinearStep
 
 __all__ = [
@@ -64,16 +65,6 @@ def _pair(name: str, value: Any, *, positive: bool = False) -> tuple[float, floa
                 name, value, "must be finite numbers > 0" if positive else "must be finite numbers")
         out.append(f)
     return out[0], out[1]
-
-
-def _finite(name: str, value: Any) -> float:
-    try:
-        f = float(value)
-    except (TypeError, ValueError):
-        raise InvalidParameterError(name, value, "must be a finite number") from None
-    if not math.isfinite(f):
-        raise InvalidParameterError(name, value, "must be a finite number")
-    return f
 
 
 @dataclass(frozen=True)

@@ -107,7 +107,7 @@ def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: b
             "torque": preset("torque", N=N),
             "time": preset("time", N=N),
             "time-torque": preset("time", N=n_small, control=ControlMode.TORQUE,
-                                  constraints=Constraints(theta2_margin=0.01, ground=True, tau_max=30.0)),
+                                  constraints=Constraints(theta2_margin=0.01, ground=True, tau_max=(30.0, 30.0))),
             "ee-pose": preset("ee-pose", N=N),
             "ee-pose-relaxed": preset("ee-pose", N=N, goal=PoseBC(0.4, 0.4, None, label="posef")),
         }
@@ -185,6 +185,9 @@ def _markdown(arm: Arm, problems: dict, results: dict[str, Result], verdicts: di
               anims: dict, elapsed: float) -> str:
     ra, rt, rT, rTq, rq5, rr = (results[k] for k in ("accel", "torque", "time", "time-torque", "ee-pose",
                                                       "ee-pose-relaxed"))
+    vt = rt.verification
+    flow_t = vt.max_flow_defect if vt is not None else math.nan
+    drift_t = vt.open_loop_drift if vt is not None else math.nan
     n = ra.N
     d = np.array([0.9, 1.4])
     j_closed = 12 * float(d @ d) / 16 * n * n / (n * n - 1)
@@ -259,8 +262,8 @@ continuous limit is 2.0775.
 ![accel]({f_accel})
 
 **Torque control** by SCP: J = {rt.objective:.12g} after {rt.iterations} convex solves
-({rt.message}). The flow defect {rt.verification.max_flow_defect:.2e} and the open-loop drift
-{rt.verification.open_loop_drift:.3g} rad are the price of one RK4 step per interval on an
+({rt.message}). The flow defect {flow_t:.2e} and the open-loop drift
+{drift_t:.3g} rad are the price of one RK4 step per interval on an
 unstable arm.
 
 ![torque]({f_torque})

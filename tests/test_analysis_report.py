@@ -10,8 +10,15 @@ import pytest
 from scp_arm import Arm, Constraints, ControlMode, PoseBC, preset, solve
 from scp_arm.analysis import analyse
 from scp_arm.cli import main
-from scp_arm.plotting import (plot_convergence, plot_feasible_region, plot_pose_analysis, plot_snapshots,
-                              plot_trajectory, save_animation, save_figure)
+from scp_arm.plotting import (
+    plot_convergence,
+    plot_feasible_region,
+    plot_pose_analysis,
+    plot_snapshots,
+    plot_trajectory,
+    save_animation,
+    save_figure,
+)
 
 ARM = Arm()
 
