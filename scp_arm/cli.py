@@ -80,6 +80,12 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default="report", help="output folder (replaced atomically at the end)")
     rp.add_argument("--N", type=int, default=100, help="intervals of the presets (>= 2)")
     rp.add_argument("--no-gif", action="store_true", help="skip the animations")
+    bp = sub.add_parser("bench", help="time our solves against CasADi/IPOPT on the same transcription")
+    bp.add_argument("--N", type=int, nargs="+", default=[50, 100, 200, 400, 800], help="grid sizes")
+    bp.add_argument("--reps", type=int, default=5, help="repetitions after a warm-up (median)")
+    bp.add_argument("--presets", nargs="+", default=["accel", "torque", "time", "ee-pose"],
+                    choices=["accel", "torque", "time", "ee-pose"])
+    bp.add_argument("--out", default="report", help="folder for bench.md and bench_scaling.png")
     return p
 
 
@@ -191,6 +197,24 @@ def _solve(args: argparse.Namespace) -> int:
     return _EXIT[result.status]
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from .errors import InvalidParameterError
+
+    if any(n < 2 for n in args.N) or args.reps < 1:
+        raise InvalidParameterError("--N/--reps", (args.N, args.reps), "N >= 2 and reps >= 1")
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        raise InvalidParameterError("bench", "casadi", "needs CasADi: pip install '.[bench]'") from None
+    from .bench import run_bench, table, write
+
+    rows = run_bench(tuple(args.N), args.reps, tuple(args.presets), log=lambda m: print(m, file=sys.stderr))
+    print(table(rows))
+    for path in write(rows, args.out):
+        print(f"wrote {path}", file=sys.stderr)
+    return EXIT_OK
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -204,6 +228,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                    log=lambda line: print(line, file=sys.stderr))
             print(f"report written to {summary.out} ({len(summary.files)} files, {summary.seconds:.1f} s)")
             return EXIT_OK
+        if args.command == "bench":
+            return _bench(args)
     except ScpArmError as exc:
         print(f"scp-arm: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

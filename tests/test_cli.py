@@ -70,3 +70,16 @@ def test_console_script_bad_input_has_no_traceback():
     assert proc.returncode == 2
     assert proc.stderr.strip() == "scp-arm: error: m2 = nan is invalid: must be a finite number > 0"
     assert proc.stdout == ""
+
+
+def test_bench_runs_at_a_tiny_size(tmp_path, capsys):
+    # the benchmark command must not rot: one repetition at N = 10 (no timing is asserted)
+    assert main(["bench", "--N", "10", "--reps", "1", "--presets", "accel", "torque", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| accel | 10 |" in out and "| torque | 10 |" in out
+    assert (tmp_path / "bench.md").exists() and (tmp_path / "bench_scaling.png").exists()
+
+
+def test_bench_bad_input(capsys):
+    assert main(["bench", "--N", "1"]) == 2
+    assert "N >= 2" in capsys.readouterr().err

@@ -1,0 +1,204 @@
+"""``scp-arm bench``: our solves against CasADi/IPOPT on the same transcription, side by side.
+
+For each preset and N, in one process: the median wall time over ``reps`` repetitions after a
+warm-up of (a) a cold solve, problem building included, and (b) a re-solve with new boundary
+conditions reusing what can be reused (the compiled QP for the accel problem; the previous
+solution as the initial guess for SCP); IPOPT (CasADi SX expanded, MUMPS, default options, tol
+1e-10) from the same initial guess as ours, its wall time and its own time from its statistics;
+objectives and their relative difference. CasADi is needed (extras ``bench`` or ``test``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .convex import AccelQP
+from .poses import compile_pose
+from .problem import JointBC, PoseBC, Problem, preset
+from .solve import initial_guess, solve
+
+__all__ = ["PRESET_NAMES", "BenchRow", "run_bench"]
+
+PRESET_NAMES = ("accel", "torque", "time", "ee-pose")
+
+
+@dataclass(frozen=True)
+class BenchRow:
+    preset: str
+    N: int
+    ours_cold_s: float
+    ours_resolve_s: float
+    ipopt_wall_s: float
+    ipopt_own_s: float
+    ipopt_iterations: int
+    ours_objective: float
+    ipopt_objective: float
+    ours_iterations: int
+
+    @property
+    def rel_diff(self) -> float:
+        return abs(self.ours_objective - self.ipopt_objective) / max(abs(self.ipopt_objective), 1e-300)
+
+    @property
+    def ratio_own(self) -> float:
+        """IPOPT's own time / our cold time (> 1: we are faster)."""
+        return self.ipopt_own_s / self.ours_cold_s
+
+
+def _problem(name: str, n: int) -> Problem:
+    if name == "ee-pose":
+        return preset("ee-pose", N=n, goal=PoseBC(0.4, 0.4, None, label="posef"))
+    return preset(name, N=n)
+
+
+def _moved(problem: Problem) -> Problem:
+    """The same problem with slightly different boundary conditions (for re-solves)."""
+    if isinstance(problem.goal, JointBC):
+        th = problem.goal.theta
+        return problem.replace(goal=JointBC((th[0] + 0.02, th[1] - 0.02), label="thetaf"))
+    g = problem.goal
+    assert isinstance(g, PoseBC)
+    return problem.replace(goal=PoseBC(g.x - 0.01, g.y + 0.01, g.yaw, label="posef"))
+
+
+def _median(fn: Callable[[], Any], reps: int) -> tuple[float, Any]:
+    fn()  # warm-up
+    times, last = [], None
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        last = fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), last
+
+
+def _ipopt(problem: Problem, reps: int) -> tuple[float, float, int, float]:
+    """(wall, own, iterations, objective) of IPOPT; for pose problems summed over IK branches."""
+    from .peers import solve_ipopt
+
+    if problem.joint_space:
+        subs = [problem]
+    else:
+        starts = compile_pose(problem.arm, problem.start, "start").solutions  # type: ignore[arg-type]
+        goals = compile_pose(problem.arm, problem.goal, "goal").solutions  # type: ignore[arg-type]
+        subs = [problem.replace(start=JointBC(s.theta, label="theta0"), goal=JointBC(g.theta, label="thetaf"))
+                for s in starts for g in goals]
+    wall = own = 0.0
+    its = 0
+    best = math.inf
+    for sub in subs:
+        x0, u0, _ = initial_guess(sub)
+        t_guess = sub.T if sub.objective.value == "energy" else None
+        runs = []
+        solve_ipopt(sub, x0, u0, T_guess=t_guess)  # warm-up
+        for _ in range(reps):
+            runs.append(solve_ipopt(sub, x0, u0, T_guess=t_guess))
+        wall += float(np.median([r.build_time_s + r.solve_time_s for r in runs]))
+        own += float(np.median([r.ipopt_time_s for r in runs]))
+        its += runs[0].iterations
+        if runs[0].success:
+            best = min(best, runs[0].objective)
+    return wall, own, its, best
+
+
+def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
+              presets: tuple[str, ...] = PRESET_NAMES, log: Callable[[str], None] | None = None) -> list[BenchRow]:
+    """Measure every preset at every N; see the module docstring."""
+    rows = []
+    for name in presets:
+        for n in Ns:
+            if log:
+                log(f"bench {name} N = {n} ...")
+            problem = _problem(name, n)
+            moved = _moved(problem)
+            def cold_solve(p: Problem = problem) -> Any:
+                return solve(p, verify_continuous=False)
+
+            cold, res = _median(cold_solve, reps)
+            resolve = math.nan  # pose problems: every branch starts from its own guesses
+            if name == "accel":
+                qp = AccelQP(problem)
+                qp.solve(verify_continuous=False)
+                goal = moved.goal
+                assert isinstance(goal, JointBC)
+
+                def qp_resolve(q: AccelQP = qp, g: JointBC = goal) -> Any:
+                    return q.solve(goal=g, verify_continuous=False)
+
+                resolve, _ = _median(qp_resolve, reps)
+            elif problem.joint_space:
+                target = moved.replace(T=res.T) if moved.objective.value == "time" else moved
+
+                def warm_resolve(m: Problem = target, r: Any = res) -> Any:
+                    return solve(m, guess=(r.x, r.u), verify_continuous=False)
+
+                resolve, _ = _median(warm_resolve, reps)
+            wall, own, its, obj = _ipopt(problem, reps)
+            rows.append(BenchRow(name, n, cold, resolve, wall, own, its, res.objective, obj, res.iterations))
+    return rows
+
+
+def table(rows: list[BenchRow]) -> str:
+    """The Markdown table of the measurements."""
+    out = ["| preset | N | ours cold [ms] | ours re-solve [ms] | IPOPT build+solve [ms] | IPOPT own [ms] | "
+           "IPOPT it | own / ours | J ours | J IPOPT | rel. diff |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r.preset} | {r.N} | {1e3 * r.ours_cold_s:.1f} | "
+                   f"{'—' if math.isnan(r.ours_resolve_s) else f'{1e3 * r.ours_resolve_s:.1f}'} | "
+                   f"{1e3 * r.ipopt_wall_s:.1f} | {1e3 * r.ipopt_own_s:.1f} | {r.ipopt_iterations} | "
+                   f"{r.ratio_own:.2f} | {r.ours_objective:.10g} | {r.ipopt_objective:.10g} | {r.rel_diff:.1e} |")
+    return "\n".join(out)
+
+
+def exponents(rows: list[BenchRow], lo: int = 100) -> dict[str, tuple[float, float]]:
+    """Fitted exponent of time against N (N ≥ lo) per preset: (ours cold, IPOPT own)."""
+    out = {}
+    for name in sorted({r.preset for r in rows}):
+        sel = [r for r in rows if r.preset == name and r.N >= lo]
+        if len(sel) >= 2:
+            ln = np.log([r.N for r in sel])
+            out[name] = (float(np.polyfit(ln, np.log([r.ours_cold_s for r in sel]), 1)[0]),
+                         float(np.polyfit(ln, np.log([r.ipopt_own_s for r in sel]), 1)[0]))
+    return out
+
+
+def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
+    """bench.md and bench_scaling.png into ``out`` (atomically each)."""
+    from matplotlib.figure import Figure
+
+    from ._io import atomic_write_text
+    from .plotting import save_figure
+
+    out = Path(out)
+    fig = Figure(figsize=(6.5, 4.5), layout="constrained")
+    ax = fig.subplots()
+    for i, name in enumerate(sorted({r.preset for r in rows})):
+        sel = [r for r in rows if r.preset == name]
+        n = [r.N for r in sel]
+        col = f"C{i}"
+        ax.loglog(n, [r.ours_cold_s for r in sel], "o-", color=col, label=f"{name}: ours (cold)")
+        ax.loglog(n, [r.ipopt_own_s for r in sel], "s--", color=col, label=f"{name}: IPOPT own time")
+    ax.set_xlabel("N (intervals)")
+    ax.set_ylabel("time [s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("solve time against N")
+    png = save_figure(fig, out / "bench_scaling.png")
+    exps = exponents(rows)
+    text = ("# Benchmark: scp_arm against CasADi/IPOPT on the same transcription\n\n"
+            "Medians after a warm-up, one process, one run. Ours cold: build + solve. Re-solve: new "
+            "boundary conditions, reusing the compiled QP (accel) or the previous solution as the guess "
+            "(SCP). IPOPT: CasADi SX expanded, MUMPS, tol 1e-10, the same initial guess; for the pose "
+            "problem summed over its IK branches (one guess each; ours tries three per branch). "
+            "`own / ours` > 1 means we are faster than IPOPT's own solver time.\n\n"
+            + table(rows) + "\n\nFitted exponent of time against N (N ≥ 100): "
+            + ", ".join(f"{k}: ours {a:.2f}, IPOPT {b:.2f}" for k, (a, b) in exps.items())
+            + "\n\n![scaling](bench_scaling.png)\n")
+    md = atomic_write_text(out / "bench.md", text)
+    return [md, png]
