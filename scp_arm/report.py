@@ -154,6 +154,16 @@ def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: b
         numbers["convexity"] = {k: v.to_dict() for k, v in verdicts.items()}
         (tmp / "results.json").write_text(json.dumps(_clean(numbers), indent=1, allow_nan=False), encoding="utf-8")
         files.append("results.json")
+        # the benchmark is its own (slow) command: carry its files over from the previous report
+        bench_md = out / "bench.md"
+        if bench_md.exists():
+            for name in ("bench.md", "bench_scaling.png"):
+                if (out / name).exists():
+                    shutil.copy2(out / name, tmp / name)
+                    files.append(name)
+            body = bench_md.read_text(encoding="utf-8").split("\n", 1)[1]
+            with (tmp / "report.md").open("a", encoding="utf-8") as fh:
+                fh.write("\n## Speed (from `scp-arm bench`, carried over from its last run)\n" + body)
         # swap into place: the previous report survives until the new one is complete
         backup = None
         if out.exists():
