@@ -2,21 +2,28 @@
 
 It solves a multiple-shooting nonlinear program over nodes k = 0..N,
 
-    minimise    J(x, u, p)                                   (convex quadratic: see CostModel)
+    minimise    J(x, u, p) = Σ ½ w_u u² + c_pᵀ p              (convex: see NLP)
     subject to  x_{k+1} = F(x_k, u_k, p),   k = 0..N−1       (nonlinear dynamics)
                 x_0[i] = x0[i], x_N[i] = xN[i]  where given  (boundary conditions)
                 lo ≤ (x, u, p) ≤ hi                           (bounds, convex)
                 g(x_k) ≤ 0 (k = 0..N),  c(x_k, u_k) ≤ 0 (k = 0..N−1)   (nonconvex inequalities)
 
-by a sequence of convex QPs. At the iterate z̄ the dynamics and the nonconvex inequalities
-are linearised; virtual controls ν on the dynamics and slacks s on the inequalities carry an
-exact ℓ1 penalty λ; an ∞-norm trust region, scaled per component, bounds the step. The ratio
-ρ = actual / predicted decrease of the penalised *nonlinear* merit decides acceptance and the
-radius. When ρ is poor the engine tries a second-order correction (the same QP with the
-right-hand side shifted by the defect just measured), which removes the Maratos effect of
-ℓ1 merits. The QP has the same sparsity at every iteration: it is assembled once as sparse
-matrices for Clarabel, and each iteration overwrites values (``solver.update``) — nothing is
-re-canonicalised.
+by a sequence of convex QPs. At the iterate z̄ the dynamics and the nonconvex inequalities are
+linearised; virtual controls ν on the dynamics and slacks s on the inequalities carry an ℓ1
+penalty λ; an ∞-norm trust region, scaled per component, bounds the step.
+
+* Acceptance: a filter on (θ, J), θ the scaled ℓ1 infeasibility, with sufficient decrease —
+  ρ = actual/predicted decrease of J for cost steps, of θ for restoration steps — and a
+  second-order correction (the same QP, right-hand side shifted by the error just measured)
+  when a step is rejected. A ratio test on an ℓ1 merit stalls on the torque problem (Maratos).
+* QP Hessian: the cost's, and once the iterate is nearly feasible the exact Lagrangian Hessian
+  made convex by ρ(CᵀC + EᵀE): zero on the linearised constraints, positive definite by
+  Finsler's lemma when the Lagrangian is positive on their null space (checked by inertia).
+* Polish: Newton–Lagrange steps on the KKT system of the identified active set, accepted only
+  with right-signed multipliers and a positive reduced Hessian.
+
+The QP has the same sparsity at every iteration: it is assembled once as sparse matrices for
+Clarabel and each iteration overwrites values (``solver.update``) — nothing is re-canonicalised.
 
 Shapes: x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``; the engine knows no arm and no problem.
 """
@@ -74,7 +81,7 @@ class SCPSettings:
     hessian_eps: float = 1e-6  # relative step of the central differences of the exact Jacobians in ∇²(μᵀF)
     defect_tol: float = 1e-8  # max |F(x_k, u_k, p) − x_{k+1}| for convergence [state units]
     constraint_tol: float = 1e-8  # max nonconvex-inequality violation for convergence
-    predicted_tol: float = 1e-10  # predicted merit decrease / (1 + |J|) below which the iterate is stationary
+    predicted_tol: float = 1e-10  # predicted decrease of J / (1 + |J|) below which the iterate is stationary
     step_tol: float = 1e-9  # scaled ∞-norm step below which the iterate is stationary
     qp_tol: float = 1e-10  # Clarabel gap and feasibility tolerance; range (1e-12, 1e-7)
     scale_floor: float = 1e-2  # smallest scale of a component (units of that component)
@@ -581,7 +588,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     """Run SCvx from the initial guess (x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``)."""
     st = settings or SCPSettings()
     t_start = time.perf_counter()
-    timings = {"jacobians": 0.0, "qp_build": 0.0, "qp_solve": 0.0, "merit": 0.0}
+    timings = {"jacobians": 0.0, "qp_build": 0.0, "qp_solve": 0.0}
     N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
     x = np.array(x, dtype=float)
     u = np.array(u, dtype=float)
@@ -597,7 +604,6 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     timings["qp_build"] += time.perf_counter() - t0
     # scales: the guess's magnitude per component, floored by the NLP's characteristic sizes
     sx = np.maximum(np.max(np.abs(x), axis=0), st.scale_floor if nlp.x_scale is None else nlp.x_scale)
-    # (scales, then the proximal weight: set below once the scales are known)
     su = np.maximum(np.max(np.abs(u), axis=0), st.scale_floor if nlp.u_scale is None else nlp.u_scale)
     spp = np.maximum(np.abs(p), st.scale_floor if nlp.p_scale is None else nlp.p_scale)
     scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), spp])
@@ -606,6 +612,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     # directions (free final time: J = N h is linear); it vanishes at a fixed point (d = 0)
     prox_w = st.proximal if st.proximal is not None else (
         0.0 if np.all(nlp.cost_hess_u > 0) else 1e-6 * (1.0 + abs(nlp.cost(u, p))))
+    prox_min = 1e-4 * prox_w  # the continuation below lowers the weight down to this
     if prox_w > 0.0:
         qp.prox = prox_w / (scale * scale)
         qp.set_hessian(qp.cost_hess)
@@ -615,7 +622,8 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     z_lo = np.concatenate([nlp.x_lo.ravel(), nlp.u_lo.ravel(), nlp.p_lo])
     z_hi = np.concatenate([nlp.x_hi.ravel(), nlp.u_hi.ravel(), nlp.p_hi])
 
-    def evaluate(xx: Array, uu: Array, pp: Array, jac: bool) -> dict[str, Any]:
+    def evaluate(xx: Array, uu: Array, pp: Array) -> dict[str, Any]:
+        """Dynamics defect, Jacobians, inequality values and Jacobians, cost at (xx, uu, pp)."""
         t = time.perf_counter()
         F, A, B, P = nlp.dynamics(xx[:-1], uu, pp)
         ev: dict[str, Any] = {"defect": F - xx[1:], "A": A, "B": B, "P": P}
@@ -624,7 +632,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         if nlp.stage_ineq is not None:
             ev["c"], ev["Cx"], ev["Cu"] = nlp.stage_ineq(xx[:-1], uu)
         ev["cost"] = nlp.cost(uu, pp)
-        timings["jacobians" if jac else "merit"] += time.perf_counter() - t
+        timings["jacobians"] += time.perf_counter() - t
         return ev
 
     def merit(ev: dict[str, Any], lam_: float) -> float:
@@ -711,7 +719,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             return False
         return all(th <= st.filter_beta * tj or f <= fj - st.filter_gamma * th for tj, fj in filt)
 
-    ev = evaluate(x, u, p, jac=True)
+    ev = evaluate(x, u, p)
     theta_max = max(st.theta_max_factor * theta(ev), 1.0)
     filt: list[tuple[float, float]] = []
     polish_below = st.polish_defect
@@ -764,8 +772,17 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         step = float(np.max(np.abs(np.concatenate([dx.ravel(), du.ravel(), dp]) / scale)))
         defect, viol = infeas(ev)
         # stationary and feasible: stop at z̄ (the verified iterate), not at z̄ + d
-        if (defect <= st.defect_tol and viol <= st.constraint_tol
-                and (abs(dq) <= st.predicted_tol * (1.0 + abs(f0)) or step <= st.step_tol)):
+        stationary = abs(dq) <= st.predicted_tol * (1.0 + abs(f0)) or step <= st.step_tol
+        if (stationary and defect <= st.defect_tol and viol <= st.constraint_tol and prox_w > prox_min
+                and step > 1e3 * st.step_tol):
+            # proximal continuation: a small predicted decrease with a real step means the proximal
+            # term, not stationarity, holds the step back — weaken it (fixed points are unchanged)
+            prox_w /= 100.0
+            qp.prox = prox_w / (scale * scale)
+            qp.set_hessian(qp.cost_hess)
+            say(f"     proximal weight lowered to {prox_w:.1e}")
+            continue
+        if defect <= st.defect_tol and viol <= st.constraint_tol and stationary:
             history.append(IterationRecord(it, f0, th0, defect, eta, math.nan, True, time.perf_counter() - t))
             status, message = "optimal", (f"converged: predicted decrease {dq:.2e}, step {step:.2e}, "
                                           f"defect {defect:.2e}")
@@ -795,7 +812,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                 ok = ok and r >= st.rho1
             return ok, r, r_tr
 
-        ev_new = evaluate(x + dx, u + du, p + dp, jac=True)
+        ev_new = evaluate(x + dx, u + du, p + dp)
         cand = (x + dx, u + du, p + dp)
         ok, rho, rho_tr = judge(ev_new)
         used_soc = False
@@ -815,7 +832,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             solves += 1
             if s_status in ("Solved", "AlmostSolved"):
                 dx2, du2, dp2, _ = split(y2)
-                ev2 = evaluate(x + dx2, u + du2, p + dp2, jac=True)
+                ev2 = evaluate(x + dx2, u + du2, p + dp2)
                 ok2, rho2, rho2_tr = judge(ev2)
                 if ok2:
                     cand, ev_new, ok, rho, rho_tr, used_soc = (x + dx2, u + du2, p + dp2), ev2, ok2, rho2, rho2_tr, True
@@ -834,7 +851,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                 newton_steps += nsteps
                 if good:
                     x, u, p = xp, up, pp_
-                    ev = evaluate(x, u, p, jac=True)
+                    ev = evaluate(x, u, p)
                     polished = True
                 else:
                     polish_below = infeas(ev)[0] / 100.0
