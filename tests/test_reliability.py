@@ -2,13 +2,14 @@
 time, or carries a non-optimal status with a reason. Zero unverified "optimal" results.
 
 Continuous-time verification here: the exact flow from every node (solve_ivp, rtol 1e-10)
-meets the next node within FLOW_TOL, and the path constraints hold between the nodes within
-REFINED_TOL (8 points per interval). Constraints are imposed at the nodes (SPEC §2), so an
-active bound may be exceeded between two nodes by at most the parabola bound h²/8 · max|q̈|,
-q the constrained quantity (θ2: |θ̈2|; heights y: ≤ (l1 + l2)(|θ̈|₁ + |θ̇|₁²)) — 1e-2 and more
-at N = 30. That is the transcription, reported in every result; the check below asserts the
-excursion stays within that bound (with a factor 2), and the flow defect below FLOW_TOL
-(four RK4 substeps per interval at N = 30).
+meets the next node within the RK4 error the transcription promises — estimated independently
+by Richardson extrapolation, |F_s − F_2s|·16/15 with s and 2s substeps (factor 2 of slack) —,
+and the path constraints hold between the nodes (8 points per interval) within the bound
+below. Constraints are imposed at the nodes (SPEC §2), so an active bound may be exceeded
+between two nodes by at most the parabola bound h²/8 · max|q̈|, q the constrained quantity
+(θ2: |θ̈2|; heights y: ≤ (l1 + l2)(|θ̈|₁ + |θ̇|₁²)) — 1e-2 and more at N = 30. That is the
+transcription, reported in every result; the check asserts the excursion stays within that
+bound (with a factor 2). Four RK4 substeps per interval at N = 30.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from hypothesis import strategies as st
 
 from scp_arm import Arm, Constraints, JointBC, PoseBC, Status, preset, solve
 
-FLOW_TOL = 1e-3
+SUBSTEPS = 4
 COUNTS: Counter[str] = Counter()
 TIMES: list[float] = []
 ARM = Arm()
@@ -40,13 +41,28 @@ def excursion_bound(result) -> float:
     return 2.0 * h * h / 8.0 * qdd + 1e-9
 
 
+def flow_bound(result) -> float:
+    """2 · the Richardson estimate of the per-interval RK4 error; under acceleration control the
+    ZOH step is exact, so the flow defect is the discrete defect (gated at 1e-8)."""
+    if result.control != "torque":
+        return 1e-8
+    from scp_arm import TorqueModel
+    from scp_arm.transcription import RK4
+
+    h, s = result.T / result.N, SUBSTEPS
+    model = TorqueModel(ARM)
+    xs, us = result.x[:-1], result.u
+    est = np.max(np.abs(RK4(model, h, s)(xs, us) - RK4(model, h, 2 * s)(xs, us))) * 16.0 / 15.0
+    return 2.0 * float(est) + 1e-9
+
+
 def check(result) -> None:
     COUNTS[result.status.value] += 1
     if result.status is Status.OPTIMAL:
         v = result.verification
         assert v is not None
         assert v.max_dynamics_defect <= 1e-8 and v.max_constraint_violation <= 1e-8
-        assert v.max_flow_defect <= FLOW_TOL, v.max_flow_defect
+        assert v.max_flow_defect <= flow_bound(result), (v.max_flow_defect, flow_bound(result))
         assert v.max_refined_violation <= excursion_bound(result), (v.max_refined_violation,
                                                                     excursion_bound(result))
     else:
@@ -61,7 +77,7 @@ theta1 = st.floats(-0.5, math.pi + 0.5)
 @given(theta1, theta2, theta1, theta2)
 def test_random_joint_moves_torque(a1, a2, b1, b2):
     t0 = time.perf_counter()
-    r = solve(preset("torque", N=30, substeps=4, start=JointBC((a1, a2), label="theta0"),
+    r = solve(preset("torque", N=30, substeps=SUBSTEPS, start=JointBC((a1, a2), label="theta0"),
                      goal=JointBC((b1, b2), label="thetaf")))
     TIMES.append(time.perf_counter() - t0)
     check(r)
