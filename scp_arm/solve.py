@@ -32,13 +32,8 @@ def initial_guess(problem: Problem) -> tuple[Array, Array, str]:
     """(x ``(N+1, 4)``, u ``(N, 2)``, description): the acceleration-controlled minimum-energy
     QP for the same grid, boundary conditions, θ2 and velocity bounds; torques by inverse dynamics."""
     c = problem.constraints
-    T0 = problem.T
-    if problem.objective is Objective.TIME:
-        lb = time_lower_bound(problem)[0]
-        if lb is not None:
-            T0 = max(T0, 1.05 * lb)  # a horizon at which the acceleration QP is feasible
     relaxed = problem.replace(
-        control=ControlMode.ACCEL, objective=Objective.ENERGY, T=T0,
+        control=ControlMode.ACCEL, objective=Objective.ENERGY, T=_guess_horizon(problem),
         constraints=Constraints(theta2_margin=c.theta2_margin, vmax=c.vmax,
                                 amax=c.amax if problem.control is ControlMode.ACCEL else None))
     res = AccelQP(relaxed).solve(verify_continuous=False)
@@ -96,6 +91,16 @@ def solve(problem: Problem, *, solver: str = "clarabel", verify_continuous: bool
     return _solve_scp(problem, verify_continuous=verify_continuous, settings=scp_settings, guess=guess, log=log)
 
 
+def _guess_horizon(problem: Problem) -> float:
+    """The horizon of the initial guess: T, raised for free final time to 1.05 × the lower bound
+    (a horizon at which the acceleration QP with the same limits is feasible)."""
+    if problem.objective is Objective.TIME:
+        lb = time_lower_bound(problem)[0]
+        if lb is not None:
+            return max(problem.T, 1.05 * lb)
+    return problem.T
+
+
 def _solve_scp(problem: Problem, *, verify_continuous: bool, settings: SCPSettings | None,
                guess: tuple[Array, Array] | None, log: Callable[[str], None] | None) -> Result:
     t0 = time.perf_counter()
@@ -111,10 +116,8 @@ def _solve_scp(problem: Problem, *, verify_continuous: bool, settings: SCPSettin
     t_guess = time.perf_counter() - t0
     free_time = problem.objective is Objective.TIME
     p0 = None
-    if free_time:
-        lb = time_lower_bound(problem)[0]
-        T0 = max(problem.T, 1.05 * lb) if (lb is not None and guess is None) else problem.T
-        p0 = np.array([T0 / problem.N])
+    if free_time:  # a caller's guess comes with its own horizon: problem.T
+        p0 = np.array([(problem.T if guess is not None else _guess_horizon(problem)) / problem.N])
     out = solve_scp(nlp, x0, u0, p0, settings=settings, log=log)
     elapsed = time.perf_counter() - t0
     T = float(out.p[0]) * problem.N if free_time else problem.T
