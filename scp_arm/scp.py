@@ -84,8 +84,12 @@ class SCPSettings:
     predicted_tol: float = 1e-10  # predicted decrease of J / (1 + |J|) below which the iterate is stationary
     step_tol: float = 1e-9  # scaled ∞-norm step below which the iterate is stationary
     qp_tol: float = 1e-10  # Clarabel gap and feasibility tolerance; range (1e-12, 1e-7)
+    qp_refinement: bool | None = None  # Clarabel's iterative refinement of each KKT solve; None: only when
+    #   the cost has flat directions (free final time)
     scale_floor: float = 1e-2  # smallest scale of a component (units of that component)
     verbose: bool = False  # one line per iteration through ``log``
+    relaxation_first: bool = True  # free final time: return the convex relaxation's optimum without SCP when
+    #   it satisfies every constraint (it is then globally optimal); False: always run SCP
 
 
 # ------------------------------------------------------------------------------- NLP
@@ -305,6 +309,13 @@ class _SubQP:
         st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = settings.qp_tol
         st.tol_ktratio = 1e-8
         st.max_iter = 200
+        # iterative refinement of every KKT solve: 40 % of Clarabel's time on these QPs (measured,
+        # torque N = 100: 11.4 → 6.9 ms, same iterations and objective to 1e-10); the SCP iterate's
+        # accuracy comes from the nonlinear evaluation and the Newton polish, not from the QP's last digits
+        # — except when the cost is flat in some direction (free final time): those QPs are nearly
+        # degenerate LPs, and without refinement the SCP needed 60 instead of 11 solves (measured)
+        flat = not np.all(nlp.cost_hess_u > 0)
+        st.iterative_refinement_enable = flat if settings.qp_refinement is None else settings.qp_refinement
         self._clarabel_settings = st
         self.solver: Any = None
 

@@ -14,16 +14,17 @@ from typing import Any
 
 import numpy as np
 
+from .constraints import node_violations
 from .convex import AccelQP, QPSettings
 from .errors import InvalidParameterError, UnsupportedProblemError
 from .model import Arm, Array
 from .nlp import build_nlp
 from .problem import Constraints, ControlMode, JointBC, Objective, Problem, preset
-from .result import Result, Status
+from .result import VIOLATION_TOL, Result, Status
 from .scp import SCPSettings, solve_scp
 from .verify import finalize
 
-__all__ = ["initial_guess", "solve", "solve_accel", "solve_torque"]
+__all__ = ["initial_guess", "relaxation_optimum", "solve", "solve_accel", "solve_torque"]
 
 _STATUS = {"optimal": Status.OPTIMAL, "max_iterations": Status.MAX_ITERATIONS, "solver_error": Status.SOLVER_ERROR}
 
@@ -72,6 +73,31 @@ def time_lower_bound(problem: Problem) -> tuple[float | None, str]:
                 "nonconvex constraints" + (" and without the torque limits" if c.tau_max is not None else ""))
 
 
+def relaxation_optimum(problem: Problem) -> tuple[Array, Array, float] | None:
+    """The optimum of the convex relaxation of a time-optimal problem, when the grid attains it.
+
+    Under acceleration control, rest to rest, the relaxation without the nonconvex constraints
+    has the optimal value T_lb of :func:`time_lower_bound`; on an even grid it is attained by
+    every joint bang-bang with its own acceleration 4Δθ_i/T_lb², switching at node N/2 (the
+    binding joint at its limit). Returns (x ``(N+1, 4)``, u ``(N, 2)``, T_lb), or None when there
+    is no bound or N is odd. Whether it satisfies the problem's other constraints is not checked
+    here: if it does, it is a global optimum of the problem (a feasible point at a lower bound).
+    """
+    lb = time_lower_bound(problem)[0]
+    if lb is None or problem.control is not ControlMode.ACCEL or problem.N % 2:
+        return None
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    n, h = problem.N, lb / problem.N
+    delta = np.subtract(problem.goal.theta, problem.start.theta)
+    a = 4.0 * delta / (lb * lb)  # (2,), |a_i| ≤ amax_i with equality for the binding joint
+    u = np.where(np.arange(n)[:, None] < n // 2, a, -a)
+    v = np.concatenate([np.zeros((1, 2)), h * np.cumsum(u, axis=0)])  # exact ZOH: v_{k+1} = v_k + h u_k
+    th = np.concatenate([np.zeros((1, 2)), np.cumsum(h * v[:-1] + 0.5 * h * h * u, axis=0)])
+    x = np.concatenate([np.asarray(problem.start.theta) + th, v], axis=1)
+    x[-1] = problem.goal.state  # equal to it up to rounding; the verification measures the defect
+    return x, u, lb
+
+
 def solve(problem: Problem, *, solver: str = "clarabel", verify_continuous: bool = True,
           qp_settings: QPSettings | None = None, scp_settings: SCPSettings | None = None,
           guess: tuple[Array, Array] | None = None, log: Callable[[str], None] | None = None) -> Result:
@@ -104,6 +130,11 @@ def _guess_horizon(problem: Problem) -> float:
 def _solve_scp(problem: Problem, *, verify_continuous: bool, settings: SCPSettings | None,
                guess: tuple[Array, Array] | None, log: Callable[[str], None] | None) -> Result:
     t0 = time.perf_counter()
+    if (problem.objective is Objective.TIME and guess is None
+            and (settings is None or settings.relaxation_first)):
+        shortcut = _certified_by_relaxation(problem, t0, verify_continuous)
+        if shortcut is not None:
+            return shortcut
     nlp = build_nlp(problem)
     if guess is None:
         x0, u0, how = initial_guess(problem)
@@ -138,6 +169,29 @@ def _solve_scp(problem: Problem, *, verify_continuous: bool, settings: SCPSettin
     return finalize(problem, status=_STATUS[out.status], message=out.message, x=out.x, u=out.u, T=T,
                     solver="scp+clarabel", iterations=out.iterations, solve_time_s=elapsed,
                     history=tuple(out.history), extra=extra, verify_continuous=verify_continuous)
+
+
+def _certified_by_relaxation(problem: Problem, t0: float, verify_continuous: bool) -> Result | None:
+    """The relaxation's optimum as the answer, when it satisfies every constraint of the problem
+    at the nodes (then no SCP is needed: it is feasible and attains a lower bound)."""
+    cand = relaxation_optimum(problem)
+    if cand is None:
+        return None
+    x, u, lb = cand
+    if max(node_violations(problem, x, u).values(), default=0.0) > VIOLATION_TOL:
+        return None
+    lb_, why = time_lower_bound(problem)
+    extra: dict[str, Any] = {
+        "method": "convex relaxation (bang-bang at the lower bound), feasible for every constraint",
+        "timings_s": {"total": time.perf_counter() - t0},
+        "nonconvex_parts": problem.nonconvex_parts(),
+        "certificate": {"lower_bound_s": lb_, "gap_s": 0.0, "justification": why, "globally_optimal": True},
+    }
+    return finalize(problem, status=Status.OPTIMAL,
+                    message=("globally optimal: the relaxation's optimum (every joint bang-bang, switching at "
+                             "T/2) satisfies the nonconvex constraints at every node, so the lower bound is attained"),
+                    x=x, u=u, T=lb, solver="relaxation", iterations=0, solve_time_s=time.perf_counter() - t0,
+                    extra=extra, verify_continuous=verify_continuous)
 
 
 def solve_accel(arm: Arm | None = None, *, solver: str = "clarabel", **changes: Any) -> Result:

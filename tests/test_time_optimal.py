@@ -10,7 +10,9 @@ import pytest
 from scp_arm import Constraints, ControlMode, Status, preset, solve, solve_time
 from scp_arm.cli import main
 from scp_arm.peers import solve_ipopt
-from scp_arm.solve import time_lower_bound
+from scp_arm.problem import JointBC
+from scp_arm.scp import SCPSettings
+from scp_arm.solve import relaxation_optimum, time_lower_bound
 
 T_STAR = 2.0 * math.sqrt(1.4 / 10.0)  # max_i 2√(|Δθ_i|/a_max) = 0.748331477354788 s
 
@@ -40,6 +42,49 @@ def test_q3_is_solved_exactly_on_an_even_grid_with_certificate(n):
     np.testing.assert_allclose(r.u[n // 2:, 1], -10.0, atol=1e-6)
     # ground constraints hold at every node (inactive on this move)
     assert r.verification.violations["ground_elbow"] == 0.0 and r.verification.violations["ground_ee"] == 0.0
+
+
+def test_relaxation_optimum_is_the_synchronised_bang_bang_on_the_grid():
+    n = 40
+    x, u, T = relaxation_optimum(preset("time", N=n))
+    assert T == T_STAR
+    # joint 2 (Δ = 1.4) binds: ±10 exactly; joint 1 (Δ = 0.9) scaled to 10·0.9/1.4
+    np.testing.assert_array_equal(u[:, 1], np.where(np.arange(n) < n // 2, 10.0, -10.0))
+    np.testing.assert_allclose(np.abs(u[:, 0]), 10.0 * 0.9 / 1.4, rtol=1e-14)
+    # exact ZOH rollout of the double integrator, independently: v += h u, θ += h v + h²/2 u
+    h, th, v = T / n, np.array([0.1, 0.5]), np.zeros(2)
+    for k in range(n):
+        th, v = th + h * v + 0.5 * h * h * u[k], v + h * u[k]
+        np.testing.assert_allclose(x[k + 1], np.concatenate([th, v]), atol=1e-13)
+    np.testing.assert_allclose(th, [1.0, 1.9], atol=1e-13)
+    np.testing.assert_allclose(v, 0.0, atol=1e-13)
+    assert relaxation_optimum(preset("time", N=41)) is None  # odd grid: the bound is not attained
+    assert relaxation_optimum(preset("time", N=40, control=ControlMode.TORQUE,
+                                     constraints=Constraints(tau_max=30.0))) is None
+
+
+def test_q3_shortcut_and_scp_agree():
+    fast = solve_time(N=100)
+    assert fast.status is Status.OPTIMAL and fast.iterations == 0 and fast.solver == "relaxation"
+    assert fast.T == T_STAR and fast.extra["certificate"]["globally_optimal"] is True
+    assert fast.verification.max_dynamics_defect <= 1e-13
+    scp = solve_time(N=100, scp_settings=SCPSettings(relaxation_first=False))
+    assert scp.status is Status.OPTIMAL and scp.extra["method"] == "scp" and scp.iterations > 0
+    assert abs(scp.T - fast.T) <= 1e-9
+
+
+def test_shortcut_declined_when_the_straight_line_hits_the_ground():
+    # from the folded-out pose on the ground, the joint-space straight line of the synchronised
+    # bang-bang dips the end effector below y = 0: the relaxation's optimum is infeasible,
+    # SCP runs — and finds another trajectory at the same bound (joint 1 has slack)
+    p = preset("time", N=30, start=JointBC((0.0, 0.0), label="theta0"), goal=JointBC((0.7, -2.0), label="thetaf"))
+    x, _u, _ = relaxation_optimum(p)
+    assert min(p.arm.ee_position(x[:, :2])[:, 1]) < -1e-3
+    r = solve(p)
+    assert r.status is Status.OPTIMAL and r.extra["method"] == "scp", r.message
+    assert r.verification.violations["ground_ee"] <= 1e-8
+    lb = time_lower_bound(p)[0]
+    assert lb is not None and abs(r.T - lb) <= 1e-9 and r.extra["certificate"]["globally_optimal"] is True
 
 
 def test_odd_grid_cannot_reach_the_bound_and_says_so():
