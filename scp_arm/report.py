@@ -24,6 +24,7 @@ from .analysis import ConvexityVerdict, analyse
 from .model import AccelModel, Arm
 from .problem import Constraints, ControlMode, PoseBC, preset
 from .result import Result, Status
+from .scp import SCPSettings
 from .solve import solve
 
 __all__ = ["ReportSummary", "build_report"]
@@ -115,6 +116,8 @@ def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: b
         for name, prob in problems.items():
             say(f"solving {name} (N = {prob.N}) ...")
             results[name] = solve(prob)
+        say("solving time by SCP as well (no relaxation shortcut) ...")
+        results["time-scp"] = solve(problems["time"], scp_settings=SCPSettings(relaxation_first=False))
         verdicts = {name: analyse(problems[name]) for name in ("accel", "torque", "time", "ee-pose",
                                                                  "ee-pose-relaxed")}
         files: list[str] = []
@@ -134,8 +137,8 @@ def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: b
         f_region = fig("fig_feasible_region.png", plot_feasible_region(
             arm, problems["time"].constraints.theta2_bounds, ground_part.certificate, results["time"].x))
         f_pose = fig("fig_pose_analysis.png", plot_pose_analysis(arm, (0.8, 0.0, 0.0), (0.4, 0.4, 1.8)))
-        conv = {k: fig(f"fig_convergence_{k}.png", plot_convergence(results[k]))
-                for k in ("torque", "time", "time-torque", "ee-pose-relaxed") if results[k].history}
+        conv = {k.removesuffix("-scp"): fig(f"fig_convergence_{k.removesuffix('-scp')}.png", plot_convergence(results[k]))
+                for k in ("torque", "time-scp", "time-torque", "ee-pose-relaxed") if results[k].history}
         snaps, anims = {}, {}
         for k in ("accel", "torque", "time", "ee-pose-relaxed"):
             if results[k].status is Status.OPTIMAL:
@@ -247,7 +250,8 @@ intervals unless stated, ZOH controls, exact ZOH (acceleration control) or one R
 |---|---|---|---|---|---|---|---|---|---|---|---|---|---|
 {_row("Q2 accel (QP)", ra)}
 {_row("Q2 torque (SCP)", rt)}
-{_row("Q3 time-optimal (SCP)", rT)}
+{_row("Q3 time-optimal (relaxation, certified)", rT)}
+{_row("Q3 time-optimal (SCP, no shortcut)", results["time-scp"])}
 {_row("Q3' time-optimal, torque limits 30 N·m", rTq)}
 {_row("Q5 ee-pose (IK)", rq5)}
 {_row("Q5 relaxed, no final yaw (IK + SCP)", rr)}
@@ -282,8 +286,10 @@ unstable arm.
 
 T = {rT.T:.12g} s; the convex relaxation without the ground constraints gives the lower bound
 T ≥ max_i 2√(|Δθ_i|/a_max) = {cert_T['lower_bound_s']:.12g} s; gap {cert_T['gap_s']:.2e} s —
-{'globally optimal' if cert_T['globally_optimal'] else 'optimality not certified'}. Joint 2 is
-bang-bang; joint 1 has slack.
+{'globally optimal' if cert_T['globally_optimal'] else 'optimality not certified'}
+({rT.message}). Joint 2 is bang-bang; joint 1 has slack. The same problem by SCP on (h, x, u), started
+from the usual guess and not told about the relaxation: T = {results["time-scp"].T:.12g} s after
+{results["time-scp"].iterations} convex solves (difference {results["time-scp"].T - rT.T:.1e} s).
 
 ![time]({f_time})
 

@@ -78,12 +78,13 @@ class SCPSettings:
     polish_defect: float = 1e-4  # try the polish once the defect is below this [state units]; (1e-6, 1e-2)
     polish_rounds: int = 12  # active-set corrections (add violated, release wrong-sign bounds); (1, 20)
     polish_max_move: float = 1.0  # the polished point must lie within this scaled ∞-distance of the SCP iterate
-    hessian_eps: float = 1e-6  # relative step of the central differences of the exact Jacobians in ∇²(μᵀF)
+    hessian_eps: float = 1e-7  # relative step of the forward differences of the exact Jacobians in ∇²(μᵀF)
     defect_tol: float = 1e-8  # max |F(x_k, u_k, p) − x_{k+1}| for convergence [state units]
     constraint_tol: float = 1e-8  # max nonconvex-inequality violation for convergence
     predicted_tol: float = 1e-10  # predicted decrease of J / (1 + |J|) below which the iterate is stationary
     step_tol: float = 1e-9  # scaled ∞-norm step below which the iterate is stationary
     qp_tol: float = 1e-10  # Clarabel gap and feasibility tolerance; range (1e-12, 1e-7)
+    lean_qp: bool = True  # try the QP without virtual controls (and trust-region rows) when they cannot bind
     qp_refinement: bool | None = None  # Clarabel's iterative refinement of each KKT solve; None: only when
     #   the cost has flat directions (free final time)
     scale_floor: float = 1e-2  # smallest scale of a component (units of that component)
@@ -169,13 +170,22 @@ class _SubQP:
     min ½yᵀPy + qᵀy  s.t.  Ay + s = b, s ∈ {0}^m_eq × R+^m_ineq.
 
     y = [dx (N+1)·nx | du N·nu | dp np | ν⁺ N·nx | ν⁻ N·nx | s_g (N+1)·m | s_c N·q].
+
+    Three variants of one subproblem (same rows for dynamics, boundary conditions and
+    inequalities, same multipliers): ``virtual`` and ``trust`` (the SCvx QP); without ν
+    (``virtual=False``: for iterates whose linearisation is feasible — 40 % of the rows go);
+    and without ν and trust-region rows (``trust=False``: rows only for the finite bounds; half
+    the size again). Where the smaller QP's solution has ν = 0 and lies inside the trust
+    region it is the SCvx QP's solution too (convexity: the dropped constraints are inactive).
     """
 
-    def __init__(self, nlp: NLP, settings: SCPSettings) -> None:
+    def __init__(self, nlp: NLP, settings: SCPSettings, virtual: bool = True, trust: bool = True) -> None:
         self.nlp, self.settings = nlp, settings
+        self.virtual, self.trust = virtual, trust
         N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
         mg, mc = nlp.n_state_ineq, nlp.n_stage_ineq
-        sizes = [(N + 1) * nx, N * nu, n_p, N * nx, N * nx, (N + 1) * mg, N * mc]
+        nvirt = N * nx if virtual else 0
+        sizes = [(N + 1) * nx, N * nu, n_p, nvirt, nvirt, (N + 1) * mg, N * mc]
         offs = np.concatenate([[0], np.cumsum(sizes)])
         self.o_x, self.o_u, self.o_p, self.o_vp, self.o_vm, self.o_sg, self.o_sc, self.n = offs
         self.n = int(self.n)
@@ -208,8 +218,9 @@ class _SubQP:
         if n_p:
             ip = np.arange(n_p)
             add("dyn_P", np.repeat(rdyn[:, :, None], n_p, 2), self.o_p + ip[None, None, :] + 0 * rdyn[:, :, None])
-        add("dyn_vp", rdyn, self.o_vp + rdyn)
-        add("dyn_vm", rdyn, self.o_vm + rdyn)
+        if virtual:
+            add("dyn_vp", rdyn, self.o_vp + rdyn)
+            add("dyn_vm", rdyn, self.o_vm + rdyn)
         row = N * nx
         # (b) boundary conditions
         self.bc0 = np.flatnonzero(np.isfinite(nlp.x0))
@@ -219,12 +230,18 @@ class _SubQP:
         add("bcN", row + np.arange(self.bcN.size), self.o_x + N * nx + self.bcN)
         row += self.bcN.size
         self.m_eq = row
-        # (c, d) trust-region box on dx, du, dp: d ≤ ub, −d ≤ −lb
+        # (c, d) trust-region box on dx, du, dp: d ≤ ub, −d ≤ −lb (without the trust region:
+        # rows only where the NLP has a finite bound)
         nb = self.n_box
-        add("box_hi", row + np.arange(nb), np.arange(nb))
-        row += nb
-        add("box_lo", row + np.arange(nb), np.arange(nb))
-        row += nb
+        all_box = np.arange(nb)
+        z_lo = np.concatenate([nlp.x_lo.ravel(), nlp.u_lo.ravel(), nlp.p_lo])
+        z_hi = np.concatenate([nlp.x_hi.ravel(), nlp.u_hi.ravel(), nlp.p_hi])
+        self.box_hi = all_box if trust else np.flatnonzero(np.isfinite(z_hi))
+        self.box_lo = all_box if trust else np.flatnonzero(np.isfinite(z_lo))
+        add("box_hi", row + np.arange(self.box_hi.size), self.box_hi)
+        row += self.box_hi.size
+        add("box_lo", row + np.arange(self.box_lo.size), self.box_lo)
+        row += self.box_lo.size
         # (e) ν± ≥ 0 and slacks ≥ 0: −v ≤ 0
         nv = self.n - self.o_vp
         add("nonneg", row + np.arange(nv), self.o_vp + np.arange(nv))
@@ -254,8 +271,9 @@ class _SubQP:
         self.vals = np.zeros(nnz)
         # constant entries
         self.vals[self._slots["dyn_next"]] = 1.0
-        self.vals[self._slots["dyn_vp"]] = -1.0
-        self.vals[self._slots["dyn_vm"]] = 1.0
+        if virtual:
+            self.vals[self._slots["dyn_vp"]] = -1.0
+            self.vals[self._slots["dyn_vm"]] = 1.0
         self.vals[self._slots["bc0"]] = 1.0
         self.vals[self._slots["bcN"]] = 1.0
         self.vals[self._slots["box_hi"]] = 1.0
@@ -391,32 +409,43 @@ class _SubQP:
         return status, y, z, obj
 
 
+def _within(parts: tuple[Array, Array, Array, Array], scale: Array, eta: float) -> bool:
+    """Does the step (dx, du, dp, ·) lie inside the scaled ∞-norm trust region of radius eta?"""
+    dx, du, dp, _ = parts
+    return bool(np.max(np.abs(np.concatenate([dx.ravel(), du.ravel(), dp]) / scale)) <= eta)
+
+
 # ------------------------------------------------------------------ second derivatives
 def dynamics_hessian(nlp: NLP, x: Array, u: Array, p: Array, w: Array, eps: Array) -> Array:
     """∇²_{(x_k, u_k, p)} (w_kᵀ F(x_k, u_k, p)) for every interval, ``(N, nz, nz)``, symmetrised.
 
-    Central differences (steps ``eps`` per component) of the exact Jacobians — the Jacobians
+    Forward differences (steps ``eps`` per component) of the exact Jacobians — the Jacobians
     themselves are analytic; only this curvature model is differenced. x ``(N, nx)``.
     """
     nx, nu, n_p = nlp.nx, nlp.nu, nlp.n_p
-    nz = nx + nu + n_p
-    hess = np.zeros((x.shape[0], nz, nz))
-    for j in range(nz):
-        cols = []
-        for sgn in (1.0, -1.0):
-            args = [x.copy(), u.copy(), p.copy()]
-            if j < nx:
-                args[0][:, j] += sgn * eps[j]
-            elif j < nx + nu:
-                args[1][:, j - nx] += sgn * eps[j]
-            else:
-                args[2][j - nx - nu] += sgn * eps[j]
-            _, A, B, P = nlp.dynamics(*args)
-            grad = [np.einsum("ki,kij->kj", w, A), np.einsum("ki,kij->kj", w, B)]
-            if n_p:
-                grad.append(np.einsum("ki,kij->kj", w, P))
-            cols.append(np.concatenate(grad, axis=1))
-        hess[:, :, j] = (cols[0] - cols[1]) / (2.0 * eps[j])
+    nz, n = nx + nu + n_p, x.shape[0]
+    hess = np.zeros((n, nz, nz))
+
+    def gradient(xx: Array, uu: Array, pp: Array, ww: Array) -> Array:
+        _, A, B, P = nlp.dynamics(xx, uu, pp)
+        grad = [np.einsum("ki,kij->kj", ww, A), np.einsum("ki,kij->kj", ww, B)]
+        if n_p:
+            grad.append(np.einsum("ki,kij->kj", ww, P))
+        return np.concatenate(grad, axis=1)
+
+    # the base point and the nx + nu perturbations of (x_k, u_k) in one batched call (rows are
+    # independent intervals); forward differences: the error O(eps) ≈ 1e-6 relative only shapes
+    # the step (the fixed point is set by the exact Jacobians), and halves the work
+    m = nx + nu
+    shift = np.concatenate([np.zeros((1, m)), np.diag(eps[:m])])  # (m+1, m)
+    xb = (x[None] + shift[:, None, :nx]).reshape(-1, nx)
+    ub = (u[None] + shift[:, None, nx:]).reshape(-1, nu)
+    g = gradient(xb, ub, p, np.tile(w, (m + 1, 1))).reshape(m + 1, n, nz)
+    hess[:, :, :m] = ((g[1:] - g[0]) / eps[:m, None, None]).transpose(1, 2, 0)
+    for j in range(m, nz):  # the parameters, shared by every interval: one call each
+        dp = np.zeros(n_p)
+        dp[j - m] = eps[j]
+        hess[:, :, j] = (gradient(x, u, p + dp, w) - g[0]) / eps[j]
     return 0.5 * (hess + hess.transpose(0, 2, 1))
 
 
@@ -626,7 +655,6 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     prox_min = 1e-4 * prox_w  # the continuation below lowers the weight down to this
     if prox_w > 0.0:
         qp.prox = prox_w / (scale * scale)
-        qp.set_hessian(qp.cost_hess)
     lam = st.penalty if st.penalty is not None else 1e3 * (1.0 + abs(nlp.cost(u, p)))
     eta = st.trust_radius
     history: list[IterationRecord] = []
@@ -663,39 +691,46 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         return d, max(v, 0.0)
 
     def fill_rhs(ev: dict[str, Any], shift_dyn: Array | None = None, shift_g: Array | None = None,
-                 shift_c: Array | None = None) -> None:
-        """b and q for the linearisation in ev at z̄ = (x, u, p), trust radius eta."""
+                 shift_c: Array | None = None, target: _SubQP | None = None) -> None:
+        """b and q of ``target`` (default: the SCvx QP) for the linearisation in ev at z̄ = (x, u, p),
+        trust radius eta."""
+        t_ = qp if target is None else target
         r = -ev["defect"] if shift_dyn is None else shift_dyn
         # dynamics row: dx_{k+1} − A dx − B du − P dp − ν = F − x_{k+1} (= defect) ... sign:
         # x_{k+1}+dx_{k+1} = F + A dx + B du + P dp + ν  ⇒  dx_{k+1} − A dx − … − ν = defect
-        qp.b[: N * nx] = -r.ravel()
+        t_.b[: N * nx] = -r.ravel()
         i = N * nx
-        qp.b[i:i + qp.bc0.size] = nlp.x0[qp.bc0] - x[0, qp.bc0]
-        i += qp.bc0.size
-        qp.b[i:i + qp.bcN.size] = nlp.xN[qp.bcN] - x[N, qp.bcN]
-        i += qp.bcN.size
+        t_.b[i:i + t_.bc0.size] = nlp.x0[t_.bc0] - x[0, t_.bc0]
+        i += t_.bc0.size
+        t_.b[i:i + t_.bcN.size] = nlp.xN[t_.bcN] - x[N, t_.bcN]
+        i += t_.bcN.size
         zbar = np.concatenate([x.ravel(), u.ravel(), p])
-        ub = np.minimum(z_hi - zbar, eta * scale)
-        lb = np.maximum(z_lo - zbar, -eta * scale)
-        nb = qp.n_box
-        qp.b[i:i + nb] = ub
-        qp.b[i + nb:i + 2 * nb] = -lb
-        i += 2 * nb
-        qp.b[i:i + qp.n - qp.o_vp] = 0.0
+        if t_.trust:
+            ub = np.minimum(z_hi - zbar, eta * scale)
+            lb = np.maximum(z_lo - zbar, -eta * scale)
+        else:
+            ub, lb = z_hi - zbar, z_lo - zbar
+        nh, nl = t_.box_hi.size, t_.box_lo.size
+        t_.b[i:i + nh] = ub[t_.box_hi]
+        t_.b[i + nh:i + nh + nl] = -lb[t_.box_lo]
+        i += nh + nl
+        t_.b[i:i + t_.n - t_.o_vp] = 0.0
         if nlp.state_ineq is not None:
             g = ev["g"] if shift_g is None else shift_g
-            qp.b[qp.row_g:qp.row_g + g.size] = -g.ravel()
+            t_.b[t_.row_g:t_.row_g + g.size] = -g.ravel()
         if nlp.stage_ineq is not None:
             c = ev["c"] if shift_c is None else shift_c
-            qp.b[qp.row_c:qp.row_c + c.size] = -c.ravel()
-        qp.q[:] = 0.0
-        qp.q[qp.o_u:qp.o_u + N * nu] = (nlp.cost_hess_u * u).ravel()
-        qp.q[qp.o_p:qp.o_p + n_p] = nlp.cost_lin_p
-        qp.q[qp.o_vp:qp.o_vm] = lam * wv
-        qp.q[qp.o_vm:qp.o_sg] = lam * wv
-        qp.q[qp.o_sg:] = lam
-        if qp.aug_rho > 0.0:  # the linear part of ½ρ‖C d − r‖² + ½ρ‖E d − e‖²
-            qp.q[:nb] -= qp.aug_rho * (qp.A[: qp.m_eq, :nb].T @ qp.b[: qp.m_eq])
+            t_.b[t_.row_c:t_.row_c + c.size] = -c.ravel()
+        t_.q[:] = 0.0
+        t_.q[t_.o_u:t_.o_u + N * nu] = (nlp.cost_hess_u * u).ravel()
+        t_.q[t_.o_p:t_.o_p + n_p] = nlp.cost_lin_p
+        if t_.virtual:
+            t_.q[t_.o_vp:t_.o_vm] = lam * wv
+            t_.q[t_.o_vm:t_.o_sg] = lam * wv
+        t_.q[t_.o_sg:] = lam
+        if t_.aug_rho > 0.0:  # the linear part of ½ρ‖C d − r‖² + ½ρ‖E d − e‖²
+            nb = t_.n_box
+            t_.q[:nb] -= t_.aug_rho * (t_.A[: t_.m_eq, :nb].T @ t_.b[: t_.m_eq])
 
     def lagrangian_hessian(xx: Array, uu: Array, pp: Array, w: Array) -> Array:
         t = time.perf_counter()
@@ -704,18 +739,34 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         timings["hessian"] = timings.get("hessian", 0.0) + time.perf_counter() - t
         return hess
 
-    def split(y: Array) -> tuple[Array, Array, Array, Array]:
-        dx = y[qp.o_x:qp.o_u].reshape(N + 1, nx)
-        du = y[qp.o_u:qp.o_p].reshape(N, nu)
-        dp = y[qp.o_p:qp.o_vp]
-        nu_ = (y[qp.o_vp:qp.o_vm] - y[qp.o_vm:qp.o_sg]).reshape(N, nx)
+    def split(y: Array, t_: _SubQP) -> tuple[Array, Array, Array, Array]:
+        dx = y[t_.o_x:t_.o_u].reshape(N + 1, nx)
+        du = y[t_.o_u:t_.o_p].reshape(N, nu)
+        dp = y[t_.o_p:t_.o_vp]
+        nu_ = (y[t_.o_vp:t_.o_vm] - y[t_.o_vm:t_.o_sg]).reshape(N, nx) if t_.virtual else np.zeros((N, nx))
         return dx, du, dp, nu_
 
-    def run_qp() -> tuple[str, Array, Array, float]:
+    def run_qp(t_: _SubQP) -> tuple[str, Array, Array, float]:
         t = time.perf_counter()
-        out = qp.solve()
+        out = t_.solve()
         timings["qp_solve"] += time.perf_counter() - t
         return out
+
+    variants: dict[str, _SubQP] = {"full": qp}
+
+    def variant(kind: str) -> _SubQP:
+        """The SCvx QP ("full"), or without ν ("no_virtual"), or without ν and trust region ("lean")."""
+        if kind not in variants:
+            t = time.perf_counter()
+            v = _SubQP(nlp, st, virtual=False, trust=kind == "no_virtual")
+            v.prox = qp.prox
+            variants[kind] = v
+            timings["qp_build"] += time.perf_counter() - t
+        return variants[kind]
+
+    def set_prox(w: float) -> None:
+        for v in variants.values():
+            v.prox = w / (scale * scale)
 
     def say(msg: str) -> None:
         if st.verbose and log is not None:
@@ -737,17 +788,19 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     newton_steps = 0
     duals: Array | None = None  # dynamics multipliers of the last QP with ν = 0 (Clarabel's sign)
     solves = 0
+    lean_next: str | None = None  # the smaller QP variant to try first at the next iteration
+    lean_used = [0, 0]  # iterations whose step came from the SCvx QP, from a smaller variant
     status, message = "max_iterations", f"no convergence within {st.max_iterations} convex solves"
     it = 0
     while solves < st.max_iterations:
         it += 1
         t = time.perf_counter()
-        qp.set_jacobians(ev["A"], ev["B"], ev["P"], ev.get("G"), ev.get("Cx"), ev.get("Cu"))
         hess_used = qp.cost_hess
+        hess_args: tuple[Any, ...] = (qp.cost_hess,)  # what set_hessian receives, for every variant
         hess_before = timings.get("hessian", 0.0)
         if st.hessian == "lagrangian" and duals is not None:
             hess_used = lagrangian_hessian(x, u, p, -duals)
-            qp.set_hessian(hess_used)
+            hess_args = (hess_used,)
         elif st.hessian == "exact" and duals is not None and infeas(ev)[0] <= st.exact_below:
             th_ = time.perf_counter()
             hl = dynamics_hessian(nlp, x[:-1], u, p, -duals, np.concatenate([sx, su, spp]) * st.hessian_eps)
@@ -757,23 +810,44 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             on_bound = ((z_hi - zb <= 1e-9 * scale) | (zb - z_lo <= 1e-9 * scale)).astype(float)
             for _try in range(2):  # ρ, then 100ρ (Finsler's ρ grows as the null-space curvature shrinks)
                 qp.set_hessian(hl, ev["A"], ev["B"], rho_aug, ev["P"], on_bound)
-                if qp.box_hessian_positive():
+                if qp.box_hessian_positive():  # P on (dx, du, dp) is the same in every variant
                     hess_used = hl
+                    hess_args = (hl, ev["A"], ev["B"], rho_aug, ev["P"], on_bound)
                     break
                 rho_aug *= 100.0
             else:
                 say("     exact Hessian not positive on the constraints' null space: cost Hessian used")
-                qp.set_hessian(qp.cost_hess)
             timings["hessian"] = timings.get("hessian", 0.0) + time.perf_counter() - th_
-        fill_rhs(ev)
         timings["qp_build"] += time.perf_counter() - t - (timings.get("hessian", 0.0) - hess_before)
-        qstatus, y, zdual, _qobj = run_qp()
-        solves += 1
+        # the smallest QP that can give the SCvx step: without ν once the linearisation was feasible,
+        # without trust-region rows too when the last step stayed inside the region; a smaller
+        # QP that fails (infeasible, or its step leaves the region) hands over to the next one
+        eta_used = eta
+        kinds = ["full"]
+        if st.lean_qp and lean_next is not None:
+            kinds = [lean_next, "full"] if lean_next == "no_virtual" else ["lean", "no_virtual", "full"]
+        for kind in kinds:
+            cur = variant(kind)
+            tb = time.perf_counter()
+            cur.set_jacobians(ev["A"], ev["B"], ev["P"], ev.get("G"), ev.get("Cx"), ev.get("Cu"))
+            cur.set_hessian(*hess_args)
+            fill_rhs(ev, target=cur)
+            timings["qp_build"] += time.perf_counter() - tb
+            qstatus, y, zdual, _qobj = run_qp(cur)
+            solves += 1
+            if qstatus in ("Solved", "AlmostSolved"):
+                if cur.trust or _within(split(y, cur), scale, eta):
+                    break
+                qstatus = "LeftTrustRegion"
+            say(f"     {kind} QP: {qstatus}, next")
+            if solves >= st.max_iterations:
+                break
+        lean_used[cur is not qp] += 1
         if qstatus not in ("Solved", "AlmostSolved"):
             status, message = "solver_error", f"convex subproblem {it}: Clarabel status {qstatus}"
             break
-        dx, du, dp, nu_ = split(y)
-        th_model = float(wv @ np.abs(nu_).ravel()) + float(np.sum(y[qp.o_sg:]))
+        dx, du, dp, nu_ = split(y, cur)
+        th_model = float(wv @ np.abs(nu_).ravel()) + float(np.sum(y[cur.o_sg:]))
         dz = np.concatenate([dx[:-1], du, np.broadcast_to(dp, (N, n_p))], axis=1)
         dq = -(float(np.sum(nlp.cost_hess_u * u * du)) + float(nlp.cost_lin_p @ dp)
                + 0.5 * float(np.einsum("ka,kab,kb->", dz, hess_used, dz)))  # predicted decrease of J's model
@@ -789,8 +863,8 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             # proximal continuation: a small predicted decrease with a real step means the proximal
             # term, not stationarity, holds the step back — weaken it (fixed points are unchanged)
             prox_w /= 100.0
-            qp.prox = prox_w / (scale * scale)
-            qp.set_hessian(qp.cost_hess)
+            set_prox(prox_w)
+            lean_next = None
             say(f"     proximal weight lowered to {prox_w:.1e}")
             continue
         if defect <= st.defect_tol and viol <= st.constraint_tol and stationary:
@@ -838,11 +912,11 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             if "c" in ev:
                 shift_c = ev_new["c"] - np.einsum("kij,kj->ki", ev["Cx"], dx[:-1]) - np.einsum(
                     "kij,kj->ki", ev["Cu"], du)
-            fill_rhs(ev, -shift_dyn, shift_g, shift_c)
-            s_status, y2, _z2, _ = run_qp()
+            fill_rhs(ev, -shift_dyn, shift_g, shift_c, target=cur)
+            s_status, y2, _z2, _ = run_qp(cur)
             solves += 1
-            if s_status in ("Solved", "AlmostSolved"):
-                dx2, du2, dp2, _ = split(y2)
+            if s_status in ("Solved", "AlmostSolved") and (cur.trust or _within(split(y2, cur), scale, eta)):
+                dx2, du2, dp2, _ = split(y2, cur)
                 ev2 = evaluate(x + dx2, u + du2, p + dp2)
                 ok2, rho2, rho2_tr = judge(ev2)
                 if ok2:
@@ -873,11 +947,14 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                 eta = max(min(eta, step) / st.shrink, st.trust_min)
         else:
             eta = max(min(eta, step) / st.shrink, st.trust_min)
+        nu_zero = float(wv @ np.abs(nu_).ravel()) <= 1e-9 * (1.0 + th0)
+        lean_next = None if not nu_zero else ("lean" if step < 0.999 * min(eta, eta_used) else "no_virtual")
         history.append(IterationRecord(it, ev["cost"], theta(ev), infeas(ev)[0], eta, rho, ok,
                                        time.perf_counter() - t))
         say(f"{it:3d}  J {ev['cost']:.10g}  defect {infeas(ev)[0]:.2e}  radius {eta:.2e}  rho {rho:+.3f}"
             f"  {'f' if f_type else 'h'}{'  soc' if used_soc else ''}{'' if ok else '  rejected'}"
-            f"{'  polished' if polished else ''}{'  exact' if hess_used is not qp.cost_hess else ''}")
+            f"{'  polished' if polished else ''}{'  exact' if hess_used is not qp.cost_hess else ''}"
+            f"{'' if cur is qp else '  ' + next(k for k, v in variants.items() if v is cur)}")
         if polished:
             defect, viol = infeas(ev)
             status, message = "optimal", (f"converged: Newton polish ({newton_steps} steps) on the active set after "
@@ -893,5 +970,6 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             break
     timings["total"] = time.perf_counter() - t_start
     timings["newton_steps"] = float(newton_steps)
+    timings["steps_from_smaller_qp"] = float(lean_used[1])
     return SCPOutcome(status=status, message=message, x=x, u=u, p=p, cost=ev["cost"], iterations=solves,
                       history=history, timings=timings, penalty=lam)

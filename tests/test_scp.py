@@ -106,7 +106,8 @@ def test_dynamics_hessian_against_second_differences():
     nlp = build_nlp(problem)
     rng = np.random.default_rng(5)
     x, u, w = rng.normal(size=(4, 4)), rng.normal(size=(4, 2)) * 10, rng.normal(size=(4, 4))
-    hess = dynamics_hessian(nlp, x, u, np.zeros(0), w, np.full(6, 1e-5))
+    hess = dynamics_hessian(nlp, x, u, np.zeros(0), w, np.full(6, 1e-7))
+    coarse = dynamics_hessian(nlp, x, u, np.zeros(0), w, np.full(6, 1e-4))
     k = 1
 
     def grad(z):
@@ -116,7 +117,11 @@ def test_dynamics_hessian_against_second_differences():
         return np.concatenate([w[k] @ a[k], w[k] @ b[k]])
 
     ref = fd_jacobian(grad, np.concatenate([x[k], u[k]]), eps=1e-5)
-    np.testing.assert_allclose(hess[k], 0.5 * (ref + ref.T), atol=1e-6 * np.abs(ref).max())
+    sym = 0.5 * (ref + ref.T)
+    np.testing.assert_allclose(hess[k], sym, atol=2e-5 * np.abs(ref).max())
+    # forward differences: the error is first order in the step (1e-4 → 1e-7: about 1000× smaller)
+    err_fine, err_coarse = np.abs(hess[k] - sym).max(), np.abs(coarse[k] - sym).max()
+    assert 100.0 * err_fine < err_coarse < 1e-2 * np.abs(ref).max()
 
 
 def test_psd_part_is_the_nearest_psd_matrix():
