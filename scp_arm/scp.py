@@ -44,7 +44,8 @@ import scipy.sparse.linalg as spla
 from .model import Array
 from .result import IterationRecord
 
-__all__ = ["NLP", "SCPOutcome", "SCPSettings", "dynamics_hessian", "psd_part", "reduced_hessian_positive", "solve_scp"]
+__all__ = ["NLP", "SCPOutcome", "SCPSettings", "dynamics_hessian", "inequality_hessian", "psd_part",
+           "reduced_hessian_positive", "solve_scp"]
 
 
 # --------------------------------------------------------------------------- settings
@@ -315,6 +316,7 @@ class _SubQP:
         hess[:, nx + iu, nx + iu] = nlp.cost_hess_u
         self.cost_hess = hess
         self.aug_rho = 0.0
+        self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
         self.set_hessian(hess)
         self.q = np.zeros(self.n)
         self.b = np.zeros(self.m)
@@ -409,6 +411,18 @@ class _SubQP:
         return status, y, z, obj
 
 
+def _bound_duals(qp: _SubQP, z: Array, room_hi: Array, room_lo: Array, radius: Array) -> tuple[Array, Array]:
+    """Masks over (dx, du, dp) of the bounds whose rows carry a positive multiplier in the QP
+    just solved — where the row is the NLP's bound, not the trust region (room ≤ radius)."""
+    nb, nh = qp.n_box, qp.box_hi.size
+    zh, zl = z[qp.m_eq:qp.m_eq + nh], z[qp.m_eq + nh:qp.m_eq + nh + qp.box_lo.size]
+    tol = 1e-8 * (1.0 + float(np.max(np.abs(z[:qp.m_eq]), initial=0.0)))
+    hi, lo = np.zeros(nb, dtype=bool), np.zeros(nb, dtype=bool)
+    hi[qp.box_hi] = (zh > tol) & (room_hi[qp.box_hi] <= radius[qp.box_hi])
+    lo[qp.box_lo] = (zl > tol) & (room_lo[qp.box_lo] <= radius[qp.box_lo])
+    return hi, lo
+
+
 def _within(parts: tuple[Array, Array, Array, Array], scale: Array, eta: float) -> bool:
     """Does the step (dx, du, dp, ·) lie inside the scaled ∞-norm trust region of radius eta?"""
     dx, du, dp, _ = parts
@@ -449,6 +463,37 @@ def dynamics_hessian(nlp: NLP, x: Array, u: Array, p: Array, w: Array, eps: Arra
     return 0.5 * (hess + hess.transpose(0, 2, 1))
 
 
+def inequality_hessian(nlp: NLP, x: Array, u: Array, lam_g: Array | None, lam_c: Array | None,
+                       eps: Array) -> Array:
+    """Σ λ ∇² of the nonconvex inequalities per interval, ``(N, nz, nz)`` over (x_k, u_k, p).
+
+    ``lam_g`` ``(N+1, m)`` weighs the state inequalities at nodes 0..N−1 (node N has no interval
+    block; its curvature is left out of the model), ``lam_c`` ``(N, q)`` the stage inequalities.
+    Forward differences of their exact Jacobians, all perturbations in one batched call each.
+    x ``(N+1, nx)``, u ``(N, nu)``.
+    """
+    nx, nu, n_p = nlp.nx, nlp.nu, nlp.n_p
+    n = u.shape[0]
+    hess = np.zeros((n, nx + nu + n_p, nx + nu + n_p))
+    if nlp.state_ineq is not None and lam_g is not None and np.any(lam_g[:n]):
+        shift = np.concatenate([np.zeros((1, nx)), np.diag(eps[:nx])])
+        xb = (x[None, :n] + shift[:, None, :]).reshape(-1, nx)
+        _, G = nlp.state_ineq(xb)
+        grad = np.einsum("ki,kij->kj", np.tile(lam_g[:n], (nx + 1, 1)), G).reshape(nx + 1, n, nx)
+        hess[:, :nx, :nx] = ((grad[1:] - grad[0]) / eps[:nx, None, None]).transpose(1, 2, 0)
+    if nlp.stage_ineq is not None and lam_c is not None and np.any(lam_c):
+        m = nx + nu
+        shift = np.concatenate([np.zeros((1, m)), np.diag(eps[:m])])
+        xb = (x[None, :n] + shift[:, None, :nx]).reshape(-1, nx)
+        ub = (u[None] + shift[:, None, nx:]).reshape(-1, nu)
+        _, Cx, Cu = nlp.stage_ineq(xb, ub)
+        w = np.tile(lam_c, (m + 1, 1))
+        grad = np.concatenate([np.einsum("ki,kij->kj", w, Cx), np.einsum("ki,kij->kj", w, Cu)],
+                              axis=1).reshape(m + 1, n, m)
+        hess[:, :m, :m] += ((grad[1:] - grad[0]) / eps[:m, None, None]).transpose(1, 2, 0)
+    return 0.5 * (hess + hess.transpose(0, 2, 1))
+
+
 def psd_part(hess: Array) -> Array:
     """The projection of each symmetric block of ``(K, n, n)`` on the PSD cone (negative eigenvalues → 0)."""
     vals, vecs = np.linalg.eigh(hess)
@@ -479,14 +524,16 @@ def reduced_hessian_positive(hess: sp.csc_matrix, jac: sp.csc_matrix, rho: float
 
 
 def _newton_polish(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array, scale: Array,
-                   st: SCPSettings, say: Callable[[str], None] | None = None
+                   st: SCPSettings, say: Callable[[str], None] | None = None,
+                   hint: tuple[Array, Array] | None = None, ineq_hint: tuple[Array, Array] | None = None
                    ) -> tuple[bool, Array, Array, Array, str, int]:
     with np.errstate(all="ignore"):  # a diverging Newton run is detected and declined, not warned about
-        return _newton_polish_impl(nlp, qp, x, u, p, mu, scale, st, say)
+        return _newton_polish_impl(nlp, qp, x, u, p, mu, scale, st, say, hint, ineq_hint)
 
 
 def _newton_polish_impl(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: Array, scale: Array,
-                        st: SCPSettings, say: Callable[[str], None] | None
+                        st: SCPSettings, say: Callable[[str], None] | None,
+                        hint: tuple[Array, Array] | None = None, ineq_hint: tuple[Array, Array] | None = None
                         ) -> tuple[bool, Array, Array, Array, str, int]:
     """Newton–Lagrange steps on the KKT system of the active set identified by SCP.
 
@@ -506,17 +553,38 @@ def _newton_polish_impl(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: 
     tol_act = 1e-7 * scale
     at_hi = hi - z_start <= tol_act
     at_lo = z_start - lo <= tol_act
+    if hint is not None:  # the last QP's multipliers name the active bounds (sharper than proximity)
+        at_hi, at_lo = at_hi & hint[0], at_lo & hint[1]
     bc_fixed = np.zeros(nb, dtype=bool)
     bc_fixed[qp.o_x + qp.bc0] = True
     bc_fixed[qp.o_x + N * nx + qp.bcN] = True
-    g_rows = c_rows = np.zeros(0, dtype=np.int64)
+    node_fixed: Any = np.all(bc_fixed[: (N + 1) * nx].reshape(N + 1, nx), axis=1)
+    mg, mc = nlp.n_state_ineq, nlp.n_stage_ineq
+    # active nonconvex inequalities (masks), except at nodes the boundary conditions fix (a zero
+    # row there): near zero, and — given the last QP's multipliers — with a positive one
+    g_act: Any = np.zeros((N + 1, mg), dtype=bool)
+    c_act: Any = np.zeros((N, mc), dtype=bool)
     if nlp.state_ineq is not None:
-        g_rows = np.flatnonzero(nlp.state_ineq(x)[0].ravel() >= -1e-7)
+        g_act = np.logical_and(nlp.state_ineq(x)[0] >= -1e-7, ~node_fixed[:, None])
+        if ineq_hint is not None and ineq_hint[0].size:
+            g_act = np.logical_and(g_act, ineq_hint[0])
     if nlp.stage_ineq is not None:
-        c_rows = np.flatnonzero(nlp.stage_ineq(x[:-1], u)[0].ravel() >= -1e-7)
+        c_act = nlp.stage_ineq(x[:-1], u)[0] >= -1e-7
+        if ineq_hint is not None and ineq_hint[1].size:
+            c_act = np.logical_and(c_act, ineq_hint[1])
     eps = np.concatenate([scale[:nx], scale[qp.o_u:qp.o_u + nu], scale[qp.o_p:]]) * st.hessian_eps
-    ineq_rows = np.concatenate([qp.row_g + g_rows if g_rows.size else g_rows,
-                                qp.row_c + c_rows if c_rows.size else c_rows])
+    g_rows = c_rows = ineq_rows = np.zeros(0, dtype=np.int64)
+
+    def set_rows() -> None:
+        nonlocal g_rows, c_rows, ineq_rows
+        g_rows, c_rows = np.flatnonzero(g_act.ravel()), np.flatnonzero(c_act.ravel())
+        ineq_rows = np.concatenate([qp.row_g + g_rows if mg else g_rows, qp.row_c + c_rows if mc else c_rows])
+
+    def ineq_multipliers(lam_: Array) -> tuple[Array, Array]:
+        lg, lc = np.zeros((N + 1) * mg), np.zeros(N * mc)
+        lg[g_rows] = lam_[N * nx:N * nx + g_rows.size]
+        lc[c_rows] = lam_[N * nx + g_rows.size:]
+        return lg.reshape(N + 1, mg), lc.reshape(N, mc)
     steps = 0
 
     def unpack(z: Array) -> tuple[Array, Array, Array]:
@@ -542,6 +610,7 @@ def _newton_polish_impl(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: 
         return np.concatenate(vals), jac, grad
 
     for _round in range(st.polish_rounds):
+        set_rows()
         fixed = at_hi | at_lo | bc_fixed
         free = np.flatnonzero(~fixed)
         z = z_start.copy()
@@ -556,6 +625,8 @@ def _newton_polish_impl(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: 
             if hess_mat is None or last_step > 1e-6:  # reuse the Hessian once the steps are small
                 xx, uu, pp = unpack(z)
                 hess = dynamics_hessian(nlp, xx[:-1], uu, pp, -lam[: N * nx].reshape(N, nx), eps) + qp.cost_hess
+                if ineq_rows.size:
+                    hess = hess + inequality_hessian(nlp, xx, uu, *ineq_multipliers(lam), eps)
                 hess_mat = qp.full_hessian(hess)[free][:, free]
             cf = jac[:, free]
             kkt = sp.bmat([[hess_mat, cf.T], [cf, None]], format="csc")
@@ -596,28 +667,44 @@ def _newton_polish_impl(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: 
         if not reduced_hessian_positive(hess_mat, jac[:, free]):
             return False, x, u, p, "second-order sufficiency not shown (reduced Hessian not positive)", steps
         xx, uu, pp = unpack(z)
-        worst = 0.0
+        viol_g, viol_c = np.zeros_like(g_act), np.zeros_like(c_act)
         if nlp.state_ineq is not None:
-            worst = max(worst, float(np.max(nlp.state_ineq(xx)[0])))
+            viol_g = (nlp.state_ineq(xx)[0] > 1e-2 * st.constraint_tol) & ~g_act
         if nlp.stage_ineq is not None:
-            worst = max(worst, float(np.max(nlp.stage_ineq(xx[:-1], uu)[0])))
-        if worst > 1e-2 * st.constraint_tol:
-            return False, x, u, p, "a nonconvex inequality is violated after the polish", steps
-        lam_ineq = lam[N * nx:]
-        if lam_ineq.size and np.min(lam_ineq) < -1e-8 * (1 + np.max(np.abs(lam_ineq))):
-            return False, x, u, p, "an active inequality has a multiplier of the wrong sign", steps
+            viol_c = (nlp.stage_ineq(xx[:-1], uu)[0] > 1e-2 * st.constraint_tol) & ~c_act
+        if viol_g.any() or viol_c.any():  # add the violated inequalities to the active set, try again
+            g_act |= viol_g
+            c_act |= viol_c
+            mu = lam[: N * nx]
+            if say is not None:
+                say(f"     round {_round}: {int(viol_g.sum() + viol_c.sum())} inequalities violated")
+            continue
+        lam_g, lam_c = ineq_multipliers(lam)
+        tol_l = 1e-8 * (1.0 + float(np.max(np.abs(lam[N * nx:]), initial=0.0)))
+        wrong_g, wrong_c = g_act & (lam_g < -tol_l), c_act & (lam_c < -tol_l)
         # multipliers of active bounds: (∇f + Jᵀλ)_b ≤ 0 at an upper bound, ≥ 0 at a lower bound
         r = grad + jac.T @ lam
         tol_r = 1e-8 * (1.0 + float(np.max(np.abs(grad))))
         wrong_hi = at_hi & ~bc_fixed & (r > tol_r)
         wrong_lo = at_lo & ~bc_fixed & (r < -tol_r)
         if say is not None:
-            say(f"     round {_round}: {int(wrong_hi.sum() + wrong_lo.sum())} with wrong-signed multipliers")
-        if not (wrong_hi.any() or wrong_lo.any()):
+            say(f"     round {_round}: {int(wrong_hi.sum() + wrong_lo.sum() + wrong_g.sum() + wrong_c.sum())} "
+                "with wrong-signed multipliers")
+        if not (wrong_hi.any() or wrong_lo.any() or wrong_g.any() or wrong_c.any()):
             return True, xx.copy(), uu.copy(), pp.copy(), "ok", steps
-        # release the bound with the most wrong-signed multiplier (one at a time avoids cycling)
-        worst_idx = int(np.argmax(np.where(wrong_hi, r, 0.0) - np.where(wrong_lo, r, 0.0)))
-        at_hi[worst_idx] = at_lo[worst_idx] = False
+        if wrong_g.any() or wrong_c.any():  # release the wrong-signed inequalities first
+            g_act &= ~wrong_g
+            c_act &= ~wrong_c
+            mu = lam[: N * nx]
+            continue
+        # release the wrong-signed bounds: all of them in the first rounds, then the one with the
+        # most wrong-signed multiplier at a time (that avoids cycling)
+        if _round < st.polish_rounds // 3:
+            at_hi &= ~wrong_hi
+            at_lo &= ~wrong_lo
+        else:
+            worst_idx = int(np.argmax(np.where(wrong_hi, r, 0.0) - np.where(wrong_lo, r, 0.0)))
+            at_hi[worst_idx] = at_lo[worst_idx] = False
         mu = lam[: N * nx]
     return False, x, u, p, f"the active set did not settle in {st.polish_rounds} rounds", steps
 
@@ -728,9 +815,19 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             t_.q[t_.o_vp:t_.o_vm] = lam * wv
             t_.q[t_.o_vm:t_.o_sg] = lam * wv
         t_.q[t_.o_sg:] = lam
-        if t_.aug_rho > 0.0:  # the linear part of ½ρ‖C d − r‖² + ½ρ‖E d − e‖²
+        if t_.aug_rho > 0.0:  # the linear part of ½ρ‖C d − r‖² + ½ρ‖E d − e‖² (+ active inequalities)
             nb = t_.n_box
             t_.q[:nb] -= t_.aug_rho * (t_.A[: t_.m_eq, :nb].T @ t_.b[: t_.m_eq])
+            if t_.aug_ineq is not None:
+                act_g, act_c = t_.aug_ineq
+                rows = []
+                if act_g.size:
+                    rows.append(t_.row_g + np.flatnonzero(act_g[:N].ravel()))
+                if act_c.size:
+                    rows.append(t_.row_c + np.flatnonzero(act_c.ravel()))
+                idx = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+                if idx.size:
+                    t_.q[:nb] -= t_.aug_rho * (t_.A[idx, :nb].T @ t_.b[idx])
 
     def lagrangian_hessian(xx: Array, uu: Array, pp: Array, w: Array) -> Array:
         t = time.perf_counter()
@@ -787,8 +884,34 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     polish_below = st.polish_defect
     newton_steps = 0
     duals: Array | None = None  # dynamics multipliers of the last QP with ν = 0 (Clarabel's sign)
+    mg, mc = nlp.n_state_ineq, nlp.n_stage_ineq
+    ineq_duals: tuple[Array | None, Array | None] = (None, None)  # ... and of the nonconvex inequalities
+
+    def active_rows(ev_: dict[str, Any]) -> tuple[Array, Array]:
+        """Masks of the nonconvex inequalities active at z̄ with a positive multiplier."""
+        out = []
+        for key, lam_ in (("g", ineq_duals[0]), ("c", ineq_duals[1])):
+            if key not in ev_ or lam_ is None:
+                out.append(np.zeros((0, 0), dtype=bool))
+                continue
+            out.append((ev_[key] >= -1e-7) & (lam_ > 1e-9 * (1.0 + float(np.max(lam_)))))
+        return out[0], out[1]
+
+    def ineq_augmentation(ev_: dict[str, Any], act_g: Array, act_c: Array, rho_: float) -> Array:
+        """ρ Σ GᵀG over the active inequality rows, as per-interval blocks ``(N, nz, nz)`` (node N
+        has no block: it is left out, as its curvature is)."""
+        out = np.zeros_like(qp.cost_hess)
+        if act_g.size:
+            G = ev_["G"][:N] * act_g[:N, :, None]
+            out[:, :nx, :nx] += rho_ * np.einsum("kia,kib->kab", G, G)
+        if act_c.size:
+            C = np.concatenate([ev_["Cx"], ev_["Cu"]], axis=2) * act_c[:, :, None]
+            out[:, :nx + nu, :nx + nu] += rho_ * np.einsum("kia,kib->kab", C, C)
+        return out
+
     solves = 0
     lean_next: str | None = None  # the smaller QP variant to try first at the next iteration
+    bound_hint: tuple[Array, Array] | None = None  # bounds active in the last QP (positive multiplier)
     lean_used = [0, 0]  # iterations whose step came from the SCvx QP, from a smaller variant
     status, message = "max_iterations", f"no convergence within {st.max_iterations} convex solves"
     it = 0
@@ -797,22 +920,27 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         t = time.perf_counter()
         hess_used = qp.cost_hess
         hess_args: tuple[Any, ...] = (qp.cost_hess,)  # what set_hessian receives, for every variant
+        aug_rows: tuple[Array, Array] | None = None  # active inequality rows in the augmentation
         hess_before = timings.get("hessian", 0.0)
         if st.hessian == "lagrangian" and duals is not None:
             hess_used = lagrangian_hessian(x, u, p, -duals)
             hess_args = (hess_used,)
         elif st.hessian == "exact" and duals is not None and infeas(ev)[0] <= st.exact_below:
             th_ = time.perf_counter()
-            hl = dynamics_hessian(nlp, x[:-1], u, p, -duals, np.concatenate([sx, su, spp]) * st.hessian_eps)
-            hl = hl + qp.cost_hess
+            eps_h = np.concatenate([sx, su, spp]) * st.hessian_eps
+            hl = dynamics_hessian(nlp, x[:-1], u, p, -duals, eps_h) + qp.cost_hess
+            hl = hl + inequality_hessian(nlp, x, u, ineq_duals[0], ineq_duals[1], eps_h)
             rho_aug = st.aug_factor * (1.0 + float(np.max(np.abs(hl))))
             zb = np.concatenate([x.ravel(), u.ravel(), p])
             on_bound = ((z_hi - zb <= 1e-9 * scale) | (zb - z_lo <= 1e-9 * scale)).astype(float)
+            act_g, act_c = active_rows(ev)
             for _try in range(2):  # ρ, then 100ρ (Finsler's ρ grows as the null-space curvature shrinks)
-                qp.set_hessian(hl, ev["A"], ev["B"], rho_aug, ev["P"], on_bound)
+                h_aug = hl + ineq_augmentation(ev, act_g, act_c, rho_aug)
+                qp.set_hessian(h_aug, ev["A"], ev["B"], rho_aug, ev["P"], on_bound)
                 if qp.box_hessian_positive():  # P on (dx, du, dp) is the same in every variant
                     hess_used = hl
-                    hess_args = (hl, ev["A"], ev["B"], rho_aug, ev["P"], on_bound)
+                    hess_args = (h_aug, ev["A"], ev["B"], rho_aug, ev["P"], on_bound)
+                    aug_rows = (act_g, act_c)
                     break
                 rho_aug *= 100.0
             else:
@@ -823,6 +951,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         # without trust-region rows too when the last step stayed inside the region; a smaller
         # QP that fails (infeasible, or its step leaves the region) hands over to the next one
         eta_used = eta
+        zbar_qp = np.concatenate([x.ravel(), u.ravel(), p])
         kinds = ["full"]
         if st.lean_qp and lean_next is not None:
             kinds = [lean_next, "full"] if lean_next == "no_virtual" else ["lean", "no_virtual", "full"]
@@ -831,6 +960,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             tb = time.perf_counter()
             cur.set_jacobians(ev["A"], ev["B"], ev["P"], ev.get("G"), ev.get("Cx"), ev.get("Cu"))
             cur.set_hessian(*hess_args)
+            cur.aug_ineq = aug_rows
             fill_rhs(ev, target=cur)
             timings["qp_build"] += time.perf_counter() - tb
             qstatus, y, zdual, _qobj = run_qp(cur)
@@ -852,8 +982,13 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         dq = -(float(np.sum(nlp.cost_hess_u * u * du)) + float(nlp.cost_lin_p @ dp)
                + 0.5 * float(np.einsum("ka,kab,kb->", dz, hess_used, dz)))  # predicted decrease of J's model
         th0, f0 = theta(ev), ev["cost"]
+        prev_hint, bound_hint = bound_hint, _bound_duals(cur, zdual, z_hi - zbar_qp, zbar_qp - z_lo, eta_used * scale)
+        settled = (prev_hint is not None and np.array_equal(prev_hint[0], bound_hint[0])
+                   and np.array_equal(prev_hint[1], bound_hint[1]))
         if th_model <= 1e-9 * (1.0 + th0):
             duals = zdual[: N * nx].reshape(N, nx)
+            ineq_duals = (zdual[cur.row_g:cur.row_g + (N + 1) * mg].reshape(N + 1, mg) if mg else None,
+                          zdual[cur.row_c:cur.row_c + N * mc].reshape(N, mc) if mc else None)
         step = float(np.max(np.abs(np.concatenate([dx.ravel(), du.ravel(), dp]) / scale)))
         defect, viol = infeas(ev)
         # stationary and feasible: stop at z̄ (the verified iterate), not at z̄ + d
@@ -927,11 +1062,13 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                 filt = [(tj, fj) for tj, fj in filt if not (tj >= th0 and fj >= f0)] + [(th0, f0)]
             x, u, p = cand
             ev = ev_new
-            if (st.polish and duals is not None and th_model <= 1e-9 * (1.0 + th0)
+            # the polish needs the active set: wait until the QPs agree on the active bounds twice
+            if (st.polish and duals is not None and th_model <= 1e-9 * (1.0 + th0) and settled
                     and infeas(ev)[0] <= polish_below):
                 tp = time.perf_counter()
                 good, xp, up, pp_, why, nsteps = _newton_polish(nlp, qp, x, u, p, duals, scale, st,
-                                                                say if st.verbose else None)
+                                                                say if st.verbose else None, bound_hint,
+                                                                active_rows(ev))
                 timings["polish"] = timings.get("polish", 0.0) + time.perf_counter() - tp
                 newton_steps += nsteps
                 if good:
