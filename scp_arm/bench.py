@@ -22,11 +22,17 @@ import numpy as np
 from .convex import AccelQP
 from .poses import compile_pose
 from .problem import JointBC, PoseBC, Problem, preset
+from .scp import SCPSettings
 from .solve import initial_guess, solve
 
 __all__ = ["PRESET_NAMES", "BenchRow", "run_bench"]
 
-PRESET_NAMES = ("accel", "torque", "time", "ee-pose")
+PRESET_NAMES = ("accel", "torque", "time", "time-scp", "ee-pose", "ee-pose-1")
+#: rows that solve another row's problem differently: (the problem's row, our settings)
+VARIANTS = {
+    "time-scp": ("time", SCPSettings(relaxation_first=False)),  # SCP even where the relaxation certifies T*
+    "ee-pose-1": ("ee-pose", SCPSettings(multistart=False)),  # one guess per IK branch, as IPOPT gets
+}
 
 
 @dataclass(frozen=True)
@@ -111,14 +117,16 @@ def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
               presets: tuple[str, ...] = PRESET_NAMES, log: Callable[[str], None] | None = None) -> list[BenchRow]:
     """Measure every preset at every N; see the module docstring."""
     rows = []
+    peers: dict[tuple[str, int], tuple[float, float, int, float]] = {}
     for name in presets:
+        base, settings = VARIANTS.get(name, (name, None))
         for n in Ns:
             if log:
                 log(f"bench {name} N = {n} ...")
-            problem = _problem(name, n)
+            problem = _problem(base, n)
             moved = _moved(problem)
-            def cold_solve(p: Problem = problem) -> Any:
-                return solve(p, verify_continuous=False)
+            def cold_solve(p: Problem = problem, st: SCPSettings | None = settings) -> Any:
+                return solve(p, verify_continuous=False, scp_settings=st)
 
             cold, res = _median(cold_solve, reps)
             resolve = math.nan  # pose problems: every branch starts from its own guesses
@@ -135,11 +143,13 @@ def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
             elif problem.joint_space:
                 target = moved.replace(T=res.T) if moved.objective.value == "time" else moved
 
-                def warm_resolve(m: Problem = target, r: Any = res) -> Any:
-                    return solve(m, guess=(r.x, r.u), verify_continuous=False)
+                def warm_resolve(m: Problem = target, r: Any = res, st: SCPSettings | None = settings) -> Any:
+                    return solve(m, guess=(r.x, r.u), verify_continuous=False, scp_settings=st)
 
                 resolve, _ = _median(warm_resolve, reps)
-            wall, own, its, obj = _ipopt(problem, reps)
+            if (base, n) not in peers:
+                peers[base, n] = _ipopt(problem, reps)
+            wall, own, its, obj = peers[base, n]
             rows.append(BenchRow(name, n, cold, resolve, wall, own, its, res.objective, obj, res.iterations))
     return rows
 
@@ -195,7 +205,10 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
             "Medians after a warm-up, one process, one run. Ours cold: build + solve. Re-solve: new "
             "boundary conditions, reusing the compiled QP (accel) or the previous solution as the guess "
             "(SCP). IPOPT: CasADi SX expanded, MUMPS, tol 1e-10, the same initial guess; for the pose "
-            "problem summed over its IK branches (one guess each; ours tries three per branch). "
+            "problem summed over its IK branches (one guess each). Rows: `time` is our default, which "
+            "returns the convex relaxation's optimum when it satisfies every constraint (then globally "
+            "optimal, no SCP); `time-scp` forces SCP on (h, x, u) for the same problem; `ee-pose` is our "
+            "default, three guesses per IK branch; `ee-pose-1` one guess per branch, the work IPOPT gets. "
             "`own / ours` > 1 means we are faster than IPOPT's own solver time.\n\n"
             + table(rows) + "\n\nFitted exponent of time against N (N ≥ 100): "
             + ", ".join(f"{k}: ours {a:.2f}, IPOPT {b:.2f}" for k, (a, b) in exps.items())

@@ -21,6 +21,8 @@ from .problem import PRESETS, ControlMode, JointBC, Objective, PoseBC, Problem, 
 from .result import Result, Status
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_SOLVER = 0, 1, 2, 3
+#: the rows of ``scp-arm bench`` (scp_arm.bench.PRESET_NAMES; kept here so parsing stays light)
+_BENCH_ROWS = ("accel", "torque", "time", "time-scp", "ee-pose", "ee-pose-1")
 _EXIT = {Status.OPTIMAL: EXIT_OK, Status.INFEASIBLE: EXIT_INFEASIBLE,
          Status.MAX_ITERATIONS: EXIT_SOLVER, Status.SOLVER_ERROR: EXIT_SOLVER}
 
@@ -74,6 +76,10 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--plot", metavar="FILE", help="write θ, θ̇ and the control against t (PNG, PDF, SVG)")
     g.add_argument("--convergence-plot", metavar="FILE", help="write the SCP convergence history (SCP problems)")
     g.add_argument("--verbose", action="store_true", help="one line per SCP iteration on stderr")
+    g.add_argument("--single-start", action="store_true",
+                   help="pose problems: one initial guess per IK branch instead of three")
+    g.add_argument("--no-shortcut", action="store_true",
+                   help="time-optimal: run SCP even when the relaxation's optimum is feasible")
     g.add_argument("--no-continuous-check", action="store_true",
                    help="skip the solve_ivp part of the verification")
     rp = sub.add_parser("report", help="regenerate the report folder: every figure, table and number")
@@ -83,8 +89,9 @@ def _parser() -> argparse.ArgumentParser:
     bp = sub.add_parser("bench", help="time our solves against CasADi/IPOPT on the same transcription")
     bp.add_argument("--N", type=int, nargs="+", default=[50, 100, 200, 400, 800], help="grid sizes")
     bp.add_argument("--reps", type=int, default=5, help="repetitions after a warm-up (median)")
-    bp.add_argument("--presets", nargs="+", default=["accel", "torque", "time", "ee-pose"],
-                    choices=["accel", "torque", "time", "ee-pose"])
+    bp.add_argument("--presets", nargs="+", default=list(_BENCH_ROWS), choices=list(_BENCH_ROWS),
+                    help="rows: the four presets, time-scp (SCP without the relaxation shortcut), "
+                         "ee-pose-1 (one guess per IK branch)")
     bp.add_argument("--out", default="report", help="folder for bench.md and bench_scaling.png")
     return p
 
@@ -168,7 +175,8 @@ def _solve(args: argparse.Namespace) -> int:
 
     problem = build_problem(args)
     result = solve(problem, solver=args.solver, verify_continuous=not args.no_continuous_check,
-                   scp_settings=SCPSettings(verbose=args.verbose),
+                   scp_settings=SCPSettings(verbose=args.verbose, multistart=not args.single_start,
+                                            relaxation_first=not args.no_shortcut),
                    log=lambda line: print(line, file=sys.stderr))
     out = sys.stderr if args.json == "-" else sys.stdout
     print(_summary(result), file=out)

@@ -70,12 +70,13 @@ def _dynamics_sx(problem: Problem) -> Any:
 
 
 def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: float | None = None,
-                print_level: int = 0, tol: float = 1e-10) -> IpoptResult:
+                print_level: int = 0, tol: float = 1e-10, options: dict[str, Any] | None = None) -> IpoptResult:
     """Solve a joint-space problem (energy or free final time) with IPOPT from the given guess.
 
     Constraints as in :func:`scp_arm.nlp.build_nlp`: θ2 and velocity bounds, direct control
     limits as bounds, ground (elbow and end effector y ≥ margin) and mixed limits (τ under
     acceleration control, θ̈ under torque control) as nonlinear inequalities at the nodes.
+    ``options`` are added to IPOPT's (e.g. a warm start: small ``bound_push``, ``mu_init``).
     """
     import casadi as ca
 
@@ -148,7 +149,8 @@ def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: fl
         lbw[-1], ubw[-1] = 1e-3 * problem.h, 1e2 * problem.h
     nlp = {"x": w, "f": J, "g": ca.vertcat(*g_list)}
     opts: dict[str, Any] = {"expand": True, "print_time": False,
-                            "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps"}}
+                            "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps",
+                                      **(options or {})}}
     solver = ca.nlpsol("ipopt", "ipopt", nlp, opts)
     parts = [np.asarray(x_guess).ravel(), np.asarray(u_guess).ravel()]
     if free_time:

@@ -121,10 +121,11 @@ def _path_class(problem: Problem, r: Result) -> str:
     return ", ".join(tags) if tags else "free of the limits"
 
 
-def solve_pose(problem: Problem, solve_joint: Any) -> Result:
+def solve_pose(problem: Problem, solve_joint: Any, multistart: bool = True) -> Result:
     """Solve a problem with pose boundary conditions as its family of joint-space problems.
 
-    ``solve_joint(problem, guess)`` solves one joint-space problem. Returns the best branch's
+    ``solve_joint(problem, guess)`` solves one joint-space problem; with ``multistart`` every
+    nonconvex branch is started from each of :func:`guesses`, else from the direct guess only. Returns the best branch's
     result with ``extra["branches"]`` (one entry per IK combination, each with its status,
     objective, path class and the guesses tried) or, with no IK combination, status
     ``infeasible`` and ``extra["infeasibility"]``.
@@ -170,6 +171,8 @@ def solve_pose(problem: Problem, solve_joint: Any) -> Result:
             chosen: Result | None = None
             # a convex branch (acceleration control, no ground) is one QP: its optimum is global
             starts = guesses(sub) if sub.nonconvex_parts() else [("qp", None, None)]
+            if not multistart:
+                starts = starts[:1]
             for name, gx, gu in starts:
                 res = solve_joint(sub, None if gx is None else (gx, gu))
                 tried.append({"guess": name, "status": res.status.value,

@@ -85,11 +85,14 @@ class SCPSettings:
     predicted_tol: float = 1e-10  # predicted decrease of J / (1 + |J|) below which the iterate is stationary
     step_tol: float = 1e-9  # scaled ∞-norm step below which the iterate is stationary
     qp_tol: float = 1e-10  # Clarabel gap and feasibility tolerance; range (1e-12, 1e-7)
-    lean_qp: bool = True  # try the QP without virtual controls (and trust-region rows) when they cannot bind
+    lean_qp: bool | None = None  # try the QP without virtual controls (and trust-region rows) when they cannot
+    #   bind; None: yes, unless the cost has flat directions (free final time: there it took 88 instead of
+    #   21 solves at N = 400, measured)
     qp_refinement: bool | None = None  # Clarabel's iterative refinement of each KKT solve; None: only when
     #   the cost has flat directions (free final time)
     scale_floor: float = 1e-2  # smallest scale of a component (units of that component)
     verbose: bool = False  # one line per iteration through ``log``
+    multistart: bool = True  # pose problems: three deterministic initial guesses per IK branch; False: one
     relaxation_first: bool = True  # free final time: return the convex relaxation's optimum without SCP when
     #   it satisfies every constraint (it is then globally optimal); False: always run SCP
 
@@ -911,6 +914,8 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
 
     solves = 0
     lean_next: str | None = None  # the smaller QP variant to try first at the next iteration
+    lean_failed = False  # the lean variant failed numerically once in this run
+    use_lean = st.lean_qp if st.lean_qp is not None else bool(np.all(nlp.cost_hess_u > 0))
     bound_hint: tuple[Array, Array] | None = None  # bounds active in the last QP (positive multiplier)
     lean_used = [0, 0]  # iterations whose step came from the SCvx QP, from a smaller variant
     status, message = "max_iterations", f"no convergence within {st.max_iterations} convex solves"
@@ -953,8 +958,9 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         eta_used = eta
         zbar_qp = np.concatenate([x.ravel(), u.ravel(), p])
         kinds = ["full"]
-        if st.lean_qp and lean_next is not None:
-            kinds = [lean_next, "full"] if lean_next == "no_virtual" else ["lean", "no_virtual", "full"]
+        if use_lean and lean_next is not None:
+            kinds = (["no_virtual", "full"] if lean_next == "no_virtual" or lean_failed
+                     else ["lean", "no_virtual", "full"])
         for kind in kinds:
             cur = variant(kind)
             tb = time.perf_counter()
@@ -969,6 +975,8 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                 if cur.trust or _within(split(y, cur), scale, eta):
                     break
                 qstatus = "LeftTrustRegion"
+            elif kind == "lean":
+                lean_failed = True  # numerically hard without the trust-region rows: not tried again
             say(f"     {kind} QP: {qstatus}, next")
             if solves >= st.max_iterations:
                 break

@@ -37,17 +37,50 @@ def initial_guess(problem: Problem) -> tuple[Array, Array, str]:
         control=ControlMode.ACCEL, objective=Objective.ENERGY, T=_guess_horizon(problem),
         constraints=Constraints(theta2_margin=c.theta2_margin, vmax=c.vmax,
                                 amax=c.amax if problem.control is ControlMode.ACCEL else None))
-    res = AccelQP(relaxed).solve(verify_continuous=False)
-    if res.status is not Status.OPTIMAL:
-        relaxed = relaxed.replace(constraints=Constraints(theta2_margin=c.theta2_margin))
+    closed = _min_energy_unconstrained(relaxed)
+    if closed is not None:
+        x, u = closed
+    else:
         res = AccelQP(relaxed).solve(verify_continuous=False)
-    if res.status is not Status.OPTIMAL:
-        raise UnsupportedProblemError(f"no initial guess: the acceleration QP failed ({res.message})")
-    x, u = res.x, res.u
+        if res.status is not Status.OPTIMAL:
+            relaxed = relaxed.replace(constraints=Constraints(theta2_margin=c.theta2_margin))
+            res = AccelQP(relaxed).solve(verify_continuous=False)
+        if res.status is not Status.OPTIMAL:
+            raise UnsupportedProblemError(f"no initial guess: the acceleration QP failed ({res.message})")
+        x, u = res.x, res.u
     if problem.control is ControlMode.TORQUE:
         u = problem.arm.inverse_dynamics(x[:-1, :2], x[:-1, 2:], u)
         return x, u, "acceleration QP pushed through inverse dynamics"
     return x, u, "acceleration QP without the nonconvex constraints"
+
+
+def _double_integrator(theta0: Array, v0: Array, u: Array, h: float) -> Array:
+    """Exact ZOH rollout of θ̈ = u from (θ0, v0): x ``(N+1, 4)`` for u ``(N, 2)``."""
+    v = np.concatenate([np.asarray(v0, dtype=float)[None], np.asarray(v0) + h * np.cumsum(u, axis=0)])
+    th = np.concatenate([np.zeros((1, 2)), np.cumsum(h * v[:-1] + 0.5 * h * h * u, axis=0)])
+    return np.concatenate([np.asarray(theta0, dtype=float) + th, v], axis=1)
+
+
+def _min_energy_unconstrained(problem: Problem) -> tuple[Array, Array] | None:
+    """The acceleration QP's solution in closed form when none of its inequalities binds.
+
+    Without inequalities the QP is min Σ‖u_k‖² subject to the end state, per joint two linear
+    equations G u = r (v_N − v_0 = h Σu_k, θ_N − θ_0 − N h v_0 = h² Σ (N − k − ½) u_k): the
+    minimum-norm solution u = Gᵀ(GGᵀ)⁻¹r. If it satisfies the problem's (convex) inequalities
+    at the nodes it is the QP's unique optimum; otherwise None (solve the QP).
+    """
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    n, h = problem.N, problem.h
+    k = np.arange(n)
+    G = np.stack([np.full(n, h), h * h * (n - k - 0.5)])  # (2, N), the same for both joints
+    th0, v0 = np.asarray(problem.start.theta), np.asarray(problem.start.dtheta)
+    r = np.stack([np.asarray(problem.goal.dtheta) - v0, np.asarray(problem.goal.theta) - th0 - n * h * v0])
+    u = G.T @ np.linalg.solve(G @ G.T, r)  # (N, 2)
+    x = _double_integrator(th0, v0, u, h)
+    if max(node_violations(problem, x, u).values(), default=0.0) > 1e-12:
+        return None
+    x[-1] = problem.goal.state
+    return x, u
 
 
 def time_lower_bound(problem: Problem) -> tuple[float | None, str]:
@@ -91,9 +124,7 @@ def relaxation_optimum(problem: Problem) -> tuple[Array, Array, float] | None:
     delta = np.subtract(problem.goal.theta, problem.start.theta)
     a = 4.0 * delta / (lb * lb)  # (2,), |a_i| ≤ amax_i with equality for the binding joint
     u = np.where(np.arange(n)[:, None] < n // 2, a, -a)
-    v = np.concatenate([np.zeros((1, 2)), h * np.cumsum(u, axis=0)])  # exact ZOH: v_{k+1} = v_k + h u_k
-    th = np.concatenate([np.zeros((1, 2)), np.cumsum(h * v[:-1] + 0.5 * h * h * u, axis=0)])
-    x = np.concatenate([np.asarray(problem.start.theta) + th, v], axis=1)
+    x = _double_integrator(np.asarray(problem.start.theta), np.zeros(2), u, h)
     x[-1] = problem.goal.state  # equal to it up to rounding; the verification measures the defect
     return x, u, lb
 
@@ -111,7 +142,8 @@ def solve(problem: Problem, *, solver: str = "clarabel", verify_continuous: bool
 
         return solve_pose(problem, lambda sub, g: solve(
             sub, solver=solver, verify_continuous=verify_continuous, qp_settings=qp_settings,
-            scp_settings=scp_settings, guess=g, log=log))
+            scp_settings=scp_settings, guess=g, log=log),
+            multistart=scp_settings.multistart if scp_settings is not None else True)
     if not problem.nonconvex_parts():
         return AccelQP(problem, qp_settings).solve(solver=solver, verify_continuous=verify_continuous)
     return _solve_scp(problem, verify_continuous=verify_continuous, settings=scp_settings, guess=guess, log=log)

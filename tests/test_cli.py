@@ -74,12 +74,19 @@ def test_console_script_bad_input_has_no_traceback():
 
 def test_bench_runs_at_a_tiny_size(tmp_path, capsys):
     # the benchmark command must not rot: one repetition at N = 10 (no timing is asserted)
-    assert main(["bench", "--N", "10", "--reps", "1", "--presets", "accel", "torque", "--out", str(tmp_path)]) == 0
+    assert main(["bench", "--N", "10", "--reps", "1", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "| accel | 10 |" in out and "| torque | 10 |" in out
+    for row in ("accel", "torque", "time", "time-scp", "ee-pose", "ee-pose-1"):
+        assert f"| {row} | 10 |" in out
     assert (tmp_path / "bench.md").exists() and (tmp_path / "bench_scaling.png").exists()
 
 
 def test_bench_bad_input(capsys):
     assert main(["bench", "--N", "1"]) == 2
     assert "N >= 2" in capsys.readouterr().err
+
+
+def test_bench_rows_of_the_cli_are_the_bench_module_rows():
+    from scp_arm import bench, cli
+
+    assert cli._BENCH_ROWS == bench.PRESET_NAMES

@@ -68,6 +68,16 @@ def test_relaxed_problem_solves_every_branch_and_returns_the_best(relaxed):
     assert all(b["path_class"] for b in branches)
 
 
+def test_single_start_tries_one_guess_per_branch_and_finds_the_same_optimum(relaxed):
+    from scp_arm.scp import SCPSettings
+
+    one = solve(preset("ee-pose", N=40, goal=PoseBC(0.4, 0.4, None, label="posef")),
+                scp_settings=SCPSettings(multistart=False))
+    assert one.status is Status.OPTIMAL
+    assert all(b["guesses_tried"] == 1 and b["guesses"][0]["guess"] == "direct" for b in one.extra["branches"])
+    assert one.objective == pytest.approx(relaxed.objective, rel=1e-9)
+
+
 def test_accel_min_energy_between_two_poses_is_a_qp_per_branch():
     r = solve(preset("accel", N=30, start=PoseBC(0.5, 0.3, None, label="pose0"),
                      goal=PoseBC(-0.2, 0.5, None, label="posef")))

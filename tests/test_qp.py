@@ -124,3 +124,25 @@ def test_nonconvex_variants_go_to_scp_and_inactive_ground_changes_nothing():
     assert r.status is Status.OPTIMAL and r.extra["method"] == "scp"
     assert r.verification.violations["tau_max"] <= 1e-8
     assert "torque limits" in " ".join(r.extra["nonconvex_parts"])
+
+
+@pytest.mark.parametrize("n", [2, 3, 10, 100])
+def test_guess_in_closed_form_is_the_qp_optimum(n):
+    # the SCP guess skips the QP when no inequality binds: min-norm solution of the end-state equations
+    from scp_arm.solve import _min_energy_unconstrained
+
+    x, u = _min_energy_unconstrained(preset("accel", N=n))
+    np.testing.assert_allclose(u, closed_form(n)[0], rtol=0, atol=1e-10 * np.abs(u).max())
+    qp = AccelQP(preset("accel", N=n)).solve(verify_continuous=False)
+    np.testing.assert_allclose(x, qp.x, atol=1e-9)
+
+
+def test_guess_in_closed_form_declines_when_a_bound_binds():
+    from scp_arm.solve import _min_energy_unconstrained, initial_guess
+
+    # moving towards the θ2 limit at 2 rad/s, the unconstrained optimum overshoots it
+    p = preset("accel", N=40, start=JointBC((0.1, math.pi - 0.2), (0.0, 2.0), label="theta0"),
+               goal=JointBC((0.5, math.pi - 0.3), label="thetaf"))
+    assert _min_energy_unconstrained(p) is None
+    x, _u, _ = initial_guess(p.replace(control=p.control))
+    assert x[:, 1].max() <= math.pi - 0.1 + 1e-8  # the QP was solved, with the bound

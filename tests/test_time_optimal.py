@@ -106,7 +106,9 @@ def test_time_optimal_with_torque_limits_against_ipopt():
     # and the constraints hold between the nodes up to the discretisation
     assert r.verification.max_flow_defect < 1e-3 and r.verification.max_refined_violation < 1e-2
     assert r.extra["certificate"]["lower_bound_s"] is None  # no bound is claimed for torque limits
-    peer = solve_ipopt(problem, r.x, r.u, T_guess=r.T)
+    # IPOPT warm-started at our point (small bound push and barrier: the point is kept, not pushed inside)
+    peer = solve_ipopt(problem, r.x, r.u, T_guess=r.T, options={"bound_push": 1e-9, "bound_frac": 1e-9,
+                                                                 "mu_init": 1e-6})
     assert peer.success
     # singular arcs make the optimum flat: SCP stops within a few 1e-6 (relative) of IPOPT's
     assert abs(peer.objective - r.T) <= 1e-5 * r.T
