@@ -61,7 +61,9 @@ class SCPSettings:
     theta_small: float = 1e-3  # ... unless θ stays below this (scaled ℓ1 units); (1e-6, 1e-1)
     f_type_kappa: float = 1e-4  # a step is cost-reducing ("f-type") when ΔJ_pred ≥ κ θ²; range (1e-6, 1)
     theta_max_factor: float = 1e4  # largest infeasibility admitted: factor × θ(initial guess)
-    trust_radius: float = 1.0  # initial ∞-norm radius η0 (scaled); range (1e-3, 10)
+    trust_radius: float | None = None  # initial ∞-norm radius η0 (scaled), range (1e-3, 10); None: 4, or 1
+    #   when the cost has flat directions (measured: 4 saves a third of the solves on fixed-time torque moves,
+    #   and the torque-limited time-optimal move does not converge from it in 100 solves)
     trust_min: float = 1e-8  # η_min: below it the loop has stalled; range (1e-10, 1e-4)
     trust_max: float = 10.0  # η_max; range (1, 100)
     rho1: float = 0.1  # f-type steps need ρ = actual/predicted cost decrease ≥ rho1; below: shrink; (0.01, 0.3)
@@ -746,7 +748,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     if prox_w > 0.0:
         qp.prox = prox_w / (scale * scale)
     lam = st.penalty if st.penalty is not None else 1e3 * (1.0 + abs(nlp.cost(u, p)))
-    eta = st.trust_radius
+    eta = st.trust_radius if st.trust_radius is not None else (4.0 if np.all(nlp.cost_hess_u > 0) else 1.0)
     history: list[IterationRecord] = []
     z_lo = np.concatenate([nlp.x_lo.ravel(), nlp.u_lo.ravel(), nlp.p_lo])
     z_hi = np.concatenate([nlp.x_hi.ravel(), nlp.u_hi.ravel(), nlp.p_hi])
