@@ -41,12 +41,14 @@ class QPSettings:
     clarabel_tol: float = 1e-10  # gap and feasibility tolerance of Clarabel, range (1e-12, 1e-6)
     osqp_eps: float = 1e-8  # eps_abs = eps_rel of OSQP, range (1e-10, 1e-3); polishing refines it
     osqp_max_iter: int = 20_000  # OSQP iteration cap, range (4e3, 1e6)
+    clarabel_refinement: bool = False  # Clarabel's iterative refinement: a quarter of the solve time here,
+    #   same objective to 1e-15 without it (measured at N = 100)
 
     def options(self, solver: str) -> dict[str, Any]:
         if solver == "clarabel":
             t = self.clarabel_tol
             return {"solver": cp.CLARABEL, "tol_gap_abs": t, "tol_gap_rel": t, "tol_feas": t,
-                    "tol_ktratio": 1e-8}
+                    "tol_ktratio": 1e-8, "iterative_refinement_enable": self.clarabel_refinement}
         return {"solver": cp.OSQP, "eps_abs": self.osqp_eps, "eps_rel": self.osqp_eps, _OSQP_POLISH: True,
                 "max_iter": self.osqp_max_iter, "eps_prim_inf": 1e-9, "eps_dual_inf": 1e-9}
 

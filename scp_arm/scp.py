@@ -76,7 +76,8 @@ class SCPSettings:
     proximal: float | None = None  # weight w of ½w‖d/scale‖² in the QP; None: 0, or 1e-6(1+|J0|)
     #   when J has flat directions (free final time)
     exact_below: float = 1e-1  # use the exact Hessian once the defect is below this [state units]
-    aug_factor: float = 1e3  # ρ = factor · (1 + max|H|) in the augmentation ρCᵀC (then 100ρ); (10, 1e6)
+    aug_factor: float = 1e2  # ρ = factor · (1 + max|H|) in the augmentation ρCᵀC (then 100ρ); (10, 1e6);
+    #   larger ρ conditions the QP worse: at N = 800 the torque move took 23 solves with 1e3, 13 with 1e2
     polish: bool = True  # Newton–Lagrange steps on the identified active set once SCP is close
     polish_defect: float = 1e-4  # try the polish once the defect is below this [state units]; (1e-6, 1e-2)
     polish_rounds: int = 12  # active-set corrections (add violated, release wrong-sign bounds); (1, 20)
@@ -409,11 +410,7 @@ class _SubQP:
             self.solver.update(P=self.P.data, q=self.q, A=self.A.data, b=self.b)
         sol = self.solver.solve()
         status = str(sol.status)
-        y = np.asarray(sol.x)
-        z = np.asarray(sol.z)
-        py = self.P @ y
-        obj = float(0.5 * (y @ py + y @ (self.P.T @ y) - y @ (self.P.diagonal() * y)) + self.q @ y)
-        return status, y, z, obj
+        return status, np.asarray(sol.x), np.asarray(sol.z), float(sol.obj_val)
 
 
 def _bound_duals(qp: _SubQP, z: Array, room_hi: Array, room_lo: Array, radius: Array) -> tuple[Array, Array]:
@@ -939,7 +936,10 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             hl = hl + inequality_hessian(nlp, x, u, ineq_duals[0], ineq_duals[1], eps_h)
             rho_aug = st.aug_factor * (1.0 + float(np.max(np.abs(hl))))
             zb = np.concatenate([x.ravel(), u.ravel(), p])
-            on_bound = ((z_hi - zb <= 1e-9 * scale) | (zb - z_lo <= 1e-9 * scale)).astype(float)
+            on_bound = (z_hi - zb <= 1e-9 * scale) | (zb - z_lo <= 1e-9 * scale)
+            if bound_hint is not None:  # augment only bounds the last QP held with a positive multiplier:
+                on_bound &= bound_hint[0] | bound_hint[1]  # ½ρd² on a bound about to be released slows it
+            on_bound = on_bound.astype(float)
             act_g, act_c = active_rows(ev)
             for _try in range(2):  # ρ, then 100ρ (Finsler's ρ grows as the null-space curvature shrinks)
                 h_aug = hl + ineq_augmentation(ev, act_g, act_c, rho_aug)
