@@ -938,7 +938,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
             zb = np.concatenate([x.ravel(), u.ravel(), p])
             on_bound = (z_hi - zb <= 1e-9 * scale) | (zb - z_lo <= 1e-9 * scale)
             if bound_hint is not None:  # augment only bounds the last QP held with a positive multiplier:
-                on_bound &= bound_hint[0] | bound_hint[1]  # ½ρd² on a bound about to be released slows it
+                on_bound &= np.logical_or(*bound_hint)  # ½ρd² on a bound about to be released slows it
             on_bound = on_bound.astype(float)
             act_g, act_c = active_rows(ev)
             for _try in range(2):  # ρ, then 100ρ (Finsler's ρ grows as the null-space curvature shrinks)
