@@ -265,6 +265,11 @@ class Arm:
 
         With θ̈ = M⁻¹r, r = τ − c − g:  ∂θ̈/∂q = M⁻¹(∂r/∂q − (∂M/∂q) θ̈), ∂θ̈/∂τ = M⁻¹.
         """
+        _, fx, fu = self.forward_dynamics_and_jacobians(x, tau)
+        return fx, fu
+
+    def forward_dynamics_and_jacobians(self, x: ArrayLike, tau: ArrayLike) -> tuple[Array, Array, Array]:
+        """(f ``(..., 4)``, ∂f/∂x, ∂f/∂τ) from one evaluation of M, c, g (RK4 stages need all three)."""
         x = np.asarray(x, dtype=float)
         tau = np.asarray(tau, dtype=float)
         shape = np.broadcast_shapes(x.shape[:-1], tau.shape[:-1])
@@ -297,7 +302,7 @@ class Arm:
         fx[..., 2:, :] = minv @ dr
         fu = np.zeros(shape + (4, 2))
         fu[..., 2:, :] = minv
-        return fx, fu
+        return np.concatenate([dth, acc], axis=-1), fx, fu
 
 
 def _broadcast_control(x: ArrayLike, u: ArrayLike) -> Array:
@@ -359,6 +364,10 @@ class StateSpaceModel(Protocol):
         """(∂f/∂x ``(..., nx, nx)``, ∂f/∂u ``(..., nx, nu)``)."""
         ...
 
+    def f_and_jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array]:
+        """(f, ∂f/∂x, ∂f/∂u) at once."""
+        ...
+
     def torques(self, x: ArrayLike, u: ArrayLike) -> Array:
         """Joint torques τ [N·m] along (x, u), ``(..., 2)``."""
         ...
@@ -412,6 +421,9 @@ class AccelModel:
         return (np.broadcast_to(self.A, shape + (4, 4)).copy(),
                 np.broadcast_to(self.B, shape + (4, 2)).copy())
 
+    def f_and_jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array]:
+        return (self.f(x, u), *self.jacobians(x, u))
+
     def output(self, x: ArrayLike, u: ArrayLike) -> Array:
         """y = Cx + Du, ``(..., 4)``."""
         return np.asarray(x, dtype=float) @ self.C.T + np.asarray(u, dtype=float) @ self.D.T
@@ -441,6 +453,9 @@ class TorqueModel:
 
     def jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array]:
         return self.arm.forward_dynamics_jacobians(x, u)
+
+    def f_and_jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array]:
+        return self.arm.forward_dynamics_and_jacobians(x, u)
 
     def output(self, x: ArrayLike, u: ArrayLike) -> Array:
         """y = x, ``(..., 4)``."""

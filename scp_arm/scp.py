@@ -17,8 +17,12 @@ penalty λ; an ∞-norm trust region, scaled per component, bounds the step.
   second-order correction (the same QP, right-hand side shifted by the error just measured)
   when a step is rejected. A ratio test on an ℓ1 merit stalls on the torque problem (Maratos).
 * QP Hessian: the cost's, and once the iterate is nearly feasible the exact Lagrangian Hessian
-  made convex by ρ(CᵀC + EᵀE): zero on the linearised constraints, positive definite by
+  (dynamics and active nonconvex inequalities, weighted by the last QP's multipliers) made
+  convex by ρ(CᵀC + EᵀE + GₐᵀGₐ): zero on the linearised constraints, positive definite by
   Finsler's lemma when the Lagrangian is positive on their null space (checked by inertia).
+* Smaller QPs: once a QP needed no virtual controls the next one is solved without them, and
+  without trust-region rows when the last step stayed inside the region; a smaller QP whose
+  step leaves the region, or that fails, hands over to the full one (same solution otherwise).
 * Polish: Newton–Lagrange steps on the KKT system of the identified active set, accepted only
   with right-signed multipliers and a positive reduced Hessian.
 

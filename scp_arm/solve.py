@@ -162,8 +162,8 @@ def _guess_horizon(problem: Problem) -> float:
 def _solve_scp(problem: Problem, *, verify_continuous: bool, settings: SCPSettings | None,
                guess: tuple[Array, Array] | None, log: Callable[[str], None] | None) -> Result:
     t0 = time.perf_counter()
-    if (problem.objective is Objective.TIME and guess is None
-            and (settings is None or settings.relaxation_first)):
+    if problem.objective is Objective.TIME and (settings is None or settings.relaxation_first):
+        # a certificate does not depend on a guess: checked first even when the caller gives one
         shortcut = _certified_by_relaxation(problem, t0, verify_continuous)
         if shortcut is not None:
             return shortcut

@@ -126,15 +126,15 @@ class RK4:
         jh = np.zeros(lead + (m.nx,))  # ∂x_s/∂h
         s = float(self.substeps)
         for _ in range(self.substeps):
-            a, b = m.jacobians(x, u)
-            k, kx, ku = m.f(x, u), a, b
+            k, a, b = m.f_and_jacobians(x, u)
+            kx, ku = a, b
             kh = np.einsum("...ij,...j->...i", a, jh)
             ks, kxs, kus, khs = [k], [kx], [ku], [kh]
             for c in (0.5, 0.5, 1.0):
                 xs = x + c * dt * k
                 xs_h = jh + (c / s) * k + c * dt * kh
-                a, b = m.jacobians(xs, u)
-                k, kx, ku = m.f(xs, u), a @ (eye + c * dt * kx), a @ (c * dt * ku) + b
+                k, a, b = m.f_and_jacobians(xs, u)
+                kx, ku = a @ (eye + c * dt * kx), a @ (c * dt * ku) + b
                 kh = np.einsum("...ij,...j->...i", a, xs_h)
                 ks.append(k)
                 kxs.append(kx)

@@ -182,6 +182,11 @@ def test_forward_dynamics_jacobians_against_finite_differences(x, tau, arm):
     scale = 1.0 + np.abs(nfx).max()
     np.testing.assert_allclose(fx, nfx, atol=1e-6 * scale)
     np.testing.assert_allclose(fu, nfu, atol=1e-6 * (1 + np.abs(nfu).max()))
+    # the combined evaluation used by RK4 returns the same three, f included
+    f2, fx2, fu2 = arm.forward_dynamics_and_jacobians(x, tau)
+    np.testing.assert_allclose(f2, arm.forward_dynamics(x, tau), rtol=1e-13, atol=1e-13 * scale)
+    np.testing.assert_array_equal(fx2, fx)
+    np.testing.assert_array_equal(fu2, fu)
 
 
 def test_dynamics_are_vectorised():
