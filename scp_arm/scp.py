@@ -919,6 +919,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     lean_next: str | None = None  # the smaller QP variant to try first at the next iteration
     lean_failed = False  # the lean variant failed numerically once in this run
     use_lean = st.lean_qp if st.lean_qp is not None else bool(np.all(nlp.cost_hess_u > 0))
+    lean_next = "no_virtual" if use_lean else None  # the guess is usually near-feasible: try without ν first
     bound_hint: tuple[Array, Array] | None = None  # bounds active in the last QP (positive multiplier)
     lean_used = [0, 0]  # iterations whose step came from the SCvx QP, from a smaller variant
     status, message = "max_iterations", f"no convergence within {st.max_iterations} convex solves"
