@@ -946,15 +946,19 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
                 on_bound &= np.logical_or(*bound_hint)  # ½ρd² on a bound about to be released slows it
             on_bound = on_bound.astype(float)
             act_g, act_c = active_rows(ev)
-            for _try in range(2):  # ρ, then 100ρ (Finsler's ρ grows as the null-space curvature shrinks)
-                h_aug = hl + ineq_augmentation(ev, act_g, act_c, rho_aug)
-                qp.set_hessian(h_aug, ev["A"], ev["B"], rho_aug, ev["P"], on_bound)
+            # tries: the dynamics and boundary conditions augmented (zero on every linearised-feasible
+            # step), with ρ and 100ρ (Finsler's ρ grows as the null-space curvature shrinks); then the
+            # active bounds and inequalities too — that holds them (leaving one costs ½ρd²; measured
+            # at N = 800 as 13 instead of 6 solves), so only when needed
+            for rho_t, with_active in ((rho_aug, False), (100.0 * rho_aug, False), (rho_aug, True),
+                                       (100.0 * rho_aug, True)):
+                h_aug = hl + ineq_augmentation(ev, act_g, act_c, rho_t) if with_active else hl
+                qp.set_hessian(h_aug, ev["A"], ev["B"], rho_t, ev["P"], on_bound if with_active else None)
                 if qp.box_hessian_positive():  # P on (dx, du, dp) is the same in every variant
                     hess_used = hl
-                    hess_args = (h_aug, ev["A"], ev["B"], rho_aug, ev["P"], on_bound)
-                    aug_rows = (act_g, act_c)
+                    hess_args = (h_aug, ev["A"], ev["B"], rho_t, ev["P"], on_bound if with_active else None)
+                    aug_rows = (act_g, act_c) if with_active else None
                     break
-                rho_aug *= 100.0
             else:
                 say("     exact Hessian not positive on the constraints' null space: cost Hessian used")
             timings["hessian"] = timings.get("hessian", 0.0) + time.perf_counter() - th_
