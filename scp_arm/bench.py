@@ -1,7 +1,8 @@
 """``scp-arm bench``: our solves against CasADi/IPOPT on the same transcription, side by side.
 
 For each preset and N, in one process: the median wall time over ``reps`` repetitions after a
-warm-up of (a) a cold solve, problem building included, and (b) a re-solve with new boundary
+warm-up of (a) a cold solve, problem building included (interleaved with IPOPT's repetitions,
+so both meet the same machine), and (b) a re-solve with new boundary
 conditions reusing what can be reused (the compiled QP for the accel problem; the previous
 solution as the initial guess for SCP); IPOPT (CasADi SX expanded, MUMPS, default options, tol
 1e-10) from the same initial guess as ours, its wall time and its own time from its statistics;
@@ -84,8 +85,9 @@ def _median(fn: Callable[[], Any], reps: int) -> tuple[float, Any]:
     return float(np.median(times)), last
 
 
-def _ipopt(problem: Problem, reps: int) -> tuple[float, float, int, float]:
-    """(wall, own, iterations, objective) of IPOPT; for pose problems summed over IK branches."""
+def _ipopt_runner(problem: Problem) -> Callable[[], tuple[float, float, int, float]]:
+    """One IPOPT repetition: (wall, own, iterations, objective), for pose problems summed over IK
+    branches (the best objective); every branch from the same initial-guess rule as ours."""
     from .peers import solve_ipopt
 
     if problem.joint_space:
@@ -95,29 +97,31 @@ def _ipopt(problem: Problem, reps: int) -> tuple[float, float, int, float]:
         goals = compile_pose(problem.arm, problem.goal, "goal").solutions  # type: ignore[arg-type]
         subs = [problem.replace(start=JointBC(s.theta, label="theta0"), goal=JointBC(g.theta, label="thetaf"))
                 for s in starts for g in goals]
-    wall = own = 0.0
-    its = 0
-    best = math.inf
+    inputs = []
     for sub in subs:
         x0, u0, _ = initial_guess(sub)
-        t_guess = sub.T if sub.objective.value == "energy" else None
-        runs = []
-        solve_ipopt(sub, x0, u0, T_guess=t_guess)  # warm-up
-        for _ in range(reps):
-            runs.append(solve_ipopt(sub, x0, u0, T_guess=t_guess))
-        wall += float(np.median([r.build_time_s + r.solve_time_s for r in runs]))
-        own += float(np.median([r.ipopt_time_s for r in runs]))
-        its += runs[0].iterations
-        if runs[0].success:
-            best = min(best, runs[0].objective)
-    return wall, own, its, best
+        inputs.append((sub, x0, u0, sub.T if sub.objective.value == "energy" else None))
+
+    def run() -> tuple[float, float, int, float]:
+        wall = own = 0.0
+        its, best = 0, math.inf
+        for sub, x0, u0, t_guess in inputs:
+            r = solve_ipopt(sub, x0, u0, T_guess=t_guess)
+            wall += r.build_time_s + r.solve_time_s
+            own += r.ipopt_time_s
+            its += r.iterations
+            if r.success:
+                best = min(best, r.objective)
+        return wall, own, its, best
+
+    return run
 
 
 def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
               presets: tuple[str, ...] = PRESET_NAMES, log: Callable[[str], None] | None = None) -> list[BenchRow]:
-    """Measure every preset at every N; see the module docstring."""
+    """Measure every preset at every N; see the module docstring. Our cold solve and IPOPT are
+    interleaved repetition by repetition, so that both see the same state of the machine."""
     rows = []
-    peers: dict[tuple[str, int], tuple[float, float, int, float]] = {}
     for name in presets:
         base, settings = VARIANTS.get(name, (name, None))
         for n in Ns:
@@ -125,10 +129,22 @@ def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
                 log(f"bench {name} N = {n} ...")
             problem = _problem(base, n)
             moved = _moved(problem)
+            peer = _ipopt_runner(problem)
+
             def cold_solve(p: Problem = problem, st: SCPSettings | None = settings) -> Any:
                 return solve(p, verify_continuous=False, scp_settings=st)
 
-            cold, res = _median(cold_solve, reps)
+            cold_solve()
+            peer()  # warm-up of both
+            ours_t, walls, owns = [], [], []
+            res: Any = None
+            for _ in range(reps):
+                t0 = time.perf_counter()
+                res = cold_solve()
+                ours_t.append(time.perf_counter() - t0)
+                wall, own, its, obj = peer()
+                walls.append(wall)
+                owns.append(own)
             resolve = math.nan  # pose problems: every branch starts from its own guesses
             if name == "accel":
                 qp = AccelQP(problem)
@@ -147,10 +163,8 @@ def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
                     return solve(m, guess=(r.x, r.u), verify_continuous=False, scp_settings=st)
 
                 resolve, _ = _median(warm_resolve, reps)
-            if (base, n) not in peers:
-                peers[base, n] = _ipopt(problem, reps)
-            wall, own, its, obj = peers[base, n]
-            rows.append(BenchRow(name, n, cold, resolve, wall, own, its, res.objective, obj, res.iterations))
+            rows.append(BenchRow(name, n, float(np.median(ours_t)), resolve, float(np.median(walls)),
+                                 float(np.median(owns)), its, res.objective, obj, res.iterations))
     return rows
 
 
@@ -202,7 +216,9 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
     png = save_figure(fig, out / "bench_scaling.png")
     exps = exponents(rows)
     text = ("# Benchmark: scp_arm against CasADi/IPOPT on the same transcription\n\n"
-            "Medians after a warm-up, one process, one run. Ours cold: build + solve. Re-solve: new "
+            "Medians after a warm-up, one process, one run; our cold solves and IPOPT's runs alternate "
+            "repetition by repetition (the machine's speed drifts by tens of percent between runs). "
+            "Ours cold: build + solve. Re-solve: new "
             "boundary conditions, reusing the compiled QP (accel) or the previous solution as the guess "
             "(SCP). IPOPT: CasADi SX expanded, MUMPS, tol 1e-10, the same initial guess; for the pose "
             "problem summed over its IK branches (one guess each). Rows: `time` is our default, which "
