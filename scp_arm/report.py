@@ -49,10 +49,15 @@ def _row(name: str, r: Result) -> str:
     v = r.verification
     cert = r.extra.get("certificate") or {}
     return (f"| {name} | {r.status.value} | {_fmt(r.objective)} | {_fmt(r.T)} | {r.N} | {r.iterations} | "
-            f"{1e3 * r.solve_time_s:.0f} | {_fmt(v.max_dynamics_defect if v else None, 3)} | "
+            f"{_ms(r.solve_time_s)} | {_fmt(v.max_dynamics_defect if v else None, 3)} | "
             f"{_fmt(v.max_constraint_violation if v else None, 3)} | {_fmt(v.max_flow_defect if v else None, 3)} | "
             f"{_fmt(v.max_refined_violation if v else None, 3)} | {_fmt(v.open_loop_drift if v else None, 3)} | "
             f"{_fmt(cert.get('lower_bound_s'))} | {_fmt(cert.get('gap_s'), 3)} |")
+
+
+def _ms(seconds: float) -> str:
+    ms = 1e3 * seconds
+    return f"{ms:.2g}" if ms < 10 else f"{ms:.0f}"
 
 
 def _cell(text: str) -> str:
@@ -287,7 +292,7 @@ unstable arm.
 T = {rT.T:.12g} s; the convex relaxation without the ground constraints gives the lower bound
 T ≥ max_i 2√(|Δθ_i|/a_max) = {cert_T['lower_bound_s']:.12g} s; gap {cert_T['gap_s']:.2e} s —
 {'globally optimal' if cert_T['globally_optimal'] else 'optimality not certified'}
-({rT.message}). Joint 2 is bang-bang; joint 1 has slack. The same problem by SCP on (h, x, u), started
+(method: {rT.extra.get('method')}). Joint 2 is bang-bang; joint 1 has slack. The same problem by SCP on (h, x, u), started
 from the usual guess and not told about the relaxation: T = {results["time-scp"].T:.12g} s after
 {results["time-scp"].iterations} convex solves (difference {results["time-scp"].T - rT.T:.1e} s).
 
