@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -22,7 +23,7 @@ from .nlp import build_nlp
 from .problem import Constraints, ControlMode, JointBC, Objective, Problem, preset
 from .result import VIOLATION_TOL, Result, Status
 from .scp import SCPSettings, solve_scp
-from .verify import finalize
+from .verify import finalize, verify
 
 __all__ = ["initial_guess", "relaxation_optimum", "solve", "solve_accel", "solve_torque"]
 
@@ -140,10 +141,14 @@ def solve(problem: Problem, *, solver: str = "clarabel", verify_continuous: bool
     if not problem.joint_space:
         from .poses import solve_pose
 
-        return solve_pose(problem, lambda sub, g: solve(
-            sub, solver=solver, verify_continuous=verify_continuous, qp_settings=qp_settings,
+        # every branch × guess verified on the nodes; the continuous figures only for the answer
+        res = solve_pose(problem, lambda sub, g: solve(
+            sub, solver=solver, verify_continuous=False, qp_settings=qp_settings,
             scp_settings=scp_settings, guess=g, log=log),
             multistart=scp_settings.multistart if scp_settings is not None else True)
+        if verify_continuous and res.status is Status.OPTIMAL:
+            res = replace(res, verification=verify(problem, res.x, res.u, res.T, continuous=True))
+        return res
     if not problem.nonconvex_parts():
         return AccelQP(problem, qp_settings).solve(solver=solver, verify_continuous=verify_continuous)
     return _solve_scp(problem, verify_continuous=verify_continuous, settings=scp_settings, guess=guess, log=log)

@@ -66,6 +66,8 @@ def test_relaxed_problem_solves_every_branch_and_returns_the_best(relaxed):
     assert r.verification.violations["ground_ee"] <= 1e-8 and r.verification.violations["ground_elbow"] <= 1e-8
     assert r.verification.max_dynamics_defect <= 1e-8
     assert all(b["path_class"] for b in branches)
+    # the continuous-time figures are computed for the returned trajectory (only for it)
+    assert 0.0 < r.verification.max_flow_defect < 1e-2 and np.isfinite(r.verification.open_loop_drift)
 
 
 def test_single_start_tries_one_guess_per_branch_and_finds_the_same_optimum(relaxed):

@@ -171,3 +171,36 @@ def test_both_qp_hessians_reach_the_same_optimum(hessian, torque100):
     r = solve_torque(N=100, scp_settings=SCPSettings(hessian=hessian))
     assert r.status is Status.OPTIMAL
     assert r.objective == pytest.approx(torque100.objective, rel=1e-10)
+
+
+def test_inequality_hessian_of_the_ground_constraints_in_closed_form():
+    # g = (−l1 sin θ1, −l1 sin θ1 − l2 sin(θ1 + θ2)) ≤ 0: ∇²g1 = l1 sin θ1 e1e1ᵀ,
+    # ∇²g2 = l1 sin θ1 e1e1ᵀ + l2 sin(θ1 + θ2) 11ᵀ (in θ; zero in θ̇ and u)
+    from scp_arm.scp import inequality_hessian
+
+    problem = preset("torque", N=5, constraints=Constraints(theta2_margin=0.1, ground=True))
+    nlp = build_nlp(problem)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1.0, 2.0, size=(6, 4))
+    lam = rng.uniform(0.0, 2.0, size=(6, 2))
+    hess = inequality_hessian(nlp, x, np.zeros((5, 2)), lam, None, np.full(7, 1e-7))
+    arm = problem.arm
+    for k in range(5):
+        s1, s12 = np.sin(x[k, 0]), np.sin(x[k, 0] + x[k, 1])
+        ref = np.zeros((6, 6))
+        ref[0, 0] = (lam[k, 0] + lam[k, 1]) * arm.l1 * s1
+        ref[:2, :2] += lam[k, 1] * arm.l2 * s12
+        np.testing.assert_allclose(hess[k], ref, atol=1e-6)
+
+
+def test_smaller_qp_variants_give_the_scvx_iterates():
+    # the QPs without virtual controls / trust-region rows are used only where they give the
+    # SCvx QP's step: the same optimum, with and without them
+    problem = preset("torque", N=40)
+    lean = solve(problem, verify_continuous=False, scp_settings=SCPSettings(lean_qp=True))
+    full = solve(problem, verify_continuous=False, scp_settings=SCPSettings(lean_qp=False))
+    assert lean.status is Status.OPTIMAL and full.status is Status.OPTIMAL
+    assert lean.extra["timings_s"]["steps_from_smaller_qp"] > 0
+    assert full.extra["timings_s"]["steps_from_smaller_qp"] == 0
+    assert lean.objective == pytest.approx(full.objective, rel=1e-11)
+    np.testing.assert_allclose(lean.x, full.x, atol=1e-7)
