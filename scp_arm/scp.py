@@ -75,7 +75,9 @@ class SCPSettings:
     shrink: float = 2.0  # radius divisor on shrink; range (1.5, 10)
     grow: float = 2.0  # radius factor on growth; range (1.5, 10)
     second_order_correction: bool = True  # re-solve with the measured defect when ρ < rho1
-    hessian: str = "exact"  # QP Hessian: "cost" (cost only), "exact" (cost + Σ μᵀ∇²F, convexified by ρCᵀC when
+    hessian: str | None = None  # None: "exact", or "cost" when the cost has flat directions (free final time:
+    #   measured 86 → 49 solves for the torque-limited move, 24 → 20 for the time preset at N = 800, same T);
+    #   QP Hessian: "cost" (cost only), "exact" (cost + Σ μᵀ∇²F, convexified by ρCᵀC when
     #   positive on the constraints' null space, else "cost"), "lagrangian" (PSD part per interval; for study)
     proximal: float | None = None  # weight w of ½w‖d/scale‖² in the QP; None: 0, or 1e-6(1+|J0|)
     #   when J has flat directions (free final time)
@@ -919,6 +921,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     lean_next: str | None = None  # the smaller QP variant to try first at the next iteration
     lean_failed = False  # the lean variant failed numerically once in this run
     use_lean = st.lean_qp if st.lean_qp is not None else bool(np.all(nlp.cost_hess_u > 0))
+    hess_mode = st.hessian if st.hessian is not None else ("exact" if np.all(nlp.cost_hess_u > 0) else "cost")
     lean_next = "no_virtual" if use_lean else None  # the guess is usually near-feasible: try without ν first
     bound_hint: tuple[Array, Array] | None = None  # bounds active in the last QP (positive multiplier)
     lean_used = [0, 0]  # iterations whose step came from the SCvx QP, from a smaller variant
@@ -931,10 +934,10 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         hess_args: tuple[Any, ...] = (qp.cost_hess,)  # what set_hessian receives, for every variant
         aug_rows: tuple[Array, Array] | None = None  # active inequality rows in the augmentation
         hess_before = timings.get("hessian", 0.0)
-        if st.hessian == "lagrangian" and duals is not None:
+        if hess_mode == "lagrangian" and duals is not None:
             hess_used = lagrangian_hessian(x, u, p, -duals)
             hess_args = (hess_used,)
-        elif st.hessian == "exact" and duals is not None and infeas(ev)[0] <= st.exact_below:
+        elif hess_mode == "exact" and duals is not None and infeas(ev)[0] <= st.exact_below:
             th_ = time.perf_counter()
             eps_h = np.concatenate([sx, su, spp]) * st.hessian_eps
             hl = dynamics_hessian(nlp, x[:-1], u, p, -duals, eps_h) + qp.cost_hess
