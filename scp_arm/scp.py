@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import clarabel
@@ -106,6 +106,17 @@ class SCPSettings:
     #   it satisfies every constraint (it is then globally optimal); False: always run SCP
 
 
+    def for_problem(self, flat_cost: bool) -> SCPSettings:
+        """These settings with every ``None`` default resolved for a cost with flat directions
+        (free final time) or without (the measured choices are noted at the fields)."""
+        return replace(
+            self,
+            trust_radius=self.trust_radius if self.trust_radius is not None else (1.0 if flat_cost else 4.0),
+            hessian=self.hessian if self.hessian is not None else ("cost" if flat_cost else "exact"),
+            lean_qp=self.lean_qp if self.lean_qp is not None else not flat_cost,
+            qp_refinement=self.qp_refinement if self.qp_refinement is not None else flat_cost)
+
+
 # ------------------------------------------------------------------------------- NLP
 @dataclass
 class NLP:
@@ -144,6 +155,21 @@ class NLP:
 
     def cost(self, u: Array, p: Array) -> float:
         return float(0.5 * np.sum(self.cost_hess_u * u * u) + self.cost_lin_p @ p)
+
+    @property
+    def flat_cost(self) -> bool:
+        """Has J directions without curvature (free final time: J = N h is linear)?"""
+        return not bool(np.all(self.cost_hess_u > 0))
+
+    @property
+    def z_lo(self) -> Array:
+        """Lower bounds of z = (x, u, p) flattened, ``((N+1)·nx + N·nu + np,)``."""
+        return np.concatenate([self.x_lo.ravel(), self.u_lo.ravel(), self.p_lo])
+
+    @property
+    def z_hi(self) -> Array:
+        """Upper bounds of z = (x, u, p) flattened."""
+        return np.concatenate([self.x_hi.ravel(), self.u_hi.ravel(), self.p_hi])
 
 
 @dataclass
@@ -247,10 +273,8 @@ class _SubQP:
         # rows only where the NLP has a finite bound)
         nb = self.n_box
         all_box = np.arange(nb)
-        z_lo = np.concatenate([nlp.x_lo.ravel(), nlp.u_lo.ravel(), nlp.p_lo])
-        z_hi = np.concatenate([nlp.x_hi.ravel(), nlp.u_hi.ravel(), nlp.p_hi])
-        self.box_hi = all_box if trust else np.flatnonzero(np.isfinite(z_hi))
-        self.box_lo = all_box if trust else np.flatnonzero(np.isfinite(z_lo))
+        self.box_hi = all_box if trust else np.flatnonzero(np.isfinite(nlp.z_hi))
+        self.box_lo = all_box if trust else np.flatnonzero(np.isfinite(nlp.z_lo))
         add("box_hi", row + np.arange(self.box_hi.size), self.box_hi)
         row += self.box_hi.size
         add("box_lo", row + np.arange(self.box_lo.size), self.box_lo)
@@ -346,8 +370,7 @@ class _SubQP:
         # accuracy comes from the nonlinear evaluation and the Newton polish, not from the QP's last digits
         # — except when the cost is flat in some direction (free final time): those QPs are nearly
         # degenerate LPs, and without refinement the SCP needed 60 instead of 11 solves (measured)
-        flat = not np.all(nlp.cost_hess_u > 0)
-        st.iterative_refinement_enable = flat if settings.qp_refinement is None else settings.qp_refinement
+        st.iterative_refinement_enable = settings.for_problem(nlp.flat_cost).qp_refinement
         self._clarabel_settings = st
         self.solver: Any = None
 
@@ -438,6 +461,23 @@ def _within(parts: tuple[Array, Array, Array, Array], scale: Array, eta: float) 
 
 
 # ------------------------------------------------------------------ second derivatives
+def _forward_differences(grad: Callable[[Array, Array, int], Array], x: Array, u: Array,
+                         eps: Array) -> tuple[Array, Array]:
+    """A per-interval gradient and its forward-difference Jacobian over the first ``eps.size``
+    components of (x_k, u_k), all ``eps.size + 1`` evaluations in one batched call (the rows are
+    independent intervals). ``grad(xb, ub, copies)`` gets x, u stacked ``copies`` times and
+    returns ``(copies·n, q)``. Returns (gradient ``(n, q)``, Jacobian ``(n, q, eps.size)``).
+    The error O(eps) only shapes SCP's step: its fixed point is set by the exact Jacobians.
+    """
+    n, nx, nu, m = x.shape[0], x.shape[1], u.shape[1], eps.size
+    shift = np.zeros((m + 1, nx + nu))
+    shift[1:, :m] = np.diag(eps)
+    xb = (x[None] + shift[:, None, :nx]).reshape(-1, nx)
+    ub = (u[None] + shift[:, None, nx:]).reshape(-1, nu)
+    g = grad(xb, ub, m + 1).reshape(m + 1, n, -1)
+    return g[0], ((g[1:] - g[0]) / eps[:, None, None]).transpose(1, 2, 0)
+
+
 def dynamics_hessian(nlp: NLP, x: Array, u: Array, p: Array, w: Array, eps: Array) -> Array:
     """∇²_{(x_k, u_k, p)} (w_kᵀ F(x_k, u_k, p)) for every interval, ``(N, nz, nz)``, symmetrised.
 
@@ -448,26 +488,20 @@ def dynamics_hessian(nlp: NLP, x: Array, u: Array, p: Array, w: Array, eps: Arra
     nz, n = nx + nu + n_p, x.shape[0]
     hess = np.zeros((n, nz, nz))
 
-    def gradient(xx: Array, uu: Array, pp: Array, ww: Array) -> Array:
+    def gradient(xx: Array, uu: Array, pp: Array, copies: int) -> Array:
         _, A, B, P = nlp.dynamics(xx, uu, pp)
+        ww = np.tile(w, (copies, 1))
         grad = [np.einsum("ki,kij->kj", ww, A), np.einsum("ki,kij->kj", ww, B)]
         if n_p:
             grad.append(np.einsum("ki,kij->kj", ww, P))
         return np.concatenate(grad, axis=1)
 
-    # the base point and the nx + nu perturbations of (x_k, u_k) in one batched call (rows are
-    # independent intervals); forward differences: the error O(eps) ≈ 1e-6 relative only shapes
-    # the step (the fixed point is set by the exact Jacobians), and halves the work
     m = nx + nu
-    shift = np.concatenate([np.zeros((1, m)), np.diag(eps[:m])])  # (m+1, m)
-    xb = (x[None] + shift[:, None, :nx]).reshape(-1, nx)
-    ub = (u[None] + shift[:, None, nx:]).reshape(-1, nu)
-    g = gradient(xb, ub, p, np.tile(w, (m + 1, 1))).reshape(m + 1, n, nz)
-    hess[:, :, :m] = ((g[1:] - g[0]) / eps[:m, None, None]).transpose(1, 2, 0)
+    g0, hess[:, :, :m] = _forward_differences(lambda xx, uu, c: gradient(xx, uu, p, c), x, u, eps[:m])
     for j in range(m, nz):  # the parameters, shared by every interval: one call each
         dp = np.zeros(n_p)
         dp[j - m] = eps[j]
-        hess[:, :, j] = (gradient(x, u, p + dp, w) - g[0]) / eps[j]
+        hess[:, :, j] = (gradient(x, u, p + dp, 1) - g0) / eps[j]
     return 0.5 * (hess + hess.transpose(0, 2, 1))
 
 
@@ -477,28 +511,28 @@ def inequality_hessian(nlp: NLP, x: Array, u: Array, lam_g: Array | None, lam_c:
 
     ``lam_g`` ``(N+1, m)`` weighs the state inequalities at nodes 0..N−1 (node N has no interval
     block; its curvature is left out of the model), ``lam_c`` ``(N, q)`` the stage inequalities.
-    Forward differences of their exact Jacobians, all perturbations in one batched call each.
-    x ``(N+1, nx)``, u ``(N, nu)``.
+    Forward differences of their exact Jacobians. x ``(N+1, nx)``, u ``(N, nu)``.
     """
     nx, nu, n_p = nlp.nx, nlp.nu, nlp.n_p
     n = u.shape[0]
     hess = np.zeros((n, nx + nu + n_p, nx + nu + n_p))
-    if nlp.state_ineq is not None and lam_g is not None and np.any(lam_g[:n]):
-        shift = np.concatenate([np.zeros((1, nx)), np.diag(eps[:nx])])
-        xb = (x[None, :n] + shift[:, None, :]).reshape(-1, nx)
-        _, G = nlp.state_ineq(xb)
-        grad = np.einsum("ki,kij->kj", np.tile(lam_g[:n], (nx + 1, 1)), G).reshape(nx + 1, n, nx)
-        hess[:, :nx, :nx] = ((grad[1:] - grad[0]) / eps[:nx, None, None]).transpose(1, 2, 0)
-    if nlp.stage_ineq is not None and lam_c is not None and np.any(lam_c):
-        m = nx + nu
-        shift = np.concatenate([np.zeros((1, m)), np.diag(eps[:m])])
-        xb = (x[None, :n] + shift[:, None, :nx]).reshape(-1, nx)
-        ub = (u[None] + shift[:, None, nx:]).reshape(-1, nu)
-        _, Cx, Cu = nlp.stage_ineq(xb, ub)
-        w = np.tile(lam_c, (m + 1, 1))
-        grad = np.concatenate([np.einsum("ki,kij->kj", w, Cx), np.einsum("ki,kij->kj", w, Cu)],
-                              axis=1).reshape(m + 1, n, m)
-        hess[:, :m, :m] += ((grad[1:] - grad[0]) / eps[:m, None, None]).transpose(1, 2, 0)
+    state_ineq, stage_ineq = nlp.state_ineq, nlp.stage_ineq
+    if state_ineq is not None and lam_g is not None and np.any(lam_g[:n]):
+        lg = lam_g[:n]
+
+        def grad_g(xx: Array, _uu: Array, copies: int) -> Array:
+            return np.einsum("ki,kij->kj", np.tile(lg, (copies, 1)), state_ineq(xx)[1])
+
+        hess[:, :nx, :nx] = _forward_differences(grad_g, x[:n], u, eps[:nx])[1]
+    if stage_ineq is not None and lam_c is not None and np.any(lam_c):
+        lc = lam_c
+
+        def grad_c(xx: Array, uu: Array, copies: int) -> Array:
+            _, Cx, Cu = stage_ineq(xx, uu)
+            ww = np.tile(lc, (copies, 1))
+            return np.concatenate([np.einsum("ki,kij->kj", ww, Cx), np.einsum("ki,kij->kj", ww, Cu)], axis=1)
+
+        hess[:, :nx + nu, :nx + nu] += _forward_differences(grad_c, x[:n], u, eps[:nx + nu])[1]
     return 0.5 * (hess + hess.transpose(0, 2, 1))
 
 
@@ -555,14 +589,13 @@ def _newton_polish_impl(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: 
     """
     N, nx, nu = nlp.N, nlp.nx, nlp.nu
     nb = qp.n_box
-    lo = np.concatenate([nlp.x_lo.ravel(), nlp.u_lo.ravel(), nlp.p_lo])
-    hi = np.concatenate([nlp.x_hi.ravel(), nlp.u_hi.ravel(), nlp.p_hi])
+    lo, hi = nlp.z_lo, nlp.z_hi
     z_start = np.concatenate([x.ravel(), u.ravel(), p])
     tol_act = 1e-7 * scale
     at_hi = hi - z_start <= tol_act
     at_lo = z_start - lo <= tol_act
     if hint is not None:  # the last QP's multipliers name the active bounds (sharper than proximity)
-        at_hi, at_lo = at_hi & hint[0], at_lo & hint[1]
+        at_hi, at_lo = np.logical_and(at_hi, hint[0]), np.logical_and(at_lo, hint[1])
     bc_fixed = np.zeros(nb, dtype=bool)
     bc_fixed[qp.o_x + qp.bc0] = True
     bc_fixed[qp.o_x + N * nx + qp.bcN] = True
@@ -721,7 +754,7 @@ def _newton_polish_impl(nlp: NLP, qp: _SubQP, x: Array, u: Array, p: Array, mu: 
 def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SCPSettings | None = None,
               log: Callable[[str], None] | None = None) -> SCPOutcome:
     """Run SCvx from the initial guess (x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``)."""
-    st = settings or SCPSettings()
+    st = (settings or SCPSettings()).for_problem(nlp.flat_cost)
     t_start = time.perf_counter()
     timings = {"jacobians": 0.0, "qp_build": 0.0, "qp_solve": 0.0}
     N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
@@ -746,15 +779,15 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     # a proximal term ½w‖d/scale‖² regularises QPs whose cost has no curvature in some
     # directions (free final time: J = N h is linear); it vanishes at a fixed point (d = 0)
     prox_w = st.proximal if st.proximal is not None else (
-        0.0 if np.all(nlp.cost_hess_u > 0) else 1e-6 * (1.0 + abs(nlp.cost(u, p))))
+        1e-6 * (1.0 + abs(nlp.cost(u, p))) if nlp.flat_cost else 0.0)
     prox_min = 1e-4 * prox_w  # the continuation below lowers the weight down to this
     if prox_w > 0.0:
         qp.prox = prox_w / (scale * scale)
     lam = st.penalty if st.penalty is not None else 1e3 * (1.0 + abs(nlp.cost(u, p)))
-    eta = st.trust_radius if st.trust_radius is not None else (4.0 if np.all(nlp.cost_hess_u > 0) else 1.0)
+    assert st.trust_radius is not None
+    eta = st.trust_radius
     history: list[IterationRecord] = []
-    z_lo = np.concatenate([nlp.x_lo.ravel(), nlp.u_lo.ravel(), nlp.p_lo])
-    z_hi = np.concatenate([nlp.x_hi.ravel(), nlp.u_hi.ravel(), nlp.p_hi])
+    z_lo, z_hi = nlp.z_lo, nlp.z_hi
 
     def evaluate(xx: Array, uu: Array, pp: Array) -> dict[str, Any]:
         """Dynamics defect, Jacobians, inequality values and Jacobians, cost at (xx, uu, pp)."""
@@ -920,9 +953,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     solves = 0
     lean_next: str | None = None  # the smaller QP variant to try first at the next iteration
     lean_failed = False  # the lean variant failed numerically once in this run
-    use_lean = st.lean_qp if st.lean_qp is not None else bool(np.all(nlp.cost_hess_u > 0))
-    hess_mode = st.hessian if st.hessian is not None else ("exact" if np.all(nlp.cost_hess_u > 0) else "cost")
-    lean_next = "no_virtual" if use_lean else None  # the guess is usually near-feasible: try without ν first
+    lean_next = "no_virtual" if st.lean_qp else None  # the guess is usually near-feasible: try without ν first
     bound_hint: tuple[Array, Array] | None = None  # bounds active in the last QP (positive multiplier)
     lean_used = [0, 0]  # iterations whose step came from the SCvx QP, from a smaller variant
     status, message = "max_iterations", f"no convergence within {st.max_iterations} convex solves"
@@ -934,10 +965,10 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         hess_args: tuple[Any, ...] = (qp.cost_hess,)  # what set_hessian receives, for every variant
         aug_rows: tuple[Array, Array] | None = None  # active inequality rows in the augmentation
         hess_before = timings.get("hessian", 0.0)
-        if hess_mode == "lagrangian" and duals is not None:
+        if st.hessian == "lagrangian" and duals is not None:
             hess_used = lagrangian_hessian(x, u, p, -duals)
             hess_args = (hess_used,)
-        elif hess_mode == "exact" and duals is not None and infeas(ev)[0] <= st.exact_below:
+        elif st.hessian == "exact" and duals is not None and infeas(ev)[0] <= st.exact_below:
             th_ = time.perf_counter()
             eps_h = np.concatenate([sx, su, spp]) * st.hessian_eps
             hl = dynamics_hessian(nlp, x[:-1], u, p, -duals, eps_h) + qp.cost_hess
@@ -972,7 +1003,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         eta_used = eta
         zbar_qp = np.concatenate([x.ravel(), u.ravel(), p])
         kinds = ["full"]
-        if use_lean and lean_next is not None:
+        if st.lean_qp and lean_next is not None:
             kinds = (["no_virtual", "full"] if lean_next == "no_virtual" or lean_failed
                      else ["lean", "no_virtual", "full"])
         for kind in kinds:

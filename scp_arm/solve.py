@@ -217,12 +217,12 @@ def _certified_by_relaxation(problem: Problem, t0: float, verify_continuous: boo
     x, u, lb = cand
     if max(node_violations(problem, x, u).values(), default=0.0) > VIOLATION_TOL:
         return None
-    lb_, why = time_lower_bound(problem)
+    why = time_lower_bound(problem)[1]
     extra: dict[str, Any] = {
         "method": "convex relaxation (bang-bang at the lower bound), feasible for every constraint",
         "timings_s": {"total": time.perf_counter() - t0},
         "nonconvex_parts": problem.nonconvex_parts(),
-        "certificate": {"lower_bound_s": lb_, "gap_s": 0.0, "justification": why, "globally_optimal": True},
+        "certificate": {"lower_bound_s": lb, "gap_s": 0.0, "justification": why, "globally_optimal": True},
     }
     return finalize(problem, status=Status.OPTIMAL,
                     message=("globally optimal: the relaxation's optimum (every joint bang-bang, switching at "
