@@ -6,8 +6,9 @@ convex programming. Plotting (``scp_arm.plotting``) is imported on demand only.
 
 from .errors import InvalidParameterError, ScpArmError, UnsupportedProblemError
 from .model import AccelModel, Arm, IKResult, IKSolution, TorqueModel
-from .problem import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem, preset
-from .result import IterationRecord, Result, Status, Verification
+from .presets import preset
+from .problem import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem
+from .result import Branch, Certificate, Infeasibility, IterationRecord, Result, StartRecord, Status, Verification
 from .scp import SCPSettings
 from .solve import solve, solve_accel, solve_ee_pose, solve_time, solve_torque
 
@@ -16,10 +17,13 @@ __version__ = "0.1.0"
 __all__ = [
     "AccelModel",
     "Arm",
+    "Branch",
+    "Certificate",
     "Constraints",
     "ControlMode",
     "IKResult",
     "IKSolution",
+    "Infeasibility",
     "InvalidParameterError",
     "IterationRecord",
     "JointBC",
@@ -29,6 +33,7 @@ __all__ = [
     "Result",
     "SCPSettings",
     "ScpArmError",
+    "StartRecord",
     "Status",
     "TorqueModel",
     "UnsupportedProblemError",

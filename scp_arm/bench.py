@@ -20,19 +20,19 @@ from typing import Any
 
 import numpy as np
 
-from .convex import AccelQP
-from .poses import compile_pose
-from .problem import JointBC, PoseBC, Problem, preset
-from .scp import SCPSettings
-from .solve import initial_guess, solve
+from .presets import preset
+from .problem import JointBC, PoseBC, Problem
 
-__all__ = ["PRESET_NAMES", "BenchRow", "run_bench"]
+__all__ = ["ROWS", "BenchRow", "run_bench"]
 
-PRESET_NAMES = ("accel", "torque", "time", "time-scp", "ee-pose", "ee-pose-1")
-#: rows that solve another row's problem differently: (the problem's row, our settings)
-VARIANTS = {
-    "time-scp": ("time", SCPSettings(relaxation_first=False)),  # SCP even where the relaxation certifies T*
-    "ee-pose-1": ("ee-pose", SCPSettings(multistart=False)),  # one guess per IK branch, as IPOPT gets
+#: the rows: (the preset solved, keyword arguments of our ``solve``)
+ROWS: dict[str, tuple[str, dict[str, Any]]] = {
+    "accel": ("accel", {}),
+    "torque": ("torque", {}),
+    "time": ("time", {}),
+    "time-scp": ("time", {"relaxation_first": False}),  # SCP even where the relaxation certifies T*
+    "ee-pose": ("ee-pose", {}),
+    "ee-pose-1": ("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets
 }
 
 
@@ -88,7 +88,9 @@ def _median(fn: Callable[[], Any], reps: int) -> tuple[float, Any]:
 def _ipopt_runner(problem: Problem) -> Callable[[], tuple[float, float, int, float]]:
     """One IPOPT repetition: (wall, own, iterations, objective), for pose problems summed over IK
     branches (the best objective); every branch from the same initial-guess rule as ours."""
+    from .guesses import initial_guess
     from .peers import solve_ipopt
+    from .poses import compile_pose
 
     if problem.joint_space:
         subs = [problem]
@@ -99,8 +101,8 @@ def _ipopt_runner(problem: Problem) -> Callable[[], tuple[float, float, int, flo
                 for s in starts for g in goals]
     inputs = []
     for sub in subs:
-        x0, u0, _ = initial_guess(sub)
-        inputs.append((sub, x0, u0, sub.T if sub.objective.value == "energy" else None))
+        g = initial_guess(sub)
+        inputs.append((sub, g.x, g.u, None if sub.free_time else sub.T))
 
     def run() -> tuple[float, float, int, float]:
         wall = own = 0.0
@@ -117,54 +119,61 @@ def _ipopt_runner(problem: Problem) -> Callable[[], tuple[float, float, int, flo
     return run
 
 
+def _measure(name: str, n: int, reps: int) -> BenchRow:
+    """One row at one N: our cold solve interleaved with IPOPT's, then our re-solve."""
+    from .solve import solve
+
+    base, kwargs = ROWS[name]
+    problem = _problem(base, n)
+    peer = _ipopt_runner(problem)
+
+    def cold_solve() -> Any:
+        return solve(problem, verify_continuous=False, **kwargs)
+
+    cold_solve()
+    peer()  # warm-up of both
+    ours_t, walls, owns = [], [], []
+    res: Any = None
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        res = cold_solve()
+        ours_t.append(time.perf_counter() - t0)
+        wall, own, its, obj = peer()
+        walls.append(wall)
+        owns.append(own)
+    return BenchRow(name, n, float(np.median(ours_t)), _resolve_time(name, problem, res, kwargs, reps),
+                    float(np.median(walls)), float(np.median(owns)), its, res.objective, obj, res.iterations)
+
+
+def _resolve_time(name: str, problem: Problem, res: Any, kwargs: dict[str, Any], reps: int) -> float:
+    """Median re-solve with moved boundary conditions: the compiled QP (accel), the previous
+    solution as the guess (SCP); NaN for pose problems (every branch starts from its own guesses)."""
+    from .convex import AccelQP
+    from .solve import solve
+
+    moved = _moved(problem)
+    if name == "accel":
+        qp = AccelQP(problem)
+        qp.solve(verify_continuous=False)
+        goal = moved.goal
+        assert isinstance(goal, JointBC)
+        return _median(lambda: qp.solve(goal=goal, verify_continuous=False), reps)[0]
+    if not problem.joint_space:
+        return math.nan
+    target = moved.replace(T=res.T) if moved.free_time else moved
+    return _median(lambda: solve(target, guess=(res.x, res.u), verify_continuous=False, **kwargs), reps)[0]
+
+
 def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
-              presets: tuple[str, ...] = PRESET_NAMES, log: Callable[[str], None] | None = None) -> list[BenchRow]:
-    """Measure every preset at every N; see the module docstring. Our cold solve and IPOPT are
+              presets: tuple[str, ...] = tuple(ROWS), log: Callable[[str], None] | None = None) -> list[BenchRow]:
+    """Measure every row at every N; see the module docstring. Our cold solve and IPOPT are
     interleaved repetition by repetition, so that both see the same state of the machine."""
     rows = []
     for name in presets:
-        base, settings = VARIANTS.get(name, (name, None))
         for n in Ns:
             if log:
                 log(f"bench {name} N = {n} ...")
-            problem = _problem(base, n)
-            moved = _moved(problem)
-            peer = _ipopt_runner(problem)
-
-            def cold_solve(p: Problem = problem, st: SCPSettings | None = settings) -> Any:
-                return solve(p, verify_continuous=False, scp_settings=st)
-
-            cold_solve()
-            peer()  # warm-up of both
-            ours_t, walls, owns = [], [], []
-            res: Any = None
-            for _ in range(reps):
-                t0 = time.perf_counter()
-                res = cold_solve()
-                ours_t.append(time.perf_counter() - t0)
-                wall, own, its, obj = peer()
-                walls.append(wall)
-                owns.append(own)
-            resolve = math.nan  # pose problems: every branch starts from its own guesses
-            if name == "accel":
-                qp = AccelQP(problem)
-                qp.solve(verify_continuous=False)
-                goal = moved.goal
-                assert isinstance(goal, JointBC)
-
-                def qp_resolve(q: AccelQP = qp, g: JointBC = goal) -> Any:
-                    return q.solve(goal=g, verify_continuous=False)
-
-                resolve, _ = _median(qp_resolve, reps)
-            elif problem.joint_space:
-                target = moved.replace(T=res.T) if moved.objective.value == "time" else moved
-
-                def warm_resolve(m: Problem = target, r: Any = res, st: SCPSettings | None = settings) -> Any:
-                    return solve(m, guess=(r.x, r.u), verify_continuous=False, scp_settings=st)
-
-                resolve, _ = _median(warm_resolve, reps)
-            rows.append(BenchRow(name, n, float(np.median(ours_t)), resolve, float(np.median(walls)),
-                                 float(np.median(owns)), its, res.objective, obj, res.iterations))
+            rows.append(_measure(name, n, reps))
     return rows
 
 

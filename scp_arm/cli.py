@@ -1,4 +1,4 @@
-"""The ``scp-arm`` command line (SPEC §7).
+"""The ``scp-arm`` command line (``docs/problem.md`` states the problems).
 
 Exit status: 0 optimal, 1 infeasible (reason on stderr), 2 bad input (one line,
 no traceback), 3 solver failure.
@@ -15,14 +15,14 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from .errors import ScpArmError
+from .bench import ROWS as BENCH_ROWS
+from .errors import InvalidParameterError, ScpArmError
 from .model import Arm
-from .problem import PRESETS, ControlMode, JointBC, Objective, PoseBC, Problem, preset
-from .result import Result, Status
+from .presets import PRESETS, preset
+from .problem import ControlMode, JointBC, Objective, PoseBC, Problem
+from .result import Branch, Result, Status
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_SOLVER = 0, 1, 2, 3
-#: the rows of ``scp-arm bench`` (scp_arm.bench.PRESET_NAMES; kept here so parsing stays light)
-_BENCH_ROWS = ("accel", "torque", "time", "time-scp", "ee-pose", "ee-pose-1")
 _EXIT = {Status.OPTIMAL: EXIT_OK, Status.INFEASIBLE: EXIT_INFEASIBLE,
          Status.MAX_ITERATIONS: EXIT_SOLVER, Status.SOLVER_ERROR: EXIT_SOLVER}
 
@@ -43,7 +43,7 @@ def _margin(text: str) -> float | None:
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="scp-arm", description="Optimal control of a planar 2R arm by convex optimisation.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    s = sub.add_parser("solve", help="solve one problem (a preset of SPEC §3, flags override it)")
+    s = sub.add_parser("solve", help="solve one problem (a preset of docs/problem.md; flags override it)")
     s.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
     g = s.add_argument_group("grid and boundary conditions")
     g.add_argument("--N", type=int, help="number of intervals (>= 2)")
@@ -76,8 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--plot", metavar="FILE", help="write θ, θ̇ and the control against t (PNG, PDF, SVG)")
     g.add_argument("--convergence-plot", metavar="FILE", help="write the SCP convergence history (SCP problems)")
     g.add_argument("--verbose", action="store_true", help="one line per SCP iteration on stderr")
-    g.add_argument("--single-start", action="store_true",
-                   help="pose problems: one initial guess per IK branch instead of three")
+    g.add_argument("--starts", type=int, metavar="K",
+                   help="initial guesses per nonconvex joint problem (default 1; 3 per IK branch of a pose problem)")
+    g.add_argument("--single-start", action="store_true", help="the same as --starts 1")
     g.add_argument("--no-shortcut", action="store_true",
                    help="time-optimal: run SCP even when the relaxation's optimum is feasible")
     g.add_argument("--no-continuous-check", action="store_true",
@@ -89,7 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     bp = sub.add_parser("bench", help="time our solves against CasADi/IPOPT on the same transcription")
     bp.add_argument("--N", type=int, nargs="+", default=[50, 100, 200, 400, 800], help="grid sizes")
     bp.add_argument("--reps", type=int, default=5, help="repetitions after a warm-up (median)")
-    bp.add_argument("--presets", nargs="+", default=list(_BENCH_ROWS), choices=list(_BENCH_ROWS),
+    bp.add_argument("--presets", nargs="+", default=list(BENCH_ROWS), choices=list(BENCH_ROWS),
                     help="rows: the four presets, time-scp (SCP without the relaxation shortcut), "
                          "ee-pose-1 (one guess per IK branch)")
     bp.add_argument("--out", default="report", help="folder for bench.md and bench_scaling.png")
@@ -97,7 +98,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def build_problem(args: argparse.Namespace) -> Problem:
-    """The problem named by the CLI flags: the preset's row of SPEC §3 with overrides."""
+    """The problem named by the CLI flags: the preset with overrides."""
     arm_kw = {k: getattr(args, k) for k in ("m1", "m2", "l1", "l2", "g") if getattr(args, k) is not None}
     base = preset(args.problem, Arm(**arm_kw))
     changes: dict[str, Any] = {}
@@ -123,7 +124,7 @@ def build_problem(args: argparse.Namespace) -> Problem:
     objective = changes.get("objective", base.objective)
     ckw: dict[str, Any] = {}
     if control is ControlMode.TORQUE and objective is Objective.TIME and base.control is ControlMode.ACCEL:
-        ckw["amax"] = None  # SPEC §7: the time preset under torque control needs --tau-max instead
+        ckw["amax"] = None  # the time preset under torque control needs --tau-max instead
     for flag in ("amax", "tau_max", "vmax"):
         vals = getattr(args, flag)
         if vals is not None:
@@ -142,31 +143,35 @@ def build_problem(args: argparse.Namespace) -> Problem:
 
 
 def _bad(name: str, value: Any, allowed: str) -> ScpArmError:
-    from .errors import InvalidParameterError
-
     return InvalidParameterError(name, value, allowed)
 
 
 def _summary(r: Result) -> str:
+    """The one line the CLI prints for a result."""
     if r.status is Status.INFEASIBLE and not np.all(np.isfinite(r.x)):
-        return f"{r.problem}: infeasible  N = {r.N}  ({r.solver}, {1e3 * r.solve_time_s:.1f} ms)"
+        return f"{r.name}: infeasible  N = {r.N}  ({r.solver}, {1e3 * r.solve_time_s:.1f} ms)"
     v = r.verification
-    obj = "T" if r.extra.get("certificate") is not None else "J"
-    head = [f"T = {r.T:.10g} s"] if obj == "T" else [f"J = {r.objective:.10g}", f"T = {r.T:.9g} s"]
-    parts = [f"{r.problem}: {r.status.value}", *head, f"N = {r.N}",
+    head = [f"T = {r.T:.10g} s"] if r.problem.free_time else [f"J = {r.objective:.10g}", f"T = {r.T:.9g} s"]
+    parts = [f"{r.name}: {r.status.value}", *head, f"N = {r.N}",
              f"iterations {r.iterations}", f"solve {1e3 * r.solve_time_s:.1f} ms"]
     if v is not None:
         parts += [f"defect {v.max_dynamics_defect:.2e}", f"violation {v.max_constraint_violation:.2e}"]
         if not math.isnan(v.max_flow_defect):
             parts += [f"flow defect {v.max_flow_defect:.2e}", f"open-loop drift {v.open_loop_drift:.2e}"]
-    cert = r.extra.get("certificate")
+    cert = r.certificate
     if cert is not None:
-        if cert["lower_bound_s"] is None:
+        if cert.lower_bound_s is None:
             parts.append("no lower bound")
         else:
-            parts.append(f"lower bound {cert['lower_bound_s']:.10g} s, gap {cert['gap_s']:.2e} s"
-                         + (" (globally optimal)" if cert["globally_optimal"] else ""))
+            parts.append(f"lower bound {cert.lower_bound_s:.10g} s, gap {cert.gap_s:.2e} s"
+                         + (" (globally optimal)" if cert.globally_optimal else ""))
     return "  ".join(parts)
+
+
+def _branch_line(b: Branch) -> str:
+    obj = "—" if b.objective is None else f"{b.objective:.10g}"
+    return (f"  branch start {b.start_branch:>8} → goal {b.goal_branch:>8}: {b.status.value}, J = {obj}, "
+            f"{len(b.starts)} guesses, {b.reason or b.path_class}")
 
 
 def _solve(args: argparse.Namespace) -> int:
@@ -174,10 +179,11 @@ def _solve(args: argparse.Namespace) -> int:
     from .solve import solve
 
     problem = build_problem(args)
-    result = solve(problem, solver=args.solver, verify_continuous=not args.no_continuous_check,
-                   scp_settings=SCPSettings(verbose=args.verbose, multistart=not args.single_start,
-                                            relaxation_first=not args.no_shortcut),
-                   log=lambda line: print(line, file=sys.stderr))
+    if args.starts is not None and args.starts < 1:
+        raise InvalidParameterError("--starts", args.starts, "must be an integer >= 1")
+    result = solve(problem, starts=1 if args.single_start else args.starts, relaxation_first=not args.no_shortcut,
+                   solver=args.solver, verify_continuous=not args.no_continuous_check,
+                   scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr))
     out = sys.stderr if args.json == "-" else sys.stdout
     print(_summary(result), file=out)
     if result.status is not Status.OPTIMAL:
@@ -188,12 +194,8 @@ def _solve(args: argparse.Namespace) -> int:
         from ._io import atomic_write_text
 
         atomic_write_text(args.json, result.to_json() + "\n")
-    branches = result.extra.get("branches")
-    if branches:
-        for b in branches:
-            obj = "—" if b.get("objective") is None else f"{b['objective']:.10g}"
-            print(f"  branch start {b['start_branch']:>8} → goal {b['goal_branch']:>8}: {b['status']}, J = {obj}, "
-                  f"{b.get('guesses_tried', 0)} guesses, {b.get('path_class', b.get('reason', ''))}", file=out)
+    for b in result.branches:
+        print(_branch_line(b), file=out)
     if args.plot and result.status is Status.OPTIMAL:
         from .plotting import plot_trajectory, save_figure
 
@@ -206,8 +208,6 @@ def _solve(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from .errors import InvalidParameterError
-
     if any(n < 2 for n in args.N) or args.reps < 1:
         raise InvalidParameterError("--N/--reps", (args.N, args.reps), "N >= 2 and reps >= 1")
     try:

@@ -12,6 +12,7 @@ The problem is checked with ``is_dcp()``, ``is_qp()`` and ``is_dpp()`` when buil
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from dataclasses import dataclass
@@ -142,9 +143,11 @@ class AccelQP:
                            f"between the boundary conditions on this grid)")
         return finalize(prob, status=status, message=message, x=x, u=u, T=prob.T, solver=solver,
                         iterations=1, solve_time_s=elapsed, verify_continuous=verify_continuous,
-                        extra={"solver_time_s": _solver_time(self.cvx)})
+                        method="convex QP", optimality="global (convex QP)",
+                        timings={"solver": _solver_time(self.cvx)})
 
 
-def _solver_time(p: cp.Problem) -> float | None:
+def _solver_time(p: cp.Problem) -> float:
+    """The QP solver's own time [s] as CVXPY reports it (NaN when it does not)."""
     stats = p.solver_stats
-    return None if stats is None or stats.solve_time is None else float(stats.solve_time)
+    return math.nan if stats is None or stats.solve_time is None else float(stats.solve_time)

@@ -9,11 +9,13 @@ torque control) with their analytic Jacobians.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .errors import UnsupportedProblemError
 from .model import Array
-from .problem import ControlMode, JointBC, Objective, Problem
+from .problem import ControlMode, JointBC, Problem
 from .scp import NLP
 from .transcription import RK4, LinearStep
 
@@ -34,19 +36,14 @@ def _control_scale(problem: Problem) -> Array:
     return np.maximum(hold, 1.0)
 
 
-def build_nlp(problem: Problem) -> NLP:
-    """The multiple-shooting NLP of a joint-space problem (fixed or free final time)."""
-    if not problem.joint_space:
-        raise UnsupportedProblemError("build_nlp needs joint-space boundary conditions (compile poses by IK first)")
-    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
-    N, c, arm, model = problem.N, problem.constraints, problem.arm, problem.model
-    free_time = problem.objective is Objective.TIME
-    n_p = 1 if free_time else 0
+def _dynamics(problem: Problem) -> Callable[[Array, Array, Array], tuple[Array, Array, Array, Array]]:
+    """F(x, u, p) with ∂F/∂x, ∂F/∂u, ∂F/∂p; p = (h,) for free final time, else empty."""
+    model, N = problem.model, problem.N
     fixed_step = problem.step()
     empty_p = np.zeros((N, 4, 0))
 
     def dynamics(x: Array, u: Array, p: Array) -> tuple[Array, Array, Array, Array]:
-        if not free_time:
+        if not problem.free_time:
             F, A, B = fixed_step.jacobians(x, u)
             return F, A, B, empty_p
         h = float(p[0])
@@ -57,66 +54,87 @@ def build_nlp(problem: Problem) -> NLP:
         F, A, B, Fh = RK4(model, h, problem.substeps).jacobians_h(x, u)
         return F, A, B, Fh[:, :, None]
 
-    x_lo = np.full((N + 1, 4), -np.inf)
-    x_hi = np.full((N + 1, 4), np.inf)
+    return dynamics
+
+
+def _bounds(problem: Problem) -> tuple[Array, Array, Array, Array, Array, Array]:
+    """(x_lo, x_hi ``(N+1, 4)``, u_lo, u_hi ``(N, 2)``, p_lo, p_hi): θ2, |θ̇|, direct control limits, h."""
+    N, c = problem.N, problem.constraints
+    x_lo, x_hi = np.full((N + 1, 4), -np.inf), np.full((N + 1, 4), np.inf)
     if c.theta2_bounds is not None:
         x_lo[:, 1], x_hi[:, 1] = c.theta2_bounds
     if c.vmax is not None:
-        x_hi[:, 2:] = np.asarray(c.vmax)
-        x_lo[:, 2:] = -np.asarray(c.vmax)
-    u_lo = np.full((N, 2), -np.inf)
-    u_hi = np.full((N, 2), np.inf)
+        x_hi[:, 2:], x_lo[:, 2:] = np.asarray(c.vmax), -np.asarray(c.vmax)
+    u_lo, u_hi = np.full((N, 2), -np.inf), np.full((N, 2), np.inf)
     direct_limit = c.amax if problem.control is ControlMode.ACCEL else c.tau_max
     if direct_limit is not None:
-        u_hi[:] = np.asarray(direct_limit)
-        u_lo[:] = -np.asarray(direct_limit)
-    if free_time:
-        h0 = problem.h
-        p_lo, p_hi = np.array([H_BOUNDS[0] * h0]), np.array([H_BOUNDS[1] * h0])
-        cost_hess_u, cost_lin_p = np.zeros((N, 2)), np.array([float(N)])  # J = T = N h
+        u_hi[:], u_lo[:] = np.asarray(direct_limit), -np.asarray(direct_limit)
+    if problem.free_time:
+        p_lo, p_hi = np.array([H_BOUNDS[0] * problem.h]), np.array([H_BOUNDS[1] * problem.h])
     else:
         p_lo = p_hi = np.zeros(0)
+    return x_lo, x_hi, u_lo, u_hi, p_lo, p_hi
+
+
+def _ground(problem: Problem) -> Callable[[Array], tuple[Array, Array]]:
+    arm, margin = problem.arm, problem.constraints.ground_margin
+
+    def ground(x: Array) -> tuple[Array, Array]:
+        """g = margin − (y_elbow, y_ee) ≤ 0 at every node, with ∂g/∂x."""
+        th = x[:, :2]
+        g = np.stack([margin - arm.elbow_position(th)[:, 1], margin - arm.ee_position(th)[:, 1]], axis=1)
+        jac = np.zeros((x.shape[0], 2, 4))
+        jac[:, 0, :2] = -arm.elbow_jacobian(th)[:, 1, :]
+        jac[:, 1, :2] = -arm.ee_jacobian(th)[:, 1, :]
+        return g, jac
+
+    return ground
+
+
+def _mixed_limits(problem: Problem, mixed: tuple[float, float]) -> Callable[[Array, Array], tuple[Array, Array, Array]]:
+    arm, limit = problem.arm, np.asarray(mixed)
+    torque_model = problem.replace(control=ControlMode.TORQUE).model
+
+    def mixed_limits(x: Array, u: Array) -> tuple[Array, Array, Array]:
+        """c = (q − limit, −q − limit) ≤ 0 per interval for q = τ (accel control) or θ̈
+        (torque control), with ∂c/∂x and ∂c/∂u. Inverse dynamics by the implicit function
+        theorem: θ̈(x, τ(x, a)) = a ⇒ ∂τ/∂x = −M ∂θ̈/∂x, ∂τ/∂a = M."""
+        if problem.control is ControlMode.ACCEL:
+            tau = arm.inverse_dynamics(x[:, :2], x[:, 2:], u)
+            fx, _ = torque_model.jacobians(x, tau)
+            m = arm.mass_matrix(x[:, :2])
+            q, qx, qu = tau, -m @ fx[:, 2:, :], m
+        else:
+            q = arm.joint_acceleration(x, u)
+            fx, fu = torque_model.jacobians(x, u)
+            qx, qu = fx[:, 2:, :], fu[:, 2:, :]
+        vals = np.concatenate([q - limit, -q - limit], axis=1)
+        return vals, np.concatenate([qx, -qx], axis=1), np.concatenate([qu, -qu], axis=1)
+
+    return mixed_limits
+
+
+def build_nlp(problem: Problem) -> NLP:
+    """The multiple-shooting NLP of a joint-space problem (fixed or free final time)."""
+    if not problem.joint_space:
+        raise UnsupportedProblemError("build_nlp needs joint-space boundary conditions (compile poses by IK first)")
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    N, c, free_time = problem.N, problem.constraints, problem.free_time
+    if free_time:
+        cost_hess_u, cost_lin_p = np.zeros((N, 2)), np.array([float(N)])  # J = T = N h
+    else:
         cost_hess_u, cost_lin_p = np.full((N, 2), 2.0 / N), np.zeros(0)
+    x_lo, x_hi, u_lo, u_hi, p_lo, p_hi = _bounds(problem)
     nlp = NLP(
-        N=N, nx=4, nu=2, n_p=n_p, dynamics=dynamics,
+        N=N, nx=4, nu=2, n_p=1 if free_time else 0, dynamics=_dynamics(problem),
         x0=problem.start.state, xN=problem.goal.state, x_lo=x_lo, x_hi=x_hi, u_lo=u_lo, u_hi=u_hi,
         p_lo=p_lo, p_hi=p_hi, cost_hess_u=cost_hess_u, cost_lin_p=cost_lin_p,
         x_scale=np.array([0.5, 0.5, 1.0, 1.0]), u_scale=_control_scale(problem),
         p_scale=np.array([problem.h]) if free_time else None,
     )
     if c.ground:
-        margin = c.ground_margin
-
-        def ground(x: Array) -> tuple[Array, Array]:
-            """g = margin − (y_elbow, y_ee) ≤ 0 at every node, with ∂g/∂x."""
-            th = x[:, :2]
-            g = np.stack([margin - arm.elbow_position(th)[:, 1], margin - arm.ee_position(th)[:, 1]], axis=1)
-            jac = np.zeros((x.shape[0], 2, 4))
-            jac[:, 0, :2] = -arm.elbow_jacobian(th)[:, 1, :]
-            jac[:, 1, :2] = -arm.ee_jacobian(th)[:, 1, :]
-            return g, jac
-
-        nlp.state_ineq, nlp.n_state_ineq = ground, 2
+        nlp.state_ineq, nlp.n_state_ineq = _ground(problem), 2
     mixed = c.tau_max if problem.control is ControlMode.ACCEL else c.amax
     if mixed is not None:
-        limit = np.asarray(mixed)
-        torque_model = problem.replace(control=ControlMode.TORQUE).model
-
-        def mixed_limits(x: Array, u: Array) -> tuple[Array, Array, Array]:
-            """c = (q − limit, −q − limit) ≤ 0 per interval for q = τ (accel control) or θ̈
-            (torque control), with ∂c/∂x and ∂c/∂u. Inverse dynamics by the implicit function
-            theorem: θ̈(x, τ(x, a)) = a ⇒ ∂τ/∂x = −M ∂θ̈/∂x, ∂τ/∂a = M."""
-            if problem.control is ControlMode.ACCEL:
-                tau = arm.inverse_dynamics(x[:, :2], x[:, 2:], u)
-                fx, _ = torque_model.jacobians(x, tau)
-                m = arm.mass_matrix(x[:, :2])
-                q, qx, qu = tau, -m @ fx[:, 2:, :], m
-            else:
-                q = arm.joint_acceleration(x, u)
-                fx, fu = torque_model.jacobians(x, u)
-                qx, qu = fx[:, 2:, :], fu[:, 2:, :]
-            vals = np.concatenate([q - limit, -q - limit], axis=1)
-            return vals, np.concatenate([qx, -qx], axis=1), np.concatenate([qu, -qu], axis=1)
-
-        nlp.stage_ineq, nlp.n_stage_ineq = mixed_limits, 4
+        nlp.stage_ineq, nlp.n_stage_ineq = _mixed_limits(problem, mixed), 4
     return nlp

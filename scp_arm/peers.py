@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from .model import Array
-from .problem import ControlMode, JointBC, Objective, Problem
+from .nlp import build_nlp
+from .problem import ControlMode, JointBC, Problem
 
 __all__ = ["IpoptResult", "solve_ipopt"]
 
@@ -69,106 +70,92 @@ def _dynamics_sx(problem: Problem) -> Any:
     return ca.Function("f", [x, u], [ca.vertcat(x[2], x[3], acc)])
 
 
-def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: float | None = None,
-                print_level: int = 0, tol: float = 1e-10, options: dict[str, Any] | None = None) -> IpoptResult:
-    """Solve a joint-space problem (energy or free final time) with IPOPT from the given guess.
-
-    Constraints as in :func:`scp_arm.nlp.build_nlp`: θ2 and velocity bounds, direct control
-    limits as bounds, ground (elbow and end effector y ≥ margin) and mixed limits (τ under
-    acceleration control, θ̈ under torque control) as nonlinear inequalities at the nodes.
-    ``options`` are added to IPOPT's (e.g. a warm start: small ``bound_push``, ``mu_init``).
-    """
+def _step_sx(problem: Problem) -> Any:
+    """F(x, u, h): ``substeps`` classic RK4 steps of the model over h (CasADi SX)."""
     import casadi as ca
 
-    if not problem.joint_space:
-        raise ValueError("the IPOPT peer handles joint-space problems (compile poses by IK first)")
-    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
-    t0 = time.perf_counter()
-    N, ns = problem.N, problem.substeps
-    free_time = problem.objective is Objective.TIME
     f = _dynamics_sx(problem)
     xs, us, hs = ca.SX.sym("xs", 4), ca.SX.sym("us", 2), ca.SX.sym("hs")
-    xk, dt = xs, hs / ns
-    for _ in range(ns):
+    xk, dt = xs, hs / problem.substeps
+    for _ in range(problem.substeps):
         k1 = f(xk, us)
         k2 = f(xk + dt / 2 * k1, us)
         k3 = f(xk + dt / 2 * k2, us)
         k4 = f(xk + dt * k3, us)
         xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    step = ca.Function("F", [xs, us, hs], [xk])
-    X = ca.SX.sym("X", 4, N + 1)
-    U = ca.SX.sym("U", 2, N)
-    H = ca.SX.sym("H") if free_time else problem.h
-    step_all = step.map(N)
-    dyn = step_all(X[:, :N], U, ca.repmat(H, 1, N)) - X[:, 1:]
+    return ca.Function("F", [xs, us, hs], [xk])
+
+
+def _constraints_sx(problem: Problem, X: Any, U: Any, H: Any) -> tuple[list[Any], list[Array], list[Array]]:
+    """Dynamics, boundary conditions, ground and mixed limits: (g blocks, lower, upper bounds)."""
+    import casadi as ca
+
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    N, c, arm = problem.N, problem.constraints, problem.arm
+    dyn = _step_sx(problem).map(N)(X[:, :N], U, ca.repmat(H, 1, N)) - X[:, 1:]
     g_list = [ca.vec(dyn), X[:, 0] - problem.start.state, X[:, N] - problem.goal.state]
-    lbg = [np.zeros(4 * N + 8)]
-    ubg = [np.zeros(4 * N + 8)]
-    c = problem.constraints
-    arm = problem.arm
+    lbg, ubg = [np.zeros(4 * N + 8)], [np.zeros(4 * N + 8)]
     if c.ground:
-        th1, th12 = X[0, :], X[0, :] + X[1, :]
-        y_el = arm.l1 * ca.sin(th1)
-        y_ee = y_el + arm.l2 * ca.sin(th12)
+        y_el = arm.l1 * ca.sin(X[0, :])
+        y_ee = y_el + arm.l2 * ca.sin(X[0, :] + X[1, :])
         g_list += [ca.vec(y_el), ca.vec(y_ee)]
-        lbg += [np.full(2 * (N + 1), c.ground_margin)]
-        ubg += [np.full(2 * (N + 1), np.inf)]
+        lbg.append(np.full(2 * (N + 1), c.ground_margin))
+        ubg.append(np.full(2 * (N + 1), np.inf))
     mixed = c.tau_max if problem.control is ControlMode.ACCEL else c.amax
     if mixed is not None:
         if problem.control is ControlMode.ACCEL:  # τ = M u + c + g, by symbolic inverse dynamics
             q_fun = _inverse_dynamics_sx(problem)
         else:
-            q_fun = ca.Function("acc", [xs, us], [f(xs, us)[2:]])
-        q = q_fun.map(N)(X[:, :N], U)
-        g_list.append(ca.vec(q))
-        mixed_lim = np.tile(np.asarray(mixed), N)
-        lbg.append(-mixed_lim)
-        ubg.append(mixed_lim)
+            xs, us = ca.SX.sym("xs", 4), ca.SX.sym("us", 2)
+            q_fun = ca.Function("acc", [xs, us], [_dynamics_sx(problem)(xs, us)[2:]])
+        g_list.append(ca.vec(q_fun.map(N)(X[:, :N], U)))
+        lim = np.tile(np.asarray(mixed), N)
+        lbg.append(-lim)
+        ubg.append(lim)
+    return g_list, lbg, ubg
+
+
+def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: float | None = None,
+                print_level: int = 0, tol: float = 1e-10, options: dict[str, Any] | None = None) -> IpoptResult:
+    """Solve a joint-space problem (energy or free final time) with IPOPT from the given guess.
+
+    Bounds from :func:`scp_arm.nlp.build_nlp` (θ2, velocities, direct control limits, h);
+    ground (elbow and end effector y ≥ margin) and mixed limits (τ under acceleration control,
+    θ̈ under torque control) as nonlinear inequalities at the nodes. ``options`` are added to
+    IPOPT's (e.g. a warm start: small ``bound_push``, ``mu_init``).
+    """
+    import casadi as ca
+
+    if not problem.joint_space:
+        raise ValueError("the IPOPT peer handles joint-space problems (compile poses by IK first)")
+    t0 = time.perf_counter()
+    N, free_time = problem.N, problem.free_time
+    X, U = ca.SX.sym("X", 4, N + 1), ca.SX.sym("U", 2, N)
+    H = ca.SX.sym("H") if free_time else problem.h
+    g_list, lbg, ubg = _constraints_sx(problem, X, U, H)
     J = N * H if free_time else ca.sumsqr(U) / N
     w = ca.vertcat(ca.vec(X), ca.vec(U), H) if free_time else ca.vertcat(ca.vec(X), ca.vec(U))
-    nw = w.shape[0]
-    lbw = np.full(nw, -np.inf)
-    ubw = np.full(nw, np.inf)
-    xl = np.full((4, N + 1), -np.inf)
-    xu = np.full((4, N + 1), np.inf)
-    if c.theta2_bounds is not None:
-        xl[1, :], xu[1, :] = c.theta2_bounds
-    if c.vmax is not None:
-        xl[2:, :] = -np.asarray(c.vmax)[:, None]
-        xu[2:, :] = np.asarray(c.vmax)[:, None]
-    ul = np.full((2, N), -np.inf)
-    uu = np.full((2, N), np.inf)
-    lim = c.amax if problem.control is ControlMode.ACCEL else c.tau_max
-    if lim is not None:
-        ul[:] = -np.asarray(lim)[:, None]
-        uu[:] = np.asarray(lim)[:, None]
-    nx_all = 4 * (N + 1)
-    lbw[:nx_all], ubw[:nx_all] = xl.T.ravel(), xu.T.ravel()
-    lbw[nx_all:nx_all + 2 * N], ubw[nx_all:nx_all + 2 * N] = ul.T.ravel(), uu.T.ravel()
-    if free_time:
-        lbw[-1], ubw[-1] = 1e-3 * problem.h, 1e2 * problem.h
-    nlp = {"x": w, "f": J, "g": ca.vertcat(*g_list)}
+    bounds = build_nlp(problem)
     opts: dict[str, Any] = {"expand": True, "print_time": False,
                             "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps",
                                       **(options or {})}}
-    solver = ca.nlpsol("ipopt", "ipopt", nlp, opts)
+    solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g_list)}, opts)
     parts = [np.asarray(x_guess).ravel(), np.asarray(u_guess).ravel()]
     if free_time:
         parts.append(np.array([(T_guess if T_guess is not None else problem.T) / N]))
-    w0 = np.concatenate(parts)
     build = time.perf_counter() - t0
     t1 = time.perf_counter()
-    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    sol = solver(x0=np.concatenate(parts), lbx=bounds.z_lo, ubx=bounds.z_hi, lbg=np.concatenate(lbg),
+                 ubg=np.concatenate(ubg))
     wall = time.perf_counter() - t1
     stats = solver.stats()
-    wopt = np.asarray(sol["x"]).ravel()
-    x = wopt[:nx_all].reshape(N + 1, 4)
-    u = wopt[nx_all:nx_all + 2 * N].reshape(N, 2)
-    lam = np.asarray(sol["lam_g"]).ravel()[: 4 * N].reshape(N, 4)
-    t_ipopt = float(stats.get("t_wall_total", stats.get("t_wall_solver", wall)))
+    wopt, nx_all = np.asarray(sol["x"]).ravel(), 4 * (N + 1)
     return IpoptResult(status=str(stats["return_status"]), success=bool(stats["success"]),
-                       objective=float(sol["f"]), x=x, u=u, iterations=int(stats["iter_count"]),
-                       build_time_s=build, solve_time_s=wall, ipopt_time_s=t_ipopt, multipliers=lam)
+                       objective=float(sol["f"]), x=wopt[:nx_all].reshape(N + 1, 4),
+                       u=wopt[nx_all:nx_all + 2 * N].reshape(N, 2), iterations=int(stats["iter_count"]),
+                       build_time_s=build, solve_time_s=wall,
+                       ipopt_time_s=float(stats.get("t_wall_total", stats.get("t_wall_solver", wall))),
+                       multipliers=np.asarray(sol["lam_g"]).ravel()[: 4 * N].reshape(N, 4))
 
 
 def _inverse_dynamics_sx(problem: Problem) -> Any:

@@ -22,14 +22,14 @@ _JOINT_COLOURS = ("tab:blue", "tab:orange")
 
 
 def plot_trajectory(result: Result, problem: Problem | None = None, *, title: str | None = None) -> Figure:
-    """θ, θ̇ and the control (ZOH steps) against t — the layout of the report's Figures 1.2–1.4.
+    """θ, θ̇ and the control (ZOH steps) against t.
 
     With ``problem`` the constraint limits (θ2 bounds, |θ̈| or |τ| limits) are drawn dashed.
     """
     fig = Figure(figsize=(7.0, 7.5), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
     t, x, u = result.t, result.x, result.u
-    ctrl_name, ctrl_unit = (("θ̈", "rad/s²") if result.control == ControlMode.ACCEL.value else ("τ", "N·m"))
+    ctrl_name, ctrl_unit = (("θ̈", "rad/s²") if result.problem.control is ControlMode.ACCEL else ("τ", "N·m"))
     for i, colour in enumerate(_JOINT_COLOURS):
         axes[0].plot(t, x[:, i], color=colour, label=f"θ{i + 1}")
         axes[1].plot(t, x[:, 2 + i], color=colour, label=f"θ̇{i + 1}")
@@ -40,7 +40,7 @@ def plot_trajectory(result: Result, problem: Problem | None = None, *, title: st
         if c.theta2_bounds is not None:
             for b in c.theta2_bounds:
                 axes[0].axhline(b, color=_JOINT_COLOURS[1], ls="--", lw=0.8)
-        limit = c.amax if result.control == ControlMode.ACCEL.value else c.tau_max
+        limit = c.amax if result.problem.control is ControlMode.ACCEL else c.tau_max
         if limit is not None:
             for i, lim in enumerate(limit):
                 for sgn in (-1, 1):
@@ -52,8 +52,8 @@ def plot_trajectory(result: Result, problem: Problem | None = None, *, title: st
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
-    obj = "T" if result.problem == "time" else "J"
-    fig.suptitle(title or f"{result.problem}: {obj} = {result.objective:.6g}, N = {result.N}, "
+    obj = "T" if result.problem.free_time else "J"
+    fig.suptitle(title or f"{result.name}: {obj} = {result.objective:.6g}, N = {result.N}, "
                  f"status {result.status.value}")
     return fig
 
@@ -70,7 +70,7 @@ def plot_convergence(result: Result, *, title: str | None = None) -> Figure:
     acc = np.array([h.accepted for h in hist], dtype=bool)
     axes[0].plot(it, cost, "o-", ms=3)
     axes[0].plot(it[~acc], cost[~acc], "x", color="tab:red", label="rejected step")
-    axes[0].set_ylabel("J" if result.problem != "time" else "T [s]")
+    axes[0].set_ylabel("T [s]" if result.problem.free_time else "J")
     axes[1].semilogy(it, defect, "o-", ms=3, color="tab:purple")
     axes[1].axhline(1e-8, color="k", ls="--", lw=0.8, label="tolerance 1e-8")
     axes[1].set_ylabel("max |F(x_k,u_k) − x_{k+1}|")
@@ -82,7 +82,7 @@ def plot_convergence(result: Result, *, title: str | None = None) -> Figure:
     if (~acc).any():
         axes[0].legend(fontsize=8)
     axes[1].legend(fontsize=8)
-    fig.suptitle(title or f"{result.problem}: SCP convergence ({result.iterations} convex solves, "
+    fig.suptitle(title or f"{result.name}: SCP convergence ({result.iterations} convex solves, "
                  f"{result.status.value})")
     return fig
 
@@ -97,8 +97,8 @@ def plot_feasible_region(arm: Arm, theta2_bounds: tuple[float, float] | None, ce
                          path: Array | None = None, margin: float = 0.0, resolution: int = 361) -> Figure:
     """Feasible (θ1, θ2) under the ground and self-collision constraints, sampled on a grid,
     with the nonconvexity certificate (two feasible points, an infeasible midpoint) and a path.
-    The report's Figure 1.5."""
-    from .analysis import ground_values
+    The figure of the ground certificate in the report."""
+    from .convexity import ground_values
 
     fig = Figure(figsize=(7.0, 5.6), layout="constrained")
     ax = fig.subplots()
@@ -133,9 +133,10 @@ def _draw_arm(ax: Any, arm: Arm, theta: Array, **kw: Any) -> None:
     ax.plot([0.0, el[0], ee[0]], [0.0, el[1], ee[1]], "-o", **kw)
 
 
-def plot_pose_analysis(arm: Arm, start: tuple[float, float, float], goal: tuple[float, float, float]) -> Figure:
+def plot_pose_analysis(arm: Arm, start: tuple[float, float, float | None],
+                       goal: tuple[float, float, float | None]) -> Figure:
     """Workspace annulus, both IK configurations of the goal position with their yaw, the
-    requested yaw, and the start pose (the report's Figure 1.6)."""
+    requested yaw, and the start pose."""
     fig = Figure(figsize=(6.5, 6.5), layout="constrained")
     ax = fig.subplots()
     phi = np.linspace(0.0, 2.0 * np.pi, 400)
@@ -187,7 +188,7 @@ def plot_snapshots(result: Result, arm: Arm, *, frames: int = 12, title: str | N
     ax.set_xlim(-0.9, 0.9)
     ax.set_ylim(-0.6, 0.9)
     ax.legend(fontsize=8, loc="lower left")
-    ax.set_title(title or f"{result.problem}: {frames} snapshots over {result.T:.4g} s")
+    ax.set_title(title or f"{result.name}: {frames} snapshots over {result.T:.4g} s")
     return fig
 
 
@@ -216,7 +217,7 @@ def save_animation(result: Result, arm: Arm, path: str | os.PathLike[str], *, fr
         el, ee = arm.elbow_position(th), arm.ee_position(th)
         line.set_data([0.0, el[0], ee[0]], [0.0, el[1], ee[1]])
         trail.set_data(ee_all[: k + 1, 0], ee_all[: k + 1, 1])
-        label.set_text(f"{result.problem}  t = {result.t[k]:.3f} s")
+        label.set_text(f"{result.name}  t = {result.t[k]:.3f} s")
         return line, trail, label
 
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)

@@ -20,14 +20,13 @@ from .model import _as_float as _finite
 from .transcription import RK4, LinearStep
 
 __all__ = [
-    "PRESETS",
+    "BoundaryCondition",
     "Constraints",
     "ControlMode",
     "JointBC",
     "Objective",
     "PoseBC",
     "Problem",
-    "preset",
 ]
 
 #: numerical slack for checks of boundary conditions against bounds [rad or m]
@@ -190,10 +189,10 @@ class Problem:
                 self._check_joint_bc(bc)
             self._check_bc_velocity(bc)
         self._check_rest_to_rest_time()
-        if self.objective is Objective.TIME and self.constraints.amax is None and self.constraints.tau_max is None:
+        if self.free_time and self.constraints.amax is None and self.constraints.tau_max is None:
             raise InvalidParameterError(
                 "objective", "time", "a time-optimal problem needs a bound on the control: set amax or tau_max")
-        if (self.objective is Objective.TIME and isinstance(self.start, JointBC) and isinstance(self.goal, JointBC)
+        if (self.free_time and isinstance(self.start, JointBC) and isinstance(self.goal, JointBC)
                 and np.allclose(self.start.state, self.goal.state, rtol=0.0, atol=1e-12)):
             raise InvalidParameterError(
                 "thetaf", self.goal.theta, "equals the start at rest: the minimum time is 0, nothing to optimise")
@@ -210,6 +209,11 @@ class Problem:
         if self.control is ControlMode.ACCEL:
             return AccelModel(self.arm)
         return TorqueModel(self.arm)
+
+    @property
+    def free_time(self) -> bool:
+        """Is the final time a decision variable (objective TIME)? The one test used everywhere."""
+        return self.objective is Objective.TIME
 
     @property
     def joint_space(self) -> bool:
@@ -229,7 +233,7 @@ class Problem:
         parts = []
         if self.control is ControlMode.TORQUE:
             parts.append("dynamics: nonlinear equality x_{k+1} = F(x_k, τ_k)")
-        if self.objective is Objective.TIME:
+        if self.free_time:
             parts.append("free final time: h·u and h·x bilinear in the discrete dynamics")
         if self.constraints.ground:
             parts.append("ground: y_elbow(θ), y_ee(θ) ≥ margin (sine constraints)")
@@ -298,39 +302,3 @@ def _enum(kind: type[Enum], name: str, value: Any) -> Any:
     except ValueError:
         allowed = ", ".join(repr(m.value) for m in kind)  # type: ignore[attr-defined]
         raise InvalidParameterError(name, value, f"must be one of {allowed}") from None
-
-
-# ----------------------------------------------------------------------- presets
-def _accel(arm: Arm) -> Problem:
-    return Problem(name="accel", arm=arm)
-
-
-def _torque(arm: Arm) -> Problem:
-    return Problem(name="torque", arm=arm, control=ControlMode.TORQUE)
-
-
-def _time(arm: Arm) -> Problem:
-    return Problem(
-        name="time", arm=arm, objective=Objective.TIME, T=1.0,
-        constraints=Constraints(theta2_margin=0.01, ground=True, amax=(10.0, 10.0)))
-
-
-def _ee_pose(arm: Arm) -> Problem:
-    return Problem(
-        name="ee-pose", arm=arm, control=ControlMode.TORQUE,
-        start=PoseBC(0.8, 0.0, 0.0, label="pose0"), goal=PoseBC(0.4, 0.4, 1.8, label="posef"),
-        constraints=Constraints(theta2_margin=0.1, ground=True))
-
-
-PRESETS = {"accel": _accel, "torque": _torque, "time": _time, "ee-pose": _ee_pose}
-
-
-def preset(name: str, arm: Arm | None = None, **changes: Any) -> Problem:
-    """The problem of one row of SPEC §3 (``accel``, ``torque``, ``time``, ``ee-pose``).
-
-    ``changes`` override fields of :class:`Problem`; the result is validated again.
-    """
-    if name not in PRESETS:
-        raise InvalidParameterError("problem", name, f"must be one of {', '.join(PRESETS)}")
-    base = PRESETS[name](arm if arm is not None else Arm())
-    return replace(base, **changes) if changes else base

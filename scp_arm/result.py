@@ -1,9 +1,16 @@
-"""The one result type every solve returns (SPEC §4 and the JSON contract of §7)."""
+"""The one result type every solve returns, with typed parts (certificate, branches, local optima).
+
+JSON (``Result.to_dict``): ``problem, status, message, objective, T, N, control, solver,
+iterations, solve_time_s, t, x, u, verification, history`` and, where they apply, ``method,
+optimality, initial_guess, timings_s, nonconvex_parts, certificate, starts, branches,
+infeasibility``.
+"""
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from enum import Enum
 from typing import Any
@@ -11,20 +18,16 @@ from typing import Any
 import numpy as np
 
 from .model import Array
+from .problem import Problem
+from .status import IterationRecord, Status
 
-__all__ = ["DEFECT_TOL", "VIOLATION_TOL", "IterationRecord", "Result", "Status", "Verification"]
+__all__ = ["DEFECT_TOL", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility", "IterationRecord", "Result",
+           "StartRecord", "Status", "Verification", "jsonable"]
 
 #: an ``optimal`` result has a discrete dynamics defect at most this [state units]
 DEFECT_TOL = 1e-8
 #: an ``optimal`` result violates no constraint at the nodes by more than this
 VIOLATION_TOL = 1e-8
-
-
-class Status(str, Enum):
-    OPTIMAL = "optimal"
-    INFEASIBLE = "infeasible"
-    MAX_ITERATIONS = "max_iterations"
-    SOLVER_ERROR = "solver_error"
 
 
 @dataclass(frozen=True)
@@ -60,17 +63,52 @@ class Verification:
 
 
 @dataclass(frozen=True)
-class IterationRecord:
-    """One SCP iteration (SCvx-style engines); empty for single convex solves."""
+class Certificate:
+    """A lower bound on the optimal final time and the gap of the returned T to it [s]."""
 
-    iteration: int
-    cost: float
-    penalty: float
-    defect: float
-    trust_radius: float
-    rho: float
-    accepted: bool
-    solve_time_s: float
+    lower_bound_s: float | None  # None: no bound is claimed
+    gap_s: float | None
+    justification: str
+    globally_optimal: bool
+
+
+@dataclass(frozen=True)
+class StartRecord:
+    """One local solve of a multistart: the guess it started from and where it ended."""
+
+    guess: str
+    status: Status
+    objective: float | None  # None unless optimal
+    iterations: int
+
+
+@dataclass(frozen=True)
+class Branch:
+    """One IK combination (start configuration × goal configuration) of a pose problem."""
+
+    start_branch: str
+    goal_branch: str
+    theta0: tuple[float, float]
+    thetaf: tuple[float, float]
+    goal_yaw: float
+    status: Status
+    objective: float | None = None
+    starts: tuple[StartRecord, ...] = ()
+    path_class: str = "n/a"
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Infeasibility:
+    """Why a pose admits no joint configuration: the reason in words and its numbers."""
+
+    end: str  # "start" or "goal"
+    pose: tuple[float, float, float | None]
+    reason: str
+    distance_m: float | None = None  # outside the workspace by this much
+    reachable_yaws: tuple[float, ...] = ()
+    branches: tuple[tuple[float, float], ...] = ()  # the IK configurations at the position
+    mismatch_rad: float | None = None  # |requested yaw − nearest reachable yaw|
 
 
 @dataclass(frozen=True)
@@ -79,10 +117,12 @@ class Result:
 
     t ``(N+1,)`` [s], x ``(N+1, 4)`` [rad, rad/s], u ``(N, 2)`` (θ̈ [rad/s²] or τ [N·m]),
     objective (J or T), T [s], ``iterations`` convex solves, ``solve_time_s`` wall time
-    of build + solve (imports and verification excluded).
+    of build + solve (imports and verification excluded). ``status`` is OPTIMAL only when the
+    verification passed; INFEASIBLE only with a proof (``infeasibility``); MAX_ITERATIONS or
+    SOLVER_ERROR with the reason in ``message``.
     """
 
-    problem: str
+    problem: Problem
     status: Status
     message: str
     t: Array
@@ -91,58 +131,70 @@ class Result:
     objective: float
     T: float
     N: int
-    control: str
     solver: str
     iterations: int
     solve_time_s: float
     verification: Verification | None = None
     history: tuple[IterationRecord, ...] = ()
-    extra: dict[str, Any] = field(default_factory=dict)
+    method: str = ""
+    optimality: str = ""  # "global (...)" or "local (...)" for optimal results
+    initial_guess: str = ""
+    timings: Mapping[str, float] = field(default_factory=dict)  # [s] per phase, and counts
+    nonconvex_parts: tuple[str, ...] = ()
+    certificate: Certificate | None = None  # free final time only
+    starts: tuple[StartRecord, ...] = ()  # the local solves behind this result (multistart)
+    branches: tuple[Branch, ...] = ()  # pose problems: one per IK combination
+    infeasibility: tuple[Infeasibility, ...] = ()  # the proof when status is INFEASIBLE
 
     @property
-    def ok(self) -> bool:
-        return self.status is Status.OPTIMAL
+    def name(self) -> str:
+        """The problem's name (its preset)."""
+        return self.problem.name
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict with the keys of SPEC §7 (NaN becomes null)."""
+        """A JSON-ready dict (NaN becomes null); see the module docstring for the keys."""
         d: dict[str, Any] = {
-            "problem": self.problem,
-            "status": self.status.value,
-            "message": self.message,
-            "objective": self.objective,
-            "T": self.T,
-            "N": self.N,
-            "control": self.control,
-            "solver": self.solver,
-            "iterations": self.iterations,
-            "solve_time_s": self.solve_time_s,
-            "t": self.t,
-            "x": self.x,
-            "u": self.u,
+            "problem": self.problem.name, "status": self.status, "message": self.message,
+            "objective": self.objective, "T": self.T, "N": self.N, "control": self.problem.control,
+            "solver": self.solver, "iterations": self.iterations, "solve_time_s": self.solve_time_s,
+            "t": self.t, "x": self.x, "u": self.u,
             "verification": asdict(self.verification) if self.verification is not None else None,
             "history": [asdict(h) for h in self.history],
+            "method": self.method, "optimality": self.optimality, "timings_s": dict(self.timings),
+            "nonconvex_parts": list(self.nonconvex_parts),
         }
-        d.update(self.extra)
-        return _jsonable(d)
+        if self.initial_guess:
+            d["initial_guess"] = self.initial_guess
+        if self.certificate is not None:
+            d["certificate"] = asdict(self.certificate)
+        if self.starts:
+            d["starts"] = [asdict(s) for s in self.starts]
+        if self.branches or not self.problem.joint_space:
+            d["branches"] = [asdict(b) for b in self.branches]
+        if self.infeasibility:
+            inf = [asdict(i) for i in self.infeasibility]
+            d["infeasibility"] = inf[0] if len(inf) == 1 else inf
+        return jsonable(d)
 
     def to_json(self, indent: int | None = 2) -> str:
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
 
 
-def _jsonable(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
+    """``obj`` with arrays, tuples, enums and numpy scalars made JSON types; NaN/inf → None."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return jsonable(obj.tolist())
     if isinstance(obj, Enum):
         return obj.value
     if isinstance(obj, (np.floating, float)):
         f = float(obj)
         return f if math.isfinite(f) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
     if isinstance(obj, np.bool_):
         return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
     return obj

@@ -21,7 +21,15 @@ from numpy.typing import ArrayLike
 from .errors import InvalidParameterError
 from .model import Array, StateSpaceModel
 
-__all__ = ["RK4", "LinearStep", "zoh"]
+__all__ = ["RK4", "LinearStep", "double_integrator_rollout", "zoh"]
+
+
+def double_integrator_rollout(theta0: ArrayLike, v0: ArrayLike, u: Array, h: float) -> Array:
+    """Exact ZOH rollout of θ̈ = u from (θ0, v0): x ``(N+1, 4)`` for u ``(N, 2)`` and step h [s]."""
+    v0 = np.asarray(v0, dtype=float)
+    v = np.concatenate([v0[None], v0 + h * np.cumsum(u, axis=0)])
+    th = np.concatenate([np.zeros((1, 2)), np.cumsum(h * v[:-1] + 0.5 * h * h * u, axis=0)])
+    return np.concatenate([np.asarray(theta0, dtype=float) + th, v], axis=1)
 
 
 def zoh(a: ArrayLike, b: ArrayLike, h: float) -> tuple[Array, Array]:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -16,7 +16,7 @@ from scipy.integrate import solve_ivp
 from .constraints import node_violations, path_violations
 from .model import Array
 from .problem import Problem
-from .result import DEFECT_TOL, VIOLATION_TOL, IterationRecord, Result, Status, Verification
+from .result import DEFECT_TOL, VIOLATION_TOL, Certificate, IterationRecord, Result, Status, Verification
 
 __all__ = ["ATOL", "RTOL", "energy_objective", "finalize", "verify"]
 
@@ -94,21 +94,20 @@ def energy_objective(u: Array) -> float:
 
 def finalize(problem: Problem, *, status: Status, message: str, x: Array, u: Array, T: float,
              solver: str, iterations: int, solve_time_s: float, history: tuple[IterationRecord, ...] = (),
-             extra: dict[str, Any] | None = None, verify_continuous: bool = True) -> Result:
+             method: str = "", optimality: str = "", initial_guess: str = "",
+             timings: Mapping[str, float] | None = None, certificate: Certificate | None = None,
+             verify_continuous: bool = True) -> Result:
     """Verify (x, u), compute the objective from them, and demote a failed ``optimal``.
 
     A solver's ``optimal`` whose defect or node violation exceeds 1e-8 becomes
-    ``solver_error`` with the measured numbers in the message.
+    ``solver_error`` with the measured numbers in the message; ``optimality`` is kept only for
+    an ``optimal`` result.
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     n = u.shape[0]
-    t = np.linspace(0.0, T, n + 1)
     ver = verify(problem, x, u, T, continuous=verify_continuous) if np.all(np.isfinite(x)) else None
-    if problem.objective.value == "time":
-        objective = float(T)
-    else:
-        objective = energy_objective(u)
+    objective = float(T) if problem.free_time else energy_objective(u)
     if status is Status.OPTIMAL and (ver is None or not ver.passed):
         worst = "none" if ver is None else max(ver.violations, key=ver.violations.__getitem__, default="none")
         status = Status.SOLVER_ERROR
@@ -116,7 +115,9 @@ def finalize(problem: Problem, *, status: Status, message: str, x: Array, u: Arr
                    f"{ver.max_dynamics_defect if ver else math.nan:.3g} (tol {DEFECT_TOL:g}), "
                    f"constraint violation {ver.max_constraint_violation if ver else math.nan:.3g} "
                    f"(tol {VIOLATION_TOL:g}, worst: {worst})")
-    return Result(problem=problem.name, status=status, message=message, t=t, x=x, u=u,
-                  objective=objective, T=float(T), N=n, control=problem.control.value, solver=solver,
-                  iterations=iterations, solve_time_s=solve_time_s, verification=ver,
-                  history=history, extra=dict(extra or {}))
+    return Result(problem=problem, status=status, message=message, t=np.linspace(0.0, T, n + 1), x=x, u=u,
+                  objective=objective, T=float(T), N=n, solver=solver, iterations=iterations,
+                  solve_time_s=solve_time_s, verification=ver, history=history, method=method,
+                  optimality=optimality if status is Status.OPTIMAL else "", initial_guess=initial_guess,
+                  timings=dict(timings or {}), nonconvex_parts=tuple(problem.nonconvex_parts()),
+                  certificate=certificate)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from .model import Arm, Array
+from .poses import compile_pose
 from .problem import ControlMode, JointBC, Objective, PoseBC, Problem
 from .transcription import RK4, LinearStep
 
@@ -169,7 +170,7 @@ def mixed_limit_certificate(problem: Problem, seed: int = 2) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------ verdicts
 def _objective_part(problem: Problem) -> PartVerdict:
-    if problem.objective is Objective.TIME:
+    if problem.free_time:
         return PartVerdict("J = T = N h", "objective", "affine", "linear in the interval length h; Hessian 0")
     n = problem.N
     eig = np.full(2 * n, 2.0 / n)  # ∇²_u J for J = (1/N) Σ‖u_k‖²; ∇²_x J = 0
@@ -178,7 +179,7 @@ def _objective_part(problem: Problem) -> PartVerdict:
 
 
 def analyse(problem: Problem) -> ConvexityVerdict:
-    """The convexity verdict of a problem as transcribed (SPEC §2), with certificates."""
+    """The convexity verdict of a problem as transcribed (``docs/problem.md``), with certificates."""
     parts = [_objective_part(problem)]
     notes: list[str] = []
     arm, c = problem.arm, problem.constraints
@@ -195,7 +196,7 @@ def analyse(problem: Problem) -> ConvexityVerdict:
                                  "nonlinear equality x_{k+1} = F(x_k, τ_k) (RK4 of M(θ)⁻¹(τ − c − g)): "
                                  "the set of trajectories satisfying it is not convex",
                                  dynamics_certificate(_joint_version(problem))))
-    if problem.objective is Objective.TIME:
+    if problem.free_time:
         parts.append(PartVerdict("free final time", "dynamics", "nonconvex",
                                  "h is a variable: h·u and h·θ̇ are bilinear in the discrete dynamics",
                                  time_certificate(problem)))
@@ -220,30 +221,29 @@ def analyse(problem: Problem) -> ConvexityVerdict:
                                  ground_certificate(arm, c.theta2_bounds, c.ground_margin)))
     for bc, end in ((problem.start, "start"), (problem.goal, "goal")):
         if isinstance(bc, PoseBC):
-            ik = arm.ik(bc.x, bc.y)
-            n_branch = len(ik.solutions)
-            if bc.yaw is not None:
-                match = [s for s in ik.solutions if abs(float(np.angle(np.exp(1j * (s.yaw - bc.yaw))))) <= 1e-9]
-                if not match:
-                    parts.append(PartVerdict(f"{end} pose ({bc.x:g}, {bc.y:g}, {bc.yaw:g})", "constraint",
-                                             "convex", "the pose admits no configuration: the feasible set is "
-                                             "empty (convex, vacuously) and the problem infeasible"))
-                    notes.append(f"{end}: infeasible by IK — reachable yaws "
-                                 + ", ".join(f"{s.yaw:.4f}" for s in ik.solutions))
-                    continue
-                n_branch = len(match)
-            cert = pose_certificate(arm, bc.x, bc.y) if n_branch >= 2 else None
-            if n_branch >= 2:
-                parts.append(PartVerdict(f"{end} pose ({bc.x:g}, {bc.y:g})", "constraint", "nonconvex",
-                                         "the pose equality FK(θ) = p holds on two IK branches", cert))
-            else:
-                parts.append(PartVerdict(f"{end} pose ({bc.x:g}, {bc.y:g}{'' if bc.yaw is None else f', {bc.yaw:g}'})",
-                                         "constraint", "affine",
-                                         f"{n_branch} IK branch: the equality fixes θ (θ = a point)"))
+            part, note = _pose_part(arm, bc, end)
+            parts.append(part)
+            notes.extend([note] if note else [])
         else:
             parts.append(PartVerdict(f"{end} state", "constraint", "affine", "x = given: an affine equality"))
     convex = all(p.verdict in ("affine", "convex") for p in parts)
     return ConvexityVerdict(problem.name, convex, tuple(parts), tuple(notes))
+
+
+def _pose_part(arm: Arm, bc: PoseBC, end: str) -> tuple[PartVerdict, str | None]:
+    """The verdict on one pose equality (compiled by IK), and a note when it admits no configuration."""
+    label = f"{end} pose ({bc.x:g}, {bc.y:g}{'' if bc.yaw is None else f', {bc.yaw:g}'})"
+    options = compile_pose(arm, bc, end)
+    n_branch = len(options.solutions)
+    if options.infeasibility is not None:
+        return (PartVerdict(label, "constraint", "convex", "the pose admits no configuration: the feasible set is "
+                            "empty (convex, vacuously) and the problem infeasible"),
+                f"{end}: infeasible by IK — {options.infeasibility.reason}")
+    if n_branch >= 2:
+        return (PartVerdict(f"{end} pose ({bc.x:g}, {bc.y:g})", "constraint", "nonconvex",
+                            "the pose equality FK(θ) = p holds on two IK branches",
+                            pose_certificate(arm, bc.x, bc.y)), None)
+    return PartVerdict(label, "constraint", "affine", "1 IK branch: the equality fixes θ (θ = a point)"), None
 
 
 def _joint_version(problem: Problem) -> Problem:

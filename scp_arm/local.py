@@ -1,0 +1,44 @@
+"""One local solve of a nonconvex joint-space problem by the SCP engine, wrapped into a Result.
+
+Transcribe (:func:`~scp_arm.nlp.build_nlp`), run :func:`~scp_arm.scp.solve_scp` from a guess,
+verify and attach what the problem's structure lets us say (the time certificate).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from .guesses import Guess, initial_guess
+from .nlp import build_nlp
+from .problem import Problem
+from .result import Result
+from .scp import SCPSettings, solve_scp
+from .time_optimal import certificate
+from .verify import finalize
+
+__all__ = ["solve_local"]
+
+
+def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSettings | None = None,
+                verify_continuous: bool = True, log: Callable[[str], None] | None = None) -> Result:
+    """SCP from ``guess`` (None: :func:`~scp_arm.guesses.initial_guess`); ``solve_time_s``
+    includes making the default guess. The status is the engine's, demoted by the verification."""
+    t0 = time.perf_counter()
+    nlp = build_nlp(problem)
+    guess = initial_guess(problem) if guess is None else guess
+    t_guess = time.perf_counter() - t0
+    p0 = np.array([guess.T / problem.N]) if problem.free_time else None
+    out = solve_scp(nlp, guess.x, guess.u, p0, settings=settings, log=log)
+    T = float(out.p[0]) * problem.N if problem.free_time else problem.T
+    cert = certificate(problem, T, out.status) if problem.free_time else None
+    proved = cert is not None and cert.globally_optimal
+    return finalize(problem, status=out.status, message=out.message, x=out.x, u=out.u, T=T,
+                    solver="scp+clarabel", iterations=out.iterations, solve_time_s=time.perf_counter() - t0,
+                    history=tuple(out.history), method="scp",
+                    optimality="global (certified: T attains the lower bound)" if proved else "local (one start)",
+                    initial_guess=guess.how or guess.name, timings={"initial_guess": t_guess, **out.timings},
+                    certificate=cert,
+                    verify_continuous=verify_continuous)

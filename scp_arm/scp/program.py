@@ -1,0 +1,131 @@
+"""The nonlinear program in the engine's terms, its evaluation at a point, and the outcome.
+
+Shapes: x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``; z = (x, u, p) flattened.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..model import Array
+from ..status import IterationRecord, Status
+
+__all__ = ["NLP", "Evaluation", "SCPOutcome", "evaluate"]
+
+
+@dataclass
+class NLP:
+    """minimise Σ ½ w_u u² + c_pᵀ p  s.t.  x_{k+1} = F(x_k, u_k, p), boundary values, bounds,
+    g(x_k) ≤ 0 (nodes 0..N) and c(x_k, u_k) ≤ 0 (intervals 0..N−1).
+
+    ``dynamics(x, u, p)`` with x ``(N, nx)`` (nodes 0..N−1), u ``(N, nu)`` returns
+    (F ``(N, nx)``, ∂F/∂x ``(N, nx, nx)``, ∂F/∂u ``(N, nx, nu)``, ∂F/∂p ``(N, nx, np)``).
+    ``state_ineq(x)`` with x ``(N+1, nx)`` returns (g ``(N+1, m)``, ∂g/∂x ``(N+1, m, nx)``).
+    ``stage_ineq(x, u)`` with x ``(N, nx)`` returns (c ``(N, q)``, ∂c/∂x, ∂c/∂u).
+    Boundary values are NaN where free; bounds ±inf where absent.
+    """
+
+    N: int
+    nx: int
+    nu: int
+    n_p: int
+    dynamics: Callable[[Array, Array, Array], tuple[Array, Array, Array, Array]]
+    x0: Array
+    xN: Array  # noqa: N815 - the state at node N
+    x_lo: Array
+    x_hi: Array
+    u_lo: Array
+    u_hi: Array
+    p_lo: Array
+    p_hi: Array
+    cost_hess_u: Array  # (N, nu): w_u
+    cost_lin_p: Array  # (np,): c_p
+    state_ineq: Callable[[Array], tuple[Array, Array]] | None = None
+    n_state_ineq: int = 0
+    stage_ineq: Callable[[Array, Array], tuple[Array, Array, Array]] | None = None
+    n_stage_ineq: int = 0
+    x_scale: Array | None = None  # characteristic size of each state component (floor of the scaling)
+    u_scale: Array | None = None  # ... of each control component
+    p_scale: Array | None = None  # ... of each parameter
+
+    def cost(self, u: Array, p: Array) -> float:
+        return float(0.5 * np.sum(self.cost_hess_u * u * u) + self.cost_lin_p @ p)
+
+    @property
+    def flat_cost(self) -> bool:
+        """Has J directions without curvature (free final time: J = N h is linear)?"""
+        return not bool(np.all(self.cost_hess_u > 0))
+
+    @property
+    def z_lo(self) -> Array:
+        """Lower bounds of z = (x, u, p) flattened, ``((N+1)·nx + N·nu + np,)``."""
+        return np.concatenate([self.x_lo.ravel(), self.u_lo.ravel(), self.p_lo])
+
+    @property
+    def z_hi(self) -> Array:
+        """Upper bounds of z = (x, u, p) flattened."""
+        return np.concatenate([self.x_hi.ravel(), self.u_hi.ravel(), self.p_hi])
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The NLP's functions and Jacobians at one point (x, u, p)."""
+
+    defect: Array  # F(x_k, u_k, p) − x_{k+1}, (N, nx)
+    A: Array
+    B: Array
+    P: Array
+    cost: float
+    g: Array | None = None  # state inequalities (N+1, m) and their Jacobian G
+    G: Array | None = None
+    c: Array | None = None  # stage inequalities (N, q) and their Jacobians Cx, Cu
+    Cx: Array | None = None
+    Cu: Array | None = None
+
+    @property
+    def infeasibility(self) -> tuple[float, float]:
+        """(max |defect|, max inequality violation ≥ 0)."""
+        v = 0.0
+        for vals in (self.g, self.c):
+            if vals is not None and vals.size:
+                v = max(v, float(np.max(vals)))
+        return float(np.max(np.abs(self.defect))), max(v, 0.0)
+
+    def theta(self, weights: Array) -> float:
+        """Scaled ℓ1 infeasibility: Σ w|defect| + Σ max(g, 0) + Σ max(c, 0)."""
+        th = float(weights @ np.abs(self.defect).ravel())
+        for vals in (self.g, self.c):
+            if vals is not None:
+                th += float(np.sum(np.maximum(vals, 0.0)))
+        return th
+
+
+def evaluate(nlp: NLP, x: Array, u: Array, p: Array) -> Evaluation:
+    """Dynamics defect and Jacobians, inequalities and their Jacobians, cost at (x, u, p)."""
+    F, A, B, P = nlp.dynamics(x[:-1], u, p)
+    g = G = c = Cx = Cu = None
+    if nlp.state_ineq is not None:
+        g, G = nlp.state_ineq(x)
+    if nlp.stage_ineq is not None:
+        c, Cx, Cu = nlp.stage_ineq(x[:-1], u)
+    return Evaluation(F - x[1:], A, B, P, nlp.cost(u, p), g, G, c, Cx, Cu)
+
+
+@dataclass
+class SCPOutcome:
+    """What the engine returns; the caller wraps it into a :class:`~scp_arm.result.Result`."""
+
+    status: Status  # OPTIMAL, MAX_ITERATIONS or SOLVER_ERROR
+    message: str
+    x: Array
+    u: Array
+    p: Array
+    cost: float
+    iterations: int  # convex solves
+    history: list[IterationRecord] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)  # [s] per phase, and counts
+    penalty: float = math.nan

@@ -1,0 +1,64 @@
+"""Options of the SCP engine (the engine reads every one; orchestration lives in ``scp_arm.solve``).
+
+Units are scaled: each component of (x, u, p) is divided by its scale before norms are taken.
+The measurements behind the defaults are in the closing notes of the issues that set them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal
+
+__all__ = ["HessianKind", "SCPSettings"]
+
+HessianKind = Literal["cost", "exact"]
+
+
+@dataclass(frozen=True)
+class SCPSettings:
+    """Tuning of the SCP loop; ``None`` fields are resolved by :meth:`for_problem`."""
+
+    max_iterations: int = 100  # convex solves allowed, corrections included; range (10, 1000)
+    penalty: float | None = None  # ℓ1 weight λ on scaled virtual controls; None: 1e3·(1 + |J0|)
+    filter_beta: float = 0.99  # filter: acceptable when θ ≤ β θ_j ...; range (0.9, 0.9999)
+    filter_gamma: float = 1e-5  # ... or J ≤ J_j − γ θ; range (1e-8, 1e-2)
+    theta_growth: float = 4.0  # a cost step may multiply θ by this before the radius shrinks
+    theta_small: float = 1e-3  # ... unless θ stays below this; range (1e-6, 1e-1)
+    f_type_kappa: float = 1e-4  # a cost step ("f-type") has ΔJ_pred ≥ κ θ²; range (1e-6, 1)
+    theta_max_factor: float = 1e4  # largest θ admitted, × θ of the initial guess
+    trust_radius: float | None = None  # initial ∞-norm radius η0; None: 4, or 1 for flat costs
+    trust_min: float = 1e-8  # below this radius the loop has stalled; range (1e-10, 1e-4)
+    trust_max: float = 10.0  # largest radius; range (1, 100)
+    rho1: float = 0.1  # accept a cost step when ρ ≥ rho1, else shrink; range (0.01, 0.3)
+    rho2: float = 0.7  # ρ ≥ rho2: accept and grow; range (0.5, 0.9)
+    shrink: float = 2.0  # radius divisor; range (1.5, 10)
+    grow: float = 2.0  # radius factor; range (1.5, 10)
+    second_order_correction: bool = True  # re-solve with the measured defect when a step is rejected
+    hessian: HessianKind | None = None  # QP Hessian: cost only, or exact Lagrangian; None: exact, cost if flat
+    proximal: float | None = None  # weight of ½w‖d/scale‖²; None: 0, or 1e-6(1 + |J0|) for flat costs
+    exact_below: float = 1e-1  # use the exact Hessian once the defect is below this [state units]
+    aug_factor: float = 1e2  # ρ = factor·(1 + max|H|) in the convexification ρCᵀC; range (10, 1e6)
+    polish: bool = True  # Newton–Lagrange steps on the identified active set near the solution
+    polish_defect: float = 1e-4  # try the polish below this defect [state units]; range (1e-6, 1e-2)
+    polish_rounds: int = 12  # active-set corrections of the polish; range (1, 20)
+    polish_max_move: float = 1.0  # the polished point stays within this scaled distance of the iterate
+    hessian_eps: float = 1e-7  # relative step of the forward differences in ∇²(μᵀF)
+    defect_tol: float = 1e-8  # max |F(x_k, u_k, p) − x_{k+1}| at convergence [state units]
+    constraint_tol: float = 1e-8  # max nonconvex-inequality violation at convergence
+    predicted_tol: float = 1e-10  # predicted decrease / (1 + |J|) below which the iterate is stationary
+    step_tol: float = 1e-9  # scaled ∞-norm step below which the iterate is stationary
+    qp_tol: float = 1e-10  # QP gap and feasibility tolerance; range (1e-12, 1e-7)
+    lean_qp: bool | None = None  # smaller QP variants when they give the same step; None: unless flat
+    qp_refinement: bool | None = None  # Clarabel's iterative refinement; None: only for flat costs
+    scale_floor: float = 1e-2  # smallest scale of a component (its own units)
+    verbose: bool = False  # one line per iteration through ``log``
+
+    def for_problem(self, flat_cost: bool) -> SCPSettings:
+        """These settings with every ``None`` resolved for a cost with flat directions (free
+        final time) or without."""
+        return replace(
+            self,
+            trust_radius=self.trust_radius if self.trust_radius is not None else (1.0 if flat_cost else 4.0),
+            hessian=self.hessian if self.hessian is not None else ("cost" if flat_cost else "exact"),
+            lean_qp=self.lean_qp if self.lean_qp is not None else not flat_cost,
+            qp_refinement=self.qp_refinement if self.qp_refinement is not None else flat_cost)

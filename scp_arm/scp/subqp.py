@@ -1,0 +1,364 @@
+"""The convex subproblem of one SCP iteration, with a sparsity pattern fixed for the whole run.
+
+Variables y = [dx (N+1)·nx | du N·nu | dp np | ν⁺ N·nx | ν⁻ N·nx | s_g (N+1)·m | s_c N·q]:
+
+    min  ½ dᵀ H d + ∇Jᵀ d + λ (wᵀ(ν⁺ + ν⁻) + Σ s)     (d = (dx, du, dp))
+    s.t. dx_{k+1} − A_k dx_k − B_k du_k − P_k dp − ν⁺ + ν⁻ = defect_k     (dynamics)
+         dx_0, dx_N fixed where the boundary conditions are given
+         lb ≤ d ≤ ub  (the NLP's bounds ∩ the trust region η·scale)
+         G_k dx_k − s_g ≤ −g_k,   C_x dx_k + C_u du_k − s_c ≤ −c_k,   ν±, s ≥ 0
+
+Three variants of one subproblem share the rows and multipliers: the SCvx QP
+(``virtual``, ``trust``), the QP without ν (``virtual=False``) and without ν and the
+trust-region rows (``trust=False``: rows only for finite bounds). Where a smaller variant's
+solution has ν = 0 and lies inside the trust region it is the SCvx QP's solution too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..model import Array
+from .backend import ClarabelBackend, QPBackend, QPSolution
+from .hessians import reduced_hessian_positive
+from .program import NLP, Evaluation
+from .settings import SCPSettings
+
+__all__ = ["Pattern", "Shift", "Step", "SubQP", "Weights"]
+
+Ints = np.ndarray  # integer index arrays (rows, columns, node numbers)
+
+
+class Pattern:
+    """A CSC matrix with a fixed sparsity pattern filled from COO values (duplicates summed)."""
+
+    def __init__(self, rows: Ints, cols: Ints, shape: tuple[int, int]) -> None:
+        key = np.asarray(cols, dtype=np.int64) * shape[0] + np.asarray(rows, dtype=np.int64)
+        uniq, self.idx = np.unique(key, return_inverse=True)
+        self.nnz = uniq.size
+        r, c = uniq % shape[0], uniq // shape[0]
+        indptr = np.searchsorted(c, np.arange(shape[1] + 1))
+        self.matrix = sp.csc_matrix((np.zeros(self.nnz), r, indptr), shape=shape)
+
+    def fill(self, vals: Array) -> None:
+        self.matrix.data[:] = np.bincount(self.idx, weights=vals, minlength=self.nnz)
+
+
+class _Triplets:
+    """COO entries added block by block; each block is a named slot of the value vector."""
+
+    def __init__(self) -> None:
+        self.rows: list[Ints] = []
+        self.cols: list[Ints] = []
+        self.consts: list[tuple[slice, float]] = []
+        self.slots: dict[str, slice] = {}
+        self.nnz = 0
+
+    def add(self, name: str, r: Ints, c: Ints, const: float | None = None) -> None:
+        r, c = np.broadcast_arrays(np.asarray(r, dtype=np.int64), np.asarray(c, dtype=np.int64))
+        self.rows.append(r.ravel())
+        self.cols.append(c.ravel())
+        self.slots[name] = slice(self.nnz, self.nnz + r.size)
+        if const is not None:
+            self.consts.append((self.slots[name], const))
+        self.nnz += r.size
+
+    def values(self) -> Array:
+        vals = np.zeros(self.nnz)
+        for slot, v in self.consts:
+            vals[slot] = v
+        return vals
+
+
+@dataclass(frozen=True)
+class Weights:
+    """What stays fixed over a run: scale of z ``(n_box,)``, ν weights ``(N·nx,)``, penalty λ."""
+
+    scale: Array
+    nu_weight: Array
+    penalty: float
+
+
+@dataclass(frozen=True)
+class Shift:
+    """Right-hand sides replacing the linearisation's (second-order correction)."""
+
+    dyn: Array  # the dynamics rows' right-hand side in place of the defect, (N, nx)
+    g: Array | None
+    c: Array | None
+
+
+@dataclass(frozen=True)
+class Step:
+    """A QP solution split into its parts."""
+
+    dx: Array  # (N+1, nx)
+    du: Array  # (N, nu)
+    dp: Array  # (np,)
+    nu: Array  # ν⁺ − ν⁻, (N, nx)
+    slack: float  # Σ s
+
+    @property
+    def flat(self) -> Array:
+        return np.concatenate([self.dx.ravel(), self.du.ravel(), self.dp])
+
+    def size(self, scale: Array) -> float:
+        """Scaled ∞-norm of (dx, du, dp)."""
+        return float(np.max(np.abs(self.flat) / scale))
+
+
+class SubQP:
+    """One variant of the subproblem, in the backend's form (see the module docstring)."""
+
+    def __init__(self, nlp: NLP, settings: SCPSettings, virtual: bool = True, trust: bool = True,
+                 backend: QPBackend | None = None) -> None:
+        self.nlp, self.virtual, self.trust = nlp, virtual, trust
+        self._layout()
+        trip = _Triplets()
+        self.m_eq = self._equality_rows(trip)
+        self.m = self._inequality_rows(trip, self.m_eq)
+        self._slots = trip.slots
+        self._A = Pattern(np.concatenate(trip.rows), np.concatenate(trip.cols), (self.m, self.n))
+        self.A = self._A.matrix
+        self.vals = trip.values()
+        self._hessian_pattern()
+        self.q = np.zeros(self.n)
+        self.b = np.zeros(self.m)
+        self.aug_rho = 0.0
+        self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
+        self.set_hessian(self.cost_hess)
+        refine = bool(settings.for_problem(nlp.flat_cost).qp_refinement)
+        self.backend = backend or ClarabelBackend(self.m_eq, self.m, settings.qp_tol, refine)
+
+    # ------------------------------------------------------------------ structure
+    def _layout(self) -> None:
+        nlp = self.nlp
+        N, nx = nlp.N, nlp.nx
+        nvirt = N * nx if self.virtual else 0
+        sizes = [(N + 1) * nx, N * nlp.nu, nlp.n_p, nvirt, nvirt, (N + 1) * nlp.n_state_ineq, N * nlp.n_stage_ineq]
+        offs = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        self.o_x, self.o_u, self.o_p, self.o_vp, self.o_vm, self.o_sg, self.o_sc, self.n = (int(o) for o in offs)
+        self.n_box = self.o_vp  # dx, du, dp carry the trust-region box
+        self.bc0 = np.flatnonzero(np.isfinite(nlp.x0))
+        self.bcN = np.flatnonzero(np.isfinite(nlp.xN))
+
+    def _x_cols(self, k: Ints) -> Ints:
+        """Columns of dx_k, ``k.shape + (nx,)``."""
+        return self.o_x + k[..., None] * self.nlp.nx + np.arange(self.nlp.nx)
+
+    def _u_cols(self, k: Ints) -> Ints:
+        return self.o_u + k[..., None] * self.nlp.nu + np.arange(self.nlp.nu)
+
+    def _equality_rows(self, trip: _Triplets) -> int:
+        """Dynamics rows (k·nx + i) and boundary-condition rows; returns the row count."""
+        N, nx, n_p = self.nlp.N, self.nlp.nx, self.nlp.n_p
+        k = np.arange(N)
+        rdyn = k[:, None] * nx + np.arange(nx)  # (N, nx)
+        trip.add("dyn_next", rdyn, self._x_cols(k + 1), 1.0)
+        trip.add("dyn_A", rdyn[:, :, None], self._x_cols(k)[:, None, :])
+        trip.add("dyn_B", rdyn[:, :, None], self._u_cols(k)[:, None, :])
+        if n_p:
+            trip.add("dyn_P", rdyn[:, :, None], self.o_p + np.arange(n_p)[None, None, :])
+        if self.virtual:
+            trip.add("dyn_vp", rdyn, self.o_vp + rdyn, -1.0)
+            trip.add("dyn_vm", rdyn, self.o_vm + rdyn, 1.0)
+        row = N * nx
+        trip.add("bc0", row + np.arange(self.bc0.size), self.o_x + self.bc0, 1.0)
+        row += self.bc0.size
+        trip.add("bcN", row + np.arange(self.bcN.size), self.o_x + N * nx + self.bcN, 1.0)
+        return row + self.bcN.size
+
+    def _inequality_rows(self, trip: _Triplets, row: int) -> int:
+        """Box rows d ≤ ub, −d ≤ −lb; ν±, s ≥ 0; linearised inequalities. Returns the row count."""
+        nlp = self.nlp
+        N, mg, mc = nlp.N, nlp.n_state_ineq, nlp.n_stage_ineq
+        all_box = np.arange(self.n_box)
+        self.box_hi = all_box if self.trust else np.flatnonzero(np.isfinite(nlp.z_hi))
+        self.box_lo = all_box if self.trust else np.flatnonzero(np.isfinite(nlp.z_lo))
+        for name, idx, sign in (("box_hi", self.box_hi, 1.0), ("box_lo", self.box_lo, -1.0)):
+            trip.add(name, row + np.arange(idx.size), idx, sign)
+            row += idx.size
+        nv = self.n - self.o_vp
+        trip.add("nonneg", row + np.arange(nv), self.o_vp + np.arange(nv), -1.0)
+        row += nv
+        self.row_g = self.row_c = row
+        if mg:
+            kk = np.arange(N + 1)
+            rg = row + kk[:, None] * mg + np.arange(mg)  # (N+1, mg)
+            trip.add("g_x", rg[:, :, None], self._x_cols(kk)[:, None, :])
+            trip.add("g_s", rg, self.o_sg + (rg - row), -1.0)
+            row += (N + 1) * mg
+        self.row_c = row
+        if mc:
+            k = np.arange(N)
+            rc = row + k[:, None] * mc + np.arange(mc)
+            trip.add("c_x", rc[:, :, None], self._x_cols(k)[:, None, :])
+            trip.add("c_u", rc[:, :, None], self._u_cols(k)[:, None, :])
+            trip.add("c_s", rc, self.o_sc + (rc - row), -1.0)
+            row += N * mc
+        return row
+
+    def _hessian_pattern(self) -> None:
+        """P is the union of fixed patterns (upper triangle), values summed: (1) one
+        (nx+nu+np)-square block per interval over (dx_k, du_k, dp), the Hessian; (2) one block
+        over (dx_k, du_k, dx_{k+1}, dp), the augmentation ρC_kᵀC_k; (3) the boundary-condition
+        variables' diagonal, ρEᵀE; (4) a diagonal on (dx, du, dp) (proximal term, active bounds)."""
+        nlp = self.nlp
+        N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
+        k = np.arange(N)
+        par = np.broadcast_to(self.o_p + np.arange(n_p), (N, n_p))
+        blk = np.concatenate([self._x_cols(k), self._u_cols(k), par], axis=1)  # (N, nz)
+        ablk = np.concatenate([self._x_cols(k), self._u_cols(k), self._x_cols(k + 1), par], axis=1)
+        nz, na = nx + nu + n_p, 2 * nx + nu + n_p
+        self._tri = np.triu_indices(nz)
+        aa, ab = (m.ravel() for m in np.meshgrid(np.arange(na), np.arange(na), indexing="ij"))
+        keep = ablk[0, aa] <= ablk[0, ab]  # same relative order at every k
+        self._aug = (aa[keep], ab[keep])
+        self._n_aug = N * self._aug[0].size
+        self._bc_idx = np.concatenate([self.o_x + self.bc0, self.o_x + N * nx + self.bcN])
+        diag = np.arange(self.n_box)
+        prow = np.concatenate([blk[:, self._tri[0]].ravel(), ablk[:, self._aug[0]].ravel(), self._bc_idx, diag])
+        pcol = np.concatenate([blk[:, self._tri[1]].ravel(), ablk[:, self._aug[1]].ravel(), self._bc_idx, diag])
+        self._P = Pattern(prow, pcol, (self.n, self.n))
+        self.P = self._P.matrix
+        self.prox = np.zeros(self.n_box)
+        fa, fb = (m.ravel() for m in np.meshgrid(np.arange(nz), np.arange(nz), indexing="ij"))
+        self._full = (fa, fb)
+        self._H = Pattern(blk[:, fa].ravel(), blk[:, fb].ravel(), (self.n_box, self.n_box))
+        self.cost_hess = np.zeros((N, nz, nz))
+        self.cost_hess[:, nx + np.arange(nu), nx + np.arange(nu)] = nlp.cost_hess_u
+
+    # ------------------------------------------------------------------- values
+    def set_jacobians(self, ev: Evaluation) -> None:
+        """The linearisation's Jacobians into A."""
+        s = self._slots
+        self.vals[s["dyn_A"]] = -ev.A.ravel()
+        self.vals[s["dyn_B"]] = -ev.B.ravel()
+        if self.nlp.n_p:
+            self.vals[s["dyn_P"]] = -ev.P.ravel()
+        if ev.G is not None:
+            self.vals[s["g_x"]] = ev.G.ravel()
+        if ev.Cx is not None and ev.Cu is not None:
+            self.vals[s["c_x"]] = ev.Cx.ravel()
+            self.vals[s["c_u"]] = ev.Cu.ravel()
+        self._A.fill(self.vals)
+
+    def set_hessian(self, hess: Array, ev: Evaluation | None = None, rho: float = 0.0,
+                    active: Array | None = None) -> None:
+        """P from per-interval Hessian blocks ``(N, nz, nz)``, plus ρ(CᵀC + EᵀE) when ρ > 0.
+
+        C_k = [−A_k, −B_k, I, −P_k] is the dynamics Jacobian of interval k (from ``ev``) and E
+        selects the boundary-condition variables and, with ``active`` (a 0/1 mask over (dx, du,
+        dp)), the variables on a bound. On the linearised constraints the term ½ρ‖Cd − r‖² +
+        ½ρ‖Ed − e‖² vanishes, so no feasible step's model changes, while P becomes positive
+        definite (Finsler) when the Lagrangian is positive on their null space.
+        """
+        self.aug_rho = rho
+        if rho > 0.0 and ev is not None:
+            nx = ev.A.shape[1]
+            parts = [-ev.A, -ev.B, np.broadcast_to(np.eye(nx), ev.A.shape)]
+            if ev.P.shape[2]:
+                parts.append(-ev.P)
+            ck = np.concatenate(parts, axis=2)  # (N, nx, 2nx+nu+np)
+            vals_aug = (rho * np.einsum("kia,kib->kab", ck, ck))[:, self._aug[0], self._aug[1]].ravel()
+        else:
+            vals_aug = np.zeros(self._n_aug)
+        diag = self.prox if active is None else self.prox + rho * active
+        ta, tb = self._tri
+        self._P.fill(np.concatenate([hess[:, ta, tb].ravel(), vals_aug, np.full(self._bc_idx.size, rho), diag]))
+
+    def fill_rhs(self, ev: Evaluation, x: Array, u: Array, p: Array, eta: float, w: Weights,
+                 shift: Shift | None = None) -> None:
+        """b and q for the linearisation ``ev`` at z̄ = (x, u, p) and trust radius ``eta``."""
+        nlp, N = self.nlp, self.nlp.N
+        self.b[: N * nlp.nx] = (ev.defect if shift is None else shift.dyn).ravel()
+        i = N * nlp.nx
+        self.b[i:i + self.bc0.size] = nlp.x0[self.bc0] - x[0, self.bc0]
+        i += self.bc0.size
+        self.b[i:i + self.bcN.size] = nlp.xN[self.bcN] - x[N, self.bcN]
+        i += self.bcN.size
+        zbar = np.concatenate([x.ravel(), u.ravel(), p])
+        ub, lb = nlp.z_hi - zbar, nlp.z_lo - zbar
+        if self.trust:
+            ub, lb = np.minimum(ub, eta * w.scale), np.maximum(lb, -eta * w.scale)
+        nh, nl = self.box_hi.size, self.box_lo.size
+        self.b[i:i + nh] = ub[self.box_hi]
+        self.b[i + nh:i + nh + nl] = -lb[self.box_lo]
+        self.b[i + nh + nl:i + nh + nl + self.n - self.o_vp] = 0.0
+        g = ev.g if shift is None else shift.g
+        if g is not None:
+            self.b[self.row_g:self.row_g + g.size] = -g.ravel()
+        c = ev.c if shift is None else shift.c
+        if c is not None:
+            self.b[self.row_c:self.row_c + c.size] = -c.ravel()
+        self._fill_q(u, w)
+
+    def _fill_q(self, u: Array, w: Weights) -> None:
+        nlp = self.nlp
+        self.q[:] = 0.0
+        self.q[self.o_u:self.o_p] = (nlp.cost_hess_u * u).ravel()
+        self.q[self.o_p:self.o_vp] = nlp.cost_lin_p
+        if self.virtual:
+            self.q[self.o_vp:self.o_vm] = w.penalty * w.nu_weight
+            self.q[self.o_vm:self.o_sg] = w.penalty * w.nu_weight
+        self.q[self.o_sg:] = w.penalty
+        if self.aug_rho > 0.0:  # the linear part of ½ρ‖C d − r‖² + ½ρ‖E d − e‖² (+ active inequalities)
+            nb = self.n_box
+            self.q[:nb] -= self.aug_rho * (self.A[: self.m_eq, :nb].T @ self.b[: self.m_eq])
+            idx = self._augmented_rows()
+            if idx.size:
+                self.q[:nb] -= self.aug_rho * (self.A[idx, :nb].T @ self.b[idx])
+
+    def _augmented_rows(self) -> Array:
+        if self.aug_ineq is None:
+            return np.zeros(0, dtype=np.int64)
+        act_g, act_c = self.aug_ineq
+        rows = [np.zeros(0, dtype=np.int64)]
+        if act_g.size:
+            rows.append(self.row_g + np.flatnonzero(act_g[: self.nlp.N].ravel()))
+        if act_c.size:
+            rows.append(self.row_c + np.flatnonzero(act_c.ravel()))
+        return np.concatenate(rows)
+
+    # ------------------------------------------------------------------- queries
+    def solve(self) -> QPSolution:
+        """Solve with the current values."""
+        return self.backend.solve(self.P, self.q, self.A, self.b)
+
+    def split(self, y: Array) -> Step:
+        nlp = self.nlp
+        N, nx = nlp.N, nlp.nx
+        nu = ((y[self.o_vp:self.o_vm] - y[self.o_vm:self.o_sg]).reshape(N, nx) if self.virtual
+              else np.zeros((N, nx)))
+        return Step(y[self.o_x:self.o_u].reshape(N + 1, nx), y[self.o_u:self.o_p].reshape(N, nlp.nu),
+                    y[self.o_p:self.o_vp], nu, float(np.sum(y[self.o_sg:])))
+
+    def box_hessian_positive(self) -> bool:
+        """Is P, restricted to (dx, du, dp), positive definite? (ν and slacks carry no curvature.)"""
+        nb = self.n_box
+        pu = self.P[:nb, :nb]
+        full = sp.csc_matrix(pu + pu.T - sp.diags(pu.diagonal()))
+        if not np.all(np.isfinite(full.data)):
+            return False
+        return reduced_hessian_positive(full, sp.csc_matrix((0, nb)), rho=0.0)
+
+    def full_hessian(self, hess: Array) -> sp.csc_matrix:
+        """The symmetric (possibly indefinite) matrix of per-interval blocks on (dx, du, dp)."""
+        fa, fb = self._full
+        self._H.fill(hess[:, fa, fb].ravel())
+        return self._H.matrix.copy()
+
+    def bound_duals(self, z: Array, zbar: Array, radius: Array) -> tuple[Array, Array]:
+        """Masks over (dx, du, dp) of the bounds whose rows carry a positive multiplier in the QP
+        just solved — where the row is the NLP's bound, not the trust region (room ≤ radius)."""
+        nb, nh = self.n_box, self.box_hi.size
+        zh, zl = z[self.m_eq:self.m_eq + nh], z[self.m_eq + nh:self.m_eq + nh + self.box_lo.size]
+        tol = 1e-8 * (1.0 + float(np.max(np.abs(z[: self.m_eq]), initial=0.0)))
+        room_hi, room_lo = self.nlp.z_hi - zbar, zbar - self.nlp.z_lo
+        hi, lo = np.zeros(nb, dtype=bool), np.zeros(nb, dtype=bool)
+        hi[self.box_hi] = (zh > tol) & (room_hi[self.box_hi] <= radius[self.box_hi])
+        lo[self.box_lo] = (zl > tol) & (room_lo[self.box_lo] <= radius[self.box_lo])
+        return hi, lo
