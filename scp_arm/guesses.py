@@ -21,7 +21,7 @@ from .result import Status
 from .time_optimal import time_lower_bound
 from .transcription import double_integrator_rollout
 
-__all__ = ["Guess", "guess_horizon", "initial_guess", "starting_guesses"]
+__all__ = ["Guess", "guess_horizon", "initial_guess", "min_energy_closed_form", "starting_guesses"]
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ def guess_horizon(problem: Problem) -> float:
     return problem.T
 
 
-def _min_energy_unconstrained(problem: Problem) -> tuple[Array, Array] | None:
+def min_energy_closed_form(problem: Problem) -> tuple[Array, Array] | None:
     """The acceleration QP's solution in closed form when none of its inequalities binds.
 
     Without inequalities the QP is min Σ‖u_k‖² subject to the end state, per joint two linear
@@ -84,7 +84,7 @@ def initial_guess(problem: Problem) -> Guess:
         control=ControlMode.ACCEL, objective=Objective.ENERGY, T=guess_horizon(problem),
         constraints=Constraints(theta2_margin=c.theta2_margin, vmax=c.vmax,
                                 amax=c.amax if problem.control is ControlMode.ACCEL else None))
-    closed = _min_energy_unconstrained(relaxed)
+    closed = min_energy_closed_form(relaxed)
     x, u = closed if closed is not None else _accel_qp(relaxed)
     if problem.control is ControlMode.TORQUE:
         u = problem.arm.inverse_dynamics(x[:-1, :2], x[:-1, 2:], u)

@@ -118,7 +118,8 @@ def _solve_branch(problem: Problem, s: IKSolution, g: IKSolution,
     r = solve_joint(sub)
     ok = r.status is Status.OPTIMAL
     return Branch(**head, status=r.status, objective=r.objective if ok else None,  # type: ignore[arg-type]
-                  starts=r.starts, path_class=path_class(r)), (r if ok else None)
+                  starts=r.starts, path_class=path_class(r), reason="" if ok else r.message,
+                  optimality=r.optimality), (r if ok else None)
 
 
 def solve_pose(problem: Problem, solve_joint: Callable[[Problem], Result]) -> Result:
@@ -148,9 +149,9 @@ def solve_pose(problem: Problem, solve_joint: Callable[[Problem], Result]) -> Re
                   else Status.MAX_ITERATIONS)
         return replace(_empty(problem, status, "no IK combination gave an optimal, verified trajectory", "ik+scp",
                               t0, method="ik+scp", branches=tuple(branches)), iterations=iterations)
-    all_global = all(b.status is not Status.OPTIMAL or (len(b.starts) <= 1 and b.starts[0].guess == "qp")
-                     for b in branches)
-    optimality = (f"global (convex QP per IK combination, best of {len(branches)})" if all_global
+    all_global = all(b.status is Status.INFEASIBLE or b.optimality.startswith("global") for b in branches)
+    optimality = (f"global (best of {len(branches)} IK combinations, each solved globally or proved infeasible)"
+                  if all_global
                   else f"local (best over {len(branches)} IK combinations; per combination {best.optimality})")
     return replace(best, problem=problem, message=f"best of {len(branches)} IK combinations ({best.message})",
                    iterations=iterations, solve_time_s=time.perf_counter() - t0, method="ik+scp",

@@ -95,7 +95,8 @@ class Branch:
     objective: float | None = None
     starts: tuple[StartRecord, ...] = ()
     path_class: str = "n/a"
-    reason: str = ""
+    reason: str = ""  # why it is not optimal
+    optimality: str = ""  # what its optimum is: "global (...)" or "local (...)"
 
 
 @dataclass(frozen=True)

@@ -27,14 +27,11 @@ def start_record(name: str, r: Result) -> StartRecord:
 
 
 def best_of_starts(problem: Problem, solve_local: SolveLocal, starts: int) -> Result:
-    """The best optimal result of ``solve_local`` from the first ``starts`` guesses (a convex
-    problem is solved once: its optimum is global), with ``starts``, ``optimality``, the total
-    ``iterations`` and the total ``solve_time_s`` (guesses included) filled in. Without an
-    optimal start, the last start's result is returned (its status says why)."""
+    """The best optimal result of ``solve_local`` from the first ``starts`` guesses, with
+    ``starts``, ``optimality``, the total ``iterations`` and the total ``solve_time_s`` (guesses
+    included) filled in. Without an optimal start, the last start's result is returned (its
+    status says why)."""
     t0 = time.perf_counter()
-    if not problem.nonconvex_parts():
-        r = solve_local(problem, None)
-        return replace(r, starts=(start_record("qp", r),))
     guesses = starting_guesses(problem, limit=max(starts, 1))
     records, best, last = [], None, None
     for g in guesses:

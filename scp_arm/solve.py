@@ -25,7 +25,7 @@ from .presets import preset
 from .problem import Problem
 from .result import Result, Status
 from .scp import SCPSettings
-from .search import best_of_starts
+from .search import best_of_starts, start_record
 from .time_optimal import certified_by_relaxation
 from .verify import verify
 
@@ -73,8 +73,9 @@ def solve(problem: Problem, *, starts: int | None = None, relaxation_first: bool
 def _solve_joint(problem: Problem, *, starts: int, relaxation_first: bool, solver: str, verify_continuous: bool,
                  qp_settings: QPSettings | None, scp_settings: SCPSettings | None,
                  guess: tuple[Array, Array] | None, log: Callable[[str], None] | None) -> Result:
-    if not problem.nonconvex_parts():
-        return AccelQP(problem, qp_settings).solve(solver=solver, verify_continuous=verify_continuous)
+    if not problem.nonconvex_parts():  # one QP: its optimum is global
+        r = AccelQP(problem, qp_settings).solve(solver=solver, verify_continuous=verify_continuous)
+        return replace(r, starts=(start_record("qp", r),))
     if problem.free_time and relaxation_first:  # a certificate does not depend on a guess
         certified = certified_by_relaxation(problem, verify_continuous)
         if certified is not None:

@@ -72,7 +72,9 @@ def test_console_script_bad_input_has_no_traceback():
     assert proc.stdout == ""
 
 
+@pytest.mark.peer
 def test_bench_runs_at_a_tiny_size(tmp_path, capsys):
+    pytest.importorskip("casadi")
     # the benchmark command must not rot: one repetition at N = 10 (no timing is asserted)
     assert main(["bench", "--N", "10", "--reps", "1", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -86,7 +88,50 @@ def test_bench_bad_input(capsys):
     assert "N >= 2" in capsys.readouterr().err
 
 
-def test_bench_rows_of_the_cli_are_the_bench_module_rows():
-    from scp_arm import bench, cli
+def test_impossible_torque_limit_exits_3(capsys):
+    assert main(["solve", "torque", "--N", "40", "--tau-max", "5"]) == 3
+    err = capsys.readouterr().err
+    assert "max_iterations" in err or "solver_error" in err
 
-    assert cli._BENCH_ROWS == bench.PRESET_NAMES
+def test_verbose_cli_prints_one_line_per_iteration(tmp_path, capsys):
+    png, conv = tmp_path / "t.png", tmp_path / "c.png"
+    rc = main(["solve", "torque", "--N", "30", "--verbose", "--plot", str(png), "--convergence-plot", str(conv)])
+    assert rc == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()[:3].strip().isdigit() and " J " in ln]
+    assert len(lines) >= 2 and "radius" in lines[0]
+    assert png.stat().st_size > 10_000 and conv.stat().st_size > 10_000
+
+
+def test_unreachable_position_exits_1(capsys):
+    assert main(["solve", "ee-pose", "--posef", "1.0", "0.6"]) == 1
+    assert "outside the workspace" in capsys.readouterr().err
+
+def test_cli_q5_exits_1_with_the_reason_and_json(tmp_path, capsys):
+    js = tmp_path / "q5.json"
+    assert main(["solve", "ee-pose", "--json", str(js)]) == 1
+    assert "reachable yaws are 1.8653" in capsys.readouterr().err
+    data = json.loads(js.read_text())
+    assert data["status"] == "infeasible" and data["branches"] == [] and "infeasibility" in data
+
+
+def test_torque_time_preset_needs_a_limit_on_the_cli(capsys):
+    assert main(["solve", "time", "--control", "torque"]) == 2
+    assert "tau_max" in capsys.readouterr().err
+
+
+def test_report_command_regenerates_the_folder(tmp_path, capsys):
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "stale.txt").write_text("old")
+    assert main(["report", "--out", str(out), "--N", "16", "--no-gif"]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert "stale.txt" not in names  # regenerated from nothing
+    assert {"report.md", "results.json", "fig_accel.png", "fig_feasible_region.png", "fig_pose_analysis.png"} <= names
+    text = (out / "report.md").read_text()
+    assert "Mistakes in the seed report" in text and "NOT convex" in text and "0.7483314" in text
+    data = json.loads((out / "results.json").read_text())
+    assert data["ee-pose"]["status"] == "infeasible" and data["accel"]["status"] == "optimal"
+    assert data["convexity"]["accel"]["convex"] is True and data["convexity"]["torque"]["convex"] is False
+    assert not any(p.name.startswith(".rep-") for p in tmp_path.iterdir())  # no temporary folder left
+

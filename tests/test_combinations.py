@@ -53,7 +53,7 @@ def test_time_optimal_accel_between_two_poses():
     r = solve(preset("time", N=30, start=PoseBC(0.6, 0.3, None, label="pose0"),
                      goal=PoseBC(0.1, 0.5, None, label="posef")))
     assert r.objective == r.T and r.T > 0
-    assert len(r.extra["branches"]) == 4
+    assert len(r.branches) == 4
     np.testing.assert_allclose(ARM.ee_position(r.x[-1, :2]), [0.1, 0.5], atol=1e-9)
     assert np.abs(r.u).max() <= 10.0 + 1e-9
 

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
 from scp_arm import Arm, Constraints, ControlMode, PoseBC, Status, preset, solve, solve_ee_pose
-from scp_arm.cli import main
 from scp_arm.poses import compile_pose
 
 ARM = Arm()
@@ -17,10 +14,11 @@ ARM = Arm()
 def test_q5_is_infeasible_by_ik_with_the_numbers():
     r = solve_ee_pose()
     assert r.status is Status.INFEASIBLE
-    inf = r.extra["infeasibility"]
-    assert inf["end"] == "goal" and inf["pose"] == [0.4, 0.4, 1.8]
-    np.testing.assert_allclose(sorted(inf["reachable_yaws"]), [-0.2945, 1.8653], atol=5e-5)
-    assert inf["mismatch_rad"] == pytest.approx(1.8653 - 1.8, abs=5e-5)
+    (inf,) = r.infeasibility
+    assert inf.end == "goal" and inf.pose == (0.4, 0.4, 1.8)
+    np.testing.assert_allclose(sorted(inf.reachable_yaws), [-0.2945, 1.8653], atol=5e-5)
+    assert inf.mismatch_rad == pytest.approx(1.8653 - 1.8, abs=5e-5)
+    assert r.optimality == "" and r.method == "ik"
     assert "1.8653" in r.message and "-0.2945" in r.message
 
 
@@ -30,20 +28,12 @@ def test_start_pose_has_exactly_one_branch_on_the_ground():
     np.testing.assert_allclose(opts.solutions[0].theta, [0.0, 0.0], atol=1e-7)
 
 
-def test_unreachable_position_reports_the_distance(capsys):
+def test_unreachable_position_reports_the_distance():
     r = solve(preset("ee-pose", goal=PoseBC(1.0, 0.6, None, label="posef")))
     assert r.status is Status.INFEASIBLE
-    assert r.extra["infeasibility"]["distance_m"] == pytest.approx(np.hypot(1.0, 0.6) - 0.8, rel=1e-12)
-    assert main(["solve", "ee-pose", "--posef", "1.0", "0.6"]) == 1
-    assert "outside the workspace" in capsys.readouterr().err
+    assert r.infeasibility[0].distance_m == pytest.approx(np.hypot(1.0, 0.6) - 0.8, rel=1e-12)
 
 
-def test_cli_q5_exits_1_with_the_reason_and_json(tmp_path, capsys):
-    js = tmp_path / "q5.json"
-    assert main(["solve", "ee-pose", "--json", str(js)]) == 1
-    assert "reachable yaws are 1.8653" in capsys.readouterr().err
-    data = json.loads(js.read_text())
-    assert data["status"] == "infeasible" and data["branches"] == [] and "infeasibility" in data
 
 
 @pytest.fixture(scope="module")
@@ -54,29 +44,30 @@ def relaxed():
 def test_relaxed_problem_solves_every_branch_and_returns_the_best(relaxed):
     r = relaxed
     assert r.status is Status.OPTIMAL, r.message
-    branches = r.extra["branches"]
-    assert {(b["start_branch"], b["goal_branch"]) for b in branches} == {("straight", "up"), ("straight", "down")}
-    objs = [b["objective"] for b in branches]
-    assert all(b["status"] == "optimal" for b in branches)
+    branches = r.branches
+    assert {(b.start_branch, b.goal_branch) for b in branches} == {("straight", "up"), ("straight", "down")}
+    objs = [b.objective for b in branches]
+    assert all(b.status is Status.OPTIMAL for b in branches)
     assert r.objective == pytest.approx(min(objs), rel=1e-12)
-    assert all(b["guesses_tried"] == 3 for b in branches)
+    assert all([s.guess for s in b.starts] == ["direct", "folded", "raised"] for b in branches)
+    assert all(b.objective == min(s.objective for s in b.starts) for b in branches)
+    assert r.optimality.startswith("local") and r.problem.name == "ee-pose" and not r.problem.joint_space
     # the end effector reaches (0.4, 0.4) and the start is the stretched arm on the ground
     np.testing.assert_allclose(ARM.ee_position(r.x[-1, :2]), [0.4, 0.4], atol=1e-9)
     np.testing.assert_allclose(r.x[0, :2], [0.0, 0.0], atol=1e-9)
     assert r.verification.violations["ground_ee"] <= 1e-8 and r.verification.violations["ground_elbow"] <= 1e-8
     assert r.verification.max_dynamics_defect <= 1e-8
-    assert all(b["path_class"] for b in branches)
+    assert {b.goal_branch: b.path_class for b in branches} == {
+        "up": "forearm folded against the θ2 limit, elbow on the ground",
+        "down": "forearm folded against the θ2 limit, end effector on the ground"}
     # the continuous-time figures are computed for the returned trajectory (only for it)
     assert 0.0 < r.verification.max_flow_defect < 1e-2 and np.isfinite(r.verification.open_loop_drift)
 
 
 def test_single_start_tries_one_guess_per_branch_and_finds_the_same_optimum(relaxed):
-    from scp_arm.scp import SCPSettings
-
-    one = solve(preset("ee-pose", N=40, goal=PoseBC(0.4, 0.4, None, label="posef")),
-                scp_settings=SCPSettings(multistart=False))
+    one = solve(preset("ee-pose", N=40, goal=PoseBC(0.4, 0.4, None, label="posef")), starts=1)
     assert one.status is Status.OPTIMAL
-    assert all(b["guesses_tried"] == 1 and b["guesses"][0]["guess"] == "direct" for b in one.extra["branches"])
+    assert all([s.guess for s in b.starts] == ["direct"] for b in one.branches)
     assert one.objective == pytest.approx(relaxed.objective, rel=1e-9)
 
 
@@ -84,8 +75,9 @@ def test_accel_min_energy_between_two_poses_is_a_qp_per_branch():
     r = solve(preset("accel", N=30, start=PoseBC(0.5, 0.3, None, label="pose0"),
                      goal=PoseBC(-0.2, 0.5, None, label="posef")))
     assert r.status is Status.OPTIMAL
-    assert len(r.extra["branches"]) == 4
-    assert all(b["guesses_tried"] == 1 for b in r.extra["branches"])  # convex: one QP is global
+    assert len(r.branches) == 4
+    assert all([s.guess for s in b.starts] == ["qp"] for b in r.branches)  # convex: one QP is global
+    assert r.optimality.startswith("global")
     np.testing.assert_allclose(ARM.ee_position(r.x[0, :2]), [0.5, 0.3], atol=1e-9)
     np.testing.assert_allclose(ARM.ee_position(r.x[-1, :2]), [-0.2, 0.5], atol=1e-9)
 
@@ -95,7 +87,7 @@ def test_pose_with_yaw_picks_the_matching_branch():
     r = solve(preset("accel", N=20, start=PoseBC(0.5, 0.3, None, label="pose0"),
                      goal=PoseBC(0.4, 0.4, down.yaw, label="posef")))
     assert r.status is Status.OPTIMAL
-    assert {b["goal_branch"] for b in r.extra["branches"]} == {down.elbow}
+    assert {b.goal_branch for b in r.branches} == {down.elbow}
     assert ARM.fk(r.x[-1, :2])[2] == pytest.approx(down.yaw, abs=1e-9)
 
 
@@ -103,6 +95,6 @@ def test_branch_violating_a_bound_is_reported_not_solved():
     # a goal below the ground in one branch: that IK combination is infeasible at its end
     r = solve(preset("accel", N=20, control=ControlMode.ACCEL, start=PoseBC(0.6, 0.2, None, label="pose0"),
                      goal=PoseBC(0.55, 0.05, None, label="posef"), constraints=Constraints(ground=True)))
-    statuses = {b["goal_branch"]: b["status"] for b in r.extra["branches"]}
-    assert "infeasible" in statuses.values()
-    assert any("violates a constraint" in b.get("reason", "") for b in r.extra["branches"])
+    statuses = {b.goal_branch: b.status for b in r.branches}
+    assert Status.INFEASIBLE in statuses.values() and r.status is Status.OPTIMAL
+    assert any("violates a constraint" in b.reason for b in r.branches)

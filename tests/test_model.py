@@ -180,8 +180,11 @@ def test_forward_dynamics_jacobians_against_finite_differences(x, tau, arm):
     nfx = fd_jacobian(lambda z: arm.forward_dynamics(z, tau), x)
     nfu = fd_jacobian(lambda v: arm.forward_dynamics(x, v), tau)
     scale = 1.0 + np.abs(nfx).max()
-    np.testing.assert_allclose(fx, nfx, atol=1e-6 * scale)
-    np.testing.assert_allclose(fu, nfu, atol=1e-6 * (1 + np.abs(nfu).max()))
+    # central differences with step 1e-6 carry a rounding error ≈ 2e-16·|f|/1e-6 (light arms
+    # have large accelerations): the tolerance adds five times that to the truncation part
+    rounding = 1e-9 * float(np.abs(arm.forward_dynamics(x, tau)).max())
+    np.testing.assert_allclose(fx, nfx, atol=1e-6 * scale + rounding)
+    np.testing.assert_allclose(fu, nfu, atol=1e-6 * (1 + np.abs(nfu).max()) + rounding)
     # the combined evaluation used by RK4 returns the same three, f included
     f2, fx2, fu2 = arm.forward_dynamics_and_jacobians(x, tau)
     np.testing.assert_allclose(f2, arm.forward_dynamics(x, tau), rtol=1e-13, atol=1e-13 * scale)

@@ -69,7 +69,7 @@ def test_resolve_with_new_boundary_conditions_reuses_the_problem():
     assert second.objective == pytest.approx(j_star, rel=1e-8)
     np.testing.assert_allclose(second.u, u_star, atol=1e-8 * np.abs(u_star).max())
     np.testing.assert_allclose(second.x[0], start.state, atol=1e-9)
-    assert second.solve_time_s < first.solve_time_s + 1.0  # a real number, reported both ways
+    assert 0.0 < second.solve_time_s and math.isfinite(first.solve_time_s)  # measured, both ways
     assert first.objective == pytest.approx(closed_form(60)[1], rel=1e-8)
 
 
@@ -116,33 +116,33 @@ def test_solver_failure_is_a_status_not_optimal():
 def test_nonconvex_variants_go_to_scp_and_inactive_ground_changes_nothing():
     # the default move never comes near the ground: SCP must return the QP optimum
     r = solve(preset("accel", N=50, constraints=Constraints(ground=True)))
-    assert r.status is Status.OPTIMAL and r.extra["method"] == "scp"
+    assert r.status is Status.OPTIMAL and r.method == "scp"
     assert r.objective == pytest.approx(closed_form(50)[1], rel=1e-9)
     assert r.verification.violations["ground_ee"] == 0.0
     # torque limits under acceleration control are nonconvex (τ = Mθ̈ + c + g): SCP, and they hold
     r = solve(preset("accel", N=40, constraints=Constraints(tau_max=25.0)))
-    assert r.status is Status.OPTIMAL and r.extra["method"] == "scp"
+    assert r.status is Status.OPTIMAL and r.method == "scp"
     assert r.verification.violations["tau_max"] <= 1e-8
-    assert "torque limits" in " ".join(r.extra["nonconvex_parts"])
+    assert "torque limits" in " ".join(r.nonconvex_parts)
 
 
 @pytest.mark.parametrize("n", [2, 3, 10, 100])
 def test_guess_in_closed_form_is_the_qp_optimum(n):
     # the SCP guess skips the QP when no inequality binds: min-norm solution of the end-state equations
-    from scp_arm.solve import _min_energy_unconstrained
+    from scp_arm.guesses import min_energy_closed_form
 
-    x, u = _min_energy_unconstrained(preset("accel", N=n))
+    x, u = min_energy_closed_form(preset("accel", N=n))
     np.testing.assert_allclose(u, closed_form(n)[0], rtol=0, atol=1e-10 * np.abs(u).max())
     qp = AccelQP(preset("accel", N=n)).solve(verify_continuous=False)
     np.testing.assert_allclose(x, qp.x, atol=1e-9)
 
 
 def test_guess_in_closed_form_declines_when_a_bound_binds():
-    from scp_arm.solve import _min_energy_unconstrained, initial_guess
+    from scp_arm.guesses import initial_guess, min_energy_closed_form
 
     # moving towards the θ2 limit at 2 rad/s, the unconstrained optimum overshoots it
     p = preset("accel", N=40, start=JointBC((0.1, math.pi - 0.2), (0.0, 2.0), label="theta0"),
                goal=JointBC((0.5, math.pi - 0.3), label="thetaf"))
-    assert _min_energy_unconstrained(p) is None
-    x, _u, _ = initial_guess(p.replace(control=p.control))
+    assert min_energy_closed_form(p) is None
+    x = initial_guess(p).x
     assert x[:, 1].max() <= math.pi - 0.1 + 1e-8  # the QP was solved, with the bound

@@ -5,7 +5,7 @@ Continuous-time verification here: the exact flow from every node (solve_ivp, rt
 meets the next node within the RK4 error the transcription promises — estimated independently
 by Richardson extrapolation, |F_s − F_2s|·16/15 with s and 2s substeps (factor 2 of slack) —,
 and the path constraints hold between the nodes (8 points per interval) within the bound
-below. Constraints are imposed at the nodes (SPEC §2), so an active bound may be exceeded
+below. Constraints are imposed at the nodes (docs/problem.md), so an active bound may be exceeded
 between two nodes by at most the parabola bound h²/8 · max|q̈|, q the constrained quantity
 (θ2: |θ̈2|; heights y: ≤ (l1 + l2)(|θ̈|₁ + |θ̇|₁²)) — 1e-2 and more at N = 30. That is the
 transcription, reported in every result; the check asserts the excursion stays within that
@@ -15,26 +15,24 @@ bound (with a factor 2). Four RK4 substeps per interval at N = 30.
 from __future__ import annotations
 
 import math
-import time
-from collections import Counter
 
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from scp_arm import Arm, Constraints, JointBC, PoseBC, Status, preset, solve
+from scp_arm import Arm, Constraints, ControlMode, JointBC, PoseBC, Status, preset, solve
 
 SUBSTEPS = 4
-COUNTS: Counter[str] = Counter()
-TIMES: list[float] = []
 ARM = Arm()
+pytestmark = pytest.mark.slow
 
 
 def excursion_bound(result) -> float:
     """2 · h²/8 · (a bound on the second time derivative of every constrained quantity)."""
     h = result.T / result.N
     x = result.x
-    acc = ARM.joint_acceleration(x[:-1], result.u) if result.control == "torque" else result.u
+    acc = ARM.joint_acceleration(x[:-1], result.u) if result.problem.control is ControlMode.TORQUE else result.u
     a1 = float(np.max(np.sum(np.abs(acc), axis=1)))
     v1 = float(np.max(np.sum(np.abs(x[:, 2:]), axis=1)))
     qdd = max(float(np.max(np.abs(acc))), (ARM.l1 + ARM.l2) * (a1 + v1 * v1))
@@ -44,7 +42,7 @@ def excursion_bound(result) -> float:
 def flow_bound(result) -> float:
     """2 · the Richardson estimate of the per-interval RK4 error; under acceleration control the
     ZOH step is exact, so the flow defect is the discrete defect (gated at 1e-8)."""
-    if result.control != "torque":
+    if result.problem.control is not ControlMode.TORQUE:
         return 1e-8
     from scp_arm import TorqueModel
     from scp_arm.transcription import RK4
@@ -57,7 +55,6 @@ def flow_bound(result) -> float:
 
 
 def check(result) -> None:
-    COUNTS[result.status.value] += 1
     if result.status is Status.OPTIMAL:
         v = result.verification
         assert v is not None
@@ -76,10 +73,8 @@ theta1 = st.floats(-0.5, math.pi + 0.5)
 @settings(max_examples=8)
 @given(theta1, theta2, theta1, theta2)
 def test_random_joint_moves_torque(a1, a2, b1, b2):
-    t0 = time.perf_counter()
     r = solve(preset("torque", N=30, substeps=SUBSTEPS, start=JointBC((a1, a2), label="theta0"),
                      goal=JointBC((b1, b2), label="thetaf")))
-    TIMES.append(time.perf_counter() - t0)
     check(r)
 
 
@@ -93,14 +88,12 @@ def positions(draw):
 @settings(max_examples=5)
 @given(positions(), positions())
 def test_random_pose_moves_with_ground(p0, pf):
-    t0 = time.perf_counter()
     problem = preset("accel", N=30, start=PoseBC(*p0, None, label="pose0"),
                      goal=PoseBC(*pf, None, label="posef"), constraints=Constraints(ground=True))
     r = solve(problem)
-    TIMES.append(time.perf_counter() - t0)
     check(r)
-    for b in r.extra["branches"]:
-        assert b["status"] == "optimal" or b.get("reason") or b.get("guesses")
+    for b in r.branches:
+        assert b.status is Status.OPTIMAL or b.reason, "a branch that is not optimal must say why"
 
 
 @settings(max_examples=5)
@@ -111,10 +104,24 @@ def test_random_time_optimal_accel(a1, a2, b1, b2):
     r = solve(preset("time", N=30, start=start, goal=goal, constraints=Constraints(amax=10.0)))
     check(r)
     if r.status is Status.OPTIMAL:  # without ground constraints the bound is attained on an even grid
-        assert r.extra["certificate"]["gap_s"] <= 1e-7
+        assert r.certificate.gap_s <= 1e-7
 
 
-def teardown_module() -> None:
-    total = sum(COUNTS.values())
-    med = float(np.median(TIMES)) if TIMES else math.nan
-    print(f"\nreliability: {total} problems, {dict(COUNTS)}, median solve {med:.2f} s")
+def test_success_rate_on_seeded_random_moves():
+    """The properties above hold for any status; this asserts how often the answer is optimal:
+    every one of 10 seeded random torque moves (N = 30, four RK4 substeps) and 6 seeded random
+    time-optimal moves with ground constraints is solved to a verified optimum."""
+    rng = np.random.default_rng(2026)
+    results = []
+    for _ in range(10):
+        a, b = rng.uniform([-0.5, -2.5], [2.5, 2.5]), rng.uniform([-0.5, -2.5], [2.5, 2.5])
+        results.append(solve(preset("torque", N=30, substeps=SUBSTEPS, start=JointBC(tuple(a), label="theta0"),
+                                    goal=JointBC(tuple(b), label="thetaf"))))
+    for _ in range(6):
+        a, b = rng.uniform([0.3, -1.5], [2.5, 1.5]), rng.uniform([0.3, -1.5], [2.5, 1.5])
+        results.append(solve(preset("time", N=30, start=JointBC(tuple(a), label="theta0"),
+                                    goal=JointBC(tuple(b), label="thetaf"))))
+    for r in results:
+        check(r)
+    failed = [r.message for r in results if r.status is not Status.OPTIMAL]
+    assert not failed, failed

@@ -8,19 +8,18 @@ import numpy as np
 import pytest
 
 from scp_arm import Constraints, ControlMode, Status, preset, solve, solve_time
-from scp_arm.cli import main
-from scp_arm.peers import solve_ipopt
 from scp_arm.problem import JointBC
-from scp_arm.scp import SCPSettings
-from scp_arm.solve import relaxation_optimum, time_lower_bound
+from scp_arm.time_optimal import relaxation_optimum, time_lower_bound
 
 T_STAR = 2.0 * math.sqrt(1.4 / 10.0)  # max_i 2√(|Δθ_i|/a_max) = 0.748331477354788 s
 
 
-def test_closed_form_value():
-    assert T_STAR == pytest.approx(0.748331477, abs=1e-9)
+def test_lower_bound_is_the_closed_form():
     lb, why = time_lower_bound(preset("time"))
-    assert lb == pytest.approx(T_STAR, rel=1e-15) and "bang-bang" in why
+    assert lb == pytest.approx(0.748331477354788, rel=1e-15) and "bang-bang" in why
+    # the binding joint changes with the limits: joint 1 alone at amax = (1, 10)
+    lb1, _ = time_lower_bound(preset("time", constraints=Constraints(amax=(1.0, 10.0))))
+    assert lb1 == pytest.approx(2.0 * math.sqrt(0.9 / 1.0), rel=1e-15)
 
 
 @pytest.mark.parametrize("n", [50, 100])
@@ -29,10 +28,10 @@ def test_q3_is_solved_exactly_on_an_even_grid_with_certificate(n):
     assert r.status is Status.OPTIMAL, r.message
     assert abs(r.T - T_STAR) <= 1e-7
     assert r.objective == r.T
-    cert = r.extra["certificate"]
-    assert cert["lower_bound_s"] == pytest.approx(T_STAR, rel=1e-15)
-    assert 0.0 <= cert["gap_s"] + 1e-12 and cert["gap_s"] <= 1e-7
-    assert cert["globally_optimal"] is True
+    cert = r.certificate
+    assert cert.lower_bound_s == pytest.approx(T_STAR, rel=1e-15)
+    assert 0.0 <= cert.gap_s + 1e-12 and cert.gap_s <= 1e-7
+    assert cert.globally_optimal is True
     v = r.verification
     assert v.max_dynamics_defect <= 1e-8 and v.max_constraint_violation <= 1e-8
     # acceleration control is exact: the flow from every node lands on the next node
@@ -66,10 +65,10 @@ def test_relaxation_optimum_is_the_synchronised_bang_bang_on_the_grid():
 def test_q3_shortcut_and_scp_agree():
     fast = solve_time(N=100)
     assert fast.status is Status.OPTIMAL and fast.iterations == 0 and fast.solver == "relaxation"
-    assert fast.T == T_STAR and fast.extra["certificate"]["globally_optimal"] is True
+    assert fast.T == T_STAR and fast.certificate.globally_optimal is True and fast.optimality.startswith("global")
     assert fast.verification.max_dynamics_defect <= 1e-13
-    scp = solve_time(N=100, scp_settings=SCPSettings(relaxation_first=False))
-    assert scp.status is Status.OPTIMAL and scp.extra["method"] == "scp" and scp.iterations > 0
+    scp = solve(preset("time", N=100), relaxation_first=False)
+    assert scp.status is Status.OPTIMAL and scp.method == "scp" and scp.iterations > 0
     assert abs(scp.T - fast.T) <= 1e-9
 
 
@@ -81,46 +80,22 @@ def test_shortcut_declined_when_the_straight_line_hits_the_ground():
     x, _u, _ = relaxation_optimum(p)
     assert min(p.arm.ee_position(x[:, :2])[:, 1]) < -1e-3
     r = solve(p)
-    assert r.status is Status.OPTIMAL and r.extra["method"] == "scp", r.message
+    assert r.status is Status.OPTIMAL and r.method == "scp", r.message
     assert r.verification.violations["ground_ee"] <= 1e-8
     lb = time_lower_bound(p)[0]
-    assert lb is not None and abs(r.T - lb) <= 1e-9 and r.extra["certificate"]["globally_optimal"] is True
+    assert lb is not None and abs(r.T - lb) <= 1e-9 and r.certificate.globally_optimal is True
 
 
 def test_odd_grid_cannot_reach_the_bound_and_says_so():
     r = solve_time(N=51)
     assert r.status is Status.OPTIMAL
-    cert = r.extra["certificate"]
-    assert cert["gap_s"] > 1e-6 and cert["globally_optimal"] is False
+    cert = r.certificate
+    assert cert.gap_s > 1e-6 and cert.globally_optimal is False
     assert r.T > T_STAR
 
 
-def test_time_optimal_with_torque_limits_against_ipopt():
-    problem = preset("time", N=50, control=ControlMode.TORQUE,
-                     constraints=Constraints(theta2_margin=0.01, ground=True, tau_max=30.0))
-    r = solve(problem)
-    assert r.status is Status.OPTIMAL, r.message
-    assert np.abs(r.u).max() <= 30.0 + 1e-9
-    assert r.verification.max_dynamics_defect <= 1e-8
-    # verified in continuous time: the exact flow from every node stays close to the next node,
-    # and the constraints hold between the nodes up to the discretisation
-    assert r.verification.max_flow_defect < 1e-3 and r.verification.max_refined_violation < 1e-2
-    assert r.extra["certificate"]["lower_bound_s"] is None  # no bound is claimed for torque limits
-    # IPOPT warm-started at our point (small bound push and barrier: the point is kept, not pushed inside)
-    peer = solve_ipopt(problem, r.x, r.u, T_guess=r.T, options={"bound_push": 1e-9, "bound_frac": 1e-9,
-                                                                 "mu_init": 1e-6})
-    assert peer.success
-    # singular arcs make the optimum flat: SCP stops within a few 1e-6 (relative) of IPOPT's
-    assert abs(peer.objective - r.T) <= 1e-5 * r.T
-    # and IPOPT's point is a fixed point of SCP to 1e-7
-    back = solve(problem.replace(T=peer.objective), guess=(peer.x, peer.u))
-    assert back.status is Status.OPTIMAL
-    assert abs(back.T - peer.objective) <= 1e-7 * peer.objective
 
 
-def test_torque_time_preset_needs_a_limit_on_the_cli(capsys):
-    assert main(["solve", "time", "--control", "torque"]) == 2
-    assert "tau_max" in capsys.readouterr().err
 
 
 def test_time_optimal_mixed_limits_accel_control():
@@ -130,4 +105,4 @@ def test_time_optimal_mixed_limits_accel_control():
     assert r.status is Status.OPTIMAL, r.message
     assert r.verification.violations["tau_max"] <= 1e-8
     assert r.T >= T_STAR - 1e-9
-    assert r.extra["certificate"]["lower_bound_s"] == pytest.approx(T_STAR)
+    assert r.certificate.lower_bound_s == pytest.approx(T_STAR)

@@ -1,7 +1,8 @@
 """Torque-controlled minimum-energy move: SCP against IPOPT on the same transcription.
 
-Medians over repetitions after a warm-up, measured in one run. Run:
-    python analysis/bench_torque.py [reps]
+Medians over repetitions after a warm-up, measured in one run, with our time split by phase.
+Needs CasADi (the ``bench`` extra). Run:
+    python benchmarks/bench_torque.py [reps] [N ...]
 """
 
 from __future__ import annotations
@@ -12,15 +13,15 @@ import time
 import numpy as np
 
 from scp_arm import preset, solve
+from scp_arm.guesses import initial_guess
 from scp_arm.peers import solve_ipopt
-from scp_arm.solve import initial_guess
 
 
-def main(reps: int = 5) -> None:
+def main(reps: int = 5, sizes: tuple[int, ...] = (50, 100, 200)) -> None:
     print("| N | J (SCP) | J (IPOPT, same guess) | convex solves | Newton steps | SCP solve [ms] | "
           "IPOPT wall [ms] | IPOPT own [ms] | IPOPT it | guess | Jacobians | Hessian | QP build | QP solve | polish |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for n in (50, 100, 200):
+    for n in sizes:
         problem = preset("torque", N=n)
         solve(problem, verify_continuous=False)  # warm-up (imports, caches)
         runs = []
@@ -30,9 +31,10 @@ def main(reps: int = 5) -> None:
             runs.append((time.perf_counter() - t0, r))
         wall = np.median([t for t, _ in runs])
         r = runs[0][1]
-        tm = r.extra["timings_s"]
+        tm = r.timings
         total = r.solve_time_s
-        x0, u0, _ = initial_guess(problem)
+        g = initial_guess(problem)
+        x0, u0 = g.x, g.u
         solve_ipopt(problem, x0, u0)  # warm-up
         peers = [solve_ipopt(problem, x0, u0) for _ in range(reps)]
         pw = np.median([p.solve_time_s for p in peers])
@@ -45,4 +47,4 @@ def main(reps: int = 5) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5, tuple(int(a) for a in sys.argv[2:]) or (50, 100, 200))

@@ -6,11 +6,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scp_arm import JointBC, Status, preset, solve
+from scp_arm import Constraints, ControlMode, JointBC, Status, preset, solve
+from scp_arm.guesses import initial_guess
+
+pytest.importorskip("casadi")
 from scp_arm.peers import solve_ipopt
-from scp_arm.solve import initial_guess
+
+pytestmark = pytest.mark.peer
 
 OBJ_TOL, TRAJ_TOL = 1e-6, 1e-4
+MOVES = [
+    ((0.0, 0.0), (0.5, -0.5), 0.1),
+    ((-0.5, 1.0), (0.8, 0.2), 0.1),
+    ((1.2, -1.0), (0.3, 0.9), 0.1),
+    ((0.2, 2.5), (1.0, 2.7), 0.3),  # θ2 near the limit π − 0.3 and pushed onto it
+]
 
 
 def assert_same_optimum(ours, x, u, objective):
@@ -21,7 +31,8 @@ def assert_same_optimum(ours, x, u, objective):
 
 def test_default_problem_n100_same_optimum_from_the_same_guess():
     problem = preset("torque", N=100)
-    x0, u0, _ = initial_guess(problem)
+    g = initial_guess(problem)
+    x0, u0 = g.x, g.u
     ours = solve(problem)
     peer = solve_ipopt(problem, x0, u0)
     assert ours.status is Status.OPTIMAL and peer.success
@@ -39,25 +50,16 @@ def test_default_problem_each_solver_confirms_the_other(n):
     peer_at_ours = solve_ipopt(problem, ours.x, ours.u)
     assert peer_at_ours.success
     assert_same_optimum(ours, peer_at_ours.x, peer_at_ours.u, peer_at_ours.objective)
-    x0, u0, _ = initial_guess(problem)
+    g = initial_guess(problem)
+    x0, u0 = g.x, g.u
     peer = solve_ipopt(problem, x0, u0)
     ours_at_peer = solve(problem, guess=(peer.x, peer.u))
     assert ours_at_peer.status is Status.OPTIMAL
     assert_same_optimum(ours_at_peer, peer.x, peer.u, peer.objective)
 
 
-MOVES = [
-    ((0.0, 0.0), (0.5, -0.5), 0.1),
-    ((-0.5, 1.0), (0.8, 0.2), 0.1),
-    ((1.2, -1.0), (0.3, 0.9), 0.1),
-    ((0.2, 2.5), (1.0, 2.7), 0.3),  # θ2 near the limit π − 0.3 and pushed onto it
-]
-
-
 @pytest.mark.parametrize("a,b,margin", MOVES)
 def test_other_moves_agree_with_ipopt(a, b, margin):
-    from scp_arm import Constraints
-
     problem = preset("torque", N=50, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf"),
                      constraints=Constraints(theta2_margin=margin))
     ours = solve(problem)
@@ -65,17 +67,36 @@ def test_other_moves_agree_with_ipopt(a, b, margin):
     peer = solve_ipopt(problem, ours.x, ours.u)
     assert peer.success
     assert_same_optimum(ours, peer.x, peer.u, peer.objective)
-    x0, u0, _ = initial_guess(problem)
-    cold = solve_ipopt(problem, x0, u0)
-    # report, not gate: which local optimum a cold IPOPT run finds
-    print(f"{a}->{b}: SCP {ours.objective:.10g}, IPOPT cold {cold.objective:.10g} ({cold.iterations} it)")
 
 
 def test_a_move_with_the_theta2_bound_active():
-    from scp_arm import Constraints
-
     problem = preset("torque", N=50, start=JointBC((0.2, 2.5), label="theta0"),
                      goal=JointBC((1.0, 2.7), label="thetaf"), constraints=Constraints(theta2_margin=0.3))
     ours = solve(problem)
     hi = np.pi - 0.3
     assert ours.x[:, 1].max() == pytest.approx(hi, abs=1e-10)
+
+
+
+def test_time_optimal_with_torque_limits_against_ipopt():
+    problem = preset("time", N=50, control=ControlMode.TORQUE,
+                     constraints=Constraints(theta2_margin=0.01, ground=True, tau_max=30.0))
+    r = solve(problem)
+    assert r.status is Status.OPTIMAL, r.message
+    assert np.abs(r.u).max() <= 30.0 + 1e-9
+    assert r.verification.max_dynamics_defect <= 1e-8
+    # verified in continuous time: the exact flow from every node stays close to the next node,
+    # and the constraints hold between the nodes up to the discretisation
+    assert r.verification.max_flow_defect < 1e-3 and r.verification.max_refined_violation < 1e-2
+    assert r.certificate.lower_bound_s is None  # no bound is claimed for torque limits
+    # IPOPT warm-started at our point (small bound push and barrier: the point is kept, not pushed inside)
+    peer = solve_ipopt(problem, r.x, r.u, T_guess=r.T, options={"bound_push": 1e-9, "bound_frac": 1e-9,
+                                                                 "mu_init": 1e-6})
+    assert peer.success
+    # singular arcs make the optimum flat: SCP stops within a few 1e-6 (relative) of IPOPT's
+    assert abs(peer.objective - r.T) <= 1e-5 * r.T
+    # and IPOPT's point is a fixed point of SCP to 1e-7
+    back = solve(problem.replace(T=peer.objective), guess=(peer.x, peer.u))
+    assert back.status is Status.OPTIMAL
+    assert abs(back.T - peer.objective) <= 1e-7 * peer.objective
+

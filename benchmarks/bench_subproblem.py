@@ -1,7 +1,7 @@
 """Which route is faster for the SCP subproblem: CVXPY with Parameters (DPP) or sparse
 matrices straight into Clarabel with value updates? Same QP, same solver, same data.
 
-Run: python analysis/bench_subproblem.py [N]
+Run: python benchmarks/bench_subproblem.py [N] [QP tolerance]
 """
 
 from __future__ import annotations
@@ -13,9 +13,10 @@ import cvxpy as cp
 import numpy as np
 
 from scp_arm import preset
+from scp_arm.guesses import initial_guess
 from scp_arm.nlp import build_nlp
-from scp_arm.scp import SCPSettings, _SubQP
-from scp_arm.solve import initial_guess
+from scp_arm.scp import SCPSettings, evaluate
+from scp_arm.scp.subqp import SubQP
 
 
 def cvxpy_subproblem(n: int):
@@ -43,13 +44,14 @@ def cvxpy_subproblem(n: int):
 def main(n: int = 100) -> None:
     problem = preset("torque", N=n)
     nlp = build_nlp(problem)
-    x, u, _ = initial_guess(problem)
-    F, A, B, _ = nlp.dynamics(x[:-1], u, np.zeros(0))
-    defect = F - x[1:]
+    g = initial_guess(problem)
+    x, u = g.x, g.u
+    ev = evaluate(nlp, x, u, np.zeros(0))
+    A, B, defect = ev.A, ev.B, ev.defect
     # direct route
-    qp = _SubQP(nlp, SCPSettings(qp_tol=float(sys.argv[2]) if len(sys.argv) > 2 else 1e-8))
+    qp = SubQP(nlp, SCPSettings(qp_tol=float(sys.argv[2]) if len(sys.argv) > 2 else 1e-8))
     t0 = time.perf_counter()
-    qp.set_jacobians(A, B, np.zeros((n, 4, 0)), None, None, None)
+    qp.set_jacobians(ev)
     qp.b[: n * 4] = defect.ravel()
     qp.b[qp.m_eq:qp.m_eq + 2 * qp.n_box] = 1.0
     qp.q[qp.o_u:qp.o_p] = (2.0 / n * u).ravel()
@@ -59,7 +61,7 @@ def main(n: int = 100) -> None:
     times = []
     for _ in range(10):
         t0 = time.perf_counter()
-        qp.set_jacobians(A, B, np.zeros((n, 4, 0)), None, None, None)
+        qp.set_jacobians(ev)
         qp.solve()
         times.append(time.perf_counter() - t0)
     print(f"direct Clarabel, N={n}: first solve (setup + factorisation) {1e3 * first:.1f} ms, "

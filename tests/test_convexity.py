@@ -1,24 +1,11 @@
-"""Convexity verdicts with certificates re-checked independently; figures and the report command."""
+"""Convexity verdicts made by the program, every certificate re-checked independently."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
-import pytest
 
-from scp_arm import Arm, Constraints, ControlMode, PoseBC, preset, solve
-from scp_arm.analysis import analyse
-from scp_arm.cli import main
-from scp_arm.plotting import (
-    plot_convergence,
-    plot_feasible_region,
-    plot_pose_analysis,
-    plot_snapshots,
-    plot_trajectory,
-    save_animation,
-    save_figure,
-)
+from scp_arm import Arm, Constraints, ControlMode, PoseBC, preset
+from scp_arm.convexity import analyse
 
 ARM = Arm()
 
@@ -98,60 +85,6 @@ def test_mixed_limit_certificate_rechecked():
     assert np.max(np.abs(ARM.joint_acceleration(0.5 * (xa + xb), 0.5 * (ua + ub)))) > 10.0
 
 
-@pytest.fixture(scope="module")
-def small_results():
-    return {"time": solve(preset("time", N=20)), "torque": solve(preset("torque", N=20))}
-
-
-def test_every_figure_function_smoke(tmp_path, small_results):
-    r, rt = small_results["time"], small_results["torque"]
-    cert = part(analyse(preset("time")), "y_elbow").certificate
-    figs = {
-        "traj.png": plot_trajectory(r, preset("time", N=20)),
-        "conv.png": plot_convergence(rt),
-        "region.png": plot_feasible_region(ARM, (-3.13, 3.13), cert, r.x, resolution=61),
-        "pose.png": plot_pose_analysis(ARM, (0.8, 0.0, 0.0), (0.4, 0.4, 1.8)),
-        "snap.png": plot_snapshots(rt, ARM, frames=5),
-    }
-    for name, fig in figs.items():
-        path = save_figure(fig, tmp_path / name)
-        assert path.read_bytes()[:4] == b"\x89PNG"
-    gif = save_animation(rt, ARM, tmp_path / "a.gif", frames=4)
-    assert gif.read_bytes()[:3] == b"GIF"
-
-
-def test_report_command_regenerates_the_folder(tmp_path, capsys):
-    out = tmp_path / "rep"
-    out.mkdir()
-    (out / "stale.txt").write_text("old")
-    assert main(["report", "--out", str(out), "--N", "16", "--no-gif"]) == 0
-    names = {p.name for p in out.iterdir()}
-    assert "stale.txt" not in names  # regenerated from nothing
-    assert {"report.md", "results.json", "fig_accel.png", "fig_feasible_region.png", "fig_pose_analysis.png"} <= names
-    text = (out / "report.md").read_text()
-    assert "Mistakes in the seed report" in text and "NOT convex" in text and "0.7483314" in text
-    data = json.loads((out / "results.json").read_text())
-    assert data["ee-pose"]["status"] == "infeasible" and data["accel"]["status"] == "optimal"
-    assert data["convexity"]["accel"]["convex"] is True and data["convexity"]["torque"]["convex"] is False
-    assert not any(p.name.startswith(".rep-") for p in tmp_path.iterdir())  # no temporary folder left
-
-
-def test_failed_report_leaves_the_previous_one(tmp_path, monkeypatch):
-    out = tmp_path / "rep"
-    out.mkdir()
-    (out / "report.md").write_text("previous")
-    import scp_arm.report as rep
-
-    def boom(*_a, **_k):
-        raise RuntimeError("solver exploded")
-
-    monkeypatch.setattr(rep, "solve", boom)
-    with pytest.raises(RuntimeError):
-        rep.build_report(out, N=10, gif=False)
-    assert (out / "report.md").read_text() == "previous"
-    assert [p.name for p in tmp_path.iterdir()] == ["rep"]
-
-
 def test_torque_limit_certificate_under_accel_control():
     problem = preset("accel", control=ControlMode.ACCEL, constraints=Constraints(tau_max=20.0))
     cert = part(analyse(problem), "|τ_i| ≤ tau_max").certificate
@@ -159,3 +92,4 @@ def test_torque_limit_certificate_under_accel_control():
     tau = lambda x, a: ARM.inverse_dynamics(x[:2], x[2:], a)  # noqa: E731
     assert np.all(np.abs(tau(xa, ua)) <= 20.0) and np.all(np.abs(tau(xb, ub)) <= 20.0)
     assert np.max(np.abs(tau(0.5 * (xa + xb), 0.5 * (ua + ub)))) > 20.0
+

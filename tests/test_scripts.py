@@ -1,0 +1,41 @@
+"""Every script under analysis/ and benchmarks/ runs (smoke, at small sizes, in a temporary folder)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(script: str, *args: str, cwd: Path) -> str:
+    proc = subprocess.run([sys.executable, str(ROOT / script), *args], cwd=cwd, capture_output=True, text=True,
+                          check=False, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def test_convexity_figures_script_writes_both_figures(tmp_path):
+    out = run("analysis/convexity_figures.py", "--out", str(tmp_path / "figs"), "--N", "20", cwd=tmp_path)
+    for name in ("fig_feasible_region.png", "fig_pose_analysis.png"):
+        assert (tmp_path / "figs" / name).read_bytes()[:4] == b"\x89PNG"
+    assert "time: NOT convex" in out and "< 0 at their midpoint" in out
+    assert "misses the nearest by 0.0653 rad" in out  # the IK proof of the ee-pose infeasibility
+    assert {p.name for p in tmp_path.iterdir()} == {"figs"}  # nothing else written
+
+
+def test_subproblem_benchmark_runs(tmp_path):
+    out = run("benchmarks/bench_subproblem.py", "10", cwd=tmp_path)
+    assert "direct Clarabel, N=10" in out and "CVXPY DPP + Clarabel, N=10" in out
+
+
+@pytest.mark.peer
+def test_torque_benchmark_runs(tmp_path):
+    pytest.importorskip("casadi")
+    out = run("benchmarks/bench_torque.py", "1", "20", cwd=tmp_path)
+    row = next(line for line in out.splitlines() if line.startswith("| 20 |"))
+    j_ours, j_ipopt = (float(c) for c in row.split("|")[2:4])
+    assert j_ours == pytest.approx(j_ipopt, rel=1e-6)  # the same optimum from the same guess
