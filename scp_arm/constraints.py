@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import Array
+from .model import Array, wrap_angle
 from .problem import JointBC, PoseBC, Problem
 
 __all__ = ["boundary_violations", "node_violations", "path_violations"]
@@ -56,8 +56,7 @@ def boundary_violations(problem: Problem, x: Array) -> dict[str, float]:
             pose = arm.fk(xk[:2])
             res_list = [abs(pose[0] - bc.x), abs(pose[1] - bc.y)]
             if bc.yaw is not None:
-                d = (pose[2] - bc.yaw + np.pi) % (2 * np.pi) - np.pi
-                res_list.append(abs(d))
+                res_list.append(abs(float(wrap_angle(pose[2] - bc.yaw))))
             res = np.concatenate([res_list, np.abs(xk[2:] - np.asarray(bc.dtheta))])
         out[name] = float(np.max(res))
     return out

@@ -42,8 +42,7 @@ class QPSettings:
     clarabel_tol: float = 1e-10  # gap and feasibility tolerance of Clarabel, range (1e-12, 1e-6)
     osqp_eps: float = 1e-8  # eps_abs = eps_rel of OSQP, range (1e-10, 1e-3); polishing refines it
     osqp_max_iter: int = 20_000  # OSQP iteration cap, range (4e3, 1e6)
-    clarabel_refinement: bool = False  # Clarabel's iterative refinement: a quarter of the solve time here,
-    #   same objective to 1e-15 without it (measured at N = 100)
+    clarabel_refinement: bool = False  # Clarabel's iterative refinement (not needed for this QP's digits)
 
     def options(self, solver: str) -> dict[str, Any]:
         if solver == "clarabel":

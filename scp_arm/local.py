@@ -28,8 +28,9 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
     includes making the default guess. The status is the engine's, demoted by the verification."""
     t0 = time.perf_counter()
     nlp = build_nlp(problem)
+    t_nlp = time.perf_counter() - t0
     guess = initial_guess(problem) if guess is None else guess
-    t_guess = time.perf_counter() - t0
+    t_guess = time.perf_counter() - t0 - t_nlp
     p0 = np.array([guess.T / problem.N]) if problem.free_time else None
     out = solve_scp(nlp, guess.x, guess.u, p0, settings=settings, log=log)
     T = float(out.p[0]) * problem.N if problem.free_time else problem.T
@@ -39,6 +40,7 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
                     solver="scp+clarabel", iterations=out.iterations, solve_time_s=time.perf_counter() - t0,
                     history=tuple(out.history), method="scp",
                     optimality="global (certified: T attains the lower bound)" if proved else "local (one start)",
-                    initial_guess=guess.how or guess.name, timings={"initial_guess": t_guess, **out.timings},
+                    initial_guess=guess.how or guess.name,
+                    timings={"nlp_build": t_nlp, "initial_guess": t_guess, **out.timings},
                     certificate=cert,
                     verify_continuous=verify_continuous)

@@ -77,11 +77,10 @@ class IKResult:
     """All inverse-kinematics branches for an end-effector position.
 
     ``solutions`` holds 0 (unreachable), 1 (on the workspace boundary) or 2 branches.
-    ``distance`` is the distance [m] from the target to the workspace annulus
+    ``distance`` is the distance [m] from the position to the workspace annulus
     (0 when reachable).
     """
 
-    target: tuple[float, float]
     solutions: tuple[IKSolution, ...]
     distance: float
 
@@ -178,7 +177,7 @@ class Arm:
         c2 = (r * r - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
         if c2 > 1.0 + tol or c2 < -1.0 - tol:
             dist = max(r - r_out, r_in - r, 0.0)
-            return IKResult((x, y), (), dist)
+            return IKResult((), dist)
         if c2 >= 1.0 - tol:
             branches = [(0.0, "straight")]
         elif c2 <= -1.0 + tol:
@@ -191,7 +190,7 @@ class Arm:
             t1 = math.atan2(y, x) - math.atan2(l2 * math.sin(t2), l1 + l2 * math.cos(t2))
             t1 = float(wrap_angle(t1))
             sols.append(IKSolution((t1, t2), float(wrap_angle(t1 + t2)), kind))
-        return IKResult((x, y), tuple(sols), 0.0)
+        return IKResult(tuple(sols), 0.0)
 
     # -------------------------------------------------------------------- dynamics
     def mass_matrix(self, theta: ArrayLike) -> Array:

@@ -1,4 +1,4 @@
-"""What to solve: small frozen dataclasses, validated on construction (SPEC §3).
+"""What to solve: small frozen dataclasses, validated on construction (the problems: ``docs/problem.md``).
 
 A :class:`Problem` is control mode × objective × boundary conditions × constraints
 on a transcription grid (N intervals over a horizon T). The report's questions are
@@ -27,6 +27,7 @@ __all__ = [
     "Objective",
     "PoseBC",
     "Problem",
+    "bang_bang_time",
 ]
 
 #: numerical slack for checks of boundary conditions against bounds [rad or m]
@@ -221,7 +222,7 @@ class Problem:
         return isinstance(self.start, JointBC) and isinstance(self.goal, JointBC)
 
     def step(self, h: float | None = None) -> LinearStep | RK4:
-        """The discrete map x_{k+1} = F(x_k, u_k) of the transcription (SPEC §2):
+        """The discrete map x_{k+1} = F(x_k, u_k) of the transcription (``docs/problem.md``):
         exact ZOH for acceleration control, ``substeps`` RK4 steps for torque control."""
         h = self.h if h is None else h
         if self.control is ControlMode.ACCEL:
@@ -288,12 +289,19 @@ class Problem:
         if any(self.start.dtheta) or any(self.goal.dtheta):
             return
         delta = np.subtract(self.goal.theta, self.start.theta)
-        t_min = float(np.max(2.0 * np.sqrt(np.abs(delta) / np.asarray(c.amax))))
+        t_min = bang_bang_time(self.start, self.goal, c.amax)
         if self.T < t_min * (1.0 - 1e-12):
             raise InvalidParameterError(
                 "T", self.T,
                 f"rest to rest over Δθ = [{delta[0]:.6g}, {delta[1]:.6g}] rad with |θ̈| <= amax "
                 f"needs T >= {t_min:.9g} s")
+
+
+def bang_bang_time(start: JointBC, goal: JointBC, amax: tuple[float, float]) -> float:
+    """max_i 2√(|Δθ_i|/amax_i) [s]: the shortest rest-to-rest move with |θ̈_i| ≤ amax_i, joint by
+    joint (bang-bang is time-optimal for a double integrator)."""
+    delta = np.abs(np.subtract(goal.theta, start.theta))
+    return float(np.max(2.0 * np.sqrt(delta / np.asarray(amax))))
 
 
 def _enum(kind: type[Enum], name: str, value: Any) -> Any:

@@ -28,14 +28,16 @@ def start_record(name: str, r: Result) -> StartRecord:
 
 def best_of_starts(problem: Problem, solve_local: SolveLocal, starts: int) -> Result:
     """The best optimal result of ``solve_local`` from the first ``starts`` guesses, with
-    ``starts``, ``optimality``, the total ``iterations`` and the total ``solve_time_s`` (guesses
-    included) filled in. Without an optimal start, the last start's result is returned (its
-    status says why)."""
+    ``starts``, ``optimality``, the total ``iterations`` and the total ``solve_time_s`` (making
+    the guesses included, verification excluded) filled in. Without an optimal start, the last
+    start's result is returned (its status says why)."""
     t0 = time.perf_counter()
     guesses = starting_guesses(problem, limit=max(starts, 1))
+    elapsed = t_guess = time.perf_counter() - t0
     records, best, last = [], None, None
     for g in guesses:
         last = solve_local(problem, g)
+        elapsed += last.solve_time_s
         records.append(start_record(g.name, last))
         if last.status is Status.OPTIMAL and (best is None or last.objective < best.objective):
             best = last
@@ -44,5 +46,6 @@ def best_of_starts(problem: Problem, solve_local: SolveLocal, starts: int) -> Re
     optimality = chosen.optimality
     if chosen.status is Status.OPTIMAL and not optimality.startswith("global"):
         optimality = f"local (best of {len(records)} starts)" if len(records) > 1 else "local (one start)"
-    return replace(chosen, starts=tuple(records), optimality=optimality,
-                   iterations=sum(r.iterations for r in records), solve_time_s=time.perf_counter() - t0)
+    return replace(chosen, starts=tuple(records), optimality=optimality, solve_time_s=elapsed,
+                   timings={**chosen.timings, "initial_guess": t_guess},
+                   iterations=sum(r.iterations for r in records))

@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from .constraints import node_violations
-from .problem import ControlMode, JointBC, Problem
+from .problem import ControlMode, JointBC, Problem, bang_bang_time
 from .result import VIOLATION_TOL, Certificate, Result, Status
 from .transcription import double_integrator_rollout
 from .verify import finalize
@@ -34,10 +34,9 @@ def time_lower_bound(problem: Problem) -> tuple[float | None, str]:
                       "(the reachable accelerations depend on the velocities through c(θ, θ̇))")
     if any(problem.start.dtheta) or any(problem.goal.dtheta):
         return None, "nonzero boundary velocities: the rest-to-rest bang-bang bound does not apply"
-    delta = np.abs(np.subtract(problem.goal.theta, problem.start.theta))
-    lb = float(np.max(2.0 * np.sqrt(delta / np.asarray(c.amax))))
-    return lb, ("per-joint bang-bang: T ≥ max_i 2√(|Δθ_i|/amax_i), the relaxation without the "
-                "nonconvex constraints" + (" and without the torque limits" if c.tau_max is not None else ""))
+    why = "per-joint bang-bang: T ≥ max_i 2√(|Δθ_i|/amax_i), the relaxation without the nonconvex constraints"
+    return bang_bang_time(problem.start, problem.goal, c.amax), why + (
+        " and without the torque limits" if c.tau_max is not None else "")
 
 
 def certificate(problem: Problem, T: float, status: Status) -> Certificate:

@@ -1,4 +1,4 @@
-"""Verification of a returned trajectory (SPEC §4) and the gate on ``optimal``.
+"""Verification of a returned trajectory and the gate on ``optimal``.
 
 Everything here is recomputed from the model: the transcription's step for the
 discrete defect, scipy ``solve_ivp`` (DOP853, rtol 1e-10) for the continuous figures.

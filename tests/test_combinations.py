@@ -1,4 +1,4 @@
-"""Every combination class of the problem description is solved by the same engine (SPEC §3)."""
+"""Every combination class of the problem description is solved by the same engine (docs/problem.md)."""
 
 from __future__ import annotations
 

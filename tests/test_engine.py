@@ -157,3 +157,14 @@ def test_engine_status_is_the_enum_and_the_history_records_every_iteration(torqu
     assert isinstance(torque100.status, Status)
     assert [h.iteration for h in torque100.history] == list(range(1, len(torque100.history) + 1))
     assert torque100.timings["qp_solve"] > 0.0 and torque100.timings["newton_steps"] >= 1
+
+
+@pytest.mark.parametrize("bad", [dict(max_iterations=-3), dict(max_iterations=2.5), dict(penalty=float("nan")),
+                                 dict(trust_radius=0.0), dict(polish="no"), dict(hessian="lagrangian"),
+                                 dict(proximal=-1.0)])
+def test_settings_are_validated_when_built(bad):
+    from scp_arm import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError, match=next(iter(bad))):
+        SCPSettings(**bad)
+    SCPSettings(proximal=0.0, lean_qp=False, verbose=True)  # valid ones pass

@@ -1,4 +1,4 @@
-"""The acceleration-controlled minimum-energy QP against its closed form (SPEC §3)."""
+"""The acceleration-controlled minimum-energy QP against its closed form (docs/problem.md)."""
 
 from __future__ import annotations
 

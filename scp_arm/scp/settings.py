@@ -6,8 +6,11 @@ The measurements behind the defaults are in the closing notes of the issues that
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from dataclasses import dataclass, fields, replace
 from typing import Literal
+
+from ..errors import InvalidParameterError
 
 __all__ = ["HessianKind", "SCPSettings"]
 
@@ -52,6 +55,24 @@ class SCPSettings:
     qp_refinement: bool | None = None  # Clarabel's iterative refinement; None: only for flat costs
     scale_floor: float = 1e-2  # smallest scale of a component (its own units)
     verbose: bool = False  # one line per iteration through ``log``
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None or f.name == "hessian":
+                continue
+            if f.type in ("bool", "bool | None"):
+                if not isinstance(v, bool):
+                    raise InvalidParameterError(f.name, v, "must be True or False")
+            elif f.type in ("int",):
+                if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                    raise InvalidParameterError(f.name, v, "must be an integer >= 1")
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InvalidParameterError(f.name, v, "must be a finite number")
+            elif v < 0 or (v == 0 and f.name != "proximal"):
+                raise InvalidParameterError(f.name, v, "must be >= 0" if f.name == "proximal" else "must be > 0")
+        if self.hessian not in (None, "cost", "exact"):
+            raise InvalidParameterError("hessian", self.hessian, "must be 'cost', 'exact' or None")
 
     def for_problem(self, flat_cost: bool) -> SCPSettings:
         """These settings with every ``None`` resolved for a cost with flat directions (free
