@@ -23,11 +23,11 @@ def main(reps: int = 5, sizes: tuple[int, ...] = (50, 100, 200)) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         problem = preset("torque", N=n)
-        solve(problem, verify_continuous=False)  # warm-up (imports, caches)
+        solve(problem, starts=1, verify_continuous=False)  # warm-up (imports, caches)
         runs = []
         for _ in range(reps):
             t0 = time.perf_counter()
-            r = solve(problem, verify_continuous=False)
+            r = solve(problem, starts=1, verify_continuous=False)
             runs.append((time.perf_counter() - t0, r))
         wall = np.median([t for t, _ in runs])
         r = runs[0][1]

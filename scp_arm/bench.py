@@ -25,14 +25,25 @@ from .problem import JointBC, PoseBC, Problem
 
 __all__ = ["ROWS", "BenchRow", "run_bench"]
 
-#: the rows: (the preset solved, keyword arguments of our ``solve``)
-ROWS: dict[str, tuple[str, dict[str, Any]]] = {
-    "accel": ("accel", {}),
-    "torque": ("torque", {}),
-    "time": ("time", {}),
-    "time-scp": ("time", {"relaxation_first": False}),  # SCP even where the relaxation certifies T*
-    "ee-pose": ("ee-pose", {}),
-    "ee-pose-1": ("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets
+@dataclass(frozen=True)
+class Row:
+    """A benchmark row: the preset solved, keyword arguments of our ``solve``, how many starts
+    the IPOPT peer gets (its own seeded multistart when > 1), and the largest N it runs at."""
+
+    preset: str
+    kwargs: dict[str, Any]
+    peer_starts: int = 1
+    max_N: int | None = None  # noqa: N815 - the grid size
+
+
+ROWS: dict[str, Row] = {
+    "accel": Row("accel", {}),
+    "torque": Row("torque", {"starts": 1}),  # one local solve from the default guess, as IPOPT gets
+    "torque-search": Row("torque", {}, peer_starts=40, max_N=100),  # our default search vs IPOPT from 40 starts
+    "time": Row("time", {}),
+    "time-scp": Row("time", {"relaxation_first": False}),  # SCP even where the relaxation certifies T*
+    "ee-pose": Row("ee-pose", {"starts": 3}),  # three guesses per IK branch
+    "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets
 }
 
 
@@ -85,20 +96,29 @@ def _median(fn: Callable[[], Any], reps: int) -> tuple[float, Any]:
     return float(np.median(times)), last
 
 
-def _ipopt_runner(problem: Problem) -> Callable[[], tuple[float, float, int, float]]:
+def _ipopt_runner(problem: Problem, starts: int = 1) -> Callable[[], tuple[float, float, int, float]]:
     """One IPOPT repetition: (wall, own, iterations, objective), for pose problems summed over IK
-    branches (the best objective); every branch from the same initial-guess rule as ours."""
+    branches (the best objective); every branch from the same initial-guess rule as ours, or
+    (``starts`` > 1) from the peer's own seeded multistart."""
     from .guesses import initial_guess
-    from .peers import solve_ipopt
+    from .peers import ipopt_multistart, solve_ipopt
     from .poses import compile_pose
+
+    if starts > 1:
+        def multistart() -> tuple[float, float, int, float]:
+            m = ipopt_multistart(problem, starts)
+            best = m.best.objective if m.best is not None else math.nan
+            return m.build_time_s + m.wall_time_s, m.ipopt_time_s, m.iterations, best
+
+        return multistart
 
     if problem.joint_space:
         subs = [problem]
     else:
-        starts = compile_pose(problem.arm, problem.start, "start").solutions  # type: ignore[arg-type]
+        ends = compile_pose(problem.arm, problem.start, "start").solutions  # type: ignore[arg-type]
         goals = compile_pose(problem.arm, problem.goal, "goal").solutions  # type: ignore[arg-type]
         subs = [problem.replace(start=JointBC(s.theta, label="theta0"), goal=JointBC(g.theta, label="thetaf"))
-                for s in starts for g in goals]
+                for s in ends for g in goals]
     inputs = []
     for sub in subs:
         g = initial_guess(sub)
@@ -123,9 +143,9 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
     """One row at one N: our cold solve interleaved with IPOPT's, then our re-solve."""
     from .solve import solve
 
-    base, kwargs = ROWS[name]
-    problem = _problem(base, n)
-    peer = _ipopt_runner(problem)
+    row = ROWS[name]
+    problem, kwargs = _problem(row.preset, n), row.kwargs
+    peer = _ipopt_runner(problem, row.peer_starts)
 
     def cold_solve() -> Any:
         return solve(problem, verify_continuous=False, **kwargs)
@@ -171,6 +191,8 @@ def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
     rows = []
     for name in presets:
         for n in Ns:
+            if ROWS[name].max_N is not None and n > ROWS[name].max_N:  # type: ignore[operator]
+                continue
             if log:
                 log(f"bench {name} N = {n} ...")
             rows.append(_measure(name, n, reps))

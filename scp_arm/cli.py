@@ -20,7 +20,7 @@ from .errors import InvalidParameterError, ScpArmError
 from .model import Arm
 from .presets import PRESETS, preset
 from .problem import ControlMode, JointBC, Objective, PoseBC, Problem
-from .result import Branch, Result, Status
+from .result import Branch, LocalOptimum, Result, Status
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_SOLVER = 0, 1, 2, 3
 _EXIT = {Status.OPTIMAL: EXIT_OK, Status.INFEASIBLE: EXIT_INFEASIBLE,
@@ -77,7 +77,9 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--convergence-plot", metavar="FILE", help="write the SCP convergence history (SCP problems)")
     g.add_argument("--verbose", action="store_true", help="one line per SCP iteration on stderr")
     g.add_argument("--starts", type=int, metavar="K",
-                   help="initial guesses per nonconvex joint problem (default 1; 3 per IK branch of a pose problem)")
+                   help="initial guesses per nonconvex joint problem (default: the global search over every "
+                        "path class; 1: one local solve from the straight-line guess)")
+    g.add_argument("--jobs", type=int, metavar="J", help="worker processes for the starts (default: all cores)")
     g.add_argument("--single-start", action="store_true", help="the same as --starts 1")
     g.add_argument("--no-shortcut", action="store_true",
                    help="time-optimal: run SCP even when the relaxation's optimum is feasible")
@@ -171,7 +173,12 @@ def _summary(r: Result) -> str:
 def _branch_line(b: Branch) -> str:
     obj = "—" if b.objective is None else f"{b.objective:.10g}"
     return (f"  branch start {b.start_branch:>8} → goal {b.goal_branch:>8}: {b.status.value}, J = {obj}, "
-            f"{len(b.starts)} guesses, {b.reason or b.path_class}")
+            f"{len({s.guess for s in b.starts})} starts, {b.reason or b.path_class}")
+
+
+def _optimum_line(k: int, o: LocalOptimum) -> str:
+    return (f"  local optimum {k}: J = {o.objective:.10g}, {o.path_class}, reached from {len(o.starts)} "
+            f"start{'s' if len(o.starts) != 1 else ''}")
 
 
 def _solve(args: argparse.Namespace) -> int:
@@ -179,9 +186,11 @@ def _solve(args: argparse.Namespace) -> int:
     from .solve import solve
 
     problem = build_problem(args)
-    if args.starts is not None and args.starts < 1:
-        raise InvalidParameterError("--starts", args.starts, "must be an integer >= 1")
-    result = solve(problem, starts=1 if args.single_start else args.starts, relaxation_first=not args.no_shortcut,
+    for flag in ("starts", "jobs"):
+        if getattr(args, flag) is not None and getattr(args, flag) < 1:
+            raise InvalidParameterError(f"--{flag}", getattr(args, flag), "must be an integer >= 1")
+    result = solve(problem, starts=1 if args.single_start else args.starts, jobs=args.jobs,
+                   relaxation_first=not args.no_shortcut,
                    solver=args.solver, verify_continuous=not args.no_continuous_check,
                    scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr))
     out = sys.stderr if args.json == "-" else sys.stdout
@@ -196,6 +205,10 @@ def _solve(args: argparse.Namespace) -> int:
         atomic_write_text(args.json, result.to_json() + "\n")
     for b in result.branches:
         print(_branch_line(b), file=out)
+    for k, o in enumerate(result.local_optima[:5], 1):
+        print(_optimum_line(k, o), file=out)
+    if len(result.local_optima) > 5:
+        print(f"  ... {len(result.local_optima) - 5} more distinct local optima in the JSON", file=out)
     if args.plot and result.status is Status.OPTIMAL:
         from .plotting import plot_trajectory, save_figure
 

@@ -8,6 +8,7 @@ its inequalities binds, with torques by inverse dynamics under torque control.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +22,8 @@ from .result import Status
 from .time_optimal import time_lower_bound
 from .transcription import double_integrator_rollout
 
-__all__ = ["Guess", "guess_horizon", "initial_guess", "min_energy_closed_form", "starting_guesses"]
+__all__ = ["Guess", "guess_horizon", "initial_guess", "min_energy_closed_form", "path_class_guesses",
+           "starting_guesses", "via_point_guess"]
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,35 @@ def min_energy_closed_form(problem: Problem) -> tuple[Array, Array] | None:
     return x, u
 
 
+def via_point_guess(problem: Problem, vias: list[tuple[float, tuple[float, float]]], name: str) -> Guess:
+    """The minimum-acceleration path through ``vias`` — (fraction of T, θ [rad]) pairs, passed
+    without stopping — between the boundary conditions, in closed form (no bound is imposed);
+    torques by inverse dynamics under torque control.
+
+    Per joint the path minimises Σ‖u_k‖² subject to linear equations G u = r: the end velocity,
+    the end position and the position at each via node m, θ_m = θ_0 + m h v_0 + h² Σ_{k<m}
+    (m − k − ½) u_k; the solution is u = Gᵀ(GGᵀ)⁻¹r.
+    """
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    n, h = problem.N, problem.h
+    th0, v0 = np.asarray(problem.start.theta), np.asarray(problem.start.dtheta)
+    k = np.arange(n)
+    rows = [np.full(n, h), h * h * (n - k - 0.5)]
+    rhs = [np.asarray(problem.goal.dtheta) - v0, np.asarray(problem.goal.theta) - th0 - n * h * v0]
+    for frac, theta in vias:
+        m = min(max(round(frac * n), 1), n - 1)
+        rows.append(np.where(k < m, h * h * (m - k - 0.5), 0.0))
+        rhs.append(np.asarray(theta, dtype=float) - th0 - m * h * v0)
+    G, r = np.stack(rows), np.stack(rhs)
+    u = G.T @ np.linalg.lstsq(G @ G.T, r, rcond=None)[0]  # (N, 2); lstsq: two vias on one node
+    x = double_integrator_rollout(th0, v0, u, h)
+    x[-1] = problem.goal.state
+    if problem.control is ControlMode.TORQUE:
+        u = problem.arm.inverse_dynamics(x[:-1, :2], x[:-1, 2:], u)
+    where = ", ".join(f"θ = ({t[0]:.3g}, {t[1]:.3g}) at {f:.2g}T" for f, t in vias)
+    return Guess(name, x, u, problem.T, f"minimum-acceleration path through {where}")
+
+
 def _accel_qp(relaxed: Problem) -> tuple[Array, Array]:
     res = AccelQP(relaxed).solve(verify_continuous=False)
     if res.status is not Status.OPTIMAL:  # without the acceleration and velocity limits
@@ -109,23 +140,101 @@ def _via(problem: Problem, name: str, via: tuple[float, float]) -> Guess | None:
                  f"two acceleration QPs joined at rest at θ = ({via[0]:.4g}, {via[1]:.4g}) at T/2")
 
 
-def starting_guesses(problem: Problem, limit: int = 3) -> list[Guess]:
-    """Up to ``limit`` deterministic initial guesses for one joint-space problem, the default first:
+#: the θ2 profiles of the path-class guesses: the via points' θ2 as functions of (mean θ2, fold)
+_ELBOW_PROFILES: dict[str, Callable[[float, float], tuple[float, ...]]] = {
+    "elbow as the ends": lambda mean, fold: (mean,),
+    "forearm extended": lambda mean, fold: (0.0,),
+    "forearm folded +": lambda mean, fold: (fold,),
+    "forearm folded −": lambda mean, fold: (-fold,),
+    "elbow flips + to −": lambda mean, fold: (fold, -fold),
+    "elbow flips − to +": lambda mean, fold: (-fold, fold),
+}
+#: the upper-arm via angles of the path-class guesses: mean θ1 + j·π/4, j in this order
+_SWING_STEPS = (0, -2, 2, -4, 4, -3, 3, -1, 1, -6, 6, -5, 5)
+
+
+def _admissible(problem: Problem, theta: tuple[float, float]) -> bool:
+    """Does the configuration satisfy the θ2 bounds and the ground (the static constraints)?"""
+    c = problem.constraints
+    if c.theta2_bounds is not None and not c.theta2_bounds[0] <= theta[1] <= c.theta2_bounds[1]:
+        return False
+    if c.ground:
+        arm = problem.arm
+        low = min(float(arm.elbow_position(theta)[1]), float(arm.ee_position(theta)[1]))
+        return low >= c.ground_margin
+    return True
+
+
+def path_class_guesses(problem: Problem) -> list[Guess]:
+    """Guesses that cover the arm's path classes: the upper arm through θ1 = mean + j·π/4 at
+    mid-move (j = −6..6: swinging down past hanging or up over the top, on either side, and
+    around), crossed with the elbow's profile — as at the ends, extended, folded either way
+    (0.3 rad short of the θ2 limit), or flipping from one fold to the other (two via points
+    at T/3 and 2T/3). Via points that violate the θ2 bounds or the ground are left out."""
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    mean = 0.5 * (np.array(problem.start.theta) + np.array(problem.goal.theta))
+    bounds = problem.constraints.theta2_bounds or (-math.pi, math.pi)
+    fold = bounds[1] - 0.3
+    out = []
+    for j in _SWING_STEPS:
+        th1 = float(mean[0]) + j * math.pi / 4
+        for profile, elbow in _ELBOW_PROFILES.items():
+            th2 = elbow(float(mean[1]), fold)
+            fracs = (0.5,) if len(th2) == 1 else (1.0 / 3.0, 2.0 / 3.0)
+            vias = [(f, (th1, t2)) for f, t2 in zip(fracs, th2)]
+            if all(_admissible(problem, v) for _, v in vias):
+                out.append(via_point_guess(problem, vias, f"θ1 via {th1:+.2f}, {profile}"))
+    return out
+
+
+#: seed and count of the pseudo-random two-via-point guesses (deterministic: the same for every run)
+_RANDOM_SEED, _RANDOM_STARTS = 20261214, 20
+
+
+def random_via_guesses(problem: Problem, count: int = _RANDOM_STARTS) -> list[Guess]:
+    """Seeded pseudo-random guesses through two via points (at T/5..2T/5 and 3T/5..4T/5) with
+    θ1 within ±π of the mean θ1 and θ2 anywhere within its bounds: multi-swing and pumping
+    motions that the structured classes miss. Inadmissible via points are drawn again."""
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    rng = np.random.default_rng(_RANDOM_SEED)
+    mean1 = 0.5 * (problem.start.theta[0] + problem.goal.theta[0])
+    lo, hi = problem.constraints.theta2_bounds or (-math.pi, math.pi)
+    out: list[Guess] = []
+    for _ in range(20 * count):
+        if len(out) >= count:
+            break
+        vias = [(float(rng.uniform(*frac)), (mean1 + float(rng.uniform(-math.pi, math.pi)),
+                                             float(rng.uniform(lo + 0.05, hi - 0.05))))
+                for frac in ((0.2, 0.4), (0.6, 0.8))]
+        if all(_admissible(problem, v) for _, v in vias):
+            out.append(via_point_guess(problem, vias, f"random pair {len(out)}"))
+    return out
+
+
+def starting_guesses(problem: Problem, limit: int | None = None) -> list[Guess]:
+    """Up to ``limit`` (None: all) deterministic initial guesses for one joint-space problem:
 
     1. "direct": :func:`initial_guess`;
     2. "folded": through a via point at T/2 with the forearm folded 0.3 rad short of the θ2
        limit on the side of the end states' mean θ2;
-    3. "raised": through a via point at T/2 with the upper arm 0.6 rad above the mean θ1.
+    3. "raised": through a via point at T/2 with the upper arm 0.6 rad above the mean θ1;
+    4. … the path-class guesses (:func:`path_class_guesses`);
+    5. … the seeded random two-via-point guesses (:func:`random_via_guesses`).
     """
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    cap = 10**6 if limit is None else limit
     mean = 0.5 * (np.array(problem.start.theta) + np.array(problem.goal.theta))
     margin = problem.constraints.theta2_margin if problem.constraints.theta2_margin is not None else 0.0
     fold = math.copysign(math.pi - margin - 0.3, mean[1] if mean[1] != 0 else 1.0)
     out = [initial_guess(problem)]
     for name, via in (("folded", (float(mean[0]), fold)), ("raised", (float(mean[0]) + 0.6, float(mean[1])))):
-        if len(out) >= limit:
-            break
+        if len(out) >= cap:
+            return out
         g = _via(problem, name, via)
         if g is not None:
             out.append(g)
+    if len(out) < cap:
+        out += path_class_guesses(problem)[: cap - len(out)]
+    if len(out) < cap:
+        out += random_via_guesses(problem)[: cap - len(out)]
     return out

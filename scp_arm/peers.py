@@ -18,7 +18,7 @@ from .model import Array
 from .nlp import build_nlp
 from .problem import ControlMode, JointBC, Problem
 
-__all__ = ["IpoptResult", "solve_ipopt"]
+__all__ = ["IpoptPeer", "IpoptResult", "solve_ipopt"]
 
 
 @dataclass(frozen=True)
@@ -115,47 +115,61 @@ def _constraints_sx(problem: Problem, X: Any, U: Any, H: Any) -> tuple[list[Any]
     return g_list, lbg, ubg
 
 
-def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: float | None = None,
-                print_level: int = 0, tol: float = 1e-10, options: dict[str, Any] | None = None) -> IpoptResult:
-    """Solve a joint-space problem (energy or free final time) with IPOPT from the given guess.
+class IpoptPeer:
+    """IPOPT on one joint-space problem (energy or free final time), built once, solved from any guess.
 
     Bounds from :func:`scp_arm.nlp.build_nlp` (θ2, velocities, direct control limits, h);
     ground (elbow and end effector y ≥ margin) and mixed limits (τ under acceleration control,
     θ̈ under torque control) as nonlinear inequalities at the nodes. ``options`` are added to
     IPOPT's (e.g. a warm start: small ``bound_push``, ``mu_init``).
     """
-    import casadi as ca
 
-    if not problem.joint_space:
-        raise ValueError("the IPOPT peer handles joint-space problems (compile poses by IK first)")
-    t0 = time.perf_counter()
-    N, free_time = problem.N, problem.free_time
-    X, U = ca.SX.sym("X", 4, N + 1), ca.SX.sym("U", 2, N)
-    H = ca.SX.sym("H") if free_time else problem.h
-    g_list, lbg, ubg = _constraints_sx(problem, X, U, H)
-    J = N * H if free_time else ca.sumsqr(U) / N
-    w = ca.vertcat(ca.vec(X), ca.vec(U), H) if free_time else ca.vertcat(ca.vec(X), ca.vec(U))
-    bounds = build_nlp(problem)
-    opts: dict[str, Any] = {"expand": True, "print_time": False,
-                            "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps",
-                                      **(options or {})}}
-    solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g_list)}, opts)
-    parts = [np.asarray(x_guess).ravel(), np.asarray(u_guess).ravel()]
-    if free_time:
-        parts.append(np.array([(T_guess if T_guess is not None else problem.T) / N]))
-    build = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    sol = solver(x0=np.concatenate(parts), lbx=bounds.z_lo, ubx=bounds.z_hi, lbg=np.concatenate(lbg),
-                 ubg=np.concatenate(ubg))
-    wall = time.perf_counter() - t1
-    stats = solver.stats()
-    wopt, nx_all = np.asarray(sol["x"]).ravel(), 4 * (N + 1)
-    return IpoptResult(status=str(stats["return_status"]), success=bool(stats["success"]),
-                       objective=float(sol["f"]), x=wopt[:nx_all].reshape(N + 1, 4),
-                       u=wopt[nx_all:nx_all + 2 * N].reshape(N, 2), iterations=int(stats["iter_count"]),
-                       build_time_s=build, solve_time_s=wall,
-                       ipopt_time_s=float(stats.get("t_wall_total", stats.get("t_wall_solver", wall))),
-                       multipliers=np.asarray(sol["lam_g"]).ravel()[: 4 * N].reshape(N, 4))
+    def __init__(self, problem: Problem, *, print_level: int = 0, tol: float = 1e-10,
+                 options: dict[str, Any] | None = None) -> None:
+        import casadi as ca
+
+        if not problem.joint_space:
+            raise ValueError("the IPOPT peer handles joint-space problems (compile poses by IK first)")
+        t0 = time.perf_counter()
+        self.problem = problem
+        N, free_time = problem.N, problem.free_time
+        X, U = ca.SX.sym("X", 4, N + 1), ca.SX.sym("U", 2, N)
+        H = ca.SX.sym("H") if free_time else problem.h
+        g_list, lbg, ubg = _constraints_sx(problem, X, U, H)
+        J = N * H if free_time else ca.sumsqr(U) / N
+        w = ca.vertcat(ca.vec(X), ca.vec(U), H) if free_time else ca.vertcat(ca.vec(X), ca.vec(U))
+        bounds = build_nlp(problem)
+        self.lbx, self.ubx, self.lbg, self.ubg = bounds.z_lo, bounds.z_hi, np.concatenate(lbg), np.concatenate(ubg)
+        opts: dict[str, Any] = {"expand": True, "print_time": False,
+                                "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps",
+                                          **(options or {})}}
+        self.solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g_list)}, opts)
+        self.build_time_s = time.perf_counter() - t0
+
+    def solve(self, x_guess: Array, u_guess: Array, T_guess: float | None = None) -> IpoptResult:
+        """IPOPT from x ``(N+1, 4)``, u ``(N, 2)`` (and T for free final time)."""
+        problem = self.problem
+        N = problem.N
+        parts = [np.asarray(x_guess).ravel(), np.asarray(u_guess).ravel()]
+        if problem.free_time:
+            parts.append(np.array([(T_guess if T_guess is not None else problem.T) / N]))
+        t1 = time.perf_counter()
+        sol = self.solver(x0=np.concatenate(parts), lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        wall = time.perf_counter() - t1
+        stats = self.solver.stats()
+        wopt, nx_all = np.asarray(sol["x"]).ravel(), 4 * (N + 1)
+        return IpoptResult(status=str(stats["return_status"]), success=bool(stats["success"]),
+                           objective=float(sol["f"]), x=wopt[:nx_all].reshape(N + 1, 4),
+                           u=wopt[nx_all:nx_all + 2 * N].reshape(N, 2), iterations=int(stats["iter_count"]),
+                           build_time_s=self.build_time_s, solve_time_s=wall,
+                           ipopt_time_s=float(stats.get("t_wall_total", stats.get("t_wall_solver", wall))),
+                           multipliers=np.asarray(sol["lam_g"]).ravel()[: 4 * N].reshape(N, 4))
+
+
+def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: float | None = None,
+                print_level: int = 0, tol: float = 1e-10, options: dict[str, Any] | None = None) -> IpoptResult:
+    """Build :class:`IpoptPeer` for ``problem`` and solve it once from the given guess."""
+    return IpoptPeer(problem, print_level=print_level, tol=tol, options=options).solve(x_guess, u_guess, T_guess)
 
 
 def _inverse_dynamics_sx(problem: Problem) -> Any:
@@ -166,3 +180,56 @@ def _inverse_dynamics_sx(problem: Problem) -> Any:
     m11, m12, m22, cc1, cc2, g1, g2 = _mcg_sx(problem, x)
     tau = ca.vertcat(m11 * a[0] + m12 * a[1] + cc1 + g1, m12 * a[0] + m22 * a[1] + cc2 + g2)
     return ca.Function("tau", [x, a], [tau])
+
+
+@dataclass(frozen=True)
+class IpoptMultistart:
+    """The best of IPOPT runs from ``starts`` guesses: its result, every objective (NaN where
+    IPOPT failed), and the summed times [s]."""
+
+    best: IpoptResult | None
+    objectives: tuple[float, ...]
+    build_time_s: float
+    ipopt_time_s: float  # IPOPT's own time, summed over the starts
+    wall_time_s: float  # wall time of the solver calls, summed
+    iterations: int  # IPOPT iterations, summed
+
+
+def peer_guesses(problem: Problem, starts: int = 40, seed: int = 0) -> list[Any]:
+    """The peer's own starts: the default guess, then seeded random minimum-acceleration paths
+    through via points — θ1 ∈ [−2, 3] (wide), swings below hanging θ1 ∈ [−4.5, −1.6], the elbow
+    on either side (θ2 of either sign within its bounds), and pairs of via points."""
+    from .guesses import initial_guess, via_point_guess
+
+    rng = np.random.default_rng(seed)
+    lo, hi = problem.constraints.theta2_bounds or (-np.pi, np.pi)
+    out = [initial_guess(problem)]
+    for i in range(starts - 1):
+        kind = i % 4
+        th2 = rng.uniform(lo + 0.05, hi - 0.05)
+        if kind == 0:
+            vias = [(rng.uniform(0.3, 0.7), (rng.uniform(-2.0, 3.0), th2))]
+        elif kind == 1:
+            vias = [(rng.uniform(0.3, 0.7), (rng.uniform(-4.5, -1.6), th2))]
+        elif kind == 2:
+            vias = [(rng.uniform(0.3, 0.7), (rng.uniform(-2.0, 3.0), -th2))]
+        else:
+            vias = [(rng.uniform(0.2, 0.45), (rng.uniform(-4.5, 3.0), th2)),
+                    (rng.uniform(0.55, 0.8), (rng.uniform(-4.5, 3.0), rng.uniform(lo + 0.05, hi - 0.05)))]
+        out.append(via_point_guess(problem, vias, f"random {i}"))
+    return out
+
+
+def ipopt_multistart(problem: Problem, starts: int = 40, seed: int = 0, tol: float = 1e-10) -> IpoptMultistart:
+    """IPOPT from each of :func:`peer_guesses`; the best successful run."""
+    peer = IpoptPeer(problem, tol=tol)
+    best, objs, own, wall, its = None, [], 0.0, 0.0, 0
+    for g in peer_guesses(problem, starts, seed):
+        r = peer.solve(g.x, g.u, g.T)
+        its += r.iterations
+        own += r.ipopt_time_s
+        wall += r.solve_time_s
+        objs.append(r.objective if r.success else float("nan"))
+        if r.success and (best is None or r.objective < best.objective):
+            best = r
+    return IpoptMultistart(best, tuple(objs), peer.build_time_s, own, wall, its)

@@ -29,7 +29,8 @@ __all__ = ["ReportSummary", "build_report"]
 
 #: the rows of the report: name → (problem, keyword arguments of solve)
 _Row = tuple[Problem, dict[str, object]]
-_TRAJECTORY_FIGURES = {"accel": "fig_accel.png", "torque": "fig_torque.png", "time": "fig_time.png",
+_TRAJECTORY_FIGURES = {"accel": "fig_accel.png", "torque": "fig_torque.png", "torque-1": "fig_torque_straight.png",
+                       "time": "fig_time.png",
                        "time-torque": "fig_time_torque.png", "ee-pose-relaxed": "fig_ee_relaxed.png"}
 
 
@@ -46,6 +47,7 @@ def _problems(N: int) -> dict[str, _Row]:
     return {
         "accel": (preset("accel", N=N), {}),
         "torque": (preset("torque", N=N), {}),
+        "torque-1": (preset("torque", N=N), {"starts": 1}),
         "time": (time_problem, {}),
         "time-scp": (time_problem, {"relaxation_first": False}),
         "time-torque": (preset("time", N=n_small, control=ControlMode.TORQUE,
@@ -66,12 +68,12 @@ def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
     save_figure(feasible_region_figure(results["time"].problem, results["time"].x), tmp / FEASIBLE_REGION)
     save_figure(pose_analysis_figure(results["ee-pose"].problem), tmp / POSE_ANALYSIS)
     files.update({"region": FEASIBLE_REGION, "pose": POSE_ANALYSIS})
-    for k in ("torque", "time-scp", "time-torque", "ee-pose-relaxed"):
+    for k in ("torque-1", "time-scp", "time-torque", "ee-pose-relaxed"):
         if results[k].history:
-            name = f"fig_convergence_{k.removesuffix('-scp')}.png"
-            save_figure(plot_convergence(results[k]), tmp / name)
-            files[f"conv:{k.removesuffix('-scp')}"] = name
-    for k in ("accel", "torque", "time", "ee-pose-relaxed"):
+            key = {"time-scp": "time", "torque-1": "torque"}.get(k, k)
+            save_figure(plot_convergence(results[k]), tmp / f"fig_convergence_{key}.png")
+            files[f"conv:{key}"] = f"fig_convergence_{key}.png"
+    for k in ("accel", "torque", "torque-1", "time", "ee-pose-relaxed"):
         r = results[k]
         if r.status is Status.OPTIMAL:
             save_figure(plot_snapshots(r, r.problem.arm), tmp / f"snapshots_{k}.png")

@@ -114,6 +114,9 @@ class ReportFacts:
     seed_ground_disagreement: float  # fraction of the (θ1, θ2) square where the seed's form is wrong
     seed_ground_probe: tuple[float, float]  # the seed's and the correct form at θ = [0.2, 1.2]
     start_ground: float  # min(y_elbow, y_ee) at the ee-pose start configuration [m]
+    torque_path: str  # the path class of the best torque move found
+    straight_flow: float  # flow defect of the straight-line torque answer
+    straight_drift: float  # its open-loop drift [rad]
 
     @classmethod
     def measure(cls, results: dict[str, Result], verdicts: dict[str, ConvexityVerdict],
@@ -132,9 +135,13 @@ class ReportFacts:
         ik0 = arm.ik(start.x, start.y) if isinstance(start, PoseBC) else None
         th0 = np.array(ik0.solutions[0].theta) if ik0 is not None and ik0.solutions else np.zeros(2)
         start_ground = float(min(arm.elbow_position(th0)[1], arm.ee_position(th0)[1]))
+        rt, r1 = results.get("torque"), results.get("torque-1")
+        path = rt.local_optima[0].path_class if rt is not None and rt.local_optima else "—"
+        v1 = r1.verification if r1 is not None else None
         return cls(results, verdicts, elapsed_s, _closed_form(accel), _closed_form(accel, SEED_TYPO_GOAL), on, frac,
                    _lowest(rT.problem, rT.x), _start_description(pose_problem), float(np.mean(seed_ok != true_ok)),
-                   probe, start_ground)
+                   probe, start_ground, path, v1.max_flow_defect if v1 else math.nan,
+                   v1.open_loop_drift if v1 else math.nan)
 
 
 def _row(name: str, r: Result) -> str:
@@ -149,7 +156,8 @@ def _row(name: str, r: Result) -> str:
 
 def _numbers(f: ReportFacts) -> str:
     res = f.results
-    rows = [("Q2 accel (QP)", "accel"), ("Q2 torque (SCP)", "torque"),
+    rows = [("Q2 accel (QP)", "accel"), ("Q2 torque (SCP, global search)", "torque"),
+            ("Q2 torque (SCP, one start: the straight line)", "torque-1"),
             ("Q3 time-optimal (relaxation, certified)", "time"), ("Q3 time-optimal (SCP, no shortcut)", "time-scp"),
             (f"Q3' time-optimal, torque limits {_vec(res['time-torque'].problem.constraints.tau_max)} N·m",
              "time-torque"), ("Q5 ee-pose (IK)", "ee-pose"), ("Q5 relaxed, no final yaw (IK + SCP)", "ee-pose-relaxed")]
@@ -186,7 +194,7 @@ conservation and every Jacobian against finite differences.
 
 
 def _energy(f: ReportFacts, figs: dict[str, str]) -> str:
-    ra, rt = f.results["accel"], f.results["torque"]
+    ra, rt, r1 = f.results["accel"], f.results["torque"], f.results["torque-1"]
     p = ra.problem
     assert isinstance(p.start, JointBC) and isinstance(p.goal, JointBC)
     vt = rt.verification
@@ -199,11 +207,24 @@ form 12‖Δθ‖²/T⁴ · N²/(N² − 1) = {f.j_closed:.12g} (gap {abs(ra.obj
 
 ![accel]({figs['traj:accel']})
 
-**Torque control** by SCP: J = {rt.objective:.12g} after {rt.iterations} convex solves
-({rt.message}); {rt.optimality or rt.status.value}. The flow defect {flow:.2e} and the open-loop drift
-{drift:.3g} rad are the price of one RK4 step per interval on an unstable arm.
+**Torque control** by SCP is not convex and has many local optima. From the straight-line guess
+alone (`--starts 1`, the seed report's method) SCP finds J = {r1.objective:.12g} ({r1.iterations} convex
+solves). The global search over the arm's path classes ({len({s.guess for s in rt.starts})} starts,
+{rt.iterations} convex solves in all, {rt.solve_time_s:.1f} s) finds J = {rt.objective:.12g}
+({rt.optimality or rt.status.value}): {f.torque_path} — {r1.objective / rt.objective:.0f}× less torque energy,
+gravity doing the work. Its flow defect {flow:.2e} and open-loop drift {drift:.3g} rad are the price of one
+RK4 step per interval on an unstable arm (the straight-line answer: {f.straight_flow:.2e} and
+{f.straight_drift:.3g} rad).
 
-![torque]({figs['traj:torque']})
+The distinct local optima the search found (best first):
+
+| J | path class | starts that reached it |
+|---|---|---|
+{chr(10).join(f"| {o.objective:.10g} | {_cell(o.path_class)} | {len(o.starts)} |" for o in rt.local_optima[:10])}
+
+![torque, best found]({figs['traj:torque']})
+
+![torque, straight-line start]({figs['traj:torque-1']})
 """
 
 
@@ -288,7 +309,7 @@ def _convexity(f: ReportFacts) -> str:
 
 
 def _mistakes(f: ReportFacts) -> str:
-    rT, ra, rt = f.results["time"], f.results["accel"], f.results["torque"]
+    rT, ra, rt, r1 = f.results["time"], f.results["accel"], f.results["torque"], f.results["torque-1"]
     dyn = _part(f.verdicts["torque"], "dynamics")
     ground = _part(f.verdicts["time"], "y_elbow")
     pose = _part(f.verdicts["ee-pose-relaxed"], "goal pose")
@@ -317,9 +338,10 @@ def _mistakes(f: ReportFacts) -> str:
 5. *"{SEED_TIME_S} s"* for the time-optimal move: the program finds T = {rT.T:.10f} s, equal to the exact
    bound {exact:.10f} s to {abs(rT.T - exact):.1e}.
 6. *J ≈ {SEED_TORQUE_J} for the torque move is called the minimum.* It is the local optimum the straight-line
-   guess leads to (this run: J = {rt.objective:.10g}, {rt.optimality or rt.status.value}); the problem has
-   many local optima, and motions that swing the arm down past hanging cost far less. A minimum from one
-   initial guess is not a minimum.
+   guess leads to (this run: J = {r1.objective:.10g} from that start alone); the problem has many local optima
+   ({len(rt.local_optima)} distinct ones found here), and the search finds J = {rt.objective:.10g}
+   ({rt.optimality}), {r1.objective / rt.objective:.0f}× less: {f.torque_path}. A minimum from one initial
+   guess is not a minimum.
 
 Ground-constraint certificate (the feasible-region figure): a = {_vec(gc['a'])} (g = {gc['g_a']:+.4f}),
 b = {_vec(gc['b'])} (g = {gc['g_b']:+.4f}), midpoint g = {gc['g_midpoint']:+.4f}.

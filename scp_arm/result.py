@@ -21,8 +21,8 @@ from .model import Array
 from .problem import Problem
 from .status import IterationRecord, Status
 
-__all__ = ["DEFECT_TOL", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility", "IterationRecord", "Result",
-           "StartRecord", "Status", "Verification", "jsonable"]
+__all__ = ["DEFECT_TOL", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility", "IterationRecord", "LocalOptimum",
+           "Result", "StartRecord", "Status", "Verification", "jsonable"]
 
 #: an ``optimal`` result has a discrete dynamics defect at most this [state units]
 DEFECT_TOL = 1e-8
@@ -80,6 +80,18 @@ class StartRecord:
     status: Status
     objective: float | None  # None unless optimal
     iterations: int
+    N: int = 0  # the grid it was solved on (screening starts run on a coarser one)
+
+
+@dataclass(frozen=True)
+class LocalOptimum:
+    """One distinct local optimum found by a search, and the starts that reached it."""
+
+    objective: float
+    path_class: str
+    starts: tuple[str, ...]
+    iterations: int  # convex solves of those starts
+    status: Status
 
 
 @dataclass(frozen=True)
@@ -144,6 +156,7 @@ class Result:
     nonconvex_parts: tuple[str, ...] = ()
     certificate: Certificate | None = None  # free final time only
     starts: tuple[StartRecord, ...] = ()  # the local solves behind this result (multistart)
+    local_optima: tuple[LocalOptimum, ...] = ()  # the distinct optima a search found, best first
     branches: tuple[Branch, ...] = ()  # pose problems: one per IK combination
     infeasibility: tuple[Infeasibility, ...] = ()  # the proof when status is INFEASIBLE
 
@@ -170,6 +183,8 @@ class Result:
             d["certificate"] = asdict(self.certificate)
         if self.starts:
             d["starts"] = [asdict(s) for s in self.starts]
+        if self.local_optima:
+            d["local_optima"] = [asdict(o) for o in self.local_optima]
         if self.branches or not self.problem.joint_space:
             d["branches"] = [asdict(b) for b in self.branches]
         if self.infeasibility:

@@ -10,7 +10,8 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -25,68 +26,89 @@ from .presets import preset
 from .problem import Problem
 from .result import Result, Status
 from .scp import SCPSettings
-from .search import best_of_starts, start_record
+from .search import SearchSettings, search, start_record
 from .time_optimal import certified_by_relaxation
 from .verify import verify
 
-__all__ = ["POSE_STARTS", "solve", "solve_accel", "solve_ee_pose", "solve_time", "solve_torque"]
+__all__ = ["FREE_TIME_STARTS", "solve", "solve_accel", "solve_ee_pose", "solve_time", "solve_torque"]
 
-#: starts per IK combination of a pose problem unless ``starts`` says otherwise
-POSE_STARTS = 3
+#: starts of the default search for free final time (each a long SCP run)
+FREE_TIME_STARTS = 3
 
 
-def solve(problem: Problem, *, starts: int | None = None, relaxation_first: bool = True,
-          solver: str = "clarabel", verify_continuous: bool = True, qp_settings: QPSettings | None = None,
-          scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | None = None,
+def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = None, executor: Any = None,
+          relaxation_first: bool = True, solver: str = "clarabel", verify_continuous: bool = True,
+          qp_settings: QPSettings | None = None, scp_settings: SCPSettings | None = None,
+          search_settings: SearchSettings | None = None, guess: tuple[Array, Array] | None = None,
           log: Callable[[str], None] | None = None) -> Result:
     """Solve any supported problem; returns a :class:`~scp_arm.result.Result` whose ``status`` is
     OPTIMAL (verified: defect and node violation ≤ 1e-8), INFEASIBLE (with a proof: the QP's
-    infeasibility or the IK compilation), MAX_ITERATIONS or SOLVER_ERROR (reason in ``message``).
+    infeasibility or the IK compilation), MAX_ITERATIONS or SOLVER_ERROR (reason in ``message``),
+    and whose ``optimality`` says what an optimal answer is ("global (…)" or "local (best of K
+    starts)").
 
-    ``starts``: initial guesses per nonconvex joint problem (default 1; 3 per IK combination of
-    a pose problem); 1 is one local solve from the default guess. ``relaxation_first``: for free
-    final time, return the relaxation's optimum when it is feasible. ``guess`` (x ``(N+1, 4)``,
-    u ``(N, 2)``) replaces the default guess of a joint-space problem. ``log`` receives one line
-    per SCP iteration when ``scp_settings.verbose`` is set. Raises
+    ``starts``: initial guesses per nonconvex joint problem (IK combinations of a pose problem
+    each get their own); None runs the default search (:mod:`scp_arm.search`: every path-class
+    start, free final time: three), 1 is one local solve from the default guess. ``jobs``
+    worker processes for the starts (None: all cores) or ``executor`` (a concurrent.futures
+    Executor or a dask.distributed Client); the answer does not depend on either.
+    ``relaxation_first``: for free final time, return the relaxation's optimum when it is
+    feasible. ``guess`` (x ``(N+1, 4)``, u ``(N, 2)``) replaces the search by one local solve from
+    it (joint-space problems). ``log`` receives one line per SCP iteration when
+    ``scp_settings.verbose`` is set (serial solves only). Raises
     :class:`~scp_arm.errors.InvalidParameterError` for bad arguments.
     """
-    if starts is not None and (isinstance(starts, bool) or not isinstance(starts, int) or starts < 1):
-        raise InvalidParameterError("starts", starts, "must be an integer >= 1")
-    per_problem = starts or (1 if problem.joint_space else POSE_STARTS)
-
-    def joint(sub: Problem, continuous: bool) -> Result:
-        return _solve_joint(sub, starts=per_problem, relaxation_first=relaxation_first, solver=solver,
-                            verify_continuous=continuous, qp_settings=qp_settings, scp_settings=scp_settings,
-                            guess=guess, log=log)
-
+    for name, value in (("starts", starts), ("jobs", jobs)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise InvalidParameterError(name, value, "must be an integer >= 1")
+    search_st = search_settings or SearchSettings()
+    opts = _Options(starts, relaxation_first, solver, qp_settings, scp_settings or SCPSettings(),
+                    replace(search_st, jobs=jobs) if jobs else search_st, executor, log)
     if problem.joint_space:
-        return joint(problem, verify_continuous)
+        return _solve_joint(problem, opts, guess, verify_continuous)
     if guess is not None:
         raise InvalidParameterError("guess", "given", "applies to joint-space problems only")
     # every branch × start verified on the nodes; the continuous figures only for the answer
-    res = solve_pose(problem, lambda sub: joint(sub, False))
+    res = solve_pose(problem, lambda sub: _solve_joint(sub, opts, None, False))
+    return _verified(problem, res, verify_continuous)
+
+
+@dataclass(frozen=True)
+class _Options:
+    starts: int | None
+    relaxation_first: bool
+    solver: str
+    qp_settings: QPSettings | None
+    scp_settings: SCPSettings
+    search_settings: SearchSettings
+    executor: Any
+    log: Callable[[str], None] | None
+
+
+def _verified(problem: Problem, res: Result, verify_continuous: bool) -> Result:
     if verify_continuous and res.status is Status.OPTIMAL:
-        res = replace(res, verification=verify(problem, res.x, res.u, res.T, continuous=True))
+        return replace(res, verification=verify(problem, res.x, res.u, res.T, continuous=True))
     return res
 
 
-def _solve_joint(problem: Problem, *, starts: int, relaxation_first: bool, solver: str, verify_continuous: bool,
-                 qp_settings: QPSettings | None, scp_settings: SCPSettings | None,
-                 guess: tuple[Array, Array] | None, log: Callable[[str], None] | None) -> Result:
+def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | None, verify_continuous: bool) -> Result:
     if not problem.nonconvex_parts():  # one QP: its optimum is global
-        r = AccelQP(problem, qp_settings).solve(solver=solver, verify_continuous=verify_continuous)
+        r = AccelQP(problem, o.qp_settings).solve(solver=o.solver, verify_continuous=verify_continuous)
         return replace(r, starts=(start_record("qp", r),))
-    if problem.free_time and relaxation_first:  # a certificate does not depend on a guess
+    if problem.free_time and o.relaxation_first:  # a certificate does not depend on a guess
         certified = certified_by_relaxation(problem, verify_continuous)
         if certified is not None:
             return certified
-
-    def local(sub: Problem, g: Guess | None) -> Result:
-        return solve_local(sub, g, settings=scp_settings, verify_continuous=verify_continuous, log=log)
-
-    if guess is not None:
-        return local(problem, _given(problem, guess))
-    return best_of_starts(problem, local, starts)
+    starts = o.starts if o.starts is not None else (FREE_TIME_STARTS if problem.free_time else None)
+    if guess is not None or starts == 1:
+        g = _given(problem, guess) if guess is not None else None
+        r = solve_local(problem, g, settings=o.scp_settings, verify_continuous=verify_continuous, log=o.log)
+        return replace(r, starts=(start_record("given" if g is not None else "direct", r),))
+    local = partial(solve_local, settings=o.scp_settings, verify_continuous=False)
+    explore = partial(solve_local, verify_continuous=False,
+                      settings=replace(o.scp_settings, max_iterations=o.search_settings.explore_iterations))
+    res = search(problem, local, explore, starts, o.search_settings, o.executor)
+    return _verified(problem, res, verify_continuous)
 
 
 def _given(problem: Problem, guess: tuple[Array, Array]) -> Guess:
@@ -105,19 +127,23 @@ def solve_accel(arm: Arm | None = None, *, solver: str = "clarabel", **changes: 
     return solve(preset("accel", arm, **changes), solver=solver)
 
 
-def solve_time(arm: Arm | None = None, *, scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
+def solve_time(arm: Arm | None = None, *, starts: int | None = None, jobs: int | None = None,
+               scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
     """The time-optimal move (preset ``time``): the relaxation's certified optimum when feasible,
     else SCP on (h, x, u); the result carries ``certificate`` (lower bound and gap)."""
-    return solve(preset("time", arm, **changes), scp_settings=scp_settings)
+    return solve(preset("time", arm, **changes), starts=starts, jobs=jobs, scp_settings=scp_settings)
 
 
-def solve_ee_pose(arm: Arm | None = None, *, scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
+def solve_ee_pose(arm: Arm | None = None, *, starts: int | None = None, jobs: int | None = None,
+                  scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
     """The end-effector pose problem (preset ``ee-pose``): IK compiles the poses into joint
     boundary conditions; INFEASIBLE with the proof (``infeasibility``) when a pose admits none,
     else the best IK combination, every combination in ``branches``."""
-    return solve(preset("ee-pose", arm, **changes), scp_settings=scp_settings)
+    return solve(preset("ee-pose", arm, **changes), starts=starts, jobs=jobs, scp_settings=scp_settings)
 
 
-def solve_torque(arm: Arm | None = None, *, scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
-    """The torque-controlled minimum-energy move (preset ``torque``): SCP on RK4 multiple shooting."""
-    return solve(preset("torque", arm, **changes), scp_settings=scp_settings)
+def solve_torque(arm: Arm | None = None, *, starts: int | None = None, jobs: int | None = None,
+                 scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
+    """The torque-controlled minimum-energy move (preset ``torque``): the global search (``starts``
+    None) or ``starts`` local SCP solves on RK4 multiple shooting."""
+    return solve(preset("torque", arm, **changes), starts=starts, jobs=jobs, scp_settings=scp_settings)

@@ -89,13 +89,14 @@ def test_bench_bad_input(capsys):
 
 
 def test_impossible_torque_limit_exits_3(capsys):
-    assert main(["solve", "torque", "--N", "40", "--tau-max", "5"]) == 3
+    assert main(["solve", "torque", "--N", "40", "--tau-max", "5", "--starts", "1"]) == 3
     err = capsys.readouterr().err
     assert "max_iterations" in err or "solver_error" in err
 
 def test_verbose_cli_prints_one_line_per_iteration(tmp_path, capsys):
     png, conv = tmp_path / "t.png", tmp_path / "c.png"
-    rc = main(["solve", "torque", "--N", "30", "--verbose", "--plot", str(png), "--convergence-plot", str(conv)])
+    rc = main(["solve", "torque", "--N", "30", "--starts", "1", "--verbose", "--plot", str(png),
+               "--convergence-plot", str(conv)])
     assert rc == 0
     err = capsys.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.strip()[:3].strip().isdigit() and " J " in ln]

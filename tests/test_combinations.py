@@ -12,7 +12,7 @@ ARM = Arm()
 
 
 def solve(problem):
-    r = solve_problem(problem)
+    r = solve_problem(problem, starts=1)
     assert r.status is Status.OPTIMAL, r.message
     assert r.verification.max_dynamics_defect <= 1e-8
     assert r.verification.max_constraint_violation <= 1e-8

@@ -38,7 +38,7 @@ def test_unreachable_position_reports_the_distance():
 
 @pytest.fixture(scope="module")
 def relaxed():
-    return solve(preset("ee-pose", N=40, goal=PoseBC(0.4, 0.4, None, label="posef")))
+    return solve(preset("ee-pose", N=40, goal=PoseBC(0.4, 0.4, None, label="posef")), starts=3)
 
 
 def test_relaxed_problem_solves_every_branch_and_returns_the_best(relaxed):

@@ -16,7 +16,7 @@ from scp_arm.scp.subqp import Pattern
 
 @pytest.fixture(scope="module")
 def torque100():
-    return solve_torque(N=100)
+    return solve_torque(starts=1, N=100)
 
 
 def test_engine_on_the_linear_model_converges_at_once_to_the_qp_optimum():
@@ -62,7 +62,7 @@ def test_pattern_sums_duplicates_in_csc_order():
 
 
 def test_settings_reach_the_engine():
-    r = solve_torque(N=30, scp_settings=SCPSettings(max_iterations=2, polish=False))
+    r = solve_torque(starts=1, N=30, scp_settings=SCPSettings(max_iterations=2, polish=False))
     assert r.status is Status.MAX_ITERATIONS
     assert r.iterations <= 2
     assert "no convergence" in r.message or "stalled" in r.message
@@ -79,7 +79,7 @@ def test_reduced_hessian_check_is_finsler():
 
 @pytest.mark.parametrize("hessian", ["cost", "exact"])
 def test_both_qp_hessians_reach_the_same_optimum(hessian, torque100):
-    r = solve_torque(N=100, scp_settings=SCPSettings(hessian=hessian))
+    r = solve_torque(starts=1, N=100, scp_settings=SCPSettings(hessian=hessian))
     assert r.status is Status.OPTIMAL
     assert r.objective == pytest.approx(torque100.objective, rel=1e-10)
 
@@ -106,8 +106,8 @@ def test_smaller_qp_variants_give_the_scvx_iterates():
     # the QPs without virtual controls / trust-region rows are used only where they give the
     # SCvx QP's step: the same optimum, with and without them
     problem = preset("torque", N=40)
-    lean = solve(problem, verify_continuous=False, scp_settings=SCPSettings(lean_qp=True))
-    full = solve(problem, verify_continuous=False, scp_settings=SCPSettings(lean_qp=False))
+    lean = solve(problem, starts=1, verify_continuous=False, scp_settings=SCPSettings(lean_qp=True))
+    full = solve(problem, starts=1, verify_continuous=False, scp_settings=SCPSettings(lean_qp=False))
     assert lean.status is Status.OPTIMAL and full.status is Status.OPTIMAL
     assert lean.timings["steps_from_smaller_qp"] > 0
     assert full.timings["steps_from_smaller_qp"] == 0

@@ -33,7 +33,7 @@ def test_default_problem_n100_same_optimum_from_the_same_guess():
     problem = preset("torque", N=100)
     g = initial_guess(problem)
     x0, u0 = g.x, g.u
-    ours = solve(problem)
+    ours = solve(problem, starts=1)
     peer = solve_ipopt(problem, x0, u0)
     assert ours.status is Status.OPTIMAL and peer.success
     assert_same_optimum(ours, peer.x, peer.u, peer.objective)
@@ -45,7 +45,7 @@ def test_default_problem_each_solver_confirms_the_other(n):
     """IPOPT started at our optimum stays there; SCP started at IPOPT's optimum stays there.
     (At N = 50 the two, started cold from the same guess, find different local optima.)"""
     problem = preset("torque", N=n)
-    ours = solve(problem)
+    ours = solve(problem, starts=1)
     assert ours.status is Status.OPTIMAL
     peer_at_ours = solve_ipopt(problem, ours.x, ours.u)
     assert peer_at_ours.success
@@ -62,7 +62,7 @@ def test_default_problem_each_solver_confirms_the_other(n):
 def test_other_moves_agree_with_ipopt(a, b, margin):
     problem = preset("torque", N=50, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf"),
                      constraints=Constraints(theta2_margin=margin))
-    ours = solve(problem)
+    ours = solve(problem, starts=1)
     assert ours.status is Status.OPTIMAL, ours.message
     peer = solve_ipopt(problem, ours.x, ours.u)
     assert peer.success
@@ -72,7 +72,7 @@ def test_other_moves_agree_with_ipopt(a, b, margin):
 def test_a_move_with_the_theta2_bound_active():
     problem = preset("torque", N=50, start=JointBC((0.2, 2.5), label="theta0"),
                      goal=JointBC((1.0, 2.7), label="thetaf"), constraints=Constraints(theta2_margin=0.3))
-    ours = solve(problem)
+    ours = solve(problem, starts=1)
     hi = np.pi - 0.3
     assert ours.x[:, 1].max() == pytest.approx(hi, abs=1e-10)
 
@@ -81,7 +81,7 @@ def test_a_move_with_the_theta2_bound_active():
 def test_time_optimal_with_torque_limits_against_ipopt():
     problem = preset("time", N=50, control=ControlMode.TORQUE,
                      constraints=Constraints(theta2_margin=0.01, ground=True, tau_max=30.0))
-    r = solve(problem)
+    r = solve(problem, starts=1)
     assert r.status is Status.OPTIMAL, r.message
     assert np.abs(r.u).max() <= 30.0 + 1e-9
     assert r.verification.max_dynamics_defect <= 1e-8

@@ -25,7 +25,7 @@ def part(verdict, name):
 
 @pytest.fixture(scope="module")
 def small_results():
-    return {"time": solve(preset("time", N=20)), "torque": solve(preset("torque", N=20))}
+    return {"time": solve(preset("time", N=20)), "torque": solve(preset("torque", N=20), starts=1)}
 
 
 def test_every_figure_function_smoke(tmp_path, small_results):

@@ -115,12 +115,12 @@ def test_solver_failure_is_a_status_not_optimal():
 
 def test_nonconvex_variants_go_to_scp_and_inactive_ground_changes_nothing():
     # the default move never comes near the ground: SCP must return the QP optimum
-    r = solve(preset("accel", N=50, constraints=Constraints(ground=True)))
+    r = solve(preset("accel", N=50, constraints=Constraints(ground=True)), starts=1)
     assert r.status is Status.OPTIMAL and r.method == "scp"
     assert r.objective == pytest.approx(closed_form(50)[1], rel=1e-9)
     assert r.verification.violations["ground_ee"] == 0.0
     # torque limits under acceleration control are nonconvex (τ = Mθ̈ + c + g): SCP, and they hold
-    r = solve(preset("accel", N=40, constraints=Constraints(tau_max=25.0)))
+    r = solve(preset("accel", N=40, constraints=Constraints(tau_max=25.0)), starts=1)
     assert r.status is Status.OPTIMAL and r.method == "scp"
     assert r.verification.violations["tau_max"] <= 1e-8
     assert "torque limits" in " ".join(r.nonconvex_parts)

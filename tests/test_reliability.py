@@ -74,7 +74,7 @@ theta1 = st.floats(-0.5, math.pi + 0.5)
 @given(theta1, theta2, theta1, theta2)
 def test_random_joint_moves_torque(a1, a2, b1, b2):
     r = solve(preset("torque", N=30, substeps=SUBSTEPS, start=JointBC((a1, a2), label="theta0"),
-                     goal=JointBC((b1, b2), label="thetaf")))
+                     goal=JointBC((b1, b2), label="thetaf")), starts=1)
     check(r)
 
 
@@ -90,7 +90,7 @@ def positions(draw):
 def test_random_pose_moves_with_ground(p0, pf):
     problem = preset("accel", N=30, start=PoseBC(*p0, None, label="pose0"),
                      goal=PoseBC(*pf, None, label="posef"), constraints=Constraints(ground=True))
-    r = solve(problem)
+    r = solve(problem, starts=1)
     check(r)
     for b in r.branches:
         assert b.status is Status.OPTIMAL or b.reason, "a branch that is not optimal must say why"
@@ -116,7 +116,7 @@ def test_success_rate_on_seeded_random_moves():
     for _ in range(10):
         a, b = rng.uniform([-0.5, -2.5], [2.5, 2.5]), rng.uniform([-0.5, -2.5], [2.5, 2.5])
         results.append(solve(preset("torque", N=30, substeps=SUBSTEPS, start=JointBC(tuple(a), label="theta0"),
-                                    goal=JointBC(tuple(b), label="thetaf"))))
+                                    goal=JointBC(tuple(b), label="thetaf")), starts=1))
     for _ in range(6):
         a, b = rng.uniform([0.3, -1.5], [2.5, 1.5]), rng.uniform([0.3, -1.5], [2.5, 1.5])
         results.append(solve(preset("time", N=30, start=JointBC(tuple(a), label="theta0"),

@@ -12,7 +12,8 @@ from scp_arm.guesses import starting_guesses
 def test_starting_guesses_are_deterministic_and_meet_the_boundary_conditions():
     problem = preset("torque", N=30)
     a, b = starting_guesses(problem), starting_guesses(problem)
-    assert [g.name for g in a] == ["direct", "folded", "raised"]
+    assert [g.name for g in a[:3]] == ["direct", "folded", "raised"]
+    assert len(a) == 3 + 13 * 6 + 20  # path classes: 13 upper-arm vias × 6 elbow profiles; 20 random pairs
     for g, h in zip(a, b):
         np.testing.assert_array_equal(g.x, h.x)
         np.testing.assert_allclose(g.x[0], problem.start.state, atol=1e-12)
@@ -24,8 +25,8 @@ def test_starting_guesses_are_deterministic_and_meet_the_boundary_conditions():
 def test_best_of_starts_keeps_the_best_and_records_every_start():
     problem = preset("torque", N=30, start=JointBC((-0.5, 1.0), label="theta0"),
                      goal=JointBC((0.8, 0.2), label="thetaf"))
-    one = solve(problem, verify_continuous=False)
     three = solve(problem, starts=3, verify_continuous=False)
+    one = solve(problem, starts=1, verify_continuous=False)
     assert [s.guess for s in one.starts] == ["direct"] and one.optimality == "local (one start)"
     assert [s.guess for s in three.starts] == ["direct", "folded", "raised"]
     assert three.optimality == "local (best of 3 starts)"
@@ -39,3 +40,52 @@ def test_best_of_starts_keeps_the_best_and_records_every_start():
 def test_starts_must_be_a_positive_integer(bad):
     with pytest.raises(InvalidParameterError, match="starts"):
         solve(preset("torque", N=10), starts=bad)
+
+
+# moves where the straight-line start leads to a poor local optimum and the search finds the swing
+# past hanging (J from 84–162 down to ≈ 1); the first is the seed report's own move
+PINNED = [
+    ((0.1, 0.5), (1.0, 1.9), 1.37809, 147.45),
+    ((2.87893308615486, -2.7846643990471707), (3.0510192530715483, -2.6119207782893996), 1.17810, 161.7),
+    ((2.339235646652613, 0.842571947099771), (2.351265921720517, -0.6220400257170189), 1.04465, 84.27),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("a,b,j_best,j_straight", PINNED)
+def test_search_finds_the_swing_that_the_straight_line_misses(a, b, j_best, j_straight):
+    problem = preset("torque", N=40, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf"))
+    straight = solve(problem, starts=1, verify_continuous=False)
+    found = solve(problem, starts=30)
+    assert straight.objective == pytest.approx(j_straight, rel=2e-3)
+    assert found.status is Status.OPTIMAL and found.verification.passed
+    assert found.objective == pytest.approx(j_best, rel=1e-3) and found.objective < straight.objective / 50
+    assert found.optimality == "local (best of 30 starts)"
+    assert "swings past hanging" in found.local_optima[0].path_class
+    objs = [o.objective for o in found.local_optima]
+    assert objs == sorted(objs) and objs[0] == found.objective
+    assert sum(len(o.starts) for o in found.local_optima) == sum(s.status is Status.OPTIMAL for s in found.starts)
+
+
+def test_the_answer_does_not_depend_on_the_workers():
+    from concurrent.futures import ThreadPoolExecutor
+
+    problem = preset("torque", N=24)
+    serial = solve(problem, starts=8, jobs=1, verify_continuous=False)
+    forked = solve(problem, starts=8, jobs=2, verify_continuous=False)
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        threaded = solve(problem, starts=8, executor=pool, verify_continuous=False)
+    for other in (forked, threaded):
+        assert other.objective == serial.objective
+        np.testing.assert_array_equal(other.x, serial.x)
+        assert [s.objective for s in other.starts] == [s.objective for s in serial.starts]
+
+
+def test_screening_on_a_coarse_grid_refines_the_best_on_the_fine_one():
+    from scp_arm.search import SearchSettings
+
+    problem = preset("torque", N=40)
+    r = solve(problem, starts=12, search_settings=SearchSettings(screen_N=16, refine=2), verify_continuous=False)
+    grids = [s.N for s in r.starts]
+    assert grids.count(16) == 12 and set(grids) == {16, 40}  # every start screened, then refined
+    assert r.N == 40 and r.status is Status.OPTIMAL and r.objective < 10.0  # the swing, refined on N = 40

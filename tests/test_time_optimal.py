@@ -67,7 +67,7 @@ def test_q3_shortcut_and_scp_agree():
     assert fast.status is Status.OPTIMAL and fast.iterations == 0 and fast.solver == "relaxation"
     assert fast.T == T_STAR and fast.certificate.globally_optimal is True and fast.optimality.startswith("global")
     assert fast.verification.max_dynamics_defect <= 1e-13
-    scp = solve(preset("time", N=100), relaxation_first=False)
+    scp = solve(preset("time", N=100), relaxation_first=False, starts=1)
     assert scp.status is Status.OPTIMAL and scp.method == "scp" and scp.iterations > 0
     assert abs(scp.T - fast.T) <= 1e-9
 
@@ -79,7 +79,7 @@ def test_shortcut_declined_when_the_straight_line_hits_the_ground():
     p = preset("time", N=30, start=JointBC((0.0, 0.0), label="theta0"), goal=JointBC((0.7, -2.0), label="thetaf"))
     x, _u, _ = relaxation_optimum(p)
     assert min(p.arm.ee_position(x[:, :2])[:, 1]) < -1e-3
-    r = solve(p)
+    r = solve(p, starts=1)
     assert r.status is Status.OPTIMAL and r.method == "scp", r.message
     assert r.verification.violations["ground_ee"] <= 1e-8
     lb = time_lower_bound(p)[0]

@@ -12,7 +12,7 @@ from scp_arm import Constraints, JointBC, Status, preset, solve, solve_torque
 
 @pytest.fixture(scope="module")
 def torque100():
-    return solve_torque(N=100)
+    return solve_torque(starts=1, N=100)
 
 
 def test_default_torque_problem_is_optimal_and_verified(torque100):
@@ -34,7 +34,7 @@ def test_default_torque_problem_is_optimal_and_verified(torque100):
 def test_flow_defect_falls_at_rk4_order_with_substeps():
     flows, drifts = [], []
     for s in (1, 2, 4):
-        r = solve_torque(N=50, substeps=s)
+        r = solve_torque(starts=1, N=50, substeps=s)
         assert r.status is Status.OPTIMAL, r.message
         flows.append(r.verification.max_flow_defect)
         drifts.append(r.verification.open_loop_drift)
@@ -45,7 +45,7 @@ def test_flow_defect_falls_at_rk4_order_with_substeps():
 
 
 def test_torque_limits_are_respected_when_active():
-    r = solve_torque(N=50, constraints=Constraints(tau_max=(28.0, 15.0)))
+    r = solve_torque(starts=1, N=50, constraints=Constraints(tau_max=(28.0, 15.0)))
     assert r.status is Status.OPTIMAL, r.message
     assert np.abs(r.u[:, 0]).max() == pytest.approx(28.0, abs=1e-8)
     assert r.verification.violations["tau_max"] <= 1e-8
@@ -55,7 +55,7 @@ def test_caller_guess_is_used_and_checked():
     problem = preset("torque", N=20)
     with pytest.raises(Exception, match="guess"):
         solve(problem, guess=(np.zeros((3, 4)), np.zeros((20, 2))))
-    r = solve(problem)
+    r = solve(problem, starts=1)
     again = solve(problem, guess=(r.x, r.u))
     assert again.status is Status.OPTIMAL and again.iterations <= 2
     assert again.objective == pytest.approx(r.objective, rel=1e-10)
@@ -64,7 +64,7 @@ def test_caller_guess_is_used_and_checked():
 def test_other_moves_converge_and_verify():
     moves = [((0.0, 0.0), (0.5, -0.5)), ((-0.5, 1.0), (0.8, 0.2)), ((1.2, -1.0), (0.3, 0.9))]
     for a, b in moves:
-        r = solve(preset("torque", N=40, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf")))
+        r = solve(preset("torque", N=40, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf")), starts=1)
         assert r.status is Status.OPTIMAL, (a, b, r.message)
         assert r.verification.max_dynamics_defect <= 1e-8
 
@@ -72,6 +72,6 @@ def test_other_moves_converge_and_verify():
 
 def test_impossible_torque_limit_is_reported_not_hidden():
     # 5 N·m cannot even hold the arm against gravity (≈ 20 N·m at the start)
-    r = solve_torque(N=40, constraints=Constraints(tau_max=5.0))
+    r = solve_torque(starts=1, N=40, constraints=Constraints(tau_max=5.0))
     assert r.status in (Status.MAX_ITERATIONS, Status.SOLVER_ERROR)
     assert r.message and r.optimality == ""

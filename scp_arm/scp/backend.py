@@ -51,6 +51,7 @@ class ClarabelBackend:
         st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = tol
         st.tol_ktratio = 1e-8
         st.max_iter = 200
+        st.max_threads = 1  # one thread per solve: the search runs starts on all cores instead
         # iterative refinement costs 40 % of the time on these QPs and is needed only for the
         # nearly degenerate LP-like QPs of flat costs (free final time)
         st.iterative_refinement_enable = refinement

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 
 from ..model import Array
@@ -336,9 +337,44 @@ class SubQP:
         return Step(y[self.o_x:self.o_u].reshape(N + 1, nx), y[self.o_u:self.o_p].reshape(N, nlp.nu),
                     y[self.o_p:self.o_vp], nu, float(np.sum(y[self.o_sg:])))
 
+    def _band_map(self) -> tuple[Ints, Ints, Ints, int]:
+        """Where P's stored entries on (dx, du) go in LAPACK's upper banded storage when the
+        variables are taken stage by stage (x_0, u_0, x_1, …, x_N): (entries, band rows,
+        columns, bandwidth). The stage order makes the block-tridiagonal P banded."""
+        nlp, nb = self.nlp, self.n_box
+        nx, nu, N = nlp.nx, nlp.nu, nlp.N
+        perm = np.empty(nb, dtype=np.int64)
+        k, i = np.divmod(np.arange((N + 1) * nx), nx)
+        perm[self.o_x:self.o_u] = k * (nx + nu) + i
+        k, j = np.divmod(np.arange(N * nu), nu)
+        perm[self.o_u:self.o_p] = k * (nx + nu) + nx + j
+        cols = np.repeat(np.arange(self.n), np.diff(self.P.indptr))
+        sel = np.flatnonzero((self.P.indices < nb) & (cols < nb))
+        r, c = perm[self.P.indices[sel]], perm[cols[sel]]
+        r, c = np.minimum(r, c), np.maximum(r, c)
+        bw = int(np.max(c - r, initial=0))
+        return sel, bw + r - c, c, bw
+
     def box_hessian_positive(self) -> bool:
-        """Is P, restricted to (dx, du, dp), positive definite? (ν and slacks carry no curvature.)"""
+        """Is P, restricted to (dx, du, dp), positive definite? (ν and slacks carry no curvature.)
+
+        Without parameters: a banded Cholesky factorisation in stage order (O(N), no sparse
+        matrix is built); with them: the inertia of a sparse LDLᵀ-type factorisation."""
         nb = self.n_box
+        if self.nlp.n_p == 0:
+            if not hasattr(self, "_band"):
+                self._band = self._band_map()
+            sel, br, bc, bw = self._band
+            vals = self.P.data[sel]
+            if not np.all(np.isfinite(vals)):
+                return False
+            ab = np.zeros((bw + 1, nb))
+            np.add.at(ab, (br, bc), vals)
+            try:
+                scipy.linalg.cholesky_banded(ab, lower=False, check_finite=False)
+            except np.linalg.LinAlgError:
+                return False
+            return True
         pu = self.P[:nb, :nb]
         full = sp.csc_matrix(pu + pu.T - sp.diags(pu.diagonal()))
         if not np.all(np.isfinite(full.data)):

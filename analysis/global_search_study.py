@@ -1,0 +1,131 @@
+"""The global search against an IPOPT multistart, on seeded random torque moves.
+
+Three groups of moves (rest to rest, T = 2 s, N drawn from 40..100): the default arm without
+ground; the default arm with the ground constraints; random arm parameters (m1 ∈ [0.5, 5] kg,
+m2 ∈ [0.2, 3] kg, l1 ∈ [0.3, 0.8] m, l2 ∈ [0.2, 0.6] m) without ground. For each move: our
+default ``solve`` (the search), our single local solve from the straight-line guess
+(``starts=1``), and the in-project IPOPT peer from 40 starts of its own (``peer_guesses``: the
+straight line, random via points with θ1 ∈ [−2, 3], swings below hanging θ1 ∈ [−4.5, −1.6], the
+elbow on either side, pairs of via points). "Best" is the best of all three; a result is "at
+the best" within 1e-6 relative.
+
+Run:  python analysis/global_search_study.py --out report [--per-group 10] [--seed 0]
+Writes DIR/global_search_study.md and DIR/global_search_study.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Problem, Status, preset, solve
+from scp_arm.peers import ipopt_multistart
+
+
+def moves(seed: int = 0, per_group: int = 10) -> list[tuple[str, Problem]]:
+    """Seeded random torque moves of the three groups (module docstring)."""
+    rng = np.random.default_rng(seed)
+    out: list[tuple[str, Problem]] = []
+    for group in ("default arm", "ground", "other arm"):
+        count = 0
+        while count < per_group:
+            n = int(rng.integers(40, 101))
+            arm = Arm()
+            if group == "other arm":
+                arm = Arm(m1=float(rng.uniform(0.5, 5)), m2=float(rng.uniform(0.2, 3)),
+                          l1=float(rng.uniform(0.3, 0.8)), l2=float(rng.uniform(0.2, 0.6)))
+            hi = math.pi if group == "ground" else math.pi + 0.5
+            lo = 0.0 if group == "ground" else -0.5
+            a = (float(rng.uniform(lo, hi)), float(rng.uniform(-2.8, 2.8)))
+            b = (float(rng.uniform(lo, hi)), float(rng.uniform(-2.8, 2.8)))
+            try:
+                p = preset("torque", arm, N=n, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf"),
+                           constraints=Constraints(ground=group == "ground"))
+            except InvalidParameterError:  # an end below the ground: draw again
+                continue
+            out.append((group, p))
+            count += 1
+    return out
+
+
+def run(per_group: int, seed: int, peer_starts: int) -> list[dict]:
+    rows = []
+    for i, (group, p) in enumerate(moves(seed, per_group)):
+        t0 = time.perf_counter()
+        ours = solve(p)
+        t_ours = time.perf_counter() - t0
+        single = solve(p, starts=1, verify_continuous=False)
+        peer = ipopt_multistart(p, peer_starts, seed=i)
+        j_ours = ours.objective if ours.status is Status.OPTIMAL else math.inf
+        j_peer = peer.best.objective if peer.best is not None else math.inf
+        j_single = single.objective if single.status is Status.OPTIMAL else math.inf
+        best = min(j_ours, j_peer, j_single)
+        rows.append(dict(move=i, group=group, N=p.N, theta0=p.start.theta, thetaf=p.goal.theta,  # type: ignore[union-attr]
+                         arm=[p.arm.m1, p.arm.m2, p.arm.l1, p.arm.l2], ours=j_ours, single=j_single, ipopt=j_peer,
+                         best=best, ours_status=ours.status.value, ours_s=t_ours, ours_solve_s=ours.solve_time_s,
+                         ipopt_own_s=peer.ipopt_time_s, ipopt_build_s=peer.build_time_s,
+                         starts=len({s.guess for s in ours.starts}), optima=len(ours.local_optima),
+                         path=ours.local_optima[0].path_class if ours.local_optima else "",
+                         verified=bool(ours.verification is not None and ours.verification.passed)))
+        print(f"{i:2d} {group:11s} N={p.N:3d}  ours {j_ours:.8g} ({t_ours:.1f} s)  straight {j_single:.8g}  "
+              f"IPOPT×{peer_starts} {j_peer:.8g} ({peer.ipopt_time_s:.1f} s)", flush=True)
+    return rows
+
+
+def _rel(a: float, best: float) -> float:
+    return (a - best) / abs(best) if math.isfinite(a) else math.inf
+
+
+def summary(rows: list[dict], peer_starts: int) -> str:
+    lines = ["| group | moves | ours at best | ours >1 % worse | IPOPT×K at best | straight line at best | "
+             "median excess ours | max excess ours | median excess IPOPT | max excess IPOPT | "
+             "median excess straight | ours wall [s] (median) | IPOPT own [s] (median) |", "|---" * 13 + "|"]
+    for group in ("default arm", "ground", "other arm", "all"):
+        sel = [r for r in rows if group in ("all", r["group"])]
+        if not sel:
+            continue
+        ex = {k: np.array([_rel(r[k], r["best"]) for r in sel]) for k in ("ours", "ipopt", "single")}
+
+        def at(k: str, e: dict = ex) -> int:
+            return int(np.sum(e[k] <= 1e-6))
+
+        lines.append(f"| {group} | {len(sel)} | {at('ours')} | {int(np.sum(ex['ours'] > 1e-2))} | {at('ipopt')} | "
+                     f"{at('single')} | {np.median(ex['ours']):.1e} | {np.max(ex['ours']):.3g} | "
+                     f"{np.median(ex['ipopt']):.3g} | {np.max(ex['ipopt']):.3g} | {np.median(ex['single']):.3g} | "
+                     f"{np.median([r['ours_s'] for r in sel]):.2f} | {np.median([r['ipopt_own_s'] for r in sel]):.2f} |")
+    body = "\n".join(lines).replace("IPOPT×K", f"IPOPT×{peer_starts}")
+    detail = ["| move | group | N | θ0 | θf | J ours | J straight line | J IPOPT | best path (ours) | ours [s] | "
+              "IPOPT own [s] |", "|---" * 11 + "|"]
+    for r in rows:
+        detail.append(f"| {r['move']} | {r['group']} | {r['N']} | ({r['theta0'][0]:.2f}, {r['theta0'][1]:.2f}) | "
+                      f"({r['thetaf'][0]:.2f}, {r['thetaf'][1]:.2f}) | {r['ours']:.8g} | {r['single']:.6g} | "
+                      f"{r['ipopt']:.8g} | {r['path']} | {r['ours_s']:.2f} | {r['ipopt_own_s']:.2f} |")
+    return body + "\n\n" + "\n".join(detail)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, help="folder for global_search_study.md and .json")
+    ap.add_argument("--per-group", type=int, default=10, help="moves per group")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--peer-starts", type=int, default=40, help="IPOPT starts per move")
+    args = ap.parse_args(argv)
+    rows = run(args.per_group, args.seed, args.peer_starts)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "global_search_study.json").write_text(json.dumps(rows, indent=1, default=float), encoding="utf-8")
+    text = (f"# The global search against IPOPT from {args.peer_starts} starts\n\n"
+            + (__doc__ or "").split("\n\nRun:")[0].split("\n", 2)[2] + "\n\n" + summary(rows, args.peer_starts) + "\n")
+    (out / "global_search_study.md").write_text(text, encoding="utf-8")
+    print(f"wrote {out / 'global_search_study.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
