@@ -9,7 +9,7 @@ straight line, random via points with θ1 ∈ [−2, 3], swings below hanging θ
 elbow on either side, pairs of via points). "Best" is the best of all three; a result is "at
 the best" within 1e-6 relative.
 
-Run:  python analysis/global_search_study.py --out report [--per-group 10] [--seed 0]
+Run:  python analysis/global_search_study.py --out report [--per-group 10] [--seed 0] [--peer-starts 40]
 Writes DIR/global_search_study.md and DIR/global_search_study.json.
 """
 
@@ -54,27 +54,38 @@ def moves(seed: int = 0, per_group: int = 10) -> list[tuple[str, Problem]]:
     return out
 
 
-def run(per_group: int, seed: int, peer_starts: int) -> list[dict]:
+def _peer(p: Problem, peer_starts: int, i: int, cache: dict) -> tuple[float, float, float]:
+    """(best J, IPOPT own time, build time) of the peer's multistart, from ``cache`` when it has
+    the same move (the peer does not depend on our code)."""
+    key = f"{i}:{p.N}:{peer_starts}:{p.start.theta}:{p.goal.theta}:{p.arm}:{p.constraints.ground}"  # type: ignore[union-attr]
+    if key not in cache:
+        m = ipopt_multistart(p, peer_starts, seed=i)
+        cache[key] = (m.best.objective if m.best is not None else math.inf, m.ipopt_time_s, m.build_time_s)
+    return tuple(cache[key])  # type: ignore[return-value]
+
+
+def run(per_group: int, seed: int, peer_starts: int, starts: int | None = None,
+        cache: dict | None = None) -> list[dict]:
     rows = []
+    cache = {} if cache is None else cache
     for i, (group, p) in enumerate(moves(seed, per_group)):
         t0 = time.perf_counter()
-        ours = solve(p)
+        ours = solve(p, starts=starts)
         t_ours = time.perf_counter() - t0
         single = solve(p, starts=1, verify_continuous=False)
-        peer = ipopt_multistart(p, peer_starts, seed=i)
+        j_peer, peer_own, peer_build = _peer(p, peer_starts, i, cache)
         j_ours = ours.objective if ours.status is Status.OPTIMAL else math.inf
-        j_peer = peer.best.objective if peer.best is not None else math.inf
         j_single = single.objective if single.status is Status.OPTIMAL else math.inf
         best = min(j_ours, j_peer, j_single)
         rows.append(dict(move=i, group=group, N=p.N, theta0=p.start.theta, thetaf=p.goal.theta,  # type: ignore[union-attr]
                          arm=[p.arm.m1, p.arm.m2, p.arm.l1, p.arm.l2], ours=j_ours, single=j_single, ipopt=j_peer,
                          best=best, ours_status=ours.status.value, ours_s=t_ours, ours_solve_s=ours.solve_time_s,
-                         ipopt_own_s=peer.ipopt_time_s, ipopt_build_s=peer.build_time_s,
+                         ipopt_own_s=peer_own, ipopt_build_s=peer_build,
                          starts=len({s.guess for s in ours.starts}), optima=len(ours.local_optima),
                          path=ours.local_optima[0].path_class if ours.local_optima else "",
                          verified=bool(ours.verification is not None and ours.verification.passed)))
         print(f"{i:2d} {group:11s} N={p.N:3d}  ours {j_ours:.8g} ({t_ours:.1f} s)  straight {j_single:.8g}  "
-              f"IPOPT×{peer_starts} {j_peer:.8g} ({peer.ipopt_time_s:.1f} s)", flush=True)
+              f"IPOPT×{peer_starts} {j_peer:.8g} ({peer_own:.1f} s)", flush=True)
     return rows
 
 
@@ -95,10 +106,12 @@ def summary(rows: list[dict], peer_starts: int) -> str:
         def at(k: str, e: dict = ex) -> int:
             return int(np.sum(e[k] <= 1e-6))
 
-        lines.append(f"| {group} | {len(sel)} | {at('ours')} | {int(np.sum(ex['ours'] > 1e-2))} | {at('ipopt')} | "
+        worse = int(np.sum(ex["ours"] > 1e-2))
+        lines.append(f"| {group} | {len(sel)} | {at('ours')} | {worse} | {at('ipopt')} | "
                      f"{at('single')} | {np.median(ex['ours']):.1e} | {np.max(ex['ours']):.3g} | "
                      f"{np.median(ex['ipopt']):.3g} | {np.max(ex['ipopt']):.3g} | {np.median(ex['single']):.3g} | "
-                     f"{np.median([r['ours_s'] for r in sel]):.2f} | {np.median([r['ipopt_own_s'] for r in sel]):.2f} |")
+                     f"{np.median([r['ours_s'] for r in sel]):.2f} | "
+                     f"{np.median([r['ipopt_own_s'] for r in sel]):.2f} |")
     body = "\n".join(lines).replace("IPOPT×K", f"IPOPT×{peer_starts}")
     detail = ["| move | group | N | θ0 | θf | J ours | J straight line | J IPOPT | best path (ours) | ours [s] | "
               "IPOPT own [s] |", "|---" * 11 + "|"]
@@ -115,8 +128,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--per-group", type=int, default=10, help="moves per group")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--peer-starts", type=int, default=40, help="IPOPT starts per move")
+    ap.add_argument("--starts", type=int, default=None, help="our starts (default: the default search)")
+    ap.add_argument("--peer-cache", help="JSON file keeping the peer's results between runs (read and updated)")
     args = ap.parse_args(argv)
-    rows = run(args.per_group, args.seed, args.peer_starts)
+    cache_path = Path(args.peer_cache) if args.peer_cache else None
+    cache = json.loads(cache_path.read_text()) if cache_path is not None and cache_path.exists() else {}
+    try:
+        rows = run(args.per_group, args.seed, args.peer_starts, args.starts, cache)
+    finally:
+        if cache_path is not None:
+            cache_path.write_text(json.dumps(cache, default=float), encoding="utf-8")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "global_search_study.json").write_text(json.dumps(rows, indent=1, default=float), encoding="utf-8")

@@ -18,7 +18,7 @@ from .model import Array
 from .nlp import build_nlp
 from .problem import ControlMode, JointBC, Problem
 
-__all__ = ["IpoptPeer", "IpoptResult", "solve_ipopt"]
+__all__ = ["IpoptMultistart", "IpoptPeer", "IpoptResult", "ipopt_multistart", "peer_guesses", "solve_ipopt"]
 
 
 @dataclass(frozen=True)

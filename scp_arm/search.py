@@ -50,7 +50,7 @@ class SearchSettings:
 
     screen_N: int = 100  # noqa: N815 - intervals of the screening grid (no screening when the problem's N ≤ this)
     screen_substeps: int = 2  # RK4 steps per screening interval (the coarse grid keeps the fine grid's basins)
-    explore_iterations: int = 60  # convex solves allowed per exploring start (screening, or all on N ≤ screen_N)
+    explore_iterations: int = 100  # convex solves allowed per exploring start (measured: 60 loses 3 of 30 optima)
     refine: int = 6  # distinct screening optima refined on the problem's grid
     same_objective: float = 1e-6  # two optima are one when their objectives agree to this (relative) ...
     same_path: float = 0.05  # ... and their angles to this [rad] at every node

@@ -39,3 +39,17 @@ def test_torque_benchmark_runs(tmp_path):
     row = next(line for line in out.splitlines() if line.startswith("| 20 |"))
     j_ours, j_ipopt = (float(c) for c in row.split("|")[2:4])
     assert j_ours == pytest.approx(j_ipopt, rel=1e-6)  # the same optimum from the same guess
+
+
+@pytest.mark.peer
+def test_global_search_study_script_runs(tmp_path):
+    pytest.importorskip("casadi")
+    run("analysis/global_search_study.py", "--out", str(tmp_path), "--per-group", "1", "--peer-starts", "2",
+        "--starts", "2", cwd=tmp_path)
+    text = (tmp_path / "global_search_study.md").read_text()
+    for group in ("default arm", "ground", "other arm", "all"):
+        assert f"| {group} | " in text
+    import json
+
+    rows = json.loads((tmp_path / "global_search_study.json").read_text())
+    assert len(rows) == 3 and all(r["best"] <= min(r["ours"], r["ipopt"], r["single"]) for r in rows)
