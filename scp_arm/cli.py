@@ -41,7 +41,11 @@ def _margin(text: str) -> float | None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="scp-arm", description="Optimal control of a planar 2R arm by convex optimisation.")
+    from . import __version__
+
+    p = _Parser(prog="scp-arm", description="Optimal control of a planar 2R arm by convex optimisation "
+                "(the problems: docs/problem.md).")
+    p.add_argument("--version", action="version", version=f"scp-arm {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("solve", help="solve one problem (a preset of docs/problem.md; flags override it)")
     s.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")

@@ -136,3 +136,12 @@ def test_report_command_regenerates_the_folder(tmp_path, capsys):
     assert data["convexity"]["accel"]["convex"] is True and data["convexity"]["torque"]["convex"] is False
     assert not any(p.name.startswith(".rep-") for p in tmp_path.iterdir())  # no temporary folder left
 
+
+
+def test_version(capsys):
+    import scp_arm
+
+    with pytest.raises(SystemExit) as ex:
+        main(["--version"])
+    assert ex.value.code == 0
+    assert capsys.readouterr().out.strip() == f"scp-arm {scp_arm.__version__}"
