@@ -180,8 +180,9 @@ def _branch_line(b: Branch) -> str:
             f"{len({s.guess for s in b.starts})} starts, {b.reason or b.path_class}")
 
 
-def _optimum_line(k: int, o: LocalOptimum) -> str:
-    return (f"  local optimum {k}: J = {o.objective:.10g}, {o.path_class}, reached from {len(o.starts)} "
+def _optimum_line(k: int, o: LocalOptimum, free_time: bool) -> str:
+    return (f"  local optimum {k}: {'T' if free_time else 'J'} = {o.objective:.10g}, {o.path_class}, "
+            f"reached from {len(o.starts)} "
             f"start{'s' if len(o.starts) != 1 else ''}")
 
 
@@ -210,7 +211,7 @@ def _solve(args: argparse.Namespace) -> int:
     for b in result.branches:
         print(_branch_line(b), file=out)
     for k, o in enumerate(result.local_optima[:5], 1):
-        print(_optimum_line(k, o), file=out)
+        print(_optimum_line(k, o, result.problem.free_time), file=out)
     if len(result.local_optima) > 5:
         print(f"  ... {len(result.local_optima) - 5} more distinct local optima in the JSON", file=out)
     if args.plot and result.status is Status.OPTIMAL:

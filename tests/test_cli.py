@@ -88,7 +88,7 @@ def test_bench_bad_input(capsys):
     assert "N >= 2" in capsys.readouterr().err
 
 
-def test_impossible_torque_limit_exits_3(capsys):
+def test_torque_limit_unmet_from_the_straight_line_exits_3(capsys):
     assert main(["solve", "torque", "--N", "40", "--tau-max", "5", "--starts", "1"]) == 3
     err = capsys.readouterr().err
     assert "max_iterations" in err or "solver_error" in err

@@ -70,8 +70,9 @@ def test_other_moves_converge_and_verify():
 
 
 
-def test_impossible_torque_limit_is_reported_not_hidden():
-    # 5 N·m cannot even hold the arm against gravity (≈ 20 N·m at the start)
+def test_torque_limit_the_straight_line_cannot_meet_is_reported_not_hidden():
+    # 5 N·m cannot hold the arm against gravity (≈ 20 N·m at the start): from the straight-line
+    # guess SCP finds no feasible motion and says so (the search finds a swing that needs no holding)
     r = solve_torque(starts=1, N=40, constraints=Constraints(tau_max=5.0))
     assert r.status in (Status.MAX_ITERATIONS, Status.SOLVER_ERROR)
     assert r.message and r.optimality == ""
