@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .convexity import ConvexityVerdict, analyse
+from .errors import InvalidParameterError
 from .figures import FEASIBLE_REGION, POSE_ANALYSIS, feasible_region_figure, pose_analysis_figure
 from .presets import preset
 from .problem import Constraints, ControlMode, PoseBC, Problem
@@ -120,11 +121,40 @@ def _write(tmp: Path, results: dict[str, Result], verdicts: dict[str, ConvexityV
     return ["report.md", "results.json"]
 
 
+#: written into every report folder: only such a folder (or an empty one) is ever replaced
+MARKER = ".scp-arm-report"
+_TITLE = "# Optimal control of a 2R arm by convex optimisation — regenerated report"
+
+
+def _is_report(folder: Path) -> bool:
+    """Is ``folder`` a report this command wrote (its marker, or — older reports — its title)?"""
+    if (folder / MARKER).is_file():
+        return True
+    md = folder / "report.md"
+    try:
+        return md.is_file() and md.read_text(encoding="utf-8").startswith(_TITLE)
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def check_target(out: Path) -> None:
+    """Refuse, before any work, a target that is a file or a folder holding anything but a report."""
+    if out.exists() and not out.is_dir():
+        raise InvalidParameterError("--out", str(out), "is a file: give a folder (new, empty, or a previous report)")
+    if out.is_dir() and any(out.iterdir()) and not _is_report(out):
+        raise InvalidParameterError("--out", str(out), "holds files that are not a previous scp-arm report: give a new "
+                                    "or empty folder, or a previous report (it is replaced whole)")
+
+
 def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: bool = True,
                  log: Callable[[str], None] | None = None) -> ReportSummary:
-    """Solve every problem, analyse convexity, draw every figure, write ``out/report.md``."""
+    """Solve every problem, analyse convexity, draw every figure, write ``out/report.md``.
+
+    ``out`` must be new, empty, or a previous report (raises InvalidParameterError otherwise):
+    nothing else is ever replaced."""
     t_start = time.perf_counter()
     out = Path(out).resolve()
+    check_target(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     os.chmod(tmp, 0o755)
@@ -140,6 +170,8 @@ def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: b
         say("writing report.md ...")
         files = list(figures.values()) + _write(tmp, results, verdicts, time.perf_counter() - t_start, figures)
         files += _carry_bench(out, tmp)
+        (tmp / MARKER).write_text("written by scp-arm report; the folder is replaced whole on the next run\n",
+                                  encoding="utf-8")
         _swap(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -124,6 +124,7 @@ def test_torque_time_preset_needs_a_limit_on_the_cli(capsys):
 def test_report_command_regenerates_the_folder(tmp_path, capsys):
     out = tmp_path / "rep"
     out.mkdir()
+    (out / ".scp-arm-report").write_text("a previous report")
     (out / "stale.txt").write_text("old")
     assert main(["report", "--out", str(out), "--N", "16", "--no-gif"]) == 0
     names = {p.name for p in out.iterdir()}
@@ -145,3 +146,17 @@ def test_version(capsys):
         main(["--version"])
     assert ex.value.code == 0
     assert capsys.readouterr().out.strip() == f"scp-arm {scp_arm.__version__}"
+
+
+@pytest.mark.parametrize("kind", ["folder with other files", "file", "cwd"])
+def test_report_never_replaces_what_is_not_a_report(kind, tmp_path, capsys, monkeypatch):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("precious")
+    target = {"folder with other files": str(mine), "file": str(mine / "thesis.tex"), "cwd": "."}[kind]
+    monkeypatch.chdir(mine)
+    assert main(["report", "--out", target, "--N", "10", "--no-gif"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "Traceback" not in err[0]
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["mine", "thesis.tex"]  # untouched, no debris
+    assert (mine / "thesis.tex").read_text() == "precious"

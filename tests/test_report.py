@@ -8,6 +8,7 @@ import pytest
 def test_failed_report_leaves_the_previous_one(tmp_path, monkeypatch):
     out = tmp_path / "rep"
     out.mkdir()
+    (out / ".scp-arm-report").write_text("a previous report")
     (out / "report.md").write_text("previous")
     import scp_arm.report as rep
 
