@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
+from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
@@ -174,6 +176,27 @@ def _summary(r: Result) -> str:
     return "  ".join(parts)
 
 
+#: the figure formats --plot and --convergence-plot write
+FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg")
+
+
+def check_output(flag: str, value: str | None, figure: bool) -> None:
+    """Refuse an output path before any work: a folder, a missing or unwritable parent folder, or
+    (figures) an unknown format. ``-`` (stdout) is accepted for --json."""
+    if value is None or (value == "-" and not figure):
+        return
+    path = Path(value)
+    if value == "" or path.is_dir():
+        raise InvalidParameterError(flag, value, "must be a file name, not a folder")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise InvalidParameterError(flag, value, f"its folder {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise InvalidParameterError(flag, value, "is not writable")
+    if figure and path.suffix.lower().lstrip(".") not in FIGURE_FORMATS:
+        raise InvalidParameterError(flag, value, f"must end in one of .{', .'.join(FIGURE_FORMATS)}")
+
+
 def _branch_line(b: Branch) -> str:
     obj = "—" if b.objective is None else f"{b.objective:.10g}"
     return (f"  branch start {b.start_branch:>8} → goal {b.goal_branch:>8}: {b.status.value}, J = {obj}, "
@@ -191,6 +214,9 @@ def _solve(args: argparse.Namespace) -> int:
     from .solve import solve
 
     problem = build_problem(args)
+    check_output("--json", args.json, figure=False)
+    check_output("--plot", args.plot, figure=True)
+    check_output("--convergence-plot", args.convergence_plot, figure=True)
     for flag in ("starts", "jobs"):
         if getattr(args, flag) is not None and getattr(args, flag) < 1:
             raise InvalidParameterError(f"--{flag}", getattr(args, flag), "must be an integer >= 1")

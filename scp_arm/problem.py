@@ -48,12 +48,14 @@ class Objective(str, Enum):
     TIME = "time"
 
 
-def _pair(name: str, value: Any, *, positive: bool = False) -> tuple[float, float]:
+def _pair(name: str, value: Any, *, positive: bool = False, scalar: bool = True) -> tuple[float, float]:
+    """Two finite numbers (one per joint); with ``scalar`` one number stands for both."""
     arr = np.atleast_1d(np.asarray(value, dtype=object))
-    if arr.shape == (1,):
+    if arr.shape == (1,) and scalar:
         arr = np.repeat(arr, 2)
     if arr.shape != (2,):
-        raise InvalidParameterError(name, value, "must be one number or two numbers (one per joint)")
+        raise InvalidParameterError(name, value, "must be one number or two numbers (one per joint)" if scalar
+                                    else "must be two numbers (one per joint)")
     out = []
     for v in arr:
         try:
@@ -76,8 +78,8 @@ class JointBC:
     label: str = "theta"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "theta", _pair(self.label, self.theta))
-        object.__setattr__(self, "dtheta", _pair(f"d{self.label}", self.dtheta))
+        object.__setattr__(self, "theta", _pair(self.label, self.theta, scalar=False))
+        object.__setattr__(self, "dtheta", _pair(f"d{self.label}", self.dtheta, scalar=False))
 
     @property
     def state(self) -> np.ndarray:
@@ -137,6 +139,8 @@ class Constraints:
         if gm < 0.0:
             raise InvalidParameterError("ground_margin", gm, "must be >= 0 [m]")
         object.__setattr__(self, "ground_margin", gm)
+        if not isinstance(self.ground, (bool, np.bool_)):
+            raise InvalidParameterError("ground", self.ground, "must be True or False")
         object.__setattr__(self, "ground", bool(self.ground))
         for name in ("amax", "tau_max", "vmax"):
             v = getattr(self, name)
@@ -180,7 +184,8 @@ class Problem:
         if t <= 0.0:
             raise InvalidParameterError("T", self.T, "must be a finite number > 0 [s]")
         object.__setattr__(self, "T", t)
-        if isinstance(self.substeps, bool) or int(self.substeps) != self.substeps or self.substeps < 1:
+        if (isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer))
+                or self.substeps < 1):
             raise InvalidParameterError("substeps", self.substeps, "must be an integer >= 1")
         object.__setattr__(self, "substeps", int(self.substeps))
         for bc, which in ((self.start, "start"), (self.goal, "goal")):

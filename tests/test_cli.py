@@ -160,3 +160,20 @@ def test_report_never_replaces_what_is_not_a_report(kind, tmp_path, capsys, monk
     assert len(err) == 1 and "--out" in err[0] and "Traceback" not in err[0]
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["mine", "thesis.tex"]  # untouched, no debris
     assert (mine / "thesis.tex").read_text() == "precious"
+
+
+@pytest.mark.parametrize("flag,name,needle", [
+    ("--plot", "p.xyz", "must end in one of"), ("--plot", "DIR", "not a folder"), ("--json", "DIR", "not a folder"),
+    ("--json", "missing/x.json", "does not exist"), ("--json", "", "not a folder"),
+    ("--convergence-plot", "c.txt", "must end in one of"),
+])
+def test_output_paths_are_checked_before_the_solve(flag, name, needle, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "DIR").mkdir()
+    assert main(["solve", "accel", "--N", "10", flag, name, "--json" if flag != "--json" else "--plot",
+                 "r.json" if flag != "--json" else "p.png"]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and flag in err[0]
+    assert captured.out == ""  # refused before solving: no summary
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["DIR"]  # nothing written, nothing created

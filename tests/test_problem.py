@@ -85,3 +85,17 @@ def test_problems_are_frozen_and_replace_revalidates():
     with pytest.raises(InvalidParameterError):
         p.replace(N=0)
     assert p.replace(N=7).h == pytest.approx(2.0 / 7)
+
+
+@pytest.mark.parametrize("make,needle", [
+    (lambda: Constraints(ground="no"), "ground"),
+    (lambda: Constraints(ground=float("nan")), "ground"),
+    (lambda: JointBC(0.5), "two numbers"),
+    (lambda: JointBC((0.1, 0.2), 1.0), "two numbers"),
+    (lambda: preset("torque", substeps=float("nan")), "substeps"),
+    (lambda: preset("torque", substeps=2.5), "substeps"),
+    (lambda: preset("accel", arm="heavy"), "arm"),
+])
+def test_garbage_is_refused_with_the_packages_error(make, needle):
+    with pytest.raises(InvalidParameterError, match=needle):
+        make()
