@@ -187,27 +187,32 @@ def path_class_guesses(problem: Problem) -> list[Guess]:
     return out
 
 
-#: seed and count of the pseudo-random two-via-point guesses (deterministic: the same for every run)
+#: seed and count of the pseudo-random via-point guesses (deterministic: the same for every run)
 _RANDOM_SEED, _RANDOM_STARTS = 20261214, 20
+#: where the random via points fall: one at 0.3T..0.7T with θ1 within ±3π/2 of the mean, or two
+#: (0.2T..0.4T and 0.6T..0.8T) with θ1 within ±π of it
+_RANDOM_KINDS = {"random single": (((0.3, 0.7),), 1.5 * math.pi), "random pair": (((0.2, 0.4), (0.6, 0.8)), math.pi)}
 
 
 def random_via_guesses(problem: Problem, count: int = _RANDOM_STARTS) -> list[Guess]:
-    """Seeded pseudo-random guesses through two via points (at T/5..2T/5 and 3T/5..4T/5) with
-    θ1 within ±π of the mean θ1 and θ2 anywhere within its bounds: multi-swing and pumping
-    motions that the structured classes miss. Inadmissible via points are drawn again."""
+    """Seeded pseudo-random guesses through one via point or two, ``count`` of each kind, θ2
+    anywhere within its bounds: the via times and angles between the structured classes, and the
+    multi-swing and pumping motions they miss. Inadmissible via points are drawn again."""
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
-    rng = np.random.default_rng(_RANDOM_SEED)
     mean1 = 0.5 * (problem.start.theta[0] + problem.goal.theta[0])
     lo, hi = problem.constraints.theta2_bounds or (-math.pi, math.pi)
     out: list[Guess] = []
-    for _ in range(20 * count):
-        if len(out) >= count:
-            break
-        vias = [(float(rng.uniform(*frac)), (mean1 + float(rng.uniform(-math.pi, math.pi)),
-                                             float(rng.uniform(lo + 0.05, hi - 0.05))))
-                for frac in ((0.2, 0.4), (0.6, 0.8))]
-        if all(_admissible(problem, v) for _, v in vias):
-            out.append(via_point_guess(problem, vias, f"random pair {len(out)}"))
+    for k, (kind, (fracs, reach)) in enumerate(_RANDOM_KINDS.items()):
+        rng = np.random.default_rng(_RANDOM_SEED + k)
+        made = 0
+        for _ in range(20 * count):
+            if made >= count:
+                break
+            vias = [(float(rng.uniform(*frac)), (mean1 + float(rng.uniform(-reach, reach)),
+                                                 float(rng.uniform(lo + 0.05, hi - 0.05)))) for frac in fracs]
+            if all(_admissible(problem, v) for _, v in vias):
+                out.append(via_point_guess(problem, vias, f"{kind} {made}"))
+                made += 1
     return out
 
 

@@ -85,17 +85,25 @@ def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
     return files
 
 
+#: outputs of the slow commands (``scp-arm bench``, ``analysis/global_search_study.py``) that a
+#: report run carries over from the previous report instead of recomputing
+CARRIED = ("bench.md", "bench_scaling.png", "global_search_study.md", "global_search_study.json")
+
+
 def _carry_bench(out: Path, tmp: Path) -> list[str]:
-    """The benchmark is its own (slow) command: its files come over from the previous report."""
-    bench_md = out / "bench.md"
-    if not bench_md.exists():
-        return []
-    names = [n for n in ("bench.md", "bench_scaling.png") if (out / n).exists()]
+    """The benchmark and the search study are their own (slow) commands: their files come over
+    from the previous report, and report.md links them."""
+    names = [n for n in CARRIED if (out / n).is_file()]
     for n in names:
         shutil.copy2(out / n, tmp / n)
-    body = bench_md.read_text(encoding="utf-8").split("\n", 1)[1]
     with (tmp / "report.md").open("a", encoding="utf-8") as fh:
-        fh.write("\n## Speed (from `scp-arm bench`, carried over from its last run)\n" + body)
+        if "global_search_study.md" in names:
+            fh.write("\n## The global search against IPOPT from 40 starts\n\n30 seeded random moves, carried over "
+                     "from the last run of `analysis/global_search_study.py`: "
+                     "[global_search_study.md](global_search_study.md).\n")
+        if "bench.md" in names:
+            body = (out / "bench.md").read_text(encoding="utf-8").split("\n", 1)[1]
+            fh.write("\n## Speed (from `scp-arm bench`, carried over from its last run)\n" + body)
     return names
 
 

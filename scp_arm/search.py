@@ -63,7 +63,7 @@ def start_record(name: str, r: Result) -> StartRecord:
 
 def path_description(x: Array) -> str:
     """The path class of a trajectory ``(N+1, ≥2)``: where the upper arm goes relative to hanging
-    (θ1 = −π/2 mod 2π) and upright, and what the elbow does."""
+    (θ1 = −π/2 mod 2π) and upright (π/2 mod 2π), and what the elbow does."""
     th1, th2 = x[:, 0], x[:, 1]
     lo, hi = float(np.min(th1)), float(np.max(th1))
     hanging = [-math.pi / 2 + 2 * math.pi * k for k in range(-3, 4)]
@@ -72,7 +72,7 @@ def path_description(x: Array) -> str:
     if any(lo < h < hi for h in hanging):
         parts.append(f"upper arm swings past hanging (θ1 from {lo:.2f} to {hi:.2f})")
     elif any(lo < u < hi for u in upright):
-        parts.append(f"upper arm over the top (θ1 from {lo:.2f} to {hi:.2f})")
+        parts.append(f"upper arm passes upright (θ1 from {lo:.2f} to {hi:.2f})")
     else:
         parts.append(f"upper arm within θ1 ∈ [{lo:.2f}, {hi:.2f}]")
     if np.min(th2) < -0.1 and np.max(th2) > 0.1:

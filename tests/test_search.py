@@ -13,7 +13,7 @@ def test_starting_guesses_are_deterministic_and_meet_the_boundary_conditions():
     problem = preset("torque", N=30)
     a, b = starting_guesses(problem), starting_guesses(problem)
     assert [g.name for g in a[:3]] == ["direct", "folded", "raised"]
-    assert len(a) == 3 + 13 * 6 + 20  # path classes: 13 upper-arm vias × 6 elbow profiles; 20 random pairs
+    assert len(a) == 3 + 13 * 6 + 40  # path classes: 13 upper-arm vias × 6 elbow profiles; 20 + 20 random
     for g, h in zip(a, b):
         np.testing.assert_array_equal(g.x, h.x)
         np.testing.assert_allclose(g.x[0], problem.start.state, atol=1e-12)
