@@ -27,6 +27,7 @@ def test_solve_accel_json_to_stdout(capsys):
 
 def test_solve_writes_json_and_plot_files(tmp_path, capsys):
     js, png = tmp_path / "r.json", tmp_path / "sub" / "fig.png"
+    png.parent.mkdir()  # an output's folder must exist (it is not created silently)
     rc = main(["solve", "accel", "--N", "30", "--T", "3", "--theta0", "0", "0", "--thetaf", "1", "1",
                "--json", str(js), "--plot", str(png), "--solver", "osqp"])
     assert rc == 0
