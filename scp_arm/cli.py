@@ -25,6 +25,7 @@ from .problem import ControlMode, JointBC, Objective, PoseBC, Problem
 from .result import Branch, LocalOptimum, Result, Status
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_SOLVER = 0, 1, 2, 3
+EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
 _EXIT = {Status.OPTIMAL: EXIT_OK, Status.INFEASIBLE: EXIT_INFEASIBLE,
          Status.MAX_ITERATIONS: EXIT_SOLVER, Status.SOLVER_ERROR: EXIT_SOLVER}
 
@@ -285,6 +286,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ScpArmError as exc:
         print(f"scp-arm: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("scp-arm: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return EXIT_BAD_INPUT  # pragma: no cover - argparse requires a command
 
 

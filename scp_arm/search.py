@@ -115,8 +115,18 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = No
     from concurrent.futures import ProcessPoolExecutor
 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx, initializer=_quiet_worker)
+    try:
         return list(pool.map(fn, tasks))
+    finally:  # on Ctrl-C the queued starts are dropped, not run
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _quiet_worker() -> None:
+    """Workers ignore Ctrl-C: the parent process handles it (one line, exit 130, no tracebacks)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _interpolated(coarse: Result, problem: Problem, name: str) -> Guess:

@@ -181,3 +181,19 @@ def test_output_paths_are_checked_before_the_solve(flag, name, needle, tmp_path,
     assert len(err) == 1 and needle in err[0] and flag in err[0]
     assert captured.out == ""  # refused before solving: no summary
     assert sorted(p.name for p in tmp_path.iterdir()) == ["DIR"]  # nothing written, nothing created
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_the_search_exits_130_with_one_line(tmp_path):
+    import signal
+    import time
+
+    js = tmp_path / "r.json"
+    proc = subprocess.Popen([sys.executable, "-m", "scp_arm.cli", "solve", "torque", "--N", "60", "--jobs", "2",
+                             "--json", str(js)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # imports done, the search under way on the workers
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert err.strip() == "scp-arm: interrupted" and out == ""
+    assert not js.exists() and list(tmp_path.iterdir()) == []
