@@ -157,30 +157,31 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
     ``explore_iterations`` convex solves at most)."""
     st = settings or SearchSettings()
     t0 = time.perf_counter()
-    guesses = starting_guesses(problem, limit=starts)
     screened: list[tuple[str, Result]] = []
-    if len(guesses) > 1 and problem.N > st.screen_N:
+    if starts != 1 and problem.N > st.screen_N:
         coarse = problem.replace(N=st.screen_N, substeps=max(problem.substeps, st.screen_substeps))
-        coarse_guesses = starting_guesses(coarse, limit=len(guesses))
+        coarse_guesses = starting_guesses(coarse, limit=starts)  # the same starts, made on the coarse grid
+        n_starts = len(coarse_guesses)
         res = run_tasks(_run, [_Task(explore_local, coarse, g) for g in coarse_guesses], executor, st.jobs)
         screened = [(g.name, r) for g, r in zip(coarse_guesses, res)]
-        best_coarse = distinct_optima(screened, st)[: st.refine]
         by_name = dict(screened)
-        todo = [guesses[0]] + [_interpolated(by_name[o.starts[0]], problem, o.starts[0]) for o in best_coarse
-                               if o.starts[0] != guesses[0].name]
+        direct = starting_guesses(problem, limit=1)[0]
+        todo = [direct] + [_interpolated(by_name[o.starts[0]], problem, o.starts[0])
+                           for o in distinct_optima(screened, st)[: st.refine] if o.starts[0] != direct.name]
         tasks = [_Task(solve_local, problem, g) for g in todo]
     else:
-        todo = guesses
+        todo = starting_guesses(problem, limit=starts)
+        n_starts = len(todo)
         tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
     fine = run_tasks(_run, tasks, executor, st.jobs)
     finals = [(g.name, r) for g, r in zip(todo, fine)]
     optima = distinct_optima(finals, st)
     records = tuple(start_record(n, r) for n, r in screened) + tuple(start_record(n, r) for n, r in finals)
-    best = next((r for _, r in sorted(finals, key=lambda nr: (nr[1].status is not Status.OPTIMAL, nr[1].objective))),
-                fine[-1])
+    best = min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))
     optimality = best.optimality
     if best.status is Status.OPTIMAL and not optimality.startswith("global"):
-        optimality = f"local (best of {len(guesses)} starts)" if len(guesses) > 1 else "local (one start)"
+        optimality = f"local (best of {n_starts} starts)" if n_starts > 1 else "local (one start)"
+    elapsed = time.perf_counter() - t0
     return replace(best, starts=records, local_optima=tuple(optima), optimality=optimality,
-                   iterations=sum(r.iterations for r in records), solve_time_s=time.perf_counter() - t0,
-                   timings={**best.timings, "search": time.perf_counter() - t0})
+                   iterations=sum(r.iterations for r in records), solve_time_s=elapsed,
+                   timings={**best.timings, "search": elapsed})
