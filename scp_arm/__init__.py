@@ -6,11 +6,13 @@ convex programming. Plotting (``scp_arm.plotting``) is imported on demand only.
 
 from .errors import InvalidParameterError, ScpArmError, UnsupportedProblemError
 from .model import AccelModel, Arm, IKResult, IKSolution, TorqueModel
+from .pareto import ParetoFront, pareto_front
 from .presets import preset
 from .problem import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem
 from .result import Branch, Certificate, Infeasibility, IterationRecord, Result, StartRecord, Status, Verification
 from .scp import SCPSettings
 from .solve import solve, solve_accel, solve_ee_pose, solve_time, solve_torque
+from .sweep import solve_many
 
 __version__ = "0.1.0"
 
@@ -28,6 +30,7 @@ __all__ = [
     "IterationRecord",
     "JointBC",
     "Objective",
+    "ParetoFront",
     "PoseBC",
     "Problem",
     "Result",
@@ -38,10 +41,12 @@ __all__ = [
     "TorqueModel",
     "UnsupportedProblemError",
     "Verification",
+    "pareto_front",
     "preset",
     "solve",
     "solve_accel",
     "solve_ee_pose",
+    "solve_many",
     "solve_time",
     "solve_torque",
 ]

@@ -43,15 +43,8 @@ def _margin(text: str) -> float | None:
     return float(text)
 
 
-def _parser() -> argparse.ArgumentParser:
-    from . import __version__
-
-    p = _Parser(prog="scp-arm", description="Optimal control of a planar 2R arm by convex optimisation "
-                "(the problems: docs/problem.md).")
-    p.add_argument("--version", action="version", version=f"scp-arm {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    s = sub.add_parser("solve", help="solve one problem (a preset of docs/problem.md; flags override it)")
-    s.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
+def _add_problem_args(s: argparse.ArgumentParser) -> None:
+    """The flags that define a problem (the preset's fields they override)."""
     g = s.add_argument_group("grid and boundary conditions")
     g.add_argument("--N", type=int, help="number of intervals (>= 2)")
     g.add_argument("--T", type=float, help="horizon [s] (> 0); initial guess for --objective time")
@@ -77,6 +70,18 @@ def _parser() -> argparse.ArgumentParser:
     g = s.add_argument_group("arm parameters")
     for name, unit in (("m1", "kg"), ("m2", "kg"), ("l1", "m"), ("l2", "m"), ("g", "m/s²")):
         g.add_argument(f"--{name}", type=float, help=f"[{unit}]")
+
+
+def _parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = _Parser(prog="scp-arm", description="Optimal control of a planar 2R arm by convex optimisation "
+                "(the problems: docs/problem.md).")
+    p.add_argument("--version", action="version", version=f"scp-arm {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("solve", help="solve one problem (a preset of docs/problem.md; flags override it)")
+    s.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
+    _add_problem_args(s)
     g = s.add_argument_group("solver and output")
     g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel", help="QP solver")
     g.add_argument("--json", metavar="FILE", help="write the result as JSON ('-' for stdout)")
@@ -96,6 +101,34 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default="report", help="output folder (replaced atomically at the end)")
     rp.add_argument("--N", type=int, default=100, help="intervals of the presets (>= 2)")
     rp.add_argument("--no-gif", action="store_true", help="skip the animations")
+    sw = sub.add_parser("sweep", help="solve the cartesian product of varied parameters into DIR/results.parquet "
+                        "(resumable)")
+    sw.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
+    _add_problem_args(sw)
+    g = sw.add_argument_group("sweep")
+    g.add_argument("--vary", action="append", required=True, metavar="NAME=V1,V2,...",
+                   help="a problem flag (without --) and its values, comma-separated; a value of several numbers "
+                        "joins them with ':' (theta0=0.1:0.5,0.2:0.6); ground=yes,no. Repeat for a product")
+    grp = g.add_mutually_exclusive_group()
+    grp.add_argument("--jobs", type=int, metavar="J", help="local worker processes (default: all cores)")
+    grp.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask.distributed scheduler, "
+                     "e.g. tcp://127.0.0.1:8786")
+    g.add_argument("--starts", type=int, metavar="K", help="starts per problem, as for solve (default: the search)")
+    g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel", help="QP solver")
+    g.add_argument("--no-continuous-check", action="store_true", help="skip the solve_ivp part of the verification")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.add_argument("--out", required=True, metavar="DIR", help="output folder (new, empty, or this sweep's own)")
+    pf = sub.add_parser("pareto", help="the time-energy front: minimum energy against T from the minimum time")
+    pf.add_argument("problem", choices=["accel", "torque"], help="the energy preset to start from")
+    _add_problem_args(pf)
+    g = pf.add_argument_group("front")
+    g.add_argument("--points", type=int, default=10, metavar="K", help="horizons on the front (>= 1)")
+    g.add_argument("--T-max", dest="T_max", type=float, metavar="S",
+                   help="largest horizon [s] (default: the preset's T, or 3 T* when T <= T*)")
+    g.add_argument("--starts", type=int, default=1, metavar="K",
+                   help="torque: starts per point (default 1: continuation from the previous point)")
+    g.add_argument("--jobs", type=int, metavar="J", help="worker processes for the starts")
+    g.add_argument("--out", default="pareto", metavar="DIR", help="folder for pareto.md, pareto.csv, pareto.png")
     bp = sub.add_parser("bench", help="time our solves against CasADi/IPOPT on the same transcription")
     bp.add_argument("--N", type=int, nargs="+", default=[50, 100, 200, 400, 800], help="grid sizes")
     bp.add_argument("--reps", type=int, default=5, help="repetitions after a warm-up (median)")
@@ -268,6 +301,143 @@ def _bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _vary_flags() -> tuple[argparse.ArgumentParser, dict[str, str]]:
+    """A parser of the problem flags alone, and the names --vary accepts (flag name → dest)."""
+    pp = _Parser(prog="scp-arm sweep --vary", add_help=False)
+    _add_problem_args(pp)
+    names = {}
+    for action in pp._actions:
+        for opt in action.option_strings:
+            if opt.startswith("--") and opt != "--no-ground":
+                names[opt[2:]] = action.dest
+    return pp, names
+
+
+def _vary_tokens(name: str, value: str) -> list[str]:
+    if name == "ground":
+        word = value.strip().lower()
+        if word not in ("yes", "no", "on", "off", "true", "false"):
+            raise InvalidParameterError("--vary ground", value, "takes yes or no")
+        return ["--ground"] if word in ("yes", "on", "true") else ["--no-ground"]
+    parts = value.replace(":", " ").split()
+    if not parts:
+        raise InvalidParameterError(f"--vary {name}", value, "has an empty value")
+    return [f"--{name}", *parts]
+
+
+def sweep_points(args: argparse.Namespace) -> tuple[list[Any], dict[str, Any]]:
+    """The points of a sweep (every combination of the --vary values, the first flag outermost)
+    and the spec that names the sweep."""
+    import copy
+    import itertools
+
+    from .sweep import SweepPoint
+
+    pp, names = _vary_flags()
+    varied: list[tuple[str, list[str]]] = []
+    for item in args.vary:
+        name, sep, values = item.partition("=")
+        name = name.strip().lstrip("-")
+        if not sep:
+            raise InvalidParameterError("--vary", item, "takes NAME=V1,V2,...")
+        if name not in names:
+            raise InvalidParameterError("--vary", name, f"must be one of {', '.join(sorted(names))}")
+        if any(name == n for n, _ in varied):
+            raise InvalidParameterError("--vary", name, "is given twice")
+        vals = [v.strip() for v in values.split(",")]
+        if not vals or any(v == "" for v in vals):
+            raise InvalidParameterError(f"--vary {name}", values, "takes comma-separated values")
+        varied.append((name, vals))
+    points = []
+    for combo in itertools.product(*(vals for _, vals in varied)):
+        tokens = [tok for (name, _), v in zip(varied, combo) for tok in _vary_tokens(name, v)]
+        ns = pp.parse_args(tokens, namespace=copy.copy(args))
+        params = {names[name].replace("-", "_"): getattr(ns, names[name]) for name, _ in varied}
+        points.append(SweepPoint(params, build_problem(ns)))
+    base = {dest: getattr(args, dest, None) for dest in sorted(set(names.values()))}
+    spec = {"preset": args.problem, "base": base, "vary": [[n, v] for n, v in varied]}
+    return points, spec
+
+
+def _dask_client(address: str) -> Any:
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InvalidParameterError("--scheduler", address, "needs dask.distributed: pip install '.[sweep]'") from None
+    try:
+        return Client(address, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InvalidParameterError("--scheduler", address, f"cannot be reached ({exc})") from None
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .sweep import run_sweep
+
+    for flag in ("starts", "jobs"):
+        if getattr(args, flag) is not None and getattr(args, flag) < 1:
+            raise InvalidParameterError(f"--{flag}", getattr(args, flag), "must be an integer >= 1")
+    points, spec = sweep_points(args)
+    names = list(points[0].params)
+    client = _dask_client(args.scheduler) if args.scheduler else None
+
+    def figure(rows: list[dict[str, Any]], out: Path) -> Path:
+        from .plotting import plot_sweep, save_figure
+
+        return save_figure(plot_sweep(rows, names), out / "summary.png")
+
+    try:
+        outcome = run_sweep(points, args.out, spec=spec, executor=client, jobs=args.jobs,
+                            solve_options={"starts": args.starts, "solver": args.solver,
+                                           "verify_continuous": not args.no_continuous_check},
+                            progress=not args.no_progress, figure=figure)
+    finally:
+        if client is not None:
+            client.close()
+    counts: dict[str, int] = {}
+    for r in outcome.rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    tally = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+    print(f"sweep: {len(outcome.rows)} rows ({outcome.solved} solved now, {outcome.reused} found saved): {tally}; "
+          f"{outcome.seconds:.1f} s")
+    for path in outcome.files:
+        print(f"wrote {path}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _pareto(args: argparse.Namespace) -> int:
+    from ._io import atomic_write_text
+    from .pareto import pareto_front
+    from .plotting import plot_pareto, save_figure
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InvalidParameterError("--out", args.out, "must be a folder, not a file")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise InvalidParameterError("--out", args.out, f"its folder {str(parent)!r} does not exist")
+    for flag in ("starts", "jobs"):
+        if getattr(args, flag) is not None and getattr(args, flag) < 1:
+            raise InvalidParameterError(f"--{flag}", getattr(args, flag), "must be an integer >= 1")
+    front = pareto_front(build_problem(args), points=args.points, T_max=args.T_max, starts=args.starts,
+                         jobs=args.jobs)
+    cert = ("certified globally minimal" if front.t_min_certified
+            else "the best found, not certified")
+    head = (f"# Time–energy front: {front.problem.name}\n\nMinimum time T* = {front.t_min:.10g} s ({cert}). "
+            f"J is the mean squared control over the move, (1/N) Σ_k ‖u_k‖².\n\n")
+    csv = ["T_s,objective,status,optimality,iterations,verified"]
+    csv += [f"{p.T!r},{p.objective!r},{p.status.value},\"{p.optimality}\",{p.iterations},{p.verified}"
+            for p in front.points]
+    out.mkdir(exist_ok=True)
+    files = [atomic_write_text(out / "pareto.md", head + front.table() + "\n"),
+             atomic_write_text(out / "pareto.csv", "\n".join(csv) + "\n"),
+             save_figure(plot_pareto(front), out / "pareto.png")]
+    print(f"pareto: T* = {front.t_min:.10g} s ({cert}); {len(front.points)} points")
+    print(front.table())
+    for path in files:
+        print(f"wrote {path}", file=sys.stderr)
+    return EXIT_OK
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -283,6 +453,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "bench":
             return _bench(args)
+        if args.command == "sweep":
+            return _sweep(args)
+        if args.command == "pareto":
+            return _pareto(args)
     except ScpArmError as exc:
         print(f"scp-arm: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

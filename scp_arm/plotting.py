@@ -3,6 +3,7 @@ nothing here touches pyplot's global state, and the solvers never import this mo
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -15,8 +16,8 @@ from .model import Arm, Array
 from .problem import ControlMode, Problem
 from .result import Result
 
-__all__ = ["plot_convergence", "plot_feasible_region", "plot_pose_analysis", "plot_snapshots", "plot_trajectory",
-           "save_animation", "save_figure"]
+__all__ = ["plot_convergence", "plot_feasible_region", "plot_pareto", "plot_pose_analysis", "plot_snapshots",
+           "plot_sweep", "plot_trajectory", "save_animation", "save_figure"]
 
 _JOINT_COLOURS = ("tab:blue", "tab:orange")
 
@@ -222,3 +223,70 @@ def save_animation(result: Result, arm: Arm, path: str | os.PathLike[str], *, fr
 
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     return atomic_write(path, lambda tmp: anim.save(tmp, writer=PillowWriter(fps=10), dpi=dpi), suffix=".gif")
+
+
+def plot_sweep(rows: list[dict[str, Any]], names: list[str], *, title: str | None = None) -> Figure:
+    """The objective of every row of a sweep against the first varied parameter (one line per
+    combination of the others); rows that are not optimal are marked ×. ``rows`` as in
+    ``results.parquet``, ``names`` the varied parameters (columns ``vary_NAME``)."""
+    fig = Figure(figsize=(7.0, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    first, rest = names[0], names[1:]
+    rows = [{**r, **{n: r[f"vary_{n}"] for n in names}} for r in rows]
+
+    def label(v: Any) -> str:
+        return ", ".join(f"{x:g}" for x in v) if isinstance(v, (list, tuple)) else f"{v}"
+
+    xs_all = [r[first] for r in rows]
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in xs_all)
+    ticks = {label(v): i for i, v in enumerate(dict.fromkeys(label(v) for v in xs_all))}
+    series: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        series.setdefault(", ".join(f"{n} = {label(r[n])}" for n in rest), []).append(r)
+    for name, group in series.items():
+        xs = [r[first] if numeric else ticks[label(r[first])] for r in group]
+        ys = [r["objective"] if r["status"] == "optimal" else np.nan for r in group]
+        line = ax.plot(xs, ys, "o-", label=name or None)[0]
+        bad = [(x, 0.0) for x, r in zip(xs, group) if r["status"] != "optimal"]
+        if bad:
+            ax.plot([b[0] for b in bad], [np.nanmin(ys) if np.any(np.isfinite(ys)) else 0.0] * len(bad), "x",
+                    color=line.get_color(), ms=9, label=f"not optimal{' (' + name + ')' if name else ''}")
+    if not numeric:
+        ax.set_xticks(list(ticks.values()), list(ticks.keys()), rotation=30, ha="right")
+    ax.set_xlabel(first)
+    objective = "T [s]" if rows and json.loads(rows[0]["problem"])["objective"] == "time" else "J"
+    ax.set_ylabel(objective)
+    if any(r["status"] == "optimal" and r["objective"] > 0 for r in rows):
+        vals = [r["objective"] for r in rows if r["status"] == "optimal" and r["objective"] > 0]
+        if max(vals) / min(vals) > 100:
+            ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    if len(series) > 1 or any(r["status"] != "optimal" for r in rows):
+        ax.legend(fontsize=8)
+    ok = sum(r["status"] == "optimal" for r in rows)
+    ax.set_title(title or f"sweep: {len(rows)} problems, {ok} optimal")
+    return fig
+
+
+def plot_pareto(front: Any, *, title: str | None = None) -> Figure:
+    """The time–energy front of a :class:`~scp_arm.pareto.ParetoFront`: J against T, the
+    minimum time marked (certified or not)."""
+    fig = Figure(figsize=(6.4, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    T = np.array([p.T for p in front.points])
+    J = np.array([p.objective for p in front.points])
+    ax.plot(T, J, "o-", color="tab:blue", label="minimum energy J(T)")
+    what = "certified minimum time" if front.t_min_certified else "minimum time found (local)"
+    ax.axvline(front.t_min, color="tab:red", ls="--", label=f"{what} T* = {front.t_min:.4f} s")
+    ax.axvspan(0.0, front.t_min, color="tab:red", alpha=0.08, label="T < T*: infeasible" if front.t_min_certified
+               else "T < T*: no solution found")
+    ax.set_xlim(0.9 * front.t_min, 1.02 * T.max())
+    if np.all(np.isfinite(J)) and np.all(J > 0) and J.max() / J.min() > 20:
+        ax.set_yscale("log")
+    unit = "N²·m²" if front.problem.control is ControlMode.TORQUE else "rad²/s⁴"
+    ax.set_xlabel("T [s]")
+    ax.set_ylabel(f"J [{unit}]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title(title or f"time–energy front: {front.problem.name} ({front.problem.control.value} control)")
+    return fig

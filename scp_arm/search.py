@@ -24,7 +24,6 @@ or a ``dask.distributed.Client``); the answer does not depend on the number of w
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -32,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from .executors import run_tasks
 from .guesses import Guess, starting_guesses
 from .model import Array
 from .problem import Problem
@@ -96,37 +96,6 @@ def distinct_optima(results: Sequence[tuple[str, Result]], st: SearchSettings) -
             groups.append((r, [name], r.iterations))
     return [LocalOptimum(rep.objective, path_description(rep.x), tuple(names), its, rep.status)
             for rep, names, its in groups]
-
-
-def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = None,
-              jobs: int | None = None) -> list[Any]:
-    """``[fn(t) for t in tasks]`` in order — serially, on ``executor`` (a concurrent.futures
-    Executor, or a dask.distributed Client: anything with ``submit``), or on ``jobs`` forked
-    worker processes made for the call (None: all cores)."""
-    if executor is not None:
-        futures = [executor.submit(fn, t) for t in tasks]
-        if hasattr(executor, "gather"):  # dask.distributed.Client
-            return list(executor.gather(futures))
-        return [f.result() for f in futures]
-    jobs = os.cpu_count() or 1 if jobs is None else jobs
-    if jobs <= 1 or len(tasks) <= 1:
-        return [fn(t) for t in tasks]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx, initializer=_quiet_worker)
-    try:
-        return list(pool.map(fn, tasks))
-    finally:  # on Ctrl-C the queued starts are dropped, not run
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _quiet_worker() -> None:
-    """Workers ignore Ctrl-C: the parent process handles it (one line, exit 130, no tracebacks)."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _interpolated(coarse: Result, problem: Problem, name: str) -> Guess:

@@ -53,3 +53,11 @@ def test_global_search_study_script_runs(tmp_path):
 
     rows = json.loads((tmp_path / "global_search_study.json").read_text())
     assert len(rows) == 3 and all(r["best"] <= min(r["ours"], r["ipopt"], r["single"]) for r in rows)
+
+
+def test_sweep_benchmark_runs(tmp_path):
+    pytest.importorskip("pyarrow")
+    out = run("benchmarks/bench_sweep.py", "--moves", "4", "--N", "12", "--reps", "1", cwd=tmp_path)
+    assert "results identical to the serial loop: True" in out
+    assert "solve_many" in out and "run_sweep (parquet)" in out
+    assert {p.name for p in tmp_path.iterdir()} == set()  # the sweep ran in a temporary folder

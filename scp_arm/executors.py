@@ -1,0 +1,83 @@
+"""Where independent solves run: serially, on forked worker processes, on any
+``concurrent.futures.Executor``, or on a ``dask.distributed.Client`` (anything with ``submit``).
+
+Two primitives, used by the global search and by sweeps: :func:`run_tasks` (results in order)
+and :func:`completed` (results as they finish, with their index). The answers never depend on
+where the work ran: every task is a pure function of its argument.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+__all__ = ["completed", "run_tasks"]
+
+
+def _is_dask(executor: Any) -> bool:
+    return hasattr(executor, "gather") and hasattr(executor, "scheduler_info")
+
+
+def _pool(jobs: int, n_tasks: int) -> Any:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    return ProcessPoolExecutor(max_workers=min(jobs, n_tasks), mp_context=ctx, initializer=_quiet_worker)
+
+
+def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = None,
+              jobs: int | None = None) -> list[Any]:
+    """``[fn(t) for t in tasks]`` in order — serially, on ``executor`` (a concurrent.futures
+    Executor, or a dask.distributed Client), or on ``jobs`` forked worker processes made for the
+    call (None: all cores)."""
+    if executor is not None:
+        futures = [executor.submit(fn, t) for t in tasks]
+        if _is_dask(executor):
+            return list(executor.gather(futures))
+        return [f.result() for f in futures]
+    jobs = os.cpu_count() or 1 if jobs is None else jobs
+    if jobs <= 1 or len(tasks) <= 1:
+        return [fn(t) for t in tasks]
+    pool = _pool(jobs, len(tasks))
+    try:
+        return list(pool.map(fn, tasks))
+    finally:  # on Ctrl-C the queued tasks are dropped, not run
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def completed(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = None,
+              jobs: int | None = None, retries: int = 1) -> Iterator[tuple[int, Any]]:
+    """``(i, fn(tasks[i]))`` as each task finishes, in completion order. On a Dask client a task
+    lost with its worker is retried ``retries`` times by Dask; an exception raised by ``fn`` is
+    raised here. Serial when ``jobs`` is 1 (None: all cores) and no executor is given."""
+    if executor is None and (jobs == 1 or len(tasks) <= 1 or (jobs is None and (os.cpu_count() or 1) == 1)):
+        for i, t in enumerate(tasks):
+            yield i, fn(t)
+        return
+    own = executor is None
+    ex = _pool(jobs or os.cpu_count() or 1, len(tasks)) if own else executor
+    try:
+        if _is_dask(ex):
+            from distributed import as_completed as dask_completed
+
+            futures = {ex.submit(fn, t, pure=False, retries=retries): i for i, t in enumerate(tasks)}
+            for fut in dask_completed(list(futures)):
+                yield futures[fut], fut.result()
+        else:
+            from concurrent.futures import as_completed
+
+            cfutures = {ex.submit(fn, t): i for i, t in enumerate(tasks)}
+            for cf in as_completed(cfutures):
+                yield cfutures[cf], cf.result()
+    finally:
+        if own:
+            ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _quiet_worker() -> None:
+    """Workers ignore Ctrl-C: the parent process handles it (one line, exit 130, no tracebacks)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
