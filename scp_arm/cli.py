@@ -198,6 +198,8 @@ def _summary(r: Result) -> str:
              f"iterations {r.iterations}", f"solve {1e3 * r.solve_time_s:.1f} ms"]
     if v is not None:
         parts += [f"defect {v.max_dynamics_defect:.2e}", f"violation {v.max_constraint_violation:.2e}"]
+        if not math.isnan(v.kkt_residual):
+            parts.append(f"kkt {v.kkt_residual:.1e}")
         if not math.isnan(v.max_flow_defect):
             parts += [f"flow defect {v.max_flow_defect:.2e}", f"open-loop drift {v.open_loop_drift:.2e}"]
     cert = r.certificate

@@ -21,13 +21,15 @@ from .model import Array
 from .problem import Problem
 from .status import IterationRecord, Status
 
-__all__ = ["DEFECT_TOL", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility", "IterationRecord", "LocalOptimum",
-           "Result", "StartRecord", "Status", "Verification", "jsonable"]
+__all__ = ["DEFECT_TOL", "KKT_TOL", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility", "IterationRecord",
+           "LocalOptimum", "Result", "StartRecord", "Status", "Verification", "jsonable"]
 
 #: an ``optimal`` result has a discrete dynamics defect at most this [state units]
 DEFECT_TOL = 1e-8
 #: an ``optimal`` result violates no constraint at the nodes by more than this
 VIOLATION_TOL = 1e-8
+#: an ``optimal`` joint-space result has a scaled first-order (KKT) residual at most this
+KKT_TOL = 1e-5
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,12 @@ class Verification:
     Gated (must hold for ``optimal``):
       max_dynamics_defect — max_k ‖F(x_k, u_k) − x_{k+1}‖∞ with F the transcription's step;
       max_constraint_violation — largest violation of any constraint (boundary
-        conditions and path constraints) at the nodes.
+        conditions and path constraints) at the nodes;
+      kkt_residual — the first-order optimality residual of the transcribed problem at (x, u),
+        multipliers recomputed by least squares, not taken from the solver (``kkt`` has its
+        parts: stationarity, sign, complementarity, gap; see :mod:`scp_arm.scp.kkt`); for the
+        convex QP a certificate of global optimality to the tolerance. NaN (not gated) for
+        pose problems, whose joint problems carry their own.
     Reported (continuous time, scipy ``solve_ivp``, rtol 1e-10):
       max_flow_defect — max_k ‖φ_h(x_k; u_k) − x_{k+1}‖∞, the exact flow from each node;
       max_refined_violation — path-constraint violation on ``refine`` points per interval
@@ -56,10 +63,21 @@ class Verification:
     violations: dict[str, float] = field(default_factory=dict)
     refine: int = 0
     time_s: float = 0.0
+    kkt_residual: float = math.nan
+    kkt: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        return self.max_dynamics_defect <= DEFECT_TOL and self.max_constraint_violation <= VIOLATION_TOL
+
+    @property
+    def first_order(self) -> bool:
+        """The KKT gate: passed, or not computed (NaN)."""
+        return math.isnan(self.kkt_residual) or self.kkt_residual <= KKT_TOL
 
     @property
     def passed(self) -> bool:
-        return (self.max_dynamics_defect <= DEFECT_TOL and self.max_constraint_violation <= VIOLATION_TOL)
+        return self.feasible and self.first_order
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -16,7 +17,7 @@ from scipy.integrate import solve_ivp
 from .constraints import node_violations, path_violations
 from .model import Array
 from .problem import Problem
-from .result import DEFECT_TOL, VIOLATION_TOL, Certificate, IterationRecord, Result, Status, Verification
+from .result import DEFECT_TOL, KKT_TOL, VIOLATION_TOL, Certificate, IterationRecord, Result, Status, Verification
 
 __all__ = ["ATOL", "RTOL", "energy_objective", "finalize", "verify"]
 
@@ -87,6 +88,18 @@ def verify(problem: Problem, x: Array, u: Array, T: float | None = None, *, refi
         violations=viol, refine=refine if continuous else 0, time_s=time.perf_counter() - t0)
 
 
+def _kkt(problem: Problem, x: Array, u: Array, T: float) -> tuple[float, dict[str, float]]:
+    """The KKT fields of the verification (see :mod:`scp_arm.scp.kkt`)."""
+    from .nlp import build_nlp
+    from .scp.kkt import kkt_check
+
+    p = np.array([T / problem.N]) if problem.free_time else None
+    chk = kkt_check(build_nlp(problem), x, u, p)
+    parts = {"stationarity": chk.stationarity, "sign": chk.sign, "complementarity": chk.complementarity,
+             "gap": chk.gap, "active": float(chk.active)}
+    return chk.residual, parts
+
+
 def energy_objective(u: Array) -> float:
     """J = (1/T) Σ h‖u_k‖² with h = T/N, i.e. the mean of ‖u_k‖² over the N intervals."""
     return float(np.sum(u * u) / u.shape[0])
@@ -108,6 +121,14 @@ def finalize(problem: Problem, *, status: Status, message: str, x: Array, u: Arr
     n = u.shape[0]
     ver = verify(problem, x, u, T, continuous=verify_continuous) if np.all(np.isfinite(x)) else None
     objective = float(T) if problem.free_time else energy_objective(u)
+    if ver is not None and problem.joint_space:
+        residual, parts = _kkt(problem, x, u, T)
+        ver = replace(ver, kkt_residual=residual, kkt=parts)
+    if status is Status.OPTIMAL and ver is not None and ver.feasible and not ver.first_order:
+        status = Status.SOLVER_ERROR
+        what = ", ".join(f"{k} {v:.2g}" for k, v in ver.kkt.items() if k != "active")
+        message = (f"solver reported optimal but the KKT residual is {ver.kkt_residual:.3g} (tol {KKT_TOL:g}; "
+                   f"{what}): not a first-order point of the transcribed problem")
     if status is Status.OPTIMAL and (ver is None or not ver.passed):
         worst = "none" if ver is None else max(ver.violations, key=ver.violations.__getitem__, default="none")
         status = Status.SOLVER_ERROR

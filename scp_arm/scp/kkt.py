@@ -1,0 +1,185 @@
+"""First-order optimality of a point of the NLP, checked without the solver that produced it.
+
+At z = (x, u, p) the active constraints are collected — dynamics rows F(x_k, u_k, p) − x_{k+1}
+(Jacobian [A_k, −I, B_k, P_k]), the fixed boundary values, the bounds within ``active_tol``
+of z (scaled), the nonconvex inequalities within ``active_tol`` of zero — and the multipliers
+are recomputed by least squares on the stationarity condition ∇J + Σ ν_i ∇c_i = 0 (one sparse
+augmented system, rows normalised, variables scaled by their magnitudes); an active inequality
+whose multiplier comes out negative is released and the rest solved again (a weakly active,
+degenerate row carries no multiplier; at a point that is not stationary, releasing it leaves a
+large stationarity residual). Reported relative to
+‖∇J‖∞ (scaled), so that neither J's units nor its size matter:
+
+* stationarity — ‖∇J + Σ ν_i ∇c_i‖∞ of the least-squares multipliers;
+* sign — the largest wrong-signed inequality multiplier (an inequality can only push outward);
+* complementarity — max ν_i · slack_i over the active inequalities;
+* gap — |Σ ν_i c_i(z)| / |J|, the Lagrangian's departure from J (the duality gap of a
+  convex QP at these multipliers).
+
+A point passes when all four are below the tolerance. For a convex QP that is a certificate of
+global optimality (to the tolerance); for a nonconvex NLP, of a first-order point.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..model import Array
+from .program import NLP, evaluate
+
+__all__ = ["KKTCheck", "kkt_check"]
+
+
+@dataclass(frozen=True)
+class KKTCheck:
+    """Scaled first-order residuals at a point (see the module docstring)."""
+
+    stationarity: float
+    sign: float
+    complementarity: float
+    gap: float
+    active: int  # active inequality rows (bounds and nonconvex inequalities)
+
+    @property
+    def residual(self) -> float:
+        """The largest of the four."""
+        return max(self.stationarity, self.sign, self.complementarity, self.gap)
+
+
+def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_tol: float = 1e-6) -> KKTCheck:
+    """The first-order residuals of (x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``)."""
+    N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
+    p = np.zeros(n_p) if p is None else np.asarray(p, dtype=float)
+    ev = evaluate(nlp, x, u, p)
+    nX, nU = (N + 1) * nx, N * nu
+    nz = nX + nU + n_p
+    ix = np.arange(nX).reshape(N + 1, nx)
+    iu = nX + np.arange(nU).reshape(N, nu)
+    ip = nX + nU + np.arange(n_p)
+    grad = np.concatenate([np.zeros(nX), (nlp.cost_hess_u * u).ravel(), nlp.cost_lin_p])
+    z = np.concatenate([x.ravel(), u.ravel(), p])
+    # variable scaling: the magnitude of each component over the grid, floored
+    sx = np.maximum(np.max(np.abs(x), axis=0), nlp.x_scale if nlp.x_scale is not None else 1e-2)
+    su = np.maximum(np.max(np.abs(u), axis=0), nlp.u_scale if nlp.u_scale is not None else 1e-2)
+    sp_ = np.maximum(np.abs(p), nlp.p_scale if nlp.p_scale is not None else 1e-2)
+    scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), sp_])
+
+    rows: list[np.ndarray] = []
+    cols: list[np.ndarray] = []
+    vals: list[Array] = []
+    values: list[Array] = []  # the constraint value c_i(z) of every row
+    n_rows = 0
+
+    def add(r: np.ndarray, c: np.ndarray, v: Array, value: Array) -> None:
+        """Entries (r + n_rows, c, v) of rows whose values are ``value`` (one per row)."""
+        nonlocal n_rows
+        rows.append((np.asarray(r) + n_rows).ravel())
+        cols.append(np.asarray(c).ravel())
+        vals.append(np.asarray(v, dtype=float).ravel())
+        values.append(np.asarray(value, dtype=float).ravel())
+        n_rows += int(np.asarray(value).size)
+
+    # dynamics: row (k, i) = F_i(x_k, u_k, p) − x_{k+1, i}, Jacobian [A_k, −I, B_k, P_k]
+    rk = np.arange(N * nx).reshape(N, nx)
+    blocks = [(np.broadcast_to(ix[:-1, None, :], (N, nx, nx)), ev.A), (ix[1:, :, None], -np.ones((N, nx, 1))),
+              (np.broadcast_to(iu[:, None, :], (N, nx, nu)), ev.B)]
+    if n_p:
+        blocks.append((np.broadcast_to(ip[None, None, :], (N, nx, n_p)), ev.P))
+    rows += [np.broadcast_to(rk[:, :, None], c.shape).ravel() for c, _ in blocks]
+    cols += [c.ravel() for c, _ in blocks]
+    vals += [np.asarray(v, dtype=float).ravel() for _, v in blocks]
+    values.append(ev.defect.ravel())
+    n_rows = N * nx
+    # boundary values
+    fixed = np.zeros(nz, dtype=bool)
+    for node, target in ((0, nlp.x0), (N, nlp.xN)):
+        free = ~np.isfinite(target)
+        idx = ix[node][~free]
+        fixed[idx] = True
+        add(np.arange(idx.size), idx, np.ones(idx.size), z[idx] - target[~free])
+    ineq_start = n_rows
+    # active bounds (not on components the boundary values fix): upper z − hi ≤ 0, lower lo − z ≤ 0
+    lo, hi = nlp.z_lo, nlp.z_hi
+    tol = active_tol * scale
+    up = np.flatnonzero(np.isfinite(hi) & (z >= hi - tol) & ~fixed)
+    dn = np.flatnonzero(np.isfinite(lo) & (z <= lo + tol) & ~fixed)
+    add(np.arange(up.size), up, np.ones(up.size), z[up] - hi[up])
+    add(np.arange(dn.size), dn, -np.ones(dn.size), lo[dn] - z[dn])
+    # active nonconvex inequalities
+    if ev.g is not None and ev.G is not None:
+        kk, jj = np.nonzero(ev.g >= -active_tol)
+        for a, b in zip(kk, jj):
+            if np.all(fixed[ix[a]] | (ev.G[a, b] == 0.0)):
+                continue  # on a node the boundary values fix: its rows already hold it (no multiplier)
+            add(np.zeros(nx, dtype=int), ix[a], ev.G[a, b], ev.g[a, b:b + 1])
+    if ev.c is not None and ev.Cx is not None and ev.Cu is not None:
+        kk, jj = np.nonzero(ev.c >= -active_tol)
+        for a, b in zip(kk, jj):
+            add(np.zeros(nx + nu, dtype=int), np.concatenate([ix[a], iu[a]]),
+                np.concatenate([ev.Cx[a, b], ev.Cu[a, b]]), ev.c[a, b:b + 1])
+    m = n_rows
+    M = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, nz))
+    cval = np.concatenate(values)
+    Ms = M @ sp.diags(scale)  # derivatives with respect to the scaled variables
+    norms = np.asarray(abs(Ms).max(axis=1).todense()).ravel()
+    norms[norms == 0.0] = 1.0
+    Ms = sp.diags(1.0 / norms) @ Ms
+    g = grad * scale
+    gnorm = max(float(np.max(np.abs(g))), 1e-300)  # relative: J's own scale does not matter
+    keep = np.ones(m, dtype=bool)
+    mult = np.zeros(m)
+    for _ in range(6):  # release inequality rows whose multiplier comes out negative, then solve again
+        solved = _least_squares(Ms, g, keep)
+        if solved is None:  # pragma: no cover - the regularised system is nonsingular
+            return KKTCheck(math.inf, math.inf, math.inf, math.inf, m - ineq_start)
+        mult = solved
+        wrong = np.flatnonzero(mult[ineq_start:] < -1e-12 * gnorm) + ineq_start
+        if wrong.size == 0:
+            break
+        keep[wrong] = False  # a degenerate (weakly active) row: the others must hold without it
+    stationarity = float(np.max(np.abs(g + Ms.T @ mult))) / gnorm
+    if stationarity > 1e-8 and m > ineq_start:  # dependent active rows: nonnegative multipliers directly
+        mult, stationarity = _bounded_least_squares(Ms, g, ineq_start, mult, stationarity, gnorm)
+    ineq = mult[ineq_start:]
+    sign = float(max(0.0, -float(np.min(ineq)))) / gnorm if ineq.size else 0.0
+    slack = -cval[ineq_start:] / norms[ineq_start:]
+    complementarity = float(np.max(np.abs(ineq * slack))) / gnorm if ineq.size else 0.0
+    J = float(0.5 * np.sum(nlp.cost_hess_u * u * u) + nlp.cost_lin_p @ p)
+    gap = abs(float(mult @ (cval / norms))) / max(abs(J), 1e-300)
+    return KKTCheck(stationarity, sign, complementarity, gap, m - ineq_start)
+
+
+def _least_squares(Ms: sp.csr_matrix, g: Array, keep: np.ndarray) -> Array | None:
+    """ν minimising ‖g + Msᵀν‖ with ν = 0 on the rows not kept: the augmented system
+    [[I, Aᵀ], [A, −δI]] [r; −ν] = [g; 0] with A the kept rows (δ = 1e-13 regularises dependent rows)."""
+    nz, m = Ms.shape[1], int(np.sum(keep))
+    A = Ms[np.flatnonzero(keep)]
+    K = sp.bmat([[sp.identity(nz), A.T], [A, -1e-13 * sp.identity(m)]], format="csc")
+    try:
+        sol = spla.splu(K).solve(np.concatenate([g, np.zeros(m)]))
+    except RuntimeError:  # pragma: no cover
+        return None
+    nu = np.zeros(Ms.shape[0])
+    nu[keep] = -sol[nz:]
+    return nu
+
+
+def _bounded_least_squares(Ms: sp.csr_matrix, g: Array, ineq_start: int, mult: Array, stationarity: float,
+                           gnorm: float) -> tuple[Array, float]:
+    """min ‖g + Msᵀν‖ with ν ≥ 0 on the inequality rows (scipy ``lsq_linear``): the multipliers
+    of a point whose active constraints are dependent (LICQ fails; for linear constraints
+    nonnegative ones still exist at an optimum). Kept when better than the released-rows ones."""
+    from scipy.optimize import lsq_linear
+
+    m = Ms.shape[0]
+    lb = np.full(m, -np.inf)
+    lb[ineq_start:] = 0.0
+    A = Ms.T.toarray() if Ms.shape[0] * Ms.shape[1] <= 4_000_000 else Ms.T.tocsr()
+    res = lsq_linear(A, -g, bounds=(lb, np.full(m, np.inf)), lsmr_tol="auto", tol=1e-14, max_iter=2000)
+    st = float(np.max(np.abs(g + Ms.T @ res.x))) / gnorm
+    return (res.x, st) if st < stationarity else (mult, stationarity)
