@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -30,8 +31,17 @@ _EXIT = {Status.OPTIMAL: EXIT_OK, Status.INFEASIBLE: EXIT_INFEASIBLE,
          Status.MAX_ITERATIONS: EXIT_SOLVER, Status.SOLVER_ERROR: EXIT_SOLVER}
 
 
+#: what a negative number looks like (argparse's own test misses -1e5, -inf and -nan, and then
+#: takes them for options: "expected one argument")
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*([eE][-+]?\d+)?|\.\d+([eE][-+]?\d+)?|inf|infinity|nan)$", re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error and exit status 2."""
+    """argparse with a one-line error and exit status 2; negative numbers are values."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
@@ -140,7 +150,12 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def build_problem(args: argparse.Namespace) -> Problem:
-    """The problem named by the CLI flags: the preset with overrides."""
+    """The problem named by the CLI flags: the preset with overrides. Contradictory flags (a joint
+    and a pose goal for the same end, a ground margin without the ground) are refused."""
+    for joint, pose in (("theta0", "pose0"), ("thetaf", "posef")):
+        if getattr(args, joint) is not None and getattr(args, pose) is not None:
+            raise _bad(f"--{joint}/--{pose}", (getattr(args, joint), getattr(args, pose)),
+                       "give one of the two: the same end cannot be both a joint state and a pose")
     arm_kw = {k: getattr(args, k) for k in ("m1", "m2", "l1", "l2", "g") if getattr(args, k) is not None}
     base = preset(args.problem, Arm(**arm_kw))
     changes: dict[str, Any] = {}
@@ -181,7 +196,11 @@ def build_problem(args: argparse.Namespace) -> Problem:
         ckw["theta2_margin"] = args.theta2_margin
     if ckw:
         changes["constraints"] = replace(cons, **ckw)
-    return base.replace(**changes) if changes else base
+    problem = base.replace(**changes) if changes else base
+    if args.ground_margin is not None and not problem.constraints.ground:
+        raise _bad("--ground-margin", args.ground_margin, "needs the ground constraints (--ground): without "
+                   "them the margin has no effect")
+    return problem
 
 
 def _bad(name: str, value: Any, allowed: str) -> ScpArmError:

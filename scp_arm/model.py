@@ -43,13 +43,20 @@ def wrap_angle(a: ArrayLike) -> Array:
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
-def _check_positive(name: str, value: float) -> float:
+#: the ranges of the arm's parameters that the solvers are built for (outside them the numbers
+#: overflow or the problem is meaningless: a 1e-308 kg link, a 1e308 m arm)
+ARM_RANGES = {"m1": (1e-6, 1e6, "kg"), "m2": (1e-6, 1e6, "kg"), "l1": (1e-4, 1e4, "m"), "l2": (1e-4, 1e4, "m"),
+              "g": (-1e4, 1e4, "m/s²")}
+
+
+def _check_range(name: str, value: float) -> float:
+    lo, hi, unit = ARM_RANGES[name]
     try:
         v = _as_float(name, value)
     except InvalidParameterError:
         v = math.nan
-    if not v > 0.0:
-        raise InvalidParameterError(name, value, "must be a finite number > 0")
+    if not lo <= v <= hi:
+        raise InvalidParameterError(name, value, f"must be a finite number in [{lo:g}, {hi:g}] [{unit}]")
     return v
 
 
@@ -93,9 +100,9 @@ class IKResult:
 class Arm:
     """Parameters of the arm; validated on construction.
 
-    m1, m2 — point masses at the end of link 1 and link 2 [kg], > 0;
-    l1, l2 — link lengths [m], > 0;
-    g — gravitational acceleration along −y [m/s²], finite (0 allowed).
+    m1, m2 — point masses at the end of link 1 and link 2 [kg], in [1e-6, 1e6];
+    l1, l2 — link lengths [m], in [1e-4, 1e4];
+    g — gravitational acceleration along −y [m/s²], in [−1e4, 1e4] (0 allowed).
     """
 
     m1: float = 3.0
@@ -105,9 +112,10 @@ class Arm:
     g: float = 9.81
 
     def __post_init__(self) -> None:
-        for name in ("m1", "m2", "l1", "l2"):
-            object.__setattr__(self, name, _check_positive(name, getattr(self, name)))
-        object.__setattr__(self, "g", _as_float("g", self.g))
+        for name in ("m1", "m2", "l1", "l2", "g"):
+            if isinstance(getattr(self, name), bool):
+                raise InvalidParameterError(name, getattr(self, name), "must be a number")
+            object.__setattr__(self, name, _check_range(name, getattr(self, name)))
 
     # ------------------------------------------------------------------ kinematics
     def transforms(self, theta: ArrayLike) -> tuple[Array, Array, Array]:

@@ -32,6 +32,19 @@ __all__ = [
 
 #: numerical slack for checks of boundary conditions against bounds [rad or m]
 BC_TOL = 1e-12
+#: the ranges the solvers are built for; outside them numbers overflow, or a solve cannot finish
+#: (N: memory and time grow linearly, ≈ 2.5 kB and 1 ms per interval and SCP iteration)
+RANGES = {"T": (1e-6, 1e6, "s"), "N": (2, 100_000, "intervals"), "substeps": (1, 1000, "RK4 steps per interval"),
+          "angle": (-1e3, 1e3, "rad"), "velocity": (-1e6, 1e6, "rad/s"), "amax": (1e-9, 1e12, "rad/s²"),
+          "tau_max": (1e-9, 1e12, "N·m"), "vmax": (1e-9, 1e12, "rad/s"), "position": (-1e6, 1e6, "m"),
+          "ground_margin": (0.0, 1e4, "m")}
+
+
+def _in_range(name: str, value: float, kind: str) -> float:
+    lo, hi, unit = RANGES[kind]
+    if not lo <= value <= hi:
+        raise InvalidParameterError(name, value, f"must be in [{lo:g}, {hi:g}] [{unit}]")
+    return value
 
 
 class ControlMode(str, Enum):
@@ -48,8 +61,10 @@ class Objective(str, Enum):
     TIME = "time"
 
 
-def _pair(name: str, value: Any, *, positive: bool = False, scalar: bool = True) -> tuple[float, float]:
-    """Two finite numbers (one per joint); with ``scalar`` one number stands for both."""
+def _pair(name: str, value: Any, *, positive: bool = False, scalar: bool = True,
+          kind: str | None = None) -> tuple[float, float]:
+    """Two finite numbers (one per joint); with ``scalar`` one number stands for both; each in
+    the range ``RANGES[kind]`` when given."""
     arr = np.atleast_1d(np.asarray(value, dtype=object))
     if arr.shape == (1,) and scalar:
         arr = np.repeat(arr, 2)
@@ -65,6 +80,10 @@ def _pair(name: str, value: Any, *, positive: bool = False, scalar: bool = True)
         if not math.isfinite(f) or (positive and not f > 0):
             raise InvalidParameterError(
                 name, value, "must be finite numbers > 0" if positive else "must be finite numbers")
+        if kind is not None:
+            lo, hi, unit = RANGES[kind]
+            if not lo <= f <= hi:
+                raise InvalidParameterError(name, value, f"must be numbers in [{lo:g}, {hi:g}] [{unit}]")
         out.append(f)
     return out[0], out[1]
 
@@ -78,8 +97,8 @@ class JointBC:
     label: str = "theta"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "theta", _pair(self.label, self.theta, scalar=False))
-        object.__setattr__(self, "dtheta", _pair(f"d{self.label}", self.dtheta, scalar=False))
+        object.__setattr__(self, "theta", _pair(self.label, self.theta, scalar=False, kind="angle"))
+        object.__setattr__(self, "dtheta", _pair(f"d{self.label}", self.dtheta, scalar=False, kind="velocity"))
 
     @property
     def state(self) -> np.ndarray:
@@ -101,11 +120,12 @@ class PoseBC:
     label: str = "pose"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "x", _finite(f"{self.label}.x", self.x))
-        object.__setattr__(self, "y", _finite(f"{self.label}.y", self.y))
+        object.__setattr__(self, "x", _in_range(f"{self.label}.x", _finite(f"{self.label}.x", self.x), "position"))
+        object.__setattr__(self, "y", _in_range(f"{self.label}.y", _finite(f"{self.label}.y", self.y), "position"))
         if self.yaw is not None:
-            object.__setattr__(self, "yaw", float(wrap_angle(_finite(f"{self.label}.yaw", self.yaw))))
-        object.__setattr__(self, "dtheta", _pair(f"{self.label}.dtheta", self.dtheta))
+            yaw = _in_range(f"{self.label}.yaw", _finite(f"{self.label}.yaw", self.yaw), "angle")
+            object.__setattr__(self, "yaw", float(wrap_angle(yaw)))
+        object.__setattr__(self, "dtheta", _pair(f"{self.label}.dtheta", self.dtheta, kind="velocity"))
 
 
 BoundaryCondition = JointBC | PoseBC
@@ -138,14 +158,14 @@ class Constraints:
         gm = _finite("ground_margin", self.ground_margin)
         if gm < 0.0:
             raise InvalidParameterError("ground_margin", gm, "must be >= 0 [m]")
-        object.__setattr__(self, "ground_margin", gm)
+        object.__setattr__(self, "ground_margin", _in_range("ground_margin", gm, "ground_margin"))
         if not isinstance(self.ground, (bool, np.bool_)):
             raise InvalidParameterError("ground", self.ground, "must be True or False")
         object.__setattr__(self, "ground", bool(self.ground))
         for name in ("amax", "tau_max", "vmax"):
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, _pair(name, v, positive=True))
+                object.__setattr__(self, name, _pair(name, v, positive=True, kind=name))
 
     @property
     def theta2_bounds(self) -> tuple[float, float] | None:
@@ -179,20 +199,25 @@ class Problem:
         object.__setattr__(self, "objective", _enum(Objective, "objective", self.objective))
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 2:
             raise InvalidParameterError("N", self.N, "must be an integer >= 2")
-        object.__setattr__(self, "N", int(self.N))
+        object.__setattr__(self, "N", int(_in_range("N", int(self.N), "N")))
         t = _finite("T", self.T)
         if t <= 0.0:
             raise InvalidParameterError("T", self.T, "must be a finite number > 0 [s]")
-        object.__setattr__(self, "T", t)
+        object.__setattr__(self, "T", _in_range("T", t, "T"))
         if (isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer))
                 or self.substeps < 1):
             raise InvalidParameterError("substeps", self.substeps, "must be an integer >= 1")
-        object.__setattr__(self, "substeps", int(self.substeps))
+        object.__setattr__(self, "substeps", int(_in_range("substeps", int(self.substeps), "substeps")))
         for bc, which in ((self.start, "start"), (self.goal, "goal")):
             if not isinstance(bc, (JointBC, PoseBC)):
                 raise InvalidParameterError(which, bc, "must be a JointBC or a PoseBC")
             if isinstance(bc, JointBC):
                 self._check_joint_bc(bc)
+            elif self.constraints.ground and bc.y < self.constraints.ground_margin - BC_TOL:
+                raise InvalidParameterError(
+                    bc.label, (bc.x, bc.y, bc.yaw),
+                    f"puts the end effector at y = {bc.y:.6g} m, below the ground constraint "
+                    f"y >= {self.constraints.ground_margin:g} m (in every IK configuration)")
             self._check_bc_velocity(bc)
         self._check_rest_to_rest_time()
         if self.free_time and self.constraints.amax is None and self.constraints.tau_max is None:

@@ -69,7 +69,7 @@ def test_console_script_bad_input_has_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "scp_arm.cli", "solve", "accel", "--m2", "nan"],
                           capture_output=True, text=True, check=False)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == "scp-arm: error: m2 = nan is invalid: must be a finite number > 0"
+    assert proc.stderr.strip() == "scp-arm: error: m2 = nan is invalid: must be a finite number in [1e-06, 1e+06] [kg]"
     assert proc.stdout == ""
 
 
