@@ -77,7 +77,9 @@ def completed(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = No
 
 
 def _quiet_worker() -> None:
-    """Workers ignore Ctrl-C: the parent process handles it (one line, exit 130, no tracebacks)."""
+    """Workers ignore Ctrl-C (the parent handles it: one line, exit 130, no tracebacks) and die
+    quietly on SIGTERM (the parent's handler, inherited by fork, is not theirs)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)

@@ -107,15 +107,97 @@ def _carry_bench(out: Path, tmp: Path) -> list[str]:
     return names
 
 
+#: written into a report being built: only folders with it or with MARKER are ever cleaned up
+PARTIAL = ".scp-arm-partial"
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unavailable."""
+    import ctypes
+    import ctypes.util
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    return renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
 def _swap(tmp: Path, out: Path) -> None:
-    """Move ``tmp`` to ``out``; the previous report survives until the new one is complete."""
-    backup = None
-    if out.exists():
-        backup = out.parent / f".{out.name}-old-{os.getpid()}"
-        os.replace(out, backup)
-    os.replace(tmp, out)
-    if backup is not None:
-        shutil.rmtree(backup, ignore_errors=True)
+    """Put the finished report ``tmp`` at ``out``: one atomic exchange where the system has it
+    (the real name always holds a whole report, old or new), else two renames with the old
+    report kept as ``.NAME-old-PID`` until the new one is in place (restored by the next run
+    if a kill falls between them). The old report is then deleted."""
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    if _exchange(tmp, out):
+        (tmp / PARTIAL).touch()  # tmp now holds the old report: debris if we die before the next line
+        shutil.rmtree(tmp, ignore_errors=True)
+        return
+    backup = out.parent / f".{out.name}-old-{os.getpid()}"  # pragma: no cover - Linux has renameat2
+    os.replace(out, backup)  # pragma: no cover
+    os.replace(tmp, out)  # pragma: no cover
+    shutil.rmtree(backup, ignore_errors=True)  # pragma: no cover
+
+
+def _recover_and_clean(out: Path) -> list[str]:
+    """Before a run (holding the lock): restore a report a kill left as ``.NAME-old-PID`` when the
+    real name is gone, and delete the temporary folders of killed runs (only folders this command
+    marked). Returns what was done, for the log."""
+    done = []
+    debris = sorted(p for p in out.parent.glob(f".{out.name}-*") if p.is_dir())
+    if not out.exists():
+        for p in debris:
+            if p.name.startswith(f".{out.name}-old-") and (p / MARKER).is_file() and not (p / PARTIAL).exists():
+                os.replace(p, out)
+                done.append(f"restored {out} from {p.name} (a run was killed while swapping)")
+                break
+    for p in debris:
+        if p.exists() and ((p / PARTIAL).exists() or (p / MARKER).is_file()):
+            shutil.rmtree(p, ignore_errors=True)
+            done.append(f"removed {p.name} (left by a killed run)")
+    return done
+
+
+class _Lock:
+    """An exclusive lock on ``.NAME.lock`` beside the report: a second run exits 2 at once."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out.parent / f".{out.name}.lock"
+        self.fd: int | None = None
+
+    def __enter__(self) -> _Lock:
+        import fcntl
+
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                os.close(fd)
+                raise InvalidParameterError("--out", str(self.path.parent / self.path.name[1:-5]),
+                                            "is being written by another scp-arm report run right now "
+                                            "(wait for it to finish)") from None
+            try:  # the file we locked is still the one at the path (a finishing run may have unlinked it)
+                if os.stat(self.path).st_ino == os.fstat(fd).st_ino:
+                    self.fd = fd
+                    return self
+            except FileNotFoundError:
+                pass
+            os.close(fd)
+
+    def __exit__(self, *exc: object) -> None:
+        if self.fd is not None:
+            try:
+                os.unlink(self.path)
+            finally:
+                os.close(self.fd)
 
 
 def _write(tmp: Path, results: dict[str, Result], verdicts: dict[str, ConvexityVerdict], elapsed: float,
@@ -164,9 +246,17 @@ def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: b
     out = Path(out).resolve()
     check_target(out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    with _Lock(out):
+        return _build(out, N, gif, log or (lambda _m: None), t_start)
+
+
+def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: float) -> ReportSummary:
+    for line in _recover_and_clean(out):
+        say(line)
+    check_target(out)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     os.chmod(tmp, 0o755)
-    say = log or (lambda _m: None)
+    (tmp / PARTIAL).touch()
     try:
         results: dict[str, Result] = {}
         for name, (problem, kwargs) in _problems(N).items():
@@ -180,6 +270,7 @@ def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: b
         files += _carry_bench(out, tmp)
         (tmp / MARKER).write_text("written by scp-arm report; the folder is replaced whole on the next run\n",
                                   encoding="utf-8")
+        (tmp / PARTIAL).unlink()
         _swap(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

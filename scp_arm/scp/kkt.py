@@ -180,6 +180,12 @@ def _bounded_least_squares(Ms: sp.csr_matrix, g: Array, ineq_start: int, mult: A
     lb = np.full(m, -np.inf)
     lb[ineq_start:] = 0.0
     A = Ms.T.toarray() if Ms.shape[0] * Ms.shape[1] <= 4_000_000 else Ms.T.tocsr()
-    res = lsq_linear(A, -g, bounds=(lb, np.full(m, np.inf)), lsmr_tol="auto", tol=1e-14, max_iter=2000)
+    import warnings
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = lsq_linear(A, -g, bounds=(lb, np.full(m, np.inf)), lsmr_tol="auto", tol=1e-14, max_iter=2000)
+    if not np.all(np.isfinite(res.x)):
+        return mult, stationarity
     st = float(np.max(np.abs(g + Ms.T @ res.x))) / gnorm
     return (res.x, st) if st < stationarity else (mult, stationarity)
