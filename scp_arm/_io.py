@@ -11,6 +11,10 @@ from pathlib import Path
 def atomic_write(path: str | os.PathLike[str], write: Callable[[str], None], *, suffix: str = "") -> Path:
     """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it into place."""
     path = Path(path)
+    if path.exists() and not path.is_file():  # a rename would replace a device or a folder's entry
+        from .errors import InvalidParameterError
+
+        raise InvalidParameterError("path", str(path), "exists and is not a regular file")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)

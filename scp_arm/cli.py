@@ -255,10 +255,32 @@ def check_output(flag: str, value: str | None, figure: bool) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise InvalidParameterError(flag, value, f"its folder {str(parent)!r} does not exist")
+    if path.exists() and not path.is_file():  # a device (/dev/full), a socket: never replaced by a rename
+        raise InvalidParameterError(flag, value, "exists and is not a regular file")
     if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
         raise InvalidParameterError(flag, value, "is not writable")
     if figure and path.suffix.lower().lstrip(".") not in FIGURE_FORMATS:
         raise InvalidParameterError(flag, value, f"must end in one of .{', .'.join(FIGURE_FORMATS)}")
+    _probe_write(flag, value, parent)
+
+
+def _probe_write(flag: str, value: str, parent: Path) -> None:
+    """Create and remove a small file where the output will be written: the permission bits do
+    not tell (root, /proc, a read-only mount, a full disk)."""
+    import tempfile
+
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".scp-arm-probe-", dir=parent)
+    except OSError as exc:
+        raise InvalidParameterError(flag, value, f"cannot be written in its folder ({exc.strerror})") from None
+    try:
+        os.write(fd, b"0" * 4096)
+        os.fsync(fd)
+    except OSError as exc:
+        raise InvalidParameterError(flag, value, f"cannot be written in its folder ({exc.strerror})") from None
+    finally:
+        os.close(fd)
+        os.unlink(tmp)
 
 
 def _branch_line(b: Branch) -> str:

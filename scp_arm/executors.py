@@ -77,9 +77,30 @@ def completed(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = No
 
 
 def _quiet_worker() -> None:
-    """Workers ignore Ctrl-C (the parent handles it: one line, exit 130, no tracebacks) and die
-    quietly on SIGTERM (the parent's handler, inherited by fork, is not theirs)."""
+    """Workers ignore Ctrl-C (the parent handles it: one line, exit 130, no tracebacks), die
+    quietly on SIGTERM (the parent's handler, inherited by fork, is not theirs) and with their
+    parent."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    """Linux: the worker is killed when its parent dies (a SIGKILLed run leaves no orphans)."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import ctypes.util
+    import signal
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover
+        return
+    if os.getppid() == 1:  # pragma: no cover - the parent died before the call
+        os._exit(1)

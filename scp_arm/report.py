@@ -178,7 +178,7 @@ class _Lock:
         while True:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # POSIX: not inherited by forked workers
             except OSError:
                 os.close(fd)
                 raise InvalidParameterError("--out", str(self.path.parent / self.path.name[1:-5]),

@@ -4,6 +4,7 @@ infeasible, absurd input is exit 2 with one line, and no run deletes or leaves b
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -109,3 +110,194 @@ def test_minimum_time_singleton_is_optimal_on_both_solvers() -> None:
         assert r.status is Status.OPTIMAL, r.message
         js.append(r.objective)
     assert js[0] == pytest.approx(js[1], rel=1e-12)
+
+
+# ----------------------------------------------------------------- bad input: exit 2, one line
+PROBES = [
+    (["solve", "accel", "--T", "1e308"], 2, "T = 1e+308 is invalid"),
+    (["solve", "accel", "--T", "-inf"], 2, "T = -inf is invalid"),
+    (["solve", "accel", "--T", "-1e5"], 2, "must be a finite number > 0"),
+    (["solve", "accel", "--T", "nan"], 2, "T = nan is invalid"),
+    (["solve", "accel", "--N", "1000000"], 2, "N = 1000000 is invalid"),
+    (["solve", "accel", "--N", "1e23"], 2, "invalid int value"),
+    (["solve", "accel", "--l1", "1e308"], 2, "l1 = 1e+308 is invalid"),
+    (["solve", "accel", "--l1", "1e-308"], 2, "l1 = 1e-308 is invalid"),
+    (["solve", "accel", "--m1", "1e-308"], 2, "m1 = 1e-308 is invalid"),
+    (["solve", "torque", "--g", "1e308", "--starts", "1"], 2, "g = 1e+308 is invalid"),
+    (["solve", "torque", "--substeps", "100000000", "--starts", "1"], 2, "substeps = 100000000 is invalid"),
+    (["solve", "accel", "--theta0", "1e308", "0"], 2, "theta0 = [1e+308, 0] is invalid"),
+    (["solve", "accel", "--amax", "1e308"], 2, "amax = [1e+308, 1e+308] is invalid"),
+    (["solve", "accel", "--amax", "1e-308"], 2, "amax = [1e-308, 1e-308] is invalid"),
+    (["solve", "accel", "--theta0", "0", "0", "--pose0", "0.8", "0"], 2, "give one of the two"),
+    (["solve", "accel", "--ground-margin", "0.1"], 2, "needs the ground constraints"),
+    (["solve", "ee-pose", "--posef", "0.4", "-0.3"], 2, "below the ground constraint"),
+    (["solve", "accel", "--json", ""], 2, "must be a file name"),
+    (["solve", "accel", "--plot", "p.xyz"], 2, "must end in one of"),
+    (["solve", "accel", "--json", "/no/such/dir/x.json"], 2, "does not exist"),
+    (["solve", "accel", "--starts", "0"], 2, "--starts = 0 is invalid"),
+    (["solve", "accel", "--json", "/proc/x.json"], 2, "cannot be written in its folder"),
+    (["solve", "accel", "--json", "/dev/full"], 2, "is not a regular file"),
+    (["solve", "accel", "--plot", "."], 2, "not a folder"),
+    (["solve", "accel", "--plot", "p.png", "--json", "/no/such/r.json"], 2, "does not exist"),
+    (["report", "--out", "keep.txt", "--N", "10"], 2, "is a file"),
+    (["report", "--out", "", "--N", "10"], 2, "not a previous scp-arm report"),
+    (["report", "--out", ".", "--N", "10"], 2, "not a previous scp-arm report"),
+    (["sweep", "accel", "--vary", "T=1e308", "--out", "sw"], 2, "T = 1e+308 is invalid"),
+    (["pareto", "torque", "--out", "pf"], 2, "--tau-max"),
+]
+
+
+def _run(argv: list[str]) -> int:
+    from scp_arm.cli import main
+
+    try:
+        return main(argv)
+    except SystemExit as exc:  # argparse's own one-line errors
+        return int(exc.code or 0)
+
+
+@pytest.mark.parametrize(("argv", "code", "fragment"), PROBES, ids=[" ".join(p[0])[:60] for p in PROBES])
+def test_probe(argv: list[str], code: int, fragment: str, tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "keep.txt").write_text("user data")
+    assert _run(argv) == code
+    err = capsys.readouterr().err.strip()
+    assert fragment in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert (tmp_path / "keep.txt").read_text() == "user data"  # nothing deleted ...
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]  # ... and nothing left behind
+
+
+def test_api_garbage_raises_the_package_error() -> None:
+    from scp_arm import Arm, InvalidParameterError, SCPSettings
+
+    bad = [lambda: preset("accel", arm="heavy"), lambda: Constraints(ground="no"), lambda: Constraints(ground=math.nan),
+           lambda: SCPSettings(max_iterations=-3), lambda: preset("torque", substeps=math.nan),
+           lambda: JointBC(0.5), lambda: Arm(m1=True), lambda: Arm(l2=-1.0), lambda: preset("accel", T=0.0),
+           lambda: preset("accel", N=1), lambda: Constraints(amax=(1.0, math.inf)), lambda: Constraints(vmax=0.0)]
+    for make in bad:
+        with pytest.raises(InvalidParameterError):
+            make()
+
+
+# -------------------------------------------------------------------- the report under faults
+def _report(out, *extra: str) -> list[str]:
+    import sys
+
+    return [sys.executable, "-m", "scp_arm.cli", "report", "--out", str(out), "--N", "10", "--no-gif", *extra]
+
+
+def test_concurrent_report_exits_2_and_touches_nothing(tmp_path, capsys) -> None:
+    import subprocess
+    import sys
+    import time
+
+    out = (tmp_path / "r").resolve()
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom pathlib import Path\n"
+                               "from scp_arm.report import _Lock\nwith _Lock(Path(sys.argv[1])):\n"
+                               "    print('locked', flush=True)\n    time.sleep(30)\n", str(out)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "locked"
+        t0 = time.perf_counter()
+        assert _run(["report", "--out", str(out), "--N", "10"]) == 2
+        assert time.perf_counter() - t0 < 5  # at once, before any solve
+    finally:
+        holder.kill()
+        holder.wait()
+    assert "another scp-arm report run" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_kill_mid_swap_is_repaired_by_the_next_run(tmp_path) -> None:
+    from scp_arm.report import MARKER, PARTIAL, _recover_and_clean
+
+    out = (tmp_path / "r").resolve()
+    backup = tmp_path / ".r-old-4242"  # the two-rename fallback killed between its renames
+    backup.mkdir()
+    (backup / MARKER).write_text("x")
+    (backup / "report.md").write_text("old report")
+    stale = tmp_path / ".r-abc123"  # a build killed before its swap
+    stale.mkdir()
+    (stale / PARTIAL).touch()
+    foreign = tmp_path / ".r-mine"  # not ours: never touched
+    foreign.mkdir()
+    done = _recover_and_clean(out)
+    assert (out / "report.md").read_text() == "old report" and not backup.exists() and not stale.exists()
+    assert foreign.exists() and len(done) == 2
+
+
+@pytest.mark.slow
+def test_report_survives_kills_at_random_points(tmp_path) -> None:
+    import signal
+    import subprocess
+    import time
+
+    out = tmp_path / "r"
+    assert subprocess.run(_report(out), capture_output=True, timeout=600).returncode == 0
+    before = (out / "report.md").read_text()
+    rng = np.random.default_rng(20261214)
+    for delay in sorted(rng.uniform(0.3, 20.0, size=3)):
+        proc = subprocess.Popen(_report(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(delay)
+        sig = signal.SIGKILL if delay > 5 else signal.SIGTERM
+        proc.send_signal(sig)
+        code = proc.wait(timeout=60)
+        assert code in (-signal.SIGKILL, 143, 0)
+        assert (out / "report.md").is_file()  # the real name always holds a whole report
+        text = (out / "report.md").read_text()
+        assert text == before or text.startswith(before.split("\n", 1)[0])
+        if sig == signal.SIGTERM and code == 143:
+            assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # SIGTERM cleans up at once
+    done = subprocess.run(_report(out), capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # the debris of the kills is gone
+
+
+# ------------------------------------------------------- the input space, by hypothesis
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_NUM = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                 st.sampled_from([0.0, -0.0, 1e-308, 1e308, -1e308, 0.5, 2.0, 10.0, 1e-6, 1e6]),
+                 st.floats(min_value=-4.0, max_value=4.0))
+
+
+def _flag(name: str, n: int) -> st.SearchStrategy[list[str]]:
+    return st.lists(_NUM, min_size=n, max_size=n).map(lambda vs: [name, *(repr(float(v)) for v in vs)])
+
+
+_FLAGS = st.lists(st.one_of(
+    _flag("--T", 1), _flag("--theta0", 2), _flag("--thetaf", 2), _flag("--amax", 1), _flag("--tau-max", 1),
+    _flag("--vmax", 2), _flag("--m1", 1), _flag("--l2", 1), _flag("--g", 1), _flag("--ground-margin", 1),
+    _flag("--posef", 2), st.just(["--ground"]), st.just(["--no-ground"]),
+    st.integers(-3, 14).map(lambda n: ["--N", str(n)]), st.integers(-1, 3).map(lambda n: ["--substeps", str(n)]),
+    st.sampled_from([["--control", "torque"], ["--control", "accel"], ["--objective", "time"],
+                     ["--objective", "energy"], ["--solver", "osqp"]])), max_size=4)
+
+
+@settings(max_examples=int(os.environ.get("SCP_ARM_FUZZ_EXAMPLES", "60")), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(preset_name=st.sampled_from(["accel", "torque", "time", "ee-pose"]), flags=_FLAGS)
+def test_any_input_gives_an_exit_code_and_optimal_passes_both_gates(preset_name, flags, tmp_path) -> None:
+    import json
+
+    argv = ["solve", preset_name, *[tok for f in flags for tok in f], "--starts", "1", "--no-continuous-check"]
+    if not any(f[0] == "--N" for f in flags):
+        argv += ["--N", "8"]
+    out = tmp_path / "r.json"
+    if out.exists():
+        out.unlink()
+    code = _run([*argv, "--json", str(out)])  # an exception here is a traceback for the user
+    if os.environ.get("SCP_ARM_FUZZ_LOG"):  # the closing note's counts
+        with open(os.environ["SCP_ARM_FUZZ_LOG"], "a", encoding="utf-8") as fh:
+            fh.write(f"{code} {' '.join(argv)}\n")
+    assert code in (0, 1, 2, 3), argv
+    if code == 0:
+        d = json.loads(out.read_text())
+        assert d["status"] == "optimal"
+        v = d["verification"]
+        if v is not None:  # pose problems verify per branch
+            assert v["max_dynamics_defect"] <= 1e-8 and v["max_constraint_violation"] <= 1e-8
+            assert v["kkt_residual"] is None or v["kkt_residual"] <= KKT_TOL
+    if code == 2:
+        assert not out.exists()  # bad input: nothing written
