@@ -148,6 +148,7 @@ def _row(name: str, r: Result) -> str:
     v, cert = r.verification, r.certificate
     cells = [name, r.status.value, _fmt(r.objective), _fmt(r.T), str(r.N), str(r.iterations), _ms(r.solve_time_s),
              _fmt(v.max_dynamics_defect if v else None, 3), _fmt(v.max_constraint_violation if v else None, 3),
+             _fmt(v.kkt_residual if v is not None and not math.isnan(v.kkt_residual) else None, 2),
              _fmt(v.max_flow_defect if v else None, 3), _fmt(v.max_refined_violation if v else None, 3),
              _fmt(v.open_loop_drift if v else None, 3), _fmt(cert.lower_bound_s if cert else None),
              _fmt(cert.gap_s if cert else None, 3)]
@@ -162,12 +163,15 @@ def _numbers(f: ReportFacts) -> str:
             (f"Q3' time-optimal, torque limits {_vec(res['time-torque'].problem.constraints.tau_max)} N·m",
              "time-torque"), ("Q5 ee-pose (IK)", "ee-pose"), ("Q5 relaxed, no final yaw (IK + SCP)", "ee-pose-relaxed")]
     head = ("| problem | status | objective | T [s] | N | convex solves | solve [ms] | discrete defect | node violation "
-            "| flow defect | refined violation | open-loop drift | T lower bound [s] | gap [s] |\n"
-            + "|---" * 14 + "|")
+            "| KKT residual | flow defect | refined violation | open-loop drift | T lower bound [s] | gap [s] |\n"
+            + "|---" * 15 + "|")
     return (f"## Numbers per problem\n\nObjective: J = (1/T) Σ h‖u_k‖² — mean-square effort, in (rad/s²)² under "
             f"acceleration control and (N·m)² under torque control — or T [s] for the time-optimal rows.\n\n{head}\n"
             + "\n".join(_row(label, res[k]) for label, k in rows)
-            + "\n\nDiscrete defect and node violation are gated (≤ 1e-8 for `optimal`); the flow defect (exact "
+            + "\n\nDiscrete defect and node violation are gated (≤ 1e-8 for `optimal`), and so is the KKT residual "
+            "(≤ 1e-5: the first-order optimality of the transcribed problem, its multipliers recomputed from the "
+            "trajectory, not taken from the solver; — for the pose problems, whose IK branches carry their own); "
+            "the flow defect (exact "
             "`solve_ivp` flow from each node under its ZOH control), the violation on 8 points per interval and "
             "the open-loop drift (one simulation from x0) are reported: the arm is open-loop unstable.\n")
 
