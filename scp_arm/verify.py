@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import replace
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -58,10 +57,11 @@ def _open_loop(problem: Problem, h: float, x0: Array, u: Array) -> Array:
 
 
 def verify(problem: Problem, x: Array, u: Array, T: float | None = None, *, refine: int = 8,
-           continuous: bool = True) -> Verification:
+           continuous: bool = True, kkt: bool = True) -> Verification:
     """The verification block for states x ``(N+1, 4)`` and controls u ``(N, 2)`` over T [s].
 
-    ``continuous=False`` skips the ``solve_ivp`` figures (left NaN).
+    ``continuous=False`` skips the ``solve_ivp`` figures (left NaN); ``kkt=False`` the KKT
+    residual (left NaN: for results that claim no optimum).
     """
     t0 = time.perf_counter()
     T = problem.T if T is None else float(T)
@@ -82,10 +82,14 @@ def verify(problem: Problem, x: Array, u: Array, T: float | None = None, *, refi
         err = np.max(np.abs(ol - x), axis=1)
         drift = float(np.max(err)) if np.all(np.isfinite(err)) else math.inf
         final = float(err[-1]) if np.isfinite(err[-1]) else math.inf
+    residual, parts = math.nan, dict[str, float]()
+    if kkt and problem.joint_space and np.all(np.isfinite(x)) and np.all(np.isfinite(u)):
+        residual, parts = _kkt(problem, x, u, T)
     return Verification(
         max_dynamics_defect=defect, max_constraint_violation=max_viol, max_flow_defect=flow_defect,
         max_refined_violation=refined, open_loop_drift=drift, open_loop_final_error=final,
-        violations=viol, refine=refine if continuous else 0, time_s=time.perf_counter() - t0)
+        violations=viol, refine=refine if continuous else 0, time_s=time.perf_counter() - t0,
+        kkt_residual=residual, kkt=parts)
 
 
 def _kkt(problem: Problem, x: Array, u: Array, T: float) -> tuple[float, dict[str, float]]:
@@ -119,11 +123,9 @@ def finalize(problem: Problem, *, status: Status, message: str, x: Array, u: Arr
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     n = u.shape[0]
-    ver = verify(problem, x, u, T, continuous=verify_continuous) if np.all(np.isfinite(x)) else None
+    ver = (verify(problem, x, u, T, continuous=verify_continuous, kkt=status is Status.OPTIMAL)
+           if np.all(np.isfinite(x)) else None)
     objective = float(T) if problem.free_time else energy_objective(u)
-    if ver is not None and problem.joint_space:
-        residual, parts = _kkt(problem, x, u, T)
-        ver = replace(ver, kkt_residual=residual, kkt=parts)
     if status is Status.OPTIMAL and ver is not None and ver.feasible and not ver.first_order:
         status = Status.SOLVER_ERROR
         what = ", ".join(f"{k} {v:.2g}" for k, v in ver.kkt.items() if k != "active")

@@ -51,8 +51,11 @@ class KKTCheck:
         return max(self.stationarity, self.sign, self.complementarity, self.gap)
 
 
-def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_tol: float = 1e-6) -> KKTCheck:
-    """The first-order residuals of (x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``)."""
+def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_tol: float = 1e-6,
+              fallback_above: float = 1e-5) -> KKTCheck:
+    """The first-order residuals of (x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``). The bounded
+    least squares (slow: seconds at N = 100) runs only when the stationarity of the released-rows
+    multipliers exceeds ``fallback_above`` (the gate's tolerance: below it the point passes anyway)."""
     N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
     p = np.zeros(n_p) if p is None else np.asarray(p, dtype=float)
     ev = evaluate(nlp, x, u, p)
@@ -143,7 +146,8 @@ def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_to
             break
         keep[wrong] = False  # a degenerate (weakly active) row: the others must hold without it
     stationarity = float(np.max(np.abs(g + Ms.T @ mult))) / gnorm
-    if stationarity > 1e-8 and m > ineq_start:  # dependent active rows: nonnegative multipliers directly
+    if stationarity > fallback_above and m > ineq_start:  # dependent active rows: nonnegative multipliers
+
         mult, stationarity = _bounded_least_squares(Ms, g, ineq_start, mult, stationarity, gnorm)
     ineq = mult[ineq_start:]
     sign = float(max(0.0, -float(np.min(ineq)))) / gnorm if ineq.size else 0.0
