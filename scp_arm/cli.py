@@ -7,7 +7,6 @@ no traceback), 3 solver failure, 130 interrupted (Ctrl-C), 143 terminated (SIGTE
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import re
 import sys
@@ -15,8 +14,6 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, NoReturn
-
-import numpy as np
 
 from .bench import ROWS as BENCH_ROWS
 from .errors import InvalidParameterError, ScpArmError
@@ -217,27 +214,8 @@ def _bad(name: str, value: Any, allowed: str) -> ScpArmError:
 
 
 def _summary(r: Result) -> str:
-    """The one line the CLI prints for a result."""
-    if r.status is Status.INFEASIBLE and not np.all(np.isfinite(r.x)):
-        return f"{r.name}: infeasible  N = {r.N}  ({r.solver}, {1e3 * r.solve_time_s:.1f} ms)"
-    v = r.verification
-    head = [f"T = {r.T:.10g} s"] if r.problem.free_time else [f"J = {r.objective:.10g}", f"T = {r.T:.9g} s"]
-    parts = [f"{r.name}: {r.status.value}", *head, f"N = {r.N}",
-             f"iterations {r.iterations}", f"solve {1e3 * r.solve_time_s:.1f} ms"]
-    if v is not None:
-        parts += [f"defect {v.max_dynamics_defect:.2e}", f"violation {v.max_constraint_violation:.2e}"]
-        if not math.isnan(v.kkt_residual):
-            parts.append(f"kkt {v.kkt_residual:.1e}")
-        if not math.isnan(v.max_flow_defect):
-            parts += [f"flow defect {v.max_flow_defect:.2e}", f"open-loop drift {v.open_loop_drift:.2e}"]
-    cert = r.certificate
-    if cert is not None:
-        if cert.lower_bound_s is None:
-            parts.append("no lower bound")
-        else:
-            parts.append(f"lower bound {cert.lower_bound_s:.10g} s, gap {cert.gap_s:.2e} s"
-                         + (" (globally optimal)" if cert.globally_optimal else ""))
-    return "  ".join(parts)
+    """The one line the CLI prints for a result (:meth:`Result.summary`)."""
+    return r.summary()
 
 
 #: the figure formats --plot and --convergence-plot write

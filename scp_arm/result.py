@@ -1,6 +1,8 @@
 """The one result type every solve returns, with typed parts (certificate, branches, local optima).
 
-JSON (``Result.to_dict``): ``problem, status, message, objective, T, N, control, solver,
+JSON (``Result.to_dict``): ``schema_version, problem`` (the preset's name), ``problem_definition``
+(arm, control, objective, boundary conditions, constraints, N, T, substeps), ``status, message,
+objective, T, N, control, solver,
 iterations, solve_time_s, t, x, u, verification, history`` and, where they apply, ``method,
 optimality, initial_guess, timings_s, nonconvex_parts, certificate, starts, branches,
 infeasibility``.
@@ -21,8 +23,8 @@ from .model import Array
 from .problem import Problem
 from .status import IterationRecord, Status
 
-__all__ = ["DEFECT_TOL", "KKT_TOL", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility", "IterationRecord",
-           "LocalOptimum", "Result", "StartRecord", "Status", "Verification", "jsonable"]
+__all__ = ["DEFECT_TOL", "KKT_TOL", "SCHEMA_VERSION", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility",
+           "IterationRecord", "LocalOptimum", "Result", "StartRecord", "Status", "Verification", "jsonable"]
 
 #: an ``optimal`` result has a discrete dynamics defect at most this [state units]
 DEFECT_TOL = 1e-8
@@ -30,6 +32,8 @@ DEFECT_TOL = 1e-8
 VIOLATION_TOL = 1e-8
 #: an ``optimal`` joint-space result has a scaled first-order (KKT) residual at most this
 KKT_TOL = 1e-5
+#: the version of the JSON layout of :meth:`Result.to_dict` (raised when a key changes meaning)
+SCHEMA_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -183,10 +187,40 @@ class Result:
         """The problem's name (its preset)."""
         return self.problem.name
 
+    def __repr__(self) -> str:
+        what = f"T = {self.T:.6g} s" if self.problem.free_time else f"J = {self.objective:.6g}"
+        return (f"Result({self.name}: {self.status.value}, {what}, N = {self.N}, {self.iterations} convex solves, "
+                f"{self.optimality or self.message[:60]!r})")
+
+    def summary(self) -> str:
+        """One line: status, objective, grid, effort, the verification's figures, the certificate."""
+        if self.status is Status.INFEASIBLE and not np.all(np.isfinite(self.x)):
+            return f"{self.name}: infeasible  N = {self.N}  ({self.solver}, {1e3 * self.solve_time_s:.1f} ms)"
+        v = self.verification
+        head = ([f"T = {self.T:.10g} s"] if self.problem.free_time
+                else [f"J = {self.objective:.10g}", f"T = {self.T:.9g} s"])
+        parts = [f"{self.name}: {self.status.value}", *head, f"N = {self.N}",
+                 f"iterations {self.iterations}", f"solve {1e3 * self.solve_time_s:.1f} ms"]
+        if v is not None:
+            parts += [f"defect {v.max_dynamics_defect:.2e}", f"violation {v.max_constraint_violation:.2e}"]
+            if not math.isnan(v.kkt_residual):
+                parts.append(f"kkt {v.kkt_residual:.1e}")
+            if not math.isnan(v.max_flow_defect):
+                parts += [f"flow defect {v.max_flow_defect:.2e}", f"open-loop drift {v.open_loop_drift:.2e}"]
+        cert = self.certificate
+        if cert is not None:
+            if cert.lower_bound_s is None:
+                parts.append("no lower bound")
+            else:
+                parts.append(f"lower bound {cert.lower_bound_s:.10g} s, gap {cert.gap_s:.2e} s"
+                             + (" (globally optimal)" if cert.globally_optimal else ""))
+        return "  ".join(parts)
+
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (NaN becomes null); see the module docstring for the keys."""
         d: dict[str, Any] = {
-            "problem": self.problem.name, "status": self.status, "message": self.message,
+            "schema_version": SCHEMA_VERSION, "problem": self.problem.name,
+            "problem_definition": asdict(self.problem), "status": self.status, "message": self.message,
             "objective": self.objective, "T": self.T, "N": self.N, "control": self.problem.control,
             "solver": self.solver, "iterations": self.iterations, "solve_time_s": self.solve_time_s,
             "t": self.t, "x": self.x, "u": self.u,

@@ -301,3 +301,18 @@ def test_any_input_gives_an_exit_code_and_optimal_passes_both_gates(preset_name,
             assert v["kkt_residual"] is None or v["kkt_residual"] <= KKT_TOL
     if code == 2:
         assert not out.exists()  # bad input: nothing written
+
+
+def test_result_json_describes_itself_and_repr_is_short() -> None:
+    import json
+
+    from scp_arm.result import SCHEMA_VERSION
+
+    r = solve(preset("torque", N=20, T=1.7), starts=1)
+    d = json.loads(r.to_json())
+    assert d["schema_version"] == SCHEMA_VERSION == 1
+    rebuilt = preset("torque", N=d["problem_definition"]["N"], T=d["problem_definition"]["T"])
+    assert rebuilt == r.problem  # the definition is enough to rebuild the problem
+    assert d["verification"]["kkt_residual"] <= KKT_TOL and set(d["verification"]["kkt"]) >= {"stationarity"}
+    assert len(repr(r)) < 200 and "optimal" in repr(r)
+    assert r.summary().startswith("torque: optimal  J = ")
