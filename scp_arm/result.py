@@ -192,6 +192,20 @@ class Result:
         return (f"Result({self.name}: {self.status.value}, {what}, N = {self.N}, {self.iterations} convex solves, "
                 f"{self.optimality or self.message[:60]!r})")
 
+    def sample(self, t: Any) -> Array:
+        """The states at times ``t`` [s] (scalar or ``(M,)``, within [0, T]), ``(M, 4)``: the exact flow
+        of the model from the node before each time under that interval's held control — closed form
+        under acceleration control, an accurate ODE solve (DOP853, rtol 1e-11) under torque control —
+        not an interpolation of the nodes. ``u`` is piecewise constant: ``u[min(⌊t/h⌋, N−1)]``."""
+        return self.interpolant()(t)
+
+    def interpolant(self) -> Any:
+        """A callable ``x(t)`` as :meth:`sample`, with the flow of every interval computed once
+        (dense output), for repeated use in a controller or a simulation."""
+        from .sampling import interpolant
+
+        return interpolant(self)
+
     def summary(self) -> str:
         """One line: status, objective, grid, effort, the verification's figures, the certificate."""
         if self.status is Status.INFEASIBLE and not np.all(np.isfinite(self.x)):
