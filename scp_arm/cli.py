@@ -7,6 +7,7 @@ no traceback), 3 solver failure, 130 interrupted (Ctrl-C), 143 terminated (SIGTE
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import sys
@@ -14,6 +15,8 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, NoReturn
+
+import numpy as np
 
 from .bench import ROWS as BENCH_ROWS
 from .errors import InvalidParameterError, ScpArmError
@@ -113,6 +116,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="time-optimal: run SCP even when the relaxation's optimum is feasible")
     g.add_argument("--no-continuous-check", action="store_true",
                    help="skip the solve_ivp part of the verification")
+    g.add_argument("--flow-tol", type=float, metavar="TOL",
+                   help="torque control: double the RK4 substeps (warm-started) until the continuous-time flow "
+                        "defect is <= TOL")
+    g.add_argument("--guess", metavar="RESULT.json",
+                   help="start one local solve from a previous result's trajectory (its --json output)")
     rp = sub.add_parser("report", help="regenerate the report folder: every figure, table and number")
     rp.add_argument("--out", default="report", help="output folder (replaced atomically at the end)")
     rp.add_argument("--N", type=int, default=100, help="intervals of the presets (>= 2)")
@@ -261,6 +269,37 @@ def _probe_write(flag: str, value: str, parent: Path) -> None:
         os.unlink(tmp)
 
 
+#: above this flow defect an optimal result gets a warning naming --flow-tol
+FLOW_WARNING = 1e-3
+
+
+def _read_guess(path: str, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """(x, u) of a previous result's JSON on the problem's grid (linear in the states, held
+    controls when its N differs); exit 2 when it cannot be one."""
+    import json
+
+    try:
+        d = json.loads(Path(path).read_text(encoding="utf-8"))
+        x = np.asarray(d["x"], dtype=float)
+        u = np.asarray(d["u"], dtype=float)
+        T = float(d["T"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InvalidParameterError("--guess", path, f"is not a result JSON of scp-arm ({exc})") from None
+    if d.get("control") != problem.control.value:
+        raise InvalidParameterError("--guess", path, f"is a {d.get('control')}-controlled result; the problem is "
+                                    f"{problem.control.value}-controlled")
+    if x.ndim != 2 or x.shape[1] != 4 or u.shape != (x.shape[0] - 1, 2) or not np.all(np.isfinite(x)):
+        raise InvalidParameterError("--guess", path, "has no finite trajectory (x (N+1, 4), u (N, 2))")
+    n_old, n = u.shape[0], problem.N
+    if n_old == n:
+        return x, u
+    s_old, s_new = np.linspace(0.0, 1.0, n_old + 1), np.linspace(0.0, 1.0, n + 1)
+    xi = np.stack([np.interp(s_new, s_old, x[:, i]) for i in range(4)], axis=1)
+    xi[:, 2:] *= T / problem.T if problem.T > 0 else 1.0  # the same path over the new horizon
+    k = np.minimum((s_new[:-1] * n_old).astype(int), n_old - 1)
+    return xi, u[k]
+
+
 def _branch_line(b: Branch) -> str:
     obj = "—" if b.objective is None else f"{b.objective:.10g}"
     return (f"  branch start {b.start_branch:>8} → goal {b.goal_branch:>8}: {b.status.value}, J = {obj}, "
@@ -284,12 +323,20 @@ def _solve(args: argparse.Namespace) -> int:
     for flag in ("starts", "jobs"):
         if getattr(args, flag) is not None and getattr(args, flag) < 1:
             raise InvalidParameterError(f"--{flag}", getattr(args, flag), "must be an integer >= 1")
+    guess = _read_guess(args.guess, problem) if args.guess else None
     result = solve(problem, starts=1 if args.single_start else args.starts, jobs=args.jobs,
                    relaxation_first=not args.no_shortcut,
-                   solver=args.solver, verify_continuous=not args.no_continuous_check,
+                   solver=args.solver, verify_continuous=not args.no_continuous_check, guess=guess,
+                   flow_tol=args.flow_tol,
                    scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr))
     out = sys.stderr if args.json == "-" else sys.stdout
     print(_summary(result), file=out)
+    v = result.verification
+    if (result.status is Status.OPTIMAL and v is not None and args.flow_tol is None
+            and not math.isnan(v.max_flow_defect) and v.max_flow_defect > FLOW_WARNING):
+        print(f"scp-arm: warning: the flow defect {v.max_flow_defect:.1e} (the exact flow against the RK4 step "
+              f"over one interval) is large at N = {result.N}, {result.problem.substeps} RK4 step(s) per interval; "
+              "--flow-tol 1e-6 refines the substeps", file=sys.stderr)
     if result.status is not Status.OPTIMAL:
         print(f"scp-arm: {result.status.value}: {result.message}", file=sys.stderr)
     if args.json == "-":

@@ -213,8 +213,10 @@ class Result:
         v = self.verification
         head = ([f"T = {self.T:.10g} s"] if self.problem.free_time
                 else [f"J = {self.objective:.10g}", f"T = {self.T:.9g} s"])
-        parts = [f"{self.name}: {self.status.value}", *head, f"N = {self.N}",
-                 f"iterations {self.iterations}", f"solve {1e3 * self.solve_time_s:.1f} ms"]
+        parts = [f"{self.name}: {self.status.value}", *head, f"N = {self.N}"]
+        if self.problem.substeps > 1:
+            parts.append(f"substeps {self.problem.substeps}")
+        parts += [f"iterations {self.iterations}", f"solve {1e3 * self.solve_time_s:.1f} ms"]
         if v is not None:
             parts += [f"defect {v.max_dynamics_defect:.2e}", f"violation {v.max_constraint_violation:.2e}"]
             if not math.isnan(v.kkt_residual):

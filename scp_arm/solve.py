@@ -23,7 +23,7 @@ from .local import solve_local
 from .model import Arm, Array
 from .poses import solve_pose
 from .presets import preset
-from .problem import Problem
+from .problem import ControlMode, Problem
 from .result import Result, Status
 from .scp import SCPSettings
 from .search import SearchSettings, search, start_record
@@ -40,7 +40,7 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
           relaxation_first: bool = True, solver: str = "clarabel", verify_continuous: bool = True,
           qp_settings: QPSettings | None = None, scp_settings: SCPSettings | None = None,
           search_settings: SearchSettings | None = None, guess: tuple[Array, Array] | None = None,
-          log: Callable[[str], None] | None = None) -> Result:
+          flow_tol: float | None = None, log: Callable[[str], None] | None = None) -> Result:
     """Solve any supported problem; returns a :class:`~scp_arm.result.Result` whose ``status`` is
     OPTIMAL (verified: defect and node violation ≤ 1e-8), INFEASIBLE (with a proof: the QP's
     infeasibility or the IK compilation), MAX_ITERATIONS or SOLVER_ERROR (reason in ``message``),
@@ -54,7 +54,10 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     Executor or a dask.distributed Client); the answer does not depend on either.
     ``relaxation_first``: for free final time, return the relaxation's optimum when it is
     feasible. ``guess`` (x ``(N+1, 4)``, u ``(N, 2)``) replaces the search by one local solve from
-    it (joint-space problems). ``log`` receives one line per SCP iteration when
+    it (joint-space problems). ``flow_tol`` (torque control, joint space): after the solve, double
+    the RK4 substeps, each re-solve warm-started from the last answer, until the continuous-time
+    flow defect is at most ``flow_tol`` [state units] (the substeps used are in
+    ``result.problem.substeps``; at most 1000). ``log`` receives one line per SCP iteration when
     ``scp_settings.verbose`` is set (serial solves only). Raises
     :class:`~scp_arm.errors.InvalidParameterError` for bad arguments.
     """
@@ -64,13 +67,38 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     search_st = search_settings or SearchSettings()
     opts = _Options(starts, relaxation_first, solver, qp_settings, scp_settings or SCPSettings(),
                     replace(search_st, jobs=jobs) if jobs else search_st, executor, log)
+    if flow_tol is not None:
+        if isinstance(flow_tol, bool) or not isinstance(flow_tol, (int, float)) or not 0 < flow_tol < 1:
+            raise InvalidParameterError("flow_tol", flow_tol, "must be a number in (0, 1) [state units]")
+        if not problem.joint_space or problem.control is not ControlMode.TORQUE or not verify_continuous:
+            raise InvalidParameterError("flow_tol", flow_tol, "applies to torque-controlled joint-space problems "
+                                        "with the continuous-time verification on (acceleration control is exact)")
     if problem.joint_space:
-        return _solve_joint(problem, opts, guess, verify_continuous)
+        result = _solve_joint(problem, opts, guess, verify_continuous)
+        return _refine_substeps(result, opts, flow_tol) if flow_tol is not None else result
     if guess is not None:
         raise InvalidParameterError("guess", "given", "applies to joint-space problems only")
     # every branch × start verified on the nodes; the continuous figures only for the answer
     res = solve_pose(problem, lambda sub: _solve_joint(sub, opts, None, False))
     return _verified(problem, res, verify_continuous)
+
+
+def _refine_substeps(result: Result, o: _Options, flow_tol: float) -> Result:
+    """Double the substeps until the flow defect is at most ``flow_tol`` (see :func:`solve`)."""
+    best = result
+    while (best.status is Status.OPTIMAL and best.verification is not None
+           and best.verification.max_flow_defect > flow_tol and best.problem.substeps < 1000):
+        finer = best.problem.replace(substeps=min(2 * best.problem.substeps, 1000))
+        nxt = _solve_joint(finer, replace(o, starts=1), (best.x, best.u), True)
+        if nxt.status is not Status.OPTIMAL:
+            return replace(best, message=best.message + f"; refining to {finer.substeps} substeps failed "
+                           f"({nxt.status.value}: {nxt.message})")
+        best = replace(nxt, optimality=result.optimality, local_optima=result.local_optima,
+                       starts=best.starts + nxt.starts, iterations=best.iterations + nxt.iterations,
+                       solve_time_s=best.solve_time_s + nxt.solve_time_s)
+    if best is not result:
+        best = replace(best, optimality=f"{result.optimality}, refined to {best.problem.substeps} RK4 substeps")
+    return best
 
 
 @dataclass(frozen=True)
