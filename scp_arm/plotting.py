@@ -1,5 +1,7 @@
 """Figures from results. Functions take results and return ``matplotlib.figure.Figure``;
-nothing here touches pyplot's global state, and the solvers never import this module."""
+nothing here touches pyplot's global state, and the solvers never import this module. Every
+``plot_*`` takes ``ax=``: an Axes to draw into (the three-panel ``plot_trajectory`` and
+``plot_convergence`` a sequence of three), and then returns that Axes' Figure."""
 
 from __future__ import annotations
 
@@ -22,13 +24,35 @@ __all__ = ["plot_convergence", "plot_feasible_region", "plot_pareto", "plot_pose
 _JOINT_COLOURS = ("tab:blue", "tab:orange")
 
 
-def plot_trajectory(result: Result, problem: Problem | None = None, *, title: str | None = None) -> Figure:
+def _panel(ax: Any, size: tuple[float, float]) -> tuple[Figure, Any]:
+    """The given Axes and its Figure, or a new Figure of ``size`` [in] with one Axes."""
+    if ax is not None:
+        return ax.figure, ax
+    fig = Figure(figsize=size, layout="constrained")
+    return fig, fig.add_subplot()
+
+
+def _panels(ax: Any, n: int, size: tuple[float, float]) -> tuple[Figure, Any]:
+    """``n`` stacked Axes: the given ones (a sequence of ``n``, e.g. from ``fig.subplots(n, 1)``), or
+    a new Figure of ``size`` [in] with ``n`` Axes sharing x."""
+    if ax is not None:
+        axes = list(ax)
+        if len(axes) != n:
+            from .errors import InvalidParameterError
+
+            raise InvalidParameterError("ax", f"{len(axes)} Axes", f"must be {n} Axes (stacked panels)")
+        return axes[0].figure, axes
+    fig = Figure(figsize=size, layout="constrained")
+    return fig, fig.subplots(n, 1, sharex=True)
+
+
+def plot_trajectory(result: Result, problem: Problem | None = None, *, title: str | None = None,
+                    ax: Any = None) -> Figure:
     """θ, θ̇ and the control (ZOH steps) against t.
 
     With ``problem`` the constraint limits (θ2 bounds, |θ̈| or |τ| limits) are drawn dashed.
     """
-    fig = Figure(figsize=(7.0, 7.5), layout="constrained")
-    axes = fig.subplots(3, 1, sharex=True)
+    fig, axes = _panels(ax, 3, (7.0, 7.5))
     t, x, u = result.t, result.x, result.u
     ctrl_name, ctrl_unit = (("θ̈", "rad/s²") if result.problem.control is ControlMode.ACCEL else ("τ", "N·m"))
     for i, colour in enumerate(_JOINT_COLOURS):
@@ -59,10 +83,9 @@ def plot_trajectory(result: Result, problem: Problem | None = None, *, title: st
     return fig
 
 
-def plot_convergence(result: Result, *, title: str | None = None) -> Figure:
+def plot_convergence(result: Result, *, title: str | None = None, ax: Any = None) -> Figure:
     """SCP progress per convex solve: cost, dynamics defect and trust radius (log scales)."""
-    fig = Figure(figsize=(7.0, 6.5), layout="constrained")
-    axes = fig.subplots(3, 1, sharex=True)
+    fig, axes = _panels(ax, 3, (7.0, 6.5))
     hist = result.history
     it = np.array([h.iteration for h in hist])
     cost = np.array([h.cost for h in hist])
@@ -95,14 +118,14 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, dpi: int = 110) ->
 
 
 def plot_feasible_region(arm: Arm, theta2_bounds: tuple[float, float] | None, certificate: dict | None = None,
-                         path: Array | None = None, margin: float = 0.0, resolution: int = 361) -> Figure:
+                         path: Array | None = None, margin: float = 0.0, resolution: int = 361,
+                         ax: Any = None) -> Figure:
     """Feasible (θ1, θ2) under the ground and self-collision constraints, sampled on a grid,
     with the nonconvexity certificate (two feasible points, an infeasible midpoint) and a path.
     The figure of the ground certificate in the report."""
     from .convexity import ground_values
 
-    fig = Figure(figsize=(7.0, 5.6), layout="constrained")
-    ax = fig.subplots()
+    fig, ax = _panel(ax, (7.0, 5.6))
     t1 = np.linspace(-np.pi, np.pi, resolution)
     t2 = np.linspace(-np.pi, np.pi, resolution)
     g1, g2 = np.meshgrid(t1, t2)
@@ -124,7 +147,8 @@ def plot_feasible_region(arm: Arm, theta2_bounds: tuple[float, float] | None, ce
     ax.set_xlabel("θ1 [rad]")
     ax.set_ylabel("θ2 [rad]")
     ax.set_title("feasible region: elbow and end effector y ≥ 0, |θ2| ≤ π − margin (green)")
-    ax.legend(fontsize=8, loc="lower left")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, loc="lower left")
     return fig
 
 
@@ -135,11 +159,10 @@ def _draw_arm(ax: Any, arm: Arm, theta: Array, **kw: Any) -> None:
 
 
 def plot_pose_analysis(arm: Arm, start: tuple[float, float, float | None],
-                       goal: tuple[float, float, float | None]) -> Figure:
+                       goal: tuple[float, float, float | None], *, ax: Any = None) -> Figure:
     """Workspace annulus, both IK configurations of the goal position with their yaw, the
     requested yaw, and the start pose."""
-    fig = Figure(figsize=(6.5, 6.5), layout="constrained")
-    ax = fig.subplots()
+    fig, ax = _panel(ax, (6.5, 6.5))
     phi = np.linspace(0.0, 2.0 * np.pi, 400)
     r_out, r_in = arm.l1 + arm.l2, abs(arm.l1 - arm.l2)
     ax.fill(r_out * np.cos(phi), r_out * np.sin(phi), color="#e8eef8", zorder=0)
@@ -174,10 +197,10 @@ def plot_pose_analysis(arm: Arm, start: tuple[float, float, float | None],
     return fig
 
 
-def plot_snapshots(result: Result, arm: Arm, *, frames: int = 12, title: str | None = None) -> Figure:
+def plot_snapshots(result: Result, arm: Arm, *, frames: int = 12, title: str | None = None,
+                   ax: Any = None) -> Figure:
     """A stroboscopic picture of the motion: the arm at evenly spaced nodes, darker with time."""
-    fig = Figure(figsize=(6.0, 5.0), layout="constrained")
-    ax = fig.subplots()
+    fig, ax = _panel(ax, (6.0, 5.0))
     idx = np.linspace(0, result.N, frames).round().astype(int)
     for j, k in enumerate(idx):
         shade = 0.2 + 0.8 * j / max(len(idx) - 1, 1)
@@ -225,12 +248,12 @@ def save_animation(result: Result, arm: Arm, path: str | os.PathLike[str], *, fr
     return atomic_write(path, lambda tmp: anim.save(tmp, writer=PillowWriter(fps=10), dpi=dpi), suffix=".gif")
 
 
-def plot_sweep(rows: list[dict[str, Any]], names: list[str], *, title: str | None = None) -> Figure:
+def plot_sweep(rows: list[dict[str, Any]], names: list[str], *, title: str | None = None,
+               ax: Any = None) -> Figure:
     """The objective of every row of a sweep against the first varied parameter (one line per
     combination of the others); rows that are not optimal are marked ×. ``rows`` as in
     ``results.parquet``, ``names`` the varied parameters (columns ``vary_NAME``)."""
-    fig = Figure(figsize=(7.0, 4.2), layout="constrained")
-    ax = fig.add_subplot()
+    fig, ax = _panel(ax, (7.0, 4.2))
     first, rest = names[0], names[1:]
     rows = [{**r, **{n: r[f"vary_{n}"] for n in names}} for r in rows]
 
@@ -268,11 +291,10 @@ def plot_sweep(rows: list[dict[str, Any]], names: list[str], *, title: str | Non
     return fig
 
 
-def plot_pareto(front: Any, *, title: str | None = None) -> Figure:
+def plot_pareto(front: Any, *, title: str | None = None, ax: Any = None) -> Figure:
     """The time–energy front of a :class:`~scp_arm.pareto.ParetoFront`: J against T, the
     minimum time marked (certified or not)."""
-    fig = Figure(figsize=(6.4, 4.2), layout="constrained")
-    ax = fig.add_subplot()
+    fig, ax = _panel(ax, (6.4, 4.2))
     T = np.array([p.T for p in front.points])
     J = np.array([p.objective for p in front.points])
     ax.plot(T, J, "o-", color="tab:blue", label="minimum energy J(T)")

@@ -44,3 +44,37 @@ def test_every_figure_function_smoke(tmp_path, small_results):
     gif = save_animation(rt, ARM, tmp_path / "a.gif", frames=4)
     assert gif.read_bytes()[:3] == b"GIF"
 
+
+
+def test_every_plot_function_draws_into_given_axes():
+    import inspect
+
+    from matplotlib.figure import Figure
+
+    import scp_arm.plotting as pl
+    from scp_arm import Arm, preset, solve
+    from scp_arm.pareto import pareto_front
+    from scp_arm.problem import Constraints
+
+    r = solve(preset("torque", N=20), starts=1)
+    front = pareto_front(preset("accel", N=20, constraints=Constraints(amax=(10.0, 10.0))), points=3)
+    rows = [{"vary_T": 2.0, "status": "optimal", "objective": r.objective,
+             "problem": '{"objective": "energy"}'}]
+    calls = {
+        "plot_trajectory": (lambda ax: pl.plot_trajectory(r, ax=ax), 3),
+        "plot_convergence": (lambda ax: pl.plot_convergence(r, ax=ax), 3),
+        "plot_feasible_region": (lambda ax: pl.plot_feasible_region(Arm(), (-3.0, 3.0), resolution=41, ax=ax), 1),
+        "plot_pose_analysis": (lambda ax: pl.plot_pose_analysis(Arm(), (0.8, 0.0, 0.0), (0.4, 0.4, 1.8), ax=ax), 1),
+        "plot_snapshots": (lambda ax: pl.plot_snapshots(r, Arm(), ax=ax), 1),
+        "plot_sweep": (lambda ax: pl.plot_sweep(rows, ["T"], ax=ax), 1),
+        "plot_pareto": (lambda ax: pl.plot_pareto(front, ax=ax), 1),
+    }
+    public = {n for n, f in inspect.getmembers(pl, inspect.isfunction) if n.startswith("plot_")}
+    assert public == set(calls)  # a new plot_* must be added here
+    for name, (call, n) in calls.items():
+        fig = Figure()
+        axes = fig.subplots(n, 1) if n > 1 else fig.subplots()
+        out = call(axes)
+        assert out is fig, name
+        drawn = [axes] if n == 1 else list(axes)
+        assert all(a.lines or a.collections or a.images or a.patches for a in drawn), name
