@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[str], None], *, suffix: str = "") -> Path:
@@ -34,3 +36,16 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
         Path(tmp).write_text(text, encoding="utf-8")
 
     return atomic_write(path, write)
+
+
+def linux_libc() -> Any | None:
+    """The C library through ctypes on Linux (prctl, renameat2); None elsewhere or if it cannot load."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+    import ctypes.util
+
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    except OSError:  # pragma: no cover
+        return None

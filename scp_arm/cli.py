@@ -217,6 +217,13 @@ def build_problem(args: argparse.Namespace) -> Problem:
     return problem
 
 
+def _check_counts(args: argparse.Namespace) -> None:
+    """--starts and --jobs, where given, are integers >= 1."""
+    for flag in ("starts", "jobs"):
+        if getattr(args, flag, None) is not None and getattr(args, flag) < 1:
+            raise InvalidParameterError(f"--{flag}", getattr(args, flag), "must be an integer >= 1")
+
+
 def _bad(name: str, value: Any, allowed: str) -> ScpArmError:
     return InvalidParameterError(name, value, allowed)
 
@@ -320,9 +327,7 @@ def _solve(args: argparse.Namespace) -> int:
     check_output("--json", args.json, figure=False)
     check_output("--plot", args.plot, figure=True)
     check_output("--convergence-plot", args.convergence_plot, figure=True)
-    for flag in ("starts", "jobs"):
-        if getattr(args, flag) is not None and getattr(args, flag) < 1:
-            raise InvalidParameterError(f"--{flag}", getattr(args, flag), "must be an integer >= 1")
+    _check_counts(args)
     guess = _read_guess(args.guess, problem) if args.guess else None
     result = solve(problem, starts=1 if args.single_start else args.starts, jobs=args.jobs,
                    relaxation_first=not args.no_shortcut,
@@ -450,9 +455,7 @@ def _dask_client(address: str) -> Any:
 def _sweep(args: argparse.Namespace) -> int:
     from .sweep import run_sweep
 
-    for flag in ("starts", "jobs"):
-        if getattr(args, flag) is not None and getattr(args, flag) < 1:
-            raise InvalidParameterError(f"--{flag}", getattr(args, flag), "must be an integer >= 1")
+    _check_counts(args)
     points, spec = sweep_points(args)
     names = list(points[0].params)
     client = _dask_client(args.scheduler) if args.scheduler else None
@@ -492,9 +495,7 @@ def _pareto(args: argparse.Namespace) -> int:
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise InvalidParameterError("--out", args.out, f"its folder {str(parent)!r} does not exist")
-    for flag in ("starts", "jobs"):
-        if getattr(args, flag) is not None and getattr(args, flag) < 1:
-            raise InvalidParameterError(f"--{flag}", getattr(args, flag), "must be an integer >= 1")
+    _check_counts(args)
     front = pareto_front(build_problem(args), points=args.points, T_max=args.T_max, starts=args.starts,
                          jobs=args.jobs)
     cert = ("certified globally minimal" if front.t_min_certified

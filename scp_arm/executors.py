@@ -89,18 +89,13 @@ def _quiet_worker() -> None:
 
 def _die_with_parent() -> None:
     """Linux: the worker is killed when its parent dies (a SIGKILLed run leaves no orphans)."""
-    import sys
-
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-    import ctypes.util
     import signal
 
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # pragma: no cover
+    from ._io import linux_libc
+
+    libc = linux_libc()
+    if libc is None or not hasattr(libc, "prctl"):  # pragma: no cover - not Linux
         return
+    libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
     if os.getppid() == 1:  # pragma: no cover - the parent died before the call
         os._exit(1)

@@ -97,14 +97,11 @@ def pareto_front(problem: Problem, *, points: int = 10, T_max: float | None = No
     if not (isinstance(t_max, (int, float)) and math.isfinite(t_max)) or t_max <= t_min:
         raise InvalidParameterError("--T-max", t_max, f"must be a finite horizon above the minimum time {t_min:.6g} s")
     results: list[Result] = []
-    guess: tuple[np.ndarray, np.ndarray] | None = None
-    if problem.control is ControlMode.TORQUE:
-        guess = (time_result.x, time_result.u)
+    torque = problem.control is ControlMode.TORQUE
+    guess: tuple[np.ndarray, np.ndarray] | None = (time_result.x, time_result.u) if torque else None
     for T in _horizons(t_min, float(t_max), points):
-        p = problem.replace(T=T)
-        torque = problem.control is ControlMode.TORQUE
-        use_guess = guess if torque and starts == 1 else None
-        r = solve(p, starts=starts, jobs=jobs, guess=use_guess, verify_continuous=verify_continuous)
+        r = solve(problem.replace(T=T), starts=starts, jobs=jobs, guess=guess if torque and starts == 1 else None,
+                  verify_continuous=verify_continuous)
         results.append(r)
         if torque and r.status is Status.OPTIMAL:
             guess = (r.x, r.u)

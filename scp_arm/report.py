@@ -113,19 +113,13 @@ PARTIAL = ".scp-arm-partial"
 
 def _exchange(a: Path, b: Path) -> bool:
     """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unavailable."""
-    import ctypes
-    import ctypes.util
-    import sys
+    from ._io import linux_libc
 
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        renameat2 = libc.renameat2
-    except (OSError, AttributeError):
+    libc = linux_libc()
+    if libc is None or not hasattr(libc, "renameat2"):  # pragma: no cover - not Linux, or glibc < 2.28
         return False
     at_fdcwd, rename_exchange = -100, 2
-    return renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+    return libc.renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
 
 
 def _swap(tmp: Path, out: Path) -> None:

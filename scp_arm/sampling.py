@@ -46,9 +46,9 @@ def interpolant(result: Result) -> Callable[[Any], Array]:
             th, v, a = x[k, :2], x[k, 2:], u[k]
             return np.hstack([th + v * tau[:, None] + 0.5 * a * tau[:, None] ** 2, v + a * tau[:, None]])
         assert dense is not None
-        out = np.empty((ts.size, 4))
-        for j, (kk, tt) in enumerate(zip(k, tau)):
-            out[j] = x[kk] if tt == 0.0 else dense(tt)[4 * kk:4 * kk + 4]
+        flows = dense(tau).reshape(n, 4, ts.size)  # every interval's flow at every τ, one evaluation
+        out = flows[k, :, np.arange(ts.size)]
+        out[tau == 0.0] = x[k[tau == 0.0]]  # at a node: the node itself
         return out
 
     return x_of

@@ -74,9 +74,6 @@ def solve_many(problems: Sequence[Problem], *, executor: Any = None, jobs: int |
     concurrent.futures Executor or a dask.distributed Client) or ``jobs`` worker processes
     (None: all cores; 1: in this process). Each problem's own starts run serially in its
     worker, so the results equal single solves."""
-    for key in ("executor", "jobs"):
-        if key in solve_options:  # pragma: no cover - the signature takes them
-            raise InvalidParameterError(key, solve_options[key], "is an argument of solve_many itself")
     opts = tuple(sorted(solve_options.items()))
     out: list[Result | None] = [None] * len(problems)
     for i, (r, _) in completed(_solve_one, [_SolveTask(p, opts) for p in problems], executor, jobs):
@@ -119,10 +116,8 @@ def _row(index: int, point: SweepPoint, key: str, r: Result) -> dict[str, Any]:
         objective=float(r.objective), T=float(r.T), N=int(r.N), iterations=int(r.iterations),
         optimality=r.optimality, method=r.method, solver=r.solver,
         verified=bool(v is not None and v.passed),
-        max_dynamics_defect=float(v.max_dynamics_defect) if v is not None else math.nan,
-        max_constraint_violation=float(v.max_constraint_violation) if v is not None else math.nan,
-        max_flow_defect=float(v.max_flow_defect) if v is not None else math.nan,
-        open_loop_drift=float(v.open_loop_drift) if v is not None else math.nan,
+        **{k: float(getattr(v, k)) if v is not None else math.nan
+           for k in ("max_dynamics_defect", "max_constraint_violation", "max_flow_defect", "open_loop_drift")},
         local_optima=len(r.local_optima),
         t=r.t.tolist(), x=r.x.tolist(), u=r.u.tolist())
     return row

@@ -23,6 +23,7 @@ global optimality (to the tolerance); for a nonconvex NLP, of a first-order poin
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +31,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..model import Array
-from .program import NLP, evaluate
+from .program import NLP, Evaluation, evaluate
 
 __all__ = ["KKTCheck", "kkt_check"]
 
@@ -56,22 +57,48 @@ def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_to
     """The first-order residuals of (x ``(N+1, nx)``, u ``(N, nu)``, p ``(np,)``). The bounded
     least squares (slow: seconds at N = 100) runs only when the stationarity of the released-rows
     multipliers exceeds ``fallback_above`` (the gate's tolerance: below it the point passes anyway)."""
-    N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
-    p = np.zeros(n_p) if p is None else np.asarray(p, dtype=float)
+    N = nlp.N
+    p = np.zeros(nlp.n_p) if p is None else np.asarray(p, dtype=float)
     ev = evaluate(nlp, x, u, p)
+    sx, su, spp = nlp.magnitudes(x, u, p, _SCALE_FLOOR)
+    scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), spp])
+    M, cval, ineq_start = _active_rows(nlp, ev, np.concatenate([x.ravel(), u.ravel(), p]), scale, active_tol)
+    m = M.shape[0]
+    Ms = M @ sp.diags(scale)  # derivatives with respect to the scaled variables
+    norms = np.asarray(abs(Ms).max(axis=1).todense()).ravel()
+    norms[norms == 0.0] = 1.0
+    Ms = sp.diags(1.0 / norms) @ Ms
+    g = np.concatenate([np.zeros((N + 1) * nlp.nx), (nlp.cost_hess_u * u).ravel(), nlp.cost_lin_p]) * scale
+    gnorm = max(float(np.max(np.abs(g))), 1e-300)  # relative: J's own scale does not matter
+    mult = _released_least_squares(Ms, g, ineq_start, gnorm)
+    if mult is None:  # pragma: no cover - the regularised system is nonsingular
+        return KKTCheck(math.inf, math.inf, math.inf, math.inf, m - ineq_start)
+    stationarity = float(np.max(np.abs(g + Ms.T @ mult))) / gnorm
+    if stationarity > fallback_above and m > ineq_start:  # dependent active rows: nonnegative multipliers
+        mult, stationarity = _bounded_least_squares(Ms, g, ineq_start, mult, stationarity, gnorm)
+    ineq = mult[ineq_start:]
+    sign = float(max(0.0, -float(np.min(ineq)))) / gnorm if ineq.size else 0.0
+    slack = -cval[ineq_start:] / norms[ineq_start:]
+    complementarity = float(np.max(np.abs(ineq * slack))) / gnorm if ineq.size else 0.0
+    gap = abs(float(mult @ (cval / norms))) / max(abs(ev.cost), 1e-300)
+    return KKTCheck(stationarity, sign, complementarity, gap, m - ineq_start)
+
+
+#: the floor of a component's scale where the NLP gives no characteristic size (as the engine's default)
+_SCALE_FLOOR = 1e-2
+
+
+def _active_rows(nlp: NLP, ev: Evaluation, z: Array, scale: Array, active_tol: float
+                 ) -> tuple[sp.csr_matrix, Array, int]:
+    """The Jacobian rows of the equalities (dynamics, fixed boundary values) and of the active
+    inequalities (bounds, nonconvex inequalities) at z, ``(m, nz)``; the constraint values
+    ``(m,)``; the index of the first inequality row."""
+    N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
     nX, nU = (N + 1) * nx, N * nu
     nz = nX + nU + n_p
     ix = np.arange(nX).reshape(N + 1, nx)
     iu = nX + np.arange(nU).reshape(N, nu)
     ip = nX + nU + np.arange(n_p)
-    grad = np.concatenate([np.zeros(nX), (nlp.cost_hess_u * u).ravel(), nlp.cost_lin_p])
-    z = np.concatenate([x.ravel(), u.ravel(), p])
-    # variable scaling: the magnitude of each component over the grid, floored
-    sx = np.maximum(np.max(np.abs(x), axis=0), nlp.x_scale if nlp.x_scale is not None else 1e-2)
-    su = np.maximum(np.max(np.abs(u), axis=0), nlp.u_scale if nlp.u_scale is not None else 1e-2)
-    sp_ = np.maximum(np.abs(p), nlp.p_scale if nlp.p_scale is not None else 1e-2)
-    scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), sp_])
-
     rows: list[np.ndarray] = []
     cols: list[np.ndarray] = []
     vals: list[Array] = []
@@ -115,47 +142,32 @@ def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_to
     add(np.arange(dn.size), dn, -np.ones(dn.size), lo[dn] - z[dn])
     # active nonconvex inequalities
     if ev.g is not None and ev.G is not None:
-        kk, jj = np.nonzero(ev.g >= -active_tol)
-        for a, b in zip(kk, jj):
+        for a, b in zip(*np.nonzero(ev.g >= -active_tol)):
             if np.all(fixed[ix[a]] | (ev.G[a, b] == 0.0)):
                 continue  # on a node the boundary values fix: its rows already hold it (no multiplier)
             add(np.zeros(nx, dtype=int), ix[a], ev.G[a, b], ev.g[a, b:b + 1])
     if ev.c is not None and ev.Cx is not None and ev.Cu is not None:
-        kk, jj = np.nonzero(ev.c >= -active_tol)
-        for a, b in zip(kk, jj):
+        for a, b in zip(*np.nonzero(ev.c >= -active_tol)):
             add(np.zeros(nx + nu, dtype=int), np.concatenate([ix[a], iu[a]]),
                 np.concatenate([ev.Cx[a, b], ev.Cu[a, b]]), ev.c[a, b:b + 1])
-    m = n_rows
-    M = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, nz))
-    cval = np.concatenate(values)
-    Ms = M @ sp.diags(scale)  # derivatives with respect to the scaled variables
-    norms = np.asarray(abs(Ms).max(axis=1).todense()).ravel()
-    norms[norms == 0.0] = 1.0
-    Ms = sp.diags(1.0 / norms) @ Ms
-    g = grad * scale
-    gnorm = max(float(np.max(np.abs(g))), 1e-300)  # relative: J's own scale does not matter
-    keep = np.ones(m, dtype=bool)
-    mult = np.zeros(m)
-    for _ in range(6):  # release inequality rows whose multiplier comes out negative, then solve again
-        solved = _least_squares(Ms, g, keep)
-        if solved is None:  # pragma: no cover - the regularised system is nonsingular
-            return KKTCheck(math.inf, math.inf, math.inf, math.inf, m - ineq_start)
-        mult = solved
+    M = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_rows, nz))
+    return M, np.concatenate(values), ineq_start
+
+
+def _released_least_squares(Ms: sp.csr_matrix, g: Array, ineq_start: int, gnorm: float) -> Array | None:
+    """Least-squares multipliers, inequality rows whose multiplier comes out negative released and
+    the rest solved again (up to 6 rounds): a degenerate, weakly active row carries none."""
+    keep = np.ones(Ms.shape[0], dtype=bool)
+    mult = None
+    for _ in range(6):
+        mult = _least_squares(Ms, g, keep)
+        if mult is None:  # pragma: no cover
+            return None
         wrong = np.flatnonzero(mult[ineq_start:] < -1e-12 * gnorm) + ineq_start
         if wrong.size == 0:
             break
-        keep[wrong] = False  # a degenerate (weakly active) row: the others must hold without it
-    stationarity = float(np.max(np.abs(g + Ms.T @ mult))) / gnorm
-    if stationarity > fallback_above and m > ineq_start:  # dependent active rows: nonnegative multipliers
-
-        mult, stationarity = _bounded_least_squares(Ms, g, ineq_start, mult, stationarity, gnorm)
-    ineq = mult[ineq_start:]
-    sign = float(max(0.0, -float(np.min(ineq)))) / gnorm if ineq.size else 0.0
-    slack = -cval[ineq_start:] / norms[ineq_start:]
-    complementarity = float(np.max(np.abs(ineq * slack))) / gnorm if ineq.size else 0.0
-    J = float(0.5 * np.sum(nlp.cost_hess_u * u * u) + nlp.cost_lin_p @ p)
-    gap = abs(float(mult @ (cval / norms))) / max(abs(J), 1e-300)
-    return KKTCheck(stationarity, sign, complementarity, gap, m - ineq_start)
+        keep[wrong] = False
+    return mult
 
 
 def _least_squares(Ms: sp.csr_matrix, g: Array, keep: np.ndarray) -> Array | None:
@@ -184,8 +196,6 @@ def _bounded_least_squares(Ms: sp.csr_matrix, g: Array, ineq_start: int, mult: A
     lb = np.full(m, -np.inf)
     lb[ineq_start:] = 0.0
     A = Ms.T.toarray() if Ms.shape[0] * Ms.shape[1] <= 4_000_000 else Ms.T.tocsr()
-    import warnings
-
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
         res = lsq_linear(A, -g, bounds=(lb, np.full(m, np.inf)), lsmr_tol="auto", tol=1e-14, max_iter=2000)

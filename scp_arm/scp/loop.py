@@ -91,12 +91,7 @@ def _start(nlp: NLP, x: Array, u: Array, p: Array | None, settings: SCPSettings 
     qp = SubQP(nlp, st)
     t_build = time.perf_counter() - t0
 
-    def floor(given: Array | None) -> Array | float:
-        return st.scale_floor if given is None else given
-
-    sx = np.maximum(np.max(np.abs(x), axis=0), floor(nlp.x_scale))
-    su = np.maximum(np.max(np.abs(u), axis=0), floor(nlp.u_scale))
-    spp = np.maximum(np.abs(p), floor(nlp.p_scale))
+    sx, su, spp = nlp.magnitudes(x, u, p, st.scale_floor)
     scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), spp])
     # a proximal term ½w‖d/scale‖² regularises QPs whose cost is flat in some directions (free
     # final time: J = N h is linear); it vanishes at a fixed point (d = 0)

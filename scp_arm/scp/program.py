@@ -55,6 +55,15 @@ class NLP:
     def cost(self, u: Array, p: Array) -> float:
         return float(0.5 * np.sum(self.cost_hess_u * u * u) + self.cost_lin_p @ p)
 
+    def magnitudes(self, x: Array, u: Array, p: Array, floor: float) -> tuple[Array, Array, Array]:
+        """The size of each component of x, u, p over the grid, floored by the characteristic
+        sizes (``floor`` where none is given): the variables' scaling."""
+        def fl(given: Array | None) -> Array | float:
+            return floor if given is None else given
+
+        return (np.maximum(np.max(np.abs(x), axis=0), fl(self.x_scale)),
+                np.maximum(np.max(np.abs(u), axis=0), fl(self.u_scale)), np.maximum(np.abs(p), fl(self.p_scale)))
+
     @property
     def flat_cost(self) -> bool:
         """Has J directions without curvature (free final time: J = N h is linear)?"""
