@@ -16,11 +16,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from .presets import preset
+from .presets import PresetName, preset
 from .problem import JointBC, PoseBC, Problem
 
 __all__ = ["ROWS", "BenchRow", "run_bench"]
@@ -73,7 +73,7 @@ class BenchRow:
 def _problem(name: str, n: int) -> Problem:
     if name == "ee-pose":
         return preset("ee-pose", N=n, goal=PoseBC(0.4, 0.4, None, label="posef"))
-    return preset(name, N=n)
+    return preset(cast(PresetName, name), N=n)
 
 
 def _moved(problem: Problem) -> Problem:
@@ -185,17 +185,26 @@ def _resolve_time(name: str, problem: Problem, res: Any, kwargs: dict[str, Any],
 
 
 def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
-              presets: tuple[str, ...] = tuple(ROWS), log: Callable[[str], None] | None = None) -> list[BenchRow]:
+              presets: tuple[str, ...] = tuple(ROWS), log: Callable[[str], None] | None = None,
+              progress: bool | None = False) -> list[BenchRow]:
     """Measure every row at every N; see the module docstring. Our cold solve and IPOPT are
-    interleaved repetition by repetition, so that both see the same state of the machine."""
+    interleaved repetition by repetition, so that both see the same state of the machine.
+    ``progress``: a bar on stderr (None: when stderr is a terminal); ``log`` a line per row."""
+    from .progress import progress_bar
+
+    todo = [(name, n) for name in presets for n in Ns
+            if (cap := ROWS[name].max_N) is None or n <= cap]
+    bar = progress_bar(len(todo), "bench", "row", enabled=progress)
     rows = []
-    for name in presets:
-        for n in Ns:
-            if ROWS[name].max_N is not None and n > ROWS[name].max_N:  # type: ignore[operator]
-                continue
+    try:
+        for name, n in todo:
+            bar.set_postfix_str(f"{name} N = {n}")
             if log:
                 log(f"bench {name} N = {n} ...")
             rows.append(_measure(name, n, reps))
+            bar.update(1)
+    finally:
+        bar.close()
     return rows
 
 
@@ -211,6 +220,16 @@ def table(rows: list[BenchRow]) -> str:
     return "\n".join(out)
 
 
+def _different_optima(rows: list[BenchRow]) -> str:
+    """A sentence naming the rows where the two solvers ended at different local optima."""
+    diff = [r for r in rows if r.rel_diff > 1e-6]
+    if not diff:
+        return "In every row both solvers reached the same optimum (relative difference ≤ 1e-6)."
+    return ("Different local optima from the same guess (relative difference > 1e-6; the problem is nonconvex, "
+            "neither is wrong): " + ", ".join(f"{r.preset} N = {r.N} (ours {r.ours_objective:.8g}, IPOPT "
+                                              f"{r.ipopt_objective:.8g})" for r in diff) + ".")
+
+
 def exponents(rows: list[BenchRow], lo: int = 100) -> dict[str, tuple[float, float]]:
     """Fitted exponent of time against N (N ≥ lo) per preset: (ours cold, IPOPT own)."""
     out = {}
@@ -224,26 +243,15 @@ def exponents(rows: list[BenchRow], lo: int = 100) -> dict[str, tuple[float, flo
 
 
 def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
-    """bench.md and bench_scaling.png into ``out`` (atomically each)."""
-    from matplotlib.figure import Figure
+    """bench.md, bench_scaling.png and bench.json (the rows) into ``out`` (atomically each)."""
+    import json
+    from dataclasses import asdict
 
     from ._io import atomic_write_text
-    from .plotting import save_figure
+    from .plotting import plot_bench, save_figure
 
     out = Path(out)
-    fig = Figure(figsize=(6.5, 4.5), layout="constrained")
-    ax = fig.subplots()
-    for i, name in enumerate(sorted({r.preset for r in rows})):
-        sel = [r for r in rows if r.preset == name]
-        n = [r.N for r in sel]
-        col = f"C{i}"
-        ax.loglog(n, [r.ours_cold_s for r in sel], "o-", color=col, label=f"{name}: ours (cold)")
-        ax.loglog(n, [r.ipopt_own_s for r in sel], "s--", color=col, label=f"{name}: IPOPT own time")
-    ax.set_xlabel("N (intervals)")
-    ax.set_ylabel("time [s]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title("solve time against N")
+    fig = plot_bench(rows)
     png = save_figure(fig, out / "bench_scaling.png")
     exps = exponents(rows)
     text = ("# Benchmark: scp_arm against CasADi/IPOPT on the same transcription\n\n"
@@ -257,8 +265,9 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
             "optimal, no SCP); `time-scp` forces SCP on (h, x, u) for the same problem; `ee-pose` is our "
             "default, three guesses per IK branch; `ee-pose-1` one guess per branch, the work IPOPT gets. "
             "`own / ours` > 1 means we are faster than IPOPT's own solver time.\n\n"
-            + table(rows) + "\n\nFitted exponent of time against N (N ≥ 100): "
+            + table(rows) + "\n\n" + _different_optima(rows) + "\n\nFitted exponent of time against N (N ≥ 100): "
             + ", ".join(f"{k}: ours {a:.2f}, IPOPT {b:.2f}" for k, (a, b) in exps.items())
             + "\n\n![scaling](bench_scaling.png)\n")
     md = atomic_write_text(out / "bench.md", text)
-    return [md, png]
+    data = atomic_write_text(out / "bench.json", json.dumps([asdict(r) for r in rows], indent=1) + "\n")
+    return [md, png, data]

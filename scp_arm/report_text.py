@@ -173,7 +173,17 @@ def _numbers(f: ReportFacts) -> str:
             "trajectory, not taken from the solver; — for the pose problems, whose IK branches carry their own); "
             "the flow defect (exact "
             "`solve_ivp` flow from each node under its ZOH control), the violation on 8 points per interval and "
-            "the open-loop drift (one simulation from x0) are reported: the arm is open-loop unstable.\n")
+            "the open-loop drift (one simulation from x0) are reported: the arm is open-loop unstable.\n\n"
+            "Columns: *status* — `optimal` only when the verification passed, `infeasible` only with a proof; "
+            "*objective* — J as above, or T [s]; *T* — the horizon [s]; *N* — intervals of the grid; *convex "
+            "solves* — QPs solved, all starts and IK combinations together; *solve* — wall time of building and "
+            "solving [ms], verification excluded; *discrete defect* — max ‖F(x_k, u_k) − x_{k+1}‖∞ with F the "
+            "transcription's step [rad, rad/s]; *node violation* — the largest violation of any constraint at the "
+            "nodes; *KKT residual* — the scaled first-order residual; *flow defect* — the same as the discrete "
+            "defect with the exact flow in place of F; *refined violation* — the largest path-constraint violation "
+            "between the nodes; *open-loop drift* — max over the nodes of ‖x(t_k) − x_k‖∞ for one simulation of "
+            "the ZOH controls from x0 [rad, rad/s]; *T lower bound* and *gap* — the time-optimal certificate [s] "
+            "(— where none is claimed).\n")
 
 
 def _models(f: ReportFacts) -> str:
@@ -222,6 +232,9 @@ RK4 step per interval on an unstable arm (the straight-line answer: {f.straight_
 
 The distinct local optima the search found (best first):
 
+Columns: *J* — the objective of the optimum [(N·m)²]; *path class* — where the upper arm goes relative to
+hanging and what the elbow does; *starts* — how many of the search's starts ended there.
+
 | J | path class | starts that reached it |
 |---|---|---|
 {chr(10).join(f"| {o.objective:.10g} | {_cell(o.path_class)} | {len(o.starts)} |" for o in rt.local_optima[:10])}
@@ -256,7 +269,8 @@ about the relaxation: T = {rS.T:.12g} s after {rS.iterations} convex solves (dif
 ![feasible region]({figs['region']})
 
 Beyond the report: with torque limits |τ_i| ≤ {_vec(rTq.problem.constraints.tau_max)} N·m instead (N = {rTq.N}),
-T = {rTq.T:.10g} s ({rTq.status.value}; no closed-form lower bound is claimed under torque limits).
+T = {rTq.T:.10g} s ({rTq.status.value}, {rTq.optimality}; no closed-form lower bound is claimed under torque
+limits). {_other_optima(rTq, "T", "s")}
 
 ![time, torque limits]({figs['traj:time-torque']})
 """
@@ -266,6 +280,28 @@ def _branch_row(b: Any) -> str:
     starts = ", ".join(f"{s.guess} {_fmt(s.objective, 12)}" for s in b.starts)
     return (f"| {b.start_branch} → {b.goal_branch} | θf = {_vec(b.thetaf)} | {b.status.value} | {_fmt(b.objective)} "
             f"| {len(b.starts)}: {starts} | {_cell(b.reason or b.path_class)} |")
+
+
+def _other_optima(r: Any, symbol: str, unit: str) -> str:
+    """A sentence on the other local optima a search found (none: say so)."""
+    others = [o.objective for o in r.local_optima[1:]]
+    if not others:
+        return f"Every start of the search that converged reached this optimum ({len(r.starts)} starts)."
+    return (f"The search's {len(r.starts)} starts found {len(r.local_optima)} distinct local optima: the others at "
+            f"{symbol} = " + ", ".join(f"{v:.6g}" for v in others[:6]) + (" …" if len(others) > 6 else "")
+            + f" {unit}.")
+
+
+def _branch_optima(r: Any) -> str:
+    """Which IK combinations' starts ended at different local optima."""
+    parts = []
+    for b in r.branches:
+        js = sorted({round(s.objective, 6) for s in b.starts if s.objective is not None})
+        if len(js) > 1:
+            parts.append(f"{b.start_branch} → {b.goal_branch}: J = " + ", ".join(f"{j:.6g}" for j in js))
+    if not parts:
+        return "Within each IK combination, every start that converged reached the same optimum."
+    return "Other local optima, where the starts of one IK combination disagreed: " + "; ".join(parts) + "."
 
 
 def _pose(f: ReportFacts, figs: dict[str, str]) -> str:
@@ -283,9 +319,15 @@ Status **{rq.status.value}**, proved by inverse kinematics: {proof}. {f.start_po
 Without the final yaw, every IK combination is solved ({' or '.join(str(s) for s in sorted(starts))} deterministic
 initial guesses each) and the best is returned: J = {rr.objective:.10g} ({rr.optimality or rr.status.value}).
 
+Columns: *branch* — the elbow configuration at the start → at the goal; *goal configuration* — its joint
+angles [rad]; *best J* — the best optimum of the combination [(N·m)²]; *guesses* — how many starts, with the J
+each reached (— where a start did not converge); *path* — the class of the best path, or why none is optimal.
+
 | branch | goal configuration | status | best J | guesses (J per guess) | path |
 |---|---|---|---|---|---|
 {chr(10).join(_branch_row(b) for b in rr.branches)}
+
+{_branch_optima(rr)}
 
 ![relaxed ee-pose]({figs['traj:ee-pose-relaxed']})
 """

@@ -31,3 +31,5 @@ class IterationRecord:
     rho: float  # actual / predicted decrease (NaN on the converged record)
     accepted: bool
     solve_time_s: float
+    solves: int = 0  # convex solves so far in this run, this iteration's included (second-order
+    # corrections and smaller QPs handed over to the next form are solves without an iteration of their own)

@@ -41,18 +41,20 @@ def test_every_figure_function_smoke(tmp_path, small_results):
     for name, fig in figs.items():
         path = save_figure(fig, tmp_path / name)
         assert path.read_bytes()[:4] == b"\x89PNG"
-    gif = save_animation(rt, ARM, tmp_path / "a.gif", frames=4)
+    gif = save_animation(rt, ARM, tmp_path / "a.gif", fps=2.0)  # 2 s motion: 4 frames
     assert gif.read_bytes()[:3] == b"GIF"
 
 
 
 def test_every_plot_function_draws_into_given_axes():
     import inspect
+    import math
 
     from matplotlib.figure import Figure
 
     import scp_arm.plotting as pl
     from scp_arm import Arm, preset, solve
+    from scp_arm.bench import BenchRow
     from scp_arm.pareto import pareto_front
     from scp_arm.problem import Constraints
 
@@ -60,6 +62,7 @@ def test_every_plot_function_draws_into_given_axes():
     front = pareto_front(preset("accel", N=20, constraints=Constraints(amax=(10.0, 10.0))), points=3)
     rows = [{"vary_T": 2.0, "status": "optimal", "objective": r.objective,
              "problem": '{"objective": "energy"}'}]
+    bench = [BenchRow(k, n, 0.1, math.nan, 0.2, 0.2, 5, 1.0, 1.0, 3) for k in ("accel", "torque") for n in (50, 100)]
     calls = {
         "plot_trajectory": (lambda ax: pl.plot_trajectory(r, ax=ax), 3),
         "plot_convergence": (lambda ax: pl.plot_convergence(r, ax=ax), 3),
@@ -68,6 +71,7 @@ def test_every_plot_function_draws_into_given_axes():
         "plot_snapshots": (lambda ax: pl.plot_snapshots(r, Arm(), ax=ax), 1),
         "plot_sweep": (lambda ax: pl.plot_sweep(rows, ["T"], ax=ax), 1),
         "plot_pareto": (lambda ax: pl.plot_pareto(front, ax=ax), 1),
+        "plot_bench": (lambda ax: pl.plot_bench(bench, ax=ax), 2),
     }
     public = {n for n, f in inspect.getmembers(pl, inspect.isfunction) if n.startswith("plot_")}
     assert public == set(calls)  # a new plot_* must be added here

@@ -198,7 +198,7 @@ def _stationary_stop(run: Run, step: Step, pred: Prediction, t_it: float) -> str
         run.say(f"     proximal weight lowered to {run.prox_w:.1e}")
         return "proximal"
     run.history.append(IterationRecord(run.it, pred.cost0, pred.theta0, defect, run.eta, math.nan, True,
-                                       time.perf_counter() - t_it))
+                                       time.perf_counter() - t_it, run.solves))
     run.say(f"{run.it:3d}  J {pred.cost0:.10g}  defect {defect:.2e}  radius {run.eta:.2e}  converged")
     return f"converged: predicted decrease {pred.decrease:.2e}, step {size:.2e}, defect {defect:.2e}"
 
@@ -273,7 +273,7 @@ def _record(run: Run, pred: Prediction, verdict: Verdict, hess: HessianChoice, c
     ev = run.ev
     defect = ev.infeasibility[0]
     run.history.append(IterationRecord(run.it, ev.cost, run.theta(ev), defect, run.eta, verdict.rho, verdict.ok,
-                                       time.perf_counter() - t_it))
+                                       time.perf_counter() - t_it, run.solves))
     kind = next(k for k, v in run.qps.items() if v is cur)
     run.say(f"{run.it:3d}  J {ev.cost:.10g}  defect {defect:.2e}  radius {run.eta:.2e}  rho {verdict.rho:+.3f}"
             f"  {'f' if pred.f_type else 'h'}{'  soc' if used_soc else ''}{'' if verdict.ok else '  rejected'}"
