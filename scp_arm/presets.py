@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 from .errors import InvalidParameterError
 from .model import Arm
-from .problem import Constraints, ControlMode, Objective, PoseBC, Problem
+from .problem import BoundaryCondition, Constraints, ControlMode, Objective, PoseBC, Problem
 
 __all__ = ["PRESETS", "PresetName", "preset"]
 
@@ -46,14 +46,24 @@ PRESETS: dict[str, Callable[[Arm], Problem]] = {"accel": _accel, "torque": _torq
                                                 "ee-pose": _ee_pose}
 
 
-def preset(name: PresetName | str, arm: Arm | None = None, **changes: Any) -> Problem:
-    """The problem of one preset (``accel``, ``torque``, ``time``, ``ee-pose``).
-
-    ``changes`` override fields of :class:`~scp_arm.problem.Problem`; the result is validated again.
-    """
+def preset(name: PresetName, arm: Arm | None = None, *, control: ControlMode | str | None = None,
+           objective: Objective | str | None = None, start: BoundaryCondition | None = None,
+           goal: BoundaryCondition | None = None, T: float | None = None, N: int | None = None,
+           constraints: Constraints | None = None, substeps: int | None = None) -> Problem:
+    """The problem of one preset (``"accel"``, ``"torque"``, ``"time"``, ``"ee-pose"``; see the module
+    docstring), with any :class:`~scp_arm.problem.Problem` field given here replacing the preset's
+    (None: the preset's): ``T`` [s] (for a time objective the initial guess of the free final
+    time), ``N`` intervals, ``substeps`` RK4 steps per interval, ``start``/``goal`` (a
+    :class:`~scp_arm.problem.JointBC` or :class:`~scp_arm.problem.PoseBC`), ``constraints`` (replaces
+    the preset's whole set). The result is validated again. Raises
+    :class:`~scp_arm.errors.InvalidParameterError` for an unknown name, or a field out of its range
+    (naming it and the range)."""
     if name not in PRESETS:
         raise InvalidParameterError("problem", name, f"must be one of {', '.join(PRESETS)}")
     if arm is not None and not isinstance(arm, Arm):
         raise InvalidParameterError("arm", arm, "must be an Arm")
     base = PRESETS[name](arm if arm is not None else Arm())
+    given = {"control": control, "objective": objective, "start": start, "goal": goal, "T": T, "N": N,
+             "constraints": constraints, "substeps": substeps}
+    changes: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     return replace(base, **changes) if changes else base

@@ -131,7 +131,11 @@ class PoseBC:
 BoundaryCondition = JointBC | PoseBC
 
 
-@dataclass(frozen=True)
+#: a bound on both joints: one value for both, or one per joint
+Limit = float | tuple[float, float]
+
+
+@dataclass(frozen=True, init=False)
 class Constraints:
     """Path constraints, each enforced at every node.
 
@@ -148,6 +152,13 @@ class Constraints:
     amax: tuple[float, float] | None = None
     tau_max: tuple[float, float] | None = None
     vmax: tuple[float, float] | None = None
+
+    def __init__(self, theta2_margin: float | None = 0.1, ground: bool = False, ground_margin: float = 0.0,
+                 amax: Limit | None = None, tau_max: Limit | None = None, vmax: Limit | None = None) -> None:
+        for name, value in (("theta2_margin", theta2_margin), ("ground", ground), ("ground_margin", ground_margin),
+                            ("amax", amax), ("tau_max", tau_max), ("vmax", vmax)):
+            object.__setattr__(self, name, value)
+        self.__post_init__()
 
     def __post_init__(self) -> None:
         if self.theta2_margin is not None:

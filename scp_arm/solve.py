@@ -22,15 +22,15 @@ from .guesses import Guess
 from .local import solve_local
 from .model import Arm, Array
 from .poses import solve_pose
-from .presets import preset
-from .problem import ControlMode, Problem
+from .presets import PresetName, preset
+from .problem import Constraints, ControlMode, JointBC, PoseBC, Problem
 from .result import Result, Status
 from .scp import SCPSettings
 from .search import SearchSettings, search, start_record
 from .time_optimal import certified_by_relaxation
 from .verify import verify
 
-__all__ = ["FREE_TIME_STARTS", "solve", "solve_accel", "solve_ee_pose", "solve_time", "solve_torque"]
+__all__ = ["FREE_TIME_STARTS", "check_solver", "solve", "solve_accel", "solve_ee_pose", "solve_time", "solve_torque"]
 
 #: starts of the default search for free final time (each a long SCP run)
 FREE_TIME_STARTS = 3
@@ -64,6 +64,7 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     for name, value in (("starts", starts), ("jobs", jobs)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise InvalidParameterError(name, value, "must be an integer >= 1")
+    check_solver(problem, solver)
     search_st = search_settings or SearchSettings()
     opts = _Options(starts, relaxation_first, solver, qp_settings, scp_settings or SCPSettings(),
                     replace(search_st, jobs=jobs) if jobs else search_st, executor, log)
@@ -81,6 +82,22 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     # every branch × start verified on the nodes; the continuous figures only for the answer
     res = solve_pose(problem, lambda sub: _solve_joint(sub, opts, None, False))
     return _verified(problem, res, verify_continuous)
+
+
+def check_solver(problem: Problem, solver: str) -> None:
+    """Refuse a QP solver name that is unknown, or other than Clarabel where no convex QP is solved:
+    ``solver`` chooses the solver of the acceleration-control QP (for a pose problem, of its IK
+    combinations' QPs); the SCP engine's subproblems are always Clarabel's. Raises
+    :class:`~scp_arm.errors.InvalidParameterError`."""
+    from .convex import SOLVERS
+
+    if solver not in SOLVERS:
+        raise InvalidParameterError("solver", solver, f"must be one of {', '.join(SOLVERS)}")
+    joint_parts = [p for p in problem.nonconvex_parts() if not p.startswith("end-effector pose")]
+    if solver != "clarabel" and joint_parts:
+        raise InvalidParameterError("solver", solver, "applies to the convex QP only (acceleration control, energy "
+                                    "objective, no torque limit, no ground); this problem is solved by SCP, whose "
+                                    "subproblems use Clarabel")
 
 
 def _refine_substeps(result: Result, o: _Options, flow_tol: float) -> Result:
@@ -147,31 +164,54 @@ def _given(problem: Problem, guess: tuple[Array, Array]) -> Guess:
     return Guess("given", x, u, problem.T, "given by the caller")
 
 
-def solve_accel(arm: Arm | None = None, *, solver: str = "clarabel", **changes: Any) -> Result:
-    """The acceleration-controlled minimum-energy move (preset ``accel``): one convex QP.
-
-    ``changes`` override :class:`~scp_arm.problem.Problem` fields (N, T, start, goal, constraints, ...).
-    """
-    return solve(preset("accel", arm, **changes), solver=solver)
+def _shortcut(name: PresetName, arm: Arm | None, fields: dict[str, Any], **options: Any) -> Result:
+    """``solve(preset(name, arm, **fields), **options)``, the fields left as None dropped."""
+    return solve(preset(name, arm, **{k: v for k, v in fields.items() if v is not None}), **options)
 
 
-def solve_time(arm: Arm | None = None, *, starts: int | None = None, jobs: int | None = None,
-               scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
-    """The time-optimal move (preset ``time``): the relaxation's certified optimum when feasible,
-    else SCP on (h, x, u); the result carries ``certificate`` (lower bound and gap)."""
-    return solve(preset("time", arm, **changes), starts=starts, jobs=jobs, scp_settings=scp_settings)
+def solve_accel(arm: Arm | None = None, *, N: int | None = None, T: float | None = None,
+                start: JointBC | None = None, goal: JointBC | None = None, constraints: Constraints | None = None,
+                solver: str = "clarabel", guess: tuple[Array, Array] | None = None) -> Result:
+    """The acceleration-controlled minimum-energy move (preset ``accel``): one convex QP, its optimum
+    global (with a torque limit in ``constraints`` the problem is nonconvex and goes to SCP, which
+    starts from ``guess`` when given). The fields given replace the preset's (N intervals, T [s],
+    joint boundary conditions, the constraint set); statuses and exceptions as :func:`solve`."""
+    fields = {"N": N, "T": T, "start": start, "goal": goal, "constraints": constraints}
+    return _shortcut("accel", arm, fields, solver=solver, guess=guess)
 
 
-def solve_ee_pose(arm: Arm | None = None, *, starts: int | None = None, jobs: int | None = None,
-                  scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
+def solve_time(arm: Arm | None = None, *, N: int | None = None, T: float | None = None,
+               start: JointBC | None = None, goal: JointBC | None = None, constraints: Constraints | None = None,
+               control: ControlMode | str | None = None, starts: int | None = None, jobs: int | None = None,
+               scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | None = None) -> Result:
+    """The time-optimal move (preset ``time``; ``T`` [s] is the initial guess of the free final
+    time): the relaxation's certified optimum when feasible, else SCP on (h, x, u); the result
+    carries ``certificate`` (lower bound and gap). Statuses and exceptions as :func:`solve`."""
+    fields = {"N": N, "T": T, "start": start, "goal": goal, "constraints": constraints, "control": control}
+    return _shortcut("time", arm, fields, starts=starts, jobs=jobs, scp_settings=scp_settings, guess=guess)
+
+
+def solve_ee_pose(arm: Arm | None = None, *, N: int | None = None, T: float | None = None,
+                  start: PoseBC | None = None, goal: PoseBC | None = None, constraints: Constraints | None = None,
+                  starts: int | None = None, jobs: int | None = None,
+                  scp_settings: SCPSettings | None = None) -> Result:
     """The end-effector pose problem (preset ``ee-pose``): IK compiles the poses into joint
     boundary conditions; INFEASIBLE with the proof (``infeasibility``) when a pose admits none,
-    else the best IK combination, every combination in ``branches``."""
-    return solve(preset("ee-pose", arm, **changes), starts=starts, jobs=jobs, scp_settings=scp_settings)
+    else the best IK combination, every combination in ``branches``. No ``guess``: each IK
+    combination has its own joint problem. Statuses and exceptions as :func:`solve`."""
+    fields = {"N": N, "T": T, "start": start, "goal": goal, "constraints": constraints}
+    return _shortcut("ee-pose", arm, fields, starts=starts, jobs=jobs, scp_settings=scp_settings)
 
 
-def solve_torque(arm: Arm | None = None, *, starts: int | None = None, jobs: int | None = None,
-                 scp_settings: SCPSettings | None = None, **changes: Any) -> Result:
+def solve_torque(arm: Arm | None = None, *, N: int | None = None, T: float | None = None,
+                 start: JointBC | None = None, goal: JointBC | None = None, constraints: Constraints | None = None,
+                 substeps: int | None = None, starts: int | None = None, jobs: int | None = None,
+                 scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | None = None,
+                 flow_tol: float | None = None) -> Result:
     """The torque-controlled minimum-energy move (preset ``torque``): the global search (``starts``
-    None) or ``starts`` local SCP solves on RK4 multiple shooting."""
-    return solve(preset("torque", arm, **changes), starts=starts, jobs=jobs, scp_settings=scp_settings)
+    None), ``starts`` local SCP solves on RK4 multiple shooting (``substeps`` RK4 steps per
+    interval), or one from ``guess``; ``flow_tol`` as in :func:`solve`. Statuses and exceptions as
+    :func:`solve`."""
+    fields = {"N": N, "T": T, "start": start, "goal": goal, "constraints": constraints, "substeps": substeps}
+    return _shortcut("torque", arm, fields, starts=starts, jobs=jobs, scp_settings=scp_settings, guess=guess,
+                     flow_tol=flow_tol)
