@@ -1,7 +1,8 @@
 """The ``scp-arm`` command line (``docs/problem.md`` states the problems).
 
 Exit status: 0 optimal, 1 infeasible (reason on stderr), 2 bad input (one line,
-no traceback), 3 solver failure, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
+no traceback), 3 solver failure, 130 interrupted (Ctrl-C), 141 stdout closed by its reader,
+143 terminated (SIGTERM).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from .result import Branch, LocalOptimum, Result, Status
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_SOLVER = 0, 1, 2, 3
 EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
 EXIT_TERMINATED = 143  # SIGTERM (128 + 15)
+EXIT_BROKEN_PIPE = 141  # stdout closed by its reader (128 + SIGPIPE)
 
 
 class Terminated(BaseException):
@@ -102,7 +104,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
     _add_problem_args(s)
     g = s.add_argument_group("solver and output")
-    g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel", help="QP solver")
+    g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel",
+                   help="solver of the convex QP (acceleration control, energy; refused for SCP problems)")
     g.add_argument("--json", metavar="FILE", help="write the result as JSON ('-' for stdout)")
     g.add_argument("--plot", metavar="FILE", help="write θ, θ̇ and the control against t (PNG, PDF, SVG)")
     g.add_argument("--convergence-plot", metavar="FILE", help="write the SCP convergence history (SCP problems)")
@@ -138,9 +141,11 @@ def _parser() -> argparse.ArgumentParser:
     grp.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask.distributed scheduler, "
                      "e.g. tcp://127.0.0.1:8786")
     g.add_argument("--starts", type=int, metavar="K", help="starts per problem, as for solve (default: the search)")
-    g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel", help="QP solver")
+    g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel",
+                   help="solver of the convex QP (acceleration control, energy; refused for SCP problems)")
     g.add_argument("--no-continuous-check", action="store_true", help="skip the solve_ivp part of the verification")
-    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (shown only when stderr is a terminal, outside CI)")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder (new, empty, or this sweep's own)")
     pf = sub.add_parser("pareto", help="the time-energy front: minimum energy against T from the minimum time")
     pf.add_argument("problem", choices=["accel", "torque"], help="the energy preset to start from")
@@ -321,6 +326,7 @@ def _optimum_line(k: int, o: LocalOptimum, free_time: bool) -> str:
 
 def _solve(args: argparse.Namespace) -> int:
     from .scp import SCPSettings
+    from .search import SearchSettings
     from .solve import solve
 
     problem = build_problem(args)
@@ -333,7 +339,8 @@ def _solve(args: argparse.Namespace) -> int:
                    relaxation_first=not args.no_shortcut,
                    solver=args.solver, verify_continuous=not args.no_continuous_check, guess=guess,
                    flow_tol=args.flow_tol,
-                   scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr))
+                   scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr),
+                   search_settings=SearchSettings(progress=None if not args.verbose else False))
     out = sys.stderr if args.json == "-" else sys.stdout
     print(_summary(result), file=out)
     v = result.verification
@@ -375,11 +382,14 @@ def _bench(args: argparse.Namespace) -> int:
     except ImportError:
         raise InvalidParameterError("bench", "casadi", "needs CasADi: pip install '.[bench]'") from None
     from .bench import run_bench, table, write
+    from .progress import interactive
 
-    rows = run_bench(tuple(args.N), args.reps, tuple(args.presets), log=lambda m: print(m, file=sys.stderr))
-    print(table(rows))
-    for path in write(rows, args.out):
+    bar = interactive()
+    rows = run_bench(tuple(args.N), args.reps, tuple(args.presets), progress=bar,
+                     log=None if bar else (lambda m: print(m, file=sys.stderr)))
+    for path in write(rows, args.out):  # the files first: the table may go to a closed pipe
         print(f"wrote {path}", file=sys.stderr)
+    print(table(rows))
     return EXIT_OK
 
 
@@ -453,10 +463,13 @@ def _dask_client(address: str) -> Any:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    from .solve import check_solver
     from .sweep import run_sweep
 
     _check_counts(args)
     points, spec = sweep_points(args)
+    for point in points:
+        check_solver(point.problem, args.solver)
     names = list(points[0].params)
     client = _dask_client(args.scheduler) if args.scheduler else None
 
@@ -469,7 +482,7 @@ def _sweep(args: argparse.Namespace) -> int:
         outcome = run_sweep(points, args.out, spec=spec, executor=client, jobs=args.jobs,
                             solve_options={"starts": args.starts, "solver": args.solver,
                                            "verify_continuous": not args.no_continuous_check},
-                            progress=not args.no_progress, figure=figure)
+                            progress=None if not args.no_progress else False, figure=figure)
     finally:
         if client is not None:
             client.close()
@@ -529,10 +542,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "solve":
             return _solve(args)
         if args.command == "report":
+            from .progress import interactive
             from .report import build_report
 
-            summary = build_report(args.out, N=args.N, gif=not args.no_gif,
-                                   log=lambda line: print(line, file=sys.stderr))
+            bar = interactive()
+            summary = build_report(args.out, N=args.N, gif=not args.no_gif, progress=bar,
+                                   log=None if bar else (lambda line: print(line, file=sys.stderr)))
             print(f"report written to {summary.out} ({len(summary.files)} files, {summary.seconds:.1f} s)")
             return EXIT_OK
         if args.command == "bench":
@@ -544,6 +559,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ScpArmError as exc:
         print(f"scp-arm: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # stdout piped into a reader that left (`| head`): no traceback
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     except KeyboardInterrupt:
         print("scp-arm: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -28,23 +28,16 @@ def _pool(jobs: int, n_tasks: int) -> Any:
 
 
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = None,
-              jobs: int | None = None) -> list[Any]:
+              jobs: int | None = None, on_done: Callable[[], None] | None = None) -> list[Any]:
     """``[fn(t) for t in tasks]`` in order — serially, on ``executor`` (a concurrent.futures
     Executor, or a dask.distributed Client), or on ``jobs`` forked worker processes made for the
-    call (None: all cores)."""
-    if executor is not None:
-        futures = [executor.submit(fn, t) for t in tasks]
-        if _is_dask(executor):
-            return list(executor.gather(futures))
-        return [f.result() for f in futures]
-    jobs = os.cpu_count() or 1 if jobs is None else jobs
-    if jobs <= 1 or len(tasks) <= 1:
-        return [fn(t) for t in tasks]
-    pool = _pool(jobs, len(tasks))
-    try:
-        return list(pool.map(fn, tasks))
-    finally:  # on Ctrl-C the queued tasks are dropped, not run
-        pool.shutdown(wait=True, cancel_futures=True)
+    call (None: all cores). ``on_done()`` is called as each task finishes (a progress bar)."""
+    out: list[Any] = [None] * len(tasks)
+    for i, r in completed(fn, tasks, executor, jobs):
+        out[i] = r
+        if on_done is not None:
+            on_done()
+    return out
 
 
 def completed(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = None,

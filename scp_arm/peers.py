@@ -141,7 +141,7 @@ class IpoptPeer:
         bounds = build_nlp(problem)
         self.lbx, self.ubx, self.lbg, self.ubg = bounds.z_lo, bounds.z_hi, np.concatenate(lbg), np.concatenate(ubg)
         opts: dict[str, Any] = {"expand": True, "print_time": False,
-                                "ipopt": {"print_level": print_level, "tol": tol, "linear_solver": "mumps",
+                                "ipopt": {"print_level": print_level, "sb": "yes", "tol": tol, "linear_solver": "mumps",
                                           **(options or {})}}
         self.solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g_list)}, opts)
         self.build_time_s = time.perf_counter() - t0

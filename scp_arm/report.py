@@ -231,34 +231,44 @@ def check_target(out: Path) -> None:
 
 
 def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: bool = True,
-                 log: Callable[[str], None] | None = None) -> ReportSummary:
+                 log: Callable[[str], None] | None = None, progress: bool | None = False) -> ReportSummary:
     """Solve every problem, analyse convexity, draw every figure, write ``out/report.md``.
 
     ``out`` must be new, empty, or a previous report (raises InvalidParameterError otherwise):
-    nothing else is ever replaced."""
+    nothing else is ever replaced. ``log`` gets a line per step; ``progress``: a bar on stderr
+    (None: when stderr is a terminal)."""
     t_start = time.perf_counter()
     out = Path(out).resolve()
     check_target(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with _Lock(out):
-        return _build(out, N, gif, log or (lambda _m: None), t_start)
+        return _build(out, N, gif, log or (lambda _m: None), t_start, progress)
 
 
-def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: float) -> ReportSummary:
+def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: float,
+           progress: bool | None) -> ReportSummary:
+    from .progress import progress_bar
+
     for line in _recover_and_clean(out):
         say(line)
     check_target(out)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     os.chmod(tmp, 0o755)
     (tmp / PARTIAL).touch()
+    problems = _problems(N)
+    bar = progress_bar(len(problems) + 2, "report", "step", enabled=progress)
     try:
         results: dict[str, Result] = {}
-        for name, (problem, kwargs) in _problems(N).items():
+        for name, (problem, kwargs) in problems.items():
             say(f"solving {name} (N = {problem.N}) ...")
+            bar.set_postfix_str(f"solving {name}")
             results[name] = solve(problem, **kwargs)  # type: ignore[arg-type]
+            bar.update(1)
         verdicts = {k: analyse(results[k].problem) for k in ("accel", "torque", "time", "ee-pose", "ee-pose-relaxed")}
         say("drawing figures ...")
+        bar.set_postfix_str("drawing figures")
         figures = _draw(tmp, results, gif)
+        bar.update(1)
         say("writing report.md ...")
         files = list(figures.values()) + _write(tmp, results, verdicts, time.perf_counter() - t_start, figures)
         files += _carry_bench(out, tmp)
@@ -266,7 +276,10 @@ def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: fl
                                   encoding="utf-8")
         (tmp / PARTIAL).unlink()
         _swap(tmp, out)
+        bar.update(1)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        bar.close()
     return ReportSummary(out, tuple(sorted(files)), time.perf_counter() - t_start)

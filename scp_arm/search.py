@@ -35,6 +35,7 @@ from .executors import run_tasks
 from .guesses import Guess, starting_guesses
 from .model import Array
 from .problem import Problem
+from .progress import progress_bar
 from .result import LocalOptimum, Result, StartRecord, Status
 
 __all__ = ["SearchSettings", "SolveLocal", "distinct_optima", "path_description", "run_tasks", "search",
@@ -55,6 +56,7 @@ class SearchSettings:
     same_objective: float = 1e-6  # two optima are one when their objectives agree to this (relative) ...
     same_path: float = 0.05  # ... and their angles to this [rad] at every node
     jobs: int | None = None  # worker processes; None: all cores; 1: in this process
+    progress: bool | None = False  # a progress bar over the starts on stderr (None: when stderr is a terminal)
 
 
 def start_record(name: str, r: Result) -> StartRecord:
@@ -119,6 +121,14 @@ def _run(task: _Task) -> Result:
     return task.solve_local(task.problem, task.guess)
 
 
+def _run_all(tasks: list[_Task], executor: Any, st: SearchSettings, what: str) -> list[Result]:
+    bar = progress_bar(len(tasks), what, "start", enabled=st.progress)
+    try:
+        return run_tasks(_run, tasks, executor, st.jobs, on_done=bar.update)
+    finally:
+        bar.close()
+
+
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
            settings: SearchSettings | None = None, executor: Any = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
@@ -131,7 +141,8 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
         coarse = problem.replace(N=st.screen_N, substeps=max(problem.substeps, st.screen_substeps))
         coarse_guesses = starting_guesses(coarse, limit=starts)  # the same starts, made on the coarse grid
         n_starts = len(coarse_guesses)
-        res = run_tasks(_run, [_Task(explore_local, coarse, g) for g in coarse_guesses], executor, st.jobs)
+        res = _run_all([_Task(explore_local, coarse, g) for g in coarse_guesses], executor, st,
+                       f"screening on N = {coarse.N}")
         screened = [(g.name, r) for g, r in zip(coarse_guesses, res)]
         by_name = dict(screened)
         direct = starting_guesses(problem, limit=1)[0]
@@ -142,7 +153,7 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
         todo = starting_guesses(problem, limit=starts)
         n_starts = len(todo)
         tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
-    fine = run_tasks(_run, tasks, executor, st.jobs)
+    fine = _run_all(tasks, executor, st, "starts")
     finals = [(g.name, r) for g, r in zip(todo, fine)]
     optima = distinct_optima(finals, st)
     records = tuple(start_record(n, r) for n, r in screened) + tuple(start_record(n, r) for n, r in finals)

@@ -38,6 +38,7 @@ from ._io import atomic_write, atomic_write_text
 from .errors import InvalidParameterError
 from .executors import completed
 from .problem import Problem
+from .progress import progress_bar
 from .result import Result, jsonable
 
 __all__ = ["SweepOutcome", "SweepPoint", "problem_definition", "read_rows", "run_sweep", "solve_many"]
@@ -178,12 +179,13 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
 
 def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec: Mapping[str, Any] | None = None,
               executor: Any = None, jobs: int | None = None, solve_options: Mapping[str, Any] | None = None,
-              progress: bool = False, figure: Callable[[list[dict[str, Any]], Path], Path | None] | None = None,
+              progress: bool | None = False, figure: Callable[[list[dict[str, Any]], Path], Path | None] | None = None,
               ) -> SweepOutcome:
     """Solve every point not already saved in ``out``, save each row as it finishes, then write
     ``results.parquet`` and ``timings.parquet`` (see the module docstring) and, if ``figure`` is
     given, ``figure(rows, out)``. ``spec`` names the sweep (kept in ``sweep.json``; a folder of
-    another sweep is refused). ``progress``: a progress bar on stderr (tqdm)."""
+    another sweep is refused). ``progress``: a progress bar on stderr (tqdm; None: when stderr is
+    a terminal outside CI)."""
     try:
         import pyarrow  # noqa: F401
     except ImportError:
@@ -203,7 +205,7 @@ def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec
     saved = _saved_rows(out)
     todo = [i for i, k in enumerate(keys) if k not in saved]
     opts = tuple(sorted(options.items()))
-    bar = _progress(len(points), len(points) - len(todo)) if progress else None
+    bar = progress_bar(len(points), "sweep", "row", initial=len(points) - len(todo), enabled=progress)
     try:
         tasks = [_SolveTask(points[i].problem, opts) for i in todo]
         for j, (result, wall) in completed(_solve_one, tasks, executor, jobs):
@@ -213,11 +215,9 @@ def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec
                                             "wall_s": wall}}
             atomic_write_text(out / ROWS_DIR / f"{keys[i]}.json", _dump(piece))
             saved[keys[i]] = json.loads(_dump(piece))  # every row goes through the same JSON round trip
-            if bar is not None:
-                bar.update(1)
+            bar.update(1)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     rows = []
     for i, k in enumerate(keys):
         r = dict(saved[k]["row"])
@@ -260,31 +260,3 @@ def _write_parquet(rows: Iterable[Mapping[str, Any]], path: Path) -> Path:
         pq.write_table(table, tmp)
 
     return atomic_write(path, write, suffix=".parquet")
-
-
-class _Bar:
-    """A minimal progress line when tqdm is not installed."""
-
-    def __init__(self, total: int, initial: int) -> None:
-        import sys
-
-        self.total, self.n, self.t0, self.stream = total, initial, time.perf_counter(), sys.stderr
-        self.start = initial
-
-    def update(self, k: int) -> None:
-        self.n += k
-        rate = (self.n - self.start) / max(time.perf_counter() - self.t0, 1e-9)
-        eta = (self.total - self.n) / rate if rate > 0 else math.inf
-        self.stream.write(f"\rsweep: {self.n}/{self.total} rows, ETA {eta:.0f} s ")
-        self.stream.flush()
-
-    def close(self) -> None:
-        self.stream.write("\n")
-
-
-def _progress(total: int, initial: int) -> Any:
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return _Bar(total, initial)
-    return tqdm(total=total, initial=initial, desc="sweep", unit="row", leave=True)
