@@ -23,9 +23,8 @@ import time
 import warnings
 from dataclasses import dataclass
 from importlib.metadata import version as _osqp_version
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -35,6 +34,9 @@ from .model import Array
 from .problem import ControlMode, JointBC, Objective, Problem
 from .result import Result, Status
 from .verify import finalize
+
+if TYPE_CHECKING:
+    import cvxpy as cp
 
 __all__ = ["SOLVERS", "AccelQP", "QPSettings", "polish_active_set"]
 
@@ -57,9 +59,9 @@ class QPSettings:
         """The solver options of one attempt (OSQP: the ``attempt``-th ADMM step size)."""
         if solver == "clarabel":
             t = self.clarabel_tol
-            return {"solver": cp.CLARABEL, "tol_gap_abs": t, "tol_gap_rel": t, "tol_feas": t,
+            return {"solver": "CLARABEL", "tol_gap_abs": t, "tol_gap_rel": t, "tol_feas": t,
                     "tol_ktratio": 1e-8, "iterative_refinement_enable": self.clarabel_refinement}
-        return {"solver": cp.OSQP, "eps_abs": self.osqp_eps, "eps_rel": self.osqp_eps, _OSQP_POLISH: True,
+        return {"solver": "OSQP", "eps_abs": self.osqp_eps, "eps_rel": self.osqp_eps, _OSQP_POLISH: True,
                 "max_iter": self.osqp_max_iter, "rho": self.osqp_rho[attempt], "eps_prim_inf": 1e-9,
                 "eps_dual_inf": 1e-9, "warm_start": attempt == 0}  # a stalled attempt is no start for the next
 
@@ -67,11 +69,12 @@ class QPSettings:
         return len(self.osqp_rho) if solver == "osqp" else 1
 
 
+#: CVXPY's status strings (``cvxpy.OPTIMAL`` …; CVXPY is imported only when a QP is built)
 _CVXPY_STATUS = {
-    cp.OPTIMAL: Status.OPTIMAL,
-    cp.OPTIMAL_INACCURATE: Status.OPTIMAL,  # a claim only: polished, then the gates decide
-    cp.INFEASIBLE: Status.INFEASIBLE,
-    cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
+    "optimal": Status.OPTIMAL,
+    "optimal_inaccurate": Status.OPTIMAL,  # a claim only: polished, then the gates decide
+    "infeasible": Status.INFEASIBLE,
+    "infeasible_inaccurate": Status.INFEASIBLE,
 }
 
 
@@ -90,6 +93,8 @@ class AccelQP:
     """The compiled QP for one problem's grid and constraints; re-solve with new end states."""
 
     def __init__(self, problem: Problem, settings: QPSettings | None = None) -> None:
+        import cvxpy as cp
+
         check_convex_qp(problem)
         t0 = time.perf_counter()
         self.problem = problem
@@ -126,6 +131,8 @@ class AccelQP:
         ``solve_time_s`` is the build time plus this call's time for the first solve,
         this call's time alone for later ones.
         """
+        from cvxpy.error import SolverError
+
         if solver not in SOLVERS:
             raise InvalidParameterError("solver", solver, f"must be one of {', '.join(SOLVERS)}")
         prob = self.problem
@@ -144,7 +151,7 @@ class AccelQP:
                     self.cvx.solve(**self.settings.options(solver, attempt))
                 status = _CVXPY_STATUS.get(self.cvx.status, Status.SOLVER_ERROR)
                 message = f"{solver}: {self.cvx.status}" + (f" (attempt {attempt + 1})" if attempt else "")
-            except cp.error.SolverError as exc:
+            except SolverError as exc:
                 status, message = Status.SOLVER_ERROR, f"{solver} failed: {exc}"
             if status is not Status.SOLVER_ERROR:
                 break

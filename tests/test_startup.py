@@ -1,0 +1,22 @@
+"""``import scp_arm`` stays light: CVXPY, matplotlib and scipy.stats load only when a QP is built
+or a figure drawn (issue 11's start-up rule)."""
+
+import subprocess
+import sys
+
+HEAVY = ("cvxpy", "matplotlib", "scipy.stats", "casadi", "dask", "pyarrow")
+
+
+def _loaded(code: str) -> list[str]:
+    probe = f"import sys\n{code}\nprint(','.join(m for m in {HEAVY!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    return [m for m in out.strip().split(",") if m]
+
+
+def test_import_loads_no_heavy_module():
+    assert _loaded("import scp_arm, scp_arm.cli") == []
+
+
+def test_a_qp_loads_cvxpy_and_no_plotting():
+    loaded = _loaded("import scp_arm\nscp_arm.solve(scp_arm.preset('accel', N=10))")
+    assert "cvxpy" in loaded and not {"matplotlib", "casadi", "dask", "pyarrow"} & set(loaded)
