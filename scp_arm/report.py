@@ -87,7 +87,7 @@ def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
 
 #: outputs of the slow commands (``scp-arm bench``, ``analysis/global_search_study.py``) that a
 #: report run carries over from the previous report instead of recomputing
-CARRIED = ("bench.md", "bench_scaling.png", "global_search_study.md", "global_search_study.json")
+CARRIED = ("bench.md", "bench_scaling.png", "bench.json", "global_search_study.md", "global_search_study.json")
 
 
 def _carry_bench(out: Path, tmp: Path) -> list[str]:
