@@ -191,10 +191,10 @@ def plot_convergence(result: Result, *, title: str | None = None, ax: Any = None
         a.legend(fontsize=8)
     n_run = int(it[-1]) if len(hist) else 0
     what = "starts" if result.starts else "IK combinations"
-    total = (f"; the whole solve made {result.iterations} over {len(result.starts) or len(result.branches)} {what}"
+    total = (f"\nthe whole solve made {result.iterations} over {len(result.starts) or len(result.branches)} {what}"
              if result.iterations > n_run else "")
     fig.suptitle(title or f"{result.name}: the returned run, {n_run} convex solves in {len(hist)} SCP iterations "
-                 f"({result.status.value}){total}\n{_run_label(result)}", fontsize=10)
+                 f"({result.status.value}){total}\n{_run_label(result)}", fontsize=9)
     return fig
 
 
@@ -231,9 +231,10 @@ def plot_feasible_region(arm: Arm, theta2_bounds: tuple[float, float] | None, ce
         ax.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=2, label="time-optimal path")
         ax.plot(path[0, 0], path[0, 1], "s", color="tab:blue")
         ax.plot(path[-1, 0], path[-1, 1], "*", color="tab:blue", ms=12)
-    ax.set_xlabel("θ1 [rad]")
-    ax.set_ylabel("θ2 [rad]")
-    ax.set_title("feasible region: elbow and end effector y ≥ 0, |θ2| ≤ π − margin (green)")
+    ax.set_xlabel(r"$\theta_1$ [rad]")
+    ax.set_ylabel(r"$\theta_2$ [rad]")
+    ax.set_title(f"feasible region (green): elbow and end effector y $\\geq$ {margin:g} m, "
+                 r"$|\theta_2| \leq \pi$ − margin")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8, loc="lower left")
     return fig

@@ -14,7 +14,7 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .convexity import ConvexityVerdict, analyse
@@ -63,6 +63,8 @@ def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
     from .plotting import plot_convergence, plot_snapshots, plot_trajectory, save_animation, save_figure
 
     files: dict[str, str] = {}
+    # each figure titled by its row of the report ("torque-1", "ee-pose-relaxed"), not its preset
+    results = {k: replace(r, problem=r.problem.replace(name=k)) for k, r in results.items()}
     for k, name in _TRAJECTORY_FIGURES.items():
         save_figure(plot_trajectory(results[k], results[k].problem), tmp / name)
         files[f"traj:{k}"] = name

@@ -99,7 +99,7 @@ def _gif_durations(path) -> list[int]:
 
 
 @pytest.mark.parametrize("name", ["time", "torque"])
-def test_the_animation_lasts_T(results, name, tmp_path):
+def test_the_animation_lasts_the_motions_duration(results, name, tmp_path):
     r = results[name]
     d = _gif_durations(save_animation(r, None, tmp_path / "a.gif"))
     assert sum(d) == 10 * round(100 * r.T)  # T to the GIF's 10-ms resolution
@@ -108,7 +108,7 @@ def test_the_animation_lasts_T(results, name, tmp_path):
 
 @settings(max_examples=200, deadline=None)
 @given(T=st.floats(1e-4, 1e4), fps=st.floats(1.0, 60.0))
-def test_frame_durations_sum_to_T_in_centiseconds(T, fps):
+def test_frame_durations_sum_to_the_duration_in_centiseconds(T, fps):
     d = gif_frame_durations(T, fps)
     assert sum(d) == 10 * max(round(100 * T), 4)
     assert min(d) >= 20 and all(x % 10 == 0 for x in d) and 2 <= len(d) <= 400
@@ -137,7 +137,7 @@ def test_convergence_plot_is_of_the_returned_run_and_counts_every_solve(results)
     assert f"{r.iterations} convex solves in {len(r.history)} SCP iterations" in title
     assert r.initial_guess in title
     s = solve(preset("torque", N=20), starts=3)
-    assert f"the whole solve made {s.iterations} over {len(s.starts)} starts" in plot_convergence(s).get_suptitle()
+    assert f"\nthe whole solve made {s.iterations} over {len(s.starts)} starts" in plot_convergence(s).get_suptitle()
 
 
 def test_bench_figure_has_one_panel_per_row_kind(tmp_path):
