@@ -128,8 +128,8 @@ class AccelQP:
               solver: str = "clarabel", verify_continuous: bool = True) -> Result:
         """Solve for the problem's end states (or new ones); the first call per solver compiles.
 
-        ``solve_time_s`` is the build time plus this call's time for the first solve,
-        this call's time alone for later ones.
+        ``solve_time_s`` is the build time plus this call's time (solver and active-set polish,
+        verification excluded) for the first solve, this call's time alone for later ones.
         """
         from cvxpy.error import SolverError
 
@@ -155,10 +155,7 @@ class AccelQP:
                 status, message = Status.SOLVER_ERROR, f"{solver} failed: {exc}"
             if status is not Status.SOLVER_ERROR:
                 break
-        elapsed = time.perf_counter() - t0
-        if not self._solved_once:
-            elapsed += self.build_time_s
-        self._solved_once.add(solver)
+        t_polish = time.perf_counter()
         n = prob.N
         if self.W.value is not None and status is Status.OPTIMAL:
             n = prob.N  # the polish works per interval: h θ̇ = V/N, h² θ̈ = W/N²
@@ -175,10 +172,15 @@ class AccelQP:
             if status is Status.INFEASIBLE:
                 message = (f"{solver}: the QP is infeasible (the constraints admit no trajectory "
                            f"between the boundary conditions on this grid)")
+        done = time.perf_counter()
+        elapsed = done - t0  # the polish is part of the answer: in the solve time
+        if not self._solved_once:
+            elapsed += self.build_time_s
+        self._solved_once.add(solver)
         return finalize(prob, status=status, message=message, x=x, u=u, T=prob.T, solver=solver,
                         iterations=1, solve_time_s=elapsed, verify_continuous=verify_continuous,
                         method="convex QP", optimality="global (convex QP)",
-                        timings={"solver": _solver_time(self.cvx)})
+                        timings={"solver": _solver_time(self.cvx), "polish": done - t_polish})
 
 
 def polish_active_set(problem: Problem, th: Array, v: Array, w: Array,
@@ -202,77 +204,103 @@ def polish_active_set(problem: Problem, th: Array, v: Array, w: Array,
     iW = 2 * nT + np.arange(2 * n).reshape(n, 2)
     nz = 2 * nT + 2 * n
     y = np.concatenate([th.ravel(), v.ravel(), w.ravel()])
-    rows: list[list[tuple[int, float]]] = []
-    rhs: list[float] = []
-    for k in range(n):
-        for j in range(2):
-            rows.append([(iT[k + 1, j], 1.0), (iT[k, j], -1.0), (iV[k, j], -1.0), (iW[k, j], -0.5)])
-            rhs.append(0.0)
-            rows.append([(iV[k + 1, j], 1.0), (iV[k, j], -1.0), (iW[k, j], -1.0)])
-            rhs.append(0.0)
+    # equality rows, per (k, j): Θ_{k+1} − Θ_k − V_k − W_k/2 = 0 and V_{k+1} − V_k − W_k = 0; then the ends
+    k, j = (g.ravel() for g in np.meshgrid(np.arange(n), np.arange(2), indexing="ij"))
+    r_th, r_v = 4 * k + 2 * j, 4 * k + 2 * j + 1
     ends = ((0, problem.start.theta, h * np.asarray(problem.start.dtheta)),
             (n, problem.goal.theta, h * np.asarray(problem.goal.dtheta)))
-    for node, theta, vel in ends:
-        for j in range(2):
-            rows += [[(iT[node, j], 1.0)], [(iV[node, j], 1.0)]]
-            rhs += [float(theta[j]), float(vel[j])]
-    bounds: list[tuple[int, float, float]] = []  # (index, bound, +1 upper / −1 lower)
+    end_cols = np.array([[iT[node, jj], iV[node, jj]] for node, _, _ in ends for jj in range(2)]).ravel()
+    end_rhs = np.array([[theta[jj], vel[jj]] for _, theta, vel in ends for jj in range(2)], dtype=float).ravel()
+    r_end = 4 * n + np.arange(end_cols.size)
+    rows = np.concatenate([np.repeat(r_th, 4), np.repeat(r_v, 3), r_end])
+    cols = np.concatenate([np.stack([iT[k + 1, j], iT[k, j], iV[k, j], iW[k, j]], axis=1).ravel(),
+                           np.stack([iV[k + 1, j], iV[k, j], iW[k, j]], axis=1).ravel(), end_cols])
+    vals = np.concatenate([np.tile([1.0, -1.0, -1.0, -0.5], k.size), np.tile([1.0, -1.0, -1.0], k.size),
+                           np.ones(end_cols.size)])
+    eq = _Rows(rows, cols, vals, np.concatenate([np.zeros(4 * n), end_rhs]), 4 * n + end_cols.size)
+    # bounds (index, value, +1 upper / −1 lower)
+    idx_l: list[np.ndarray] = []
+    val_l: list[Array] = []
+    sgn_l: list[Array] = []
     if c.theta2_bounds is not None:
-        bounds += [(int(iT[k, 1]), b, s) for k in range(1, n) for b, s in ((c.theta2_bounds[1], 1.0),
-                                                                             (c.theta2_bounds[0], -1.0))]
-    if c.amax is not None:
-        a = np.asarray(c.amax) * h * h
-        bounds += [(int(iW[k, j]), s * a[j], s) for k in range(n) for j in range(2) for s in (1.0, -1.0)]
-    if c.vmax is not None:
-        vm = np.asarray(c.vmax) * h
-        bounds += [(int(iV[k, j]), s * vm[j], s) for k in range(1, n) for j in range(2) for s in (1.0, -1.0)]
-    active = {k for k, (i, b, _) in enumerate(bounds) if abs(y[i] - b) <= tol * max(1.0, abs(b))}
+        inner = iT[1:n, 1]
+        for bound, sg in ((c.theta2_bounds[1], 1.0), (c.theta2_bounds[0], -1.0)):
+            idx_l.append(inner)
+            val_l.append(np.full(inner.size, bound))
+            sgn_l.append(np.full(inner.size, sg))
+    for lim, block in ((c.amax, iW), (c.vmax, iV[1:n])):
+        if lim is not None:
+            scale = h * h if block is iW else h
+            for sg in (1.0, -1.0):
+                idx_l.append(block.ravel())
+                val_l.append(np.tile(sg * np.asarray(lim) * scale, block.shape[0]))
+                sgn_l.append(np.full(block.size, sg))
+    b_idx = np.concatenate(idx_l).astype(int) if idx_l else np.zeros(0, int)
+    b_val = np.concatenate(val_l) if val_l else np.zeros(0)
+    b_sgn = np.concatenate(sgn_l) if sgn_l else np.zeros(0)
+    floor = np.maximum(1.0, np.abs(b_val))
+    active = np.abs(y[b_idx] - b_val) <= tol * floor
 
     def shaped(yp: Array) -> tuple[Array, Array, Array]:
         return yp[:nT].reshape(n + 1, 2), yp[nT:2 * nT].reshape(n + 1, 2), yp[2 * nT:].reshape(n, 2)
 
-    def violated(yp: Array) -> set[int]:
-        return {k for k, (i, b, s) in enumerate(bounds) if s * (yp[i] - b) > 1e-12 * max(1.0, abs(b))}
+    def violated(yp: Array) -> Array:
+        return b_sgn * (yp[b_idx] - b_val) > 1e-12 * floor
 
     for _ in range(8):  # active-set corrections: drop wrong-signed multipliers, add violated bounds
-        solved = _equality_qp(rows, rhs, [bounds[k] for k in sorted(active)], nz, iW, n)
+        on = np.flatnonzero(active)
+        solved = _equality_qp(eq, b_idx[on], b_val[on], nz, iW, n)
         if solved is None:
             return None
         yp, lam_active = solved
-        wrong = {k for k, mult in zip(sorted(active), lam_active) if bounds[k][2] * mult < -1e-9}
+        wrong = np.zeros_like(active)
+        wrong[on] = b_sgn[on] * lam_active < -1e-9
         bad = violated(yp)
-        if not wrong and not bad:
+        if not wrong.any() and not bad.any():
             return shaped(yp)
-        active = (active - wrong) | bad
+        active = (active & ~wrong) | bad
     # dependent active rows (every bound active at the minimum time) make the multipliers
     # non-unique and their signs meaningless: hold the bounds the solver's point holds tightly,
     # and if that is feasible let the KKT gate of the verification (nonnegative multipliers by
     # bounded least squares) decide
-    tight = [bounds[k] for k, (i, b, _) in enumerate(bounds) if abs(y[i] - b) <= 1e-7 * max(1.0, abs(b))]
-    solved = _equality_qp(rows, rhs, tight, nz, iW, n)
-    if solved is not None and not violated(solved[0]):
+    tight = np.flatnonzero(np.abs(y[b_idx] - b_val) <= 1e-7 * floor)
+    solved = _equality_qp(eq, b_idx[tight], b_val[tight], nz, iW, n)
+    if solved is not None and not violated(solved[0]).any():
         return shaped(solved[0])
     return None
 
 
-def _equality_qp(rows: list[list[tuple[int, float]]], rhs: list[float], active: list[tuple[int, float, float]],
-                 nz: int, iW: np.ndarray, n: int) -> tuple[Array, Array] | None:
-    """min N³‖W‖² subject to the equality rows and the active bounds held as equalities:
-    (y, the active bounds' multipliers scaled by the largest equality multiplier), or None."""
-    rows = rows + [[(i, 1.0)] for i, _, _ in active]
-    rhs = rhs + [b for _, b, _ in active]
-    r_idx = [r for r, row in enumerate(rows) for _ in row]
-    c_idx = [col for row in rows for col, _ in row]
-    vals = [val for row in rows for _, val in row]
-    M = sp.csr_matrix((vals, (r_idx, c_idx)), shape=(len(rows), nz))
+@dataclass(frozen=True)
+class _Rows:
+    """Equality rows in COO form: M[rows, cols] = vals, M y = rhs, ``count`` rows."""
+
+    rows: Array
+    cols: Array
+    vals: Array
+    rhs: Array
+    count: int
+
+
+def _equality_qp(eq: _Rows, act_idx: Array, act_val: Array, nz: int, iW: np.ndarray,
+                 n: int) -> tuple[Array, Array] | None:
+    """min N³‖W‖² subject to the equality rows and the active bounds y[act_idx] = act_val held as
+    equalities: (y, the active bounds' multipliers scaled by the largest equality multiplier), or None."""
+    m = eq.count + act_idx.size
+    r = np.concatenate([eq.rows, eq.count + np.arange(act_idx.size)])
+    c = np.concatenate([eq.cols, act_idx])
+    v = np.concatenate([eq.vals, np.ones(act_idx.size)])
     p_diag = np.zeros(nz)
     p_diag[iW.ravel()] = 2.0 * float(n) ** 3
-    K = sp.bmat([[sp.diags(p_diag), M.T], [M, None]], format="csc")
-    # regularised for dependent active rows (a move at its minimum time: every bound active)
-    K_reg = sp.bmat([[sp.diags(p_diag + 1e-12), M.T], [M, -1e-12 * sp.identity(len(rows))]], format="csc")
-    b_kkt = np.concatenate([np.zeros(nz), rhs])
+    dz, dm = np.arange(nz), nz + np.arange(m)
+    # K = [[P, Mᵀ], [M, 0]], and regularised (dependent active rows: a move at its minimum time)
+    k_rows = np.concatenate([dz, nz + r, c])
+    k_cols = np.concatenate([dz, c, nz + r])
+    K = sp.csc_matrix((np.concatenate([p_diag, v, v]), (k_rows, k_cols)), shape=(nz + m, nz + m))
+    reg = sp.csc_matrix((np.concatenate([np.full(nz, 1e-12), np.full(m, -1e-12)]),
+                         (np.concatenate([dz, dm]), np.concatenate([dz, dm]))), shape=(nz + m, nz + m))
+    b_kkt = np.concatenate([np.zeros(nz), eq.rhs, act_val])
     try:
-        lu = spla.splu(K_reg)
+        lu = spla.splu(sp.csc_matrix(K + reg))
     except RuntimeError:  # pragma: no cover - the regularised system is nonsingular
         return None
     sol = lu.solve(b_kkt)
@@ -281,9 +309,8 @@ def _equality_qp(rows: list[list[tuple[int, float]]], rhs: list[float], active: 
     if not np.all(np.isfinite(sol)):
         return None
     lam = sol[nz:]
-    n_eq = len(rows) - len(active)
-    scale = max(1.0, float(np.max(np.abs(lam[:n_eq])))) if n_eq else 1.0
-    return sol[:nz], lam[n_eq:] / scale  # P y + Mᵀλ = 0: an active upper bound needs λ ≥ 0, a lower one λ ≤ 0
+    scale = max(1.0, float(np.max(np.abs(lam[:eq.count])))) if eq.count else 1.0
+    return sol[:nz], lam[eq.count:] / scale  # P y + Mᵀλ = 0: an active upper bound needs λ ≥ 0, a lower one λ ≤ 0
 
 
 def _solver_time(p: cp.Problem) -> float:

@@ -6,7 +6,6 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .errors import InvalidParameterError
 from .model import Array
@@ -30,6 +29,8 @@ def interpolant(result: Result) -> Callable[[Any], Array]:
     if not accel:
         def rhs(_t: float, y: Array) -> Array:
             return model.f(y.reshape(n, 4), u).ravel()
+
+        from scipy.integrate import solve_ivp
 
         sol = solve_ivp(rhs, (0.0, h), x[:-1].ravel(), method="DOP853", rtol=1e-11, atol=1e-12, dense_output=True)
         if not sol.success:  # pragma: no cover - DOP853 on a smooth ODE

@@ -32,6 +32,11 @@ def double_integrator_rollout(theta0: ArrayLike, v0: ArrayLike, u: Array, h: flo
     return np.concatenate([np.asarray(theta0, dtype=float) + th, v], axis=1)
 
 
+#: θ̈ = u as ẋ = Ax + Bu with x = (θ, θ̇)
+_DI_A = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
+_DI_B = np.vstack([np.zeros((2, 2)), np.eye(2)])
+
+
 def zoh(a: ArrayLike, b: ArrayLike, h: float) -> tuple[Array, Array]:
     """Exact ZOH discretisation (Ad, Bd) of ẋ = Ax + Bu over a step h [s].
 
@@ -60,6 +65,11 @@ class LinearStep:
     @classmethod
     def of(cls, model: StateSpaceModel, h: float) -> LinearStep:
         fx, fu = model.jacobians(np.zeros(model.nx), np.zeros(model.nu))
+        if fx.shape == (4, 4) and fu.shape == (4, 2) and np.array_equal(fx, _DI_A) and np.array_equal(fu, _DI_B):
+            if not (np.isfinite(h) and h > 0):
+                raise InvalidParameterError("h", h, "must be a finite number > 0")
+            eye = np.eye(2)  # the double integrator's ZOH in closed form (no matrix exponential)
+            return cls(np.block([[eye, h * eye], [0 * eye, eye]]), np.vstack([0.5 * h * h * eye, h * eye]))
         ad, bd = zoh(fx, fu, h)
         return cls(ad, bd)
 

@@ -1,7 +1,8 @@
 """Verification of a returned trajectory and the gate on ``optimal``.
 
 Everything here is recomputed from the model: the transcription's step for the
-discrete defect, scipy ``solve_ivp`` (DOP853, rtol 1e-10) for the continuous figures.
+discrete defect; for the continuous figures the closed-form flow of θ̈ = u (acceleration control) or
+scipy ``solve_ivp`` (DOP853, rtol 1e-10; torque control).
 """
 
 from __future__ import annotations
@@ -11,12 +12,12 @@ import time
 from collections.abc import Mapping
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .constraints import node_violations, path_violations
 from .model import Array
-from .problem import Problem
+from .problem import ControlMode, Problem
 from .result import DEFECT_TOL, KKT_TOL, VIOLATION_TOL, Certificate, IterationRecord, Result, Status, Verification
+from .transcription import double_integrator_rollout
 
 __all__ = ["ATOL", "RTOL", "energy_objective", "finalize", "verify"]
 
@@ -25,10 +26,17 @@ ATOL = 1e-12
 
 
 def _flow_from_nodes(problem: Problem, h: float, x: Array, u: Array, refine: int) -> Array:
-    """Exact flow over [0, h] from every node x_k under u_k, all intervals at once.
+    """Exact flow over [0, h] from every node x_k under u_k, all intervals at once: closed form
+    for θ̈ = u (acceleration control), one DOP853 solve of all intervals together otherwise.
 
     Returns ``(refine+1, N, 4)``: the state at fractions j/refine of each interval.
     """
+    if problem.control is ControlMode.ACCEL:
+        s = (h * np.linspace(0.0, 1.0, refine + 1))[:, None, None]
+        th, v = x[None, :-1, :2], x[None, :-1, 2:]
+        return np.concatenate([th + s * v + 0.5 * s * s * u[None], v + s * u[None]], axis=-1)
+    from scipy.integrate import solve_ivp  # only here: scipy.integrate costs 0.4 s to import
+
     model = problem.model
     n = u.shape[0]
 
@@ -43,7 +51,12 @@ def _flow_from_nodes(problem: Problem, h: float, x: Array, u: Array, refine: int
 
 
 def _open_loop(problem: Problem, h: float, x0: Array, u: Array) -> Array:
-    """One simulation from x0 under the ZOH controls, interval by interval; ``(N+1, 4)``."""
+    """One simulation from x0 under the ZOH controls, interval by interval; ``(N+1, 4)`` (the
+    exact rollout in closed form for θ̈ = u)."""
+    if problem.control is ControlMode.ACCEL:
+        return double_integrator_rollout(x0[:2], x0[2:], u, h)
+    from scipy.integrate import solve_ivp
+
     model = problem.model
     xs = [np.asarray(x0, dtype=float)]
     for uk in u:

@@ -39,3 +39,36 @@ def test_guess_from_a_previous_result(tmp_path, capsys) -> None:
     assert main(["solve", "accel", "--guess", str(first)]) == 2  # the wrong control mode
     (tmp_path / "bad.json").write_text("{}")
     assert main(["solve", "torque", "--guess", str(tmp_path / "bad.json")]) == 2
+
+
+def test_the_closed_form_continuous_check_under_acceleration_control_equals_an_ode_solve() -> None:
+    """The accel verification's flow and open-loop figures are closed forms now; an independent
+    DOP853 integration of θ̈ = u on a perturbed (not optimal) trajectory gives the same numbers."""
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from scp_arm.transcription import LinearStep, zoh
+    from scp_arm.verify import verify
+
+    problem = preset("accel", N=25, T=1.7)
+    r = solve(problem)
+    rng = np.random.default_rng(3)
+    u = r.u + rng.normal(0.0, 0.3, r.u.shape)
+    h = problem.h
+
+    def flow(x0: np.ndarray, uk: np.ndarray) -> np.ndarray:
+        s = solve_ivp(lambda _t, y: np.concatenate([y[2:], uk]), (0.0, h), x0, method="DOP853", rtol=1e-12,
+                      atol=1e-14)
+        return s.y[:, -1]
+
+    flows = np.array([flow(r.x[k], u[k]) for k in range(problem.N)])
+    chain = [r.x[0]]
+    for k in range(problem.N):
+        chain.append(flow(chain[-1], u[k]))
+    v = verify(problem, r.x, u, kkt=False)
+    assert v.max_flow_defect == pytest.approx(float(np.max(np.abs(flows - r.x[1:]))), rel=1e-9)
+    assert v.open_loop_drift == pytest.approx(float(np.max(np.abs(np.array(chain) - r.x))), rel=1e-9)
+    step = LinearStep.of(problem.model, h)  # closed form, no matrix exponential
+    fx, fu = problem.model.jacobians(np.zeros(4), np.zeros(2))
+    ad, bd = zoh(fx, fu, h)
+    assert np.max(np.abs(step.ad - ad)) < 1e-15 and np.max(np.abs(step.bd - bd)) < 1e-15

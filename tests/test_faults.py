@@ -35,9 +35,9 @@ def _rows(problem):  # the polish's equality rows, rebuilt to make a point that 
     captured = {}
     real = cv._equality_qp
 
-    def spy(rows, rhs, active, nz, iW, n):
-        captured.update(rows=rows, rhs=rhs, nz=nz, iW=iW, n=n)
-        return real(rows, rhs, active, nz, iW, n)
+    def spy(eq, act_idx, act_val, nz, iW, n):
+        captured.update(eq=eq, nz=nz, iW=iW, n=n)
+        return real(eq, act_idx, act_val, nz, iW, n)
 
     cv._equality_qp = spy
     try:
@@ -56,9 +56,9 @@ def test_kkt_gate_refuses_a_feasible_point_that_is_not_optimal() -> None:
     # feasible, but its multipliers have the wrong sign — J is higher than the optimum
     n, nT = problem.N, 2 * (problem.N + 1)
     a = 2.2 * problem.h**2  # the bound in the polish's per-interval units: amax h²
-    held = [(2 * nT + 2 * k + 1, a, 1.0) for k in range(7)] + [(2 * nT + 2 * k + 1, -a, -1.0)
-                                                                for k in range(n - 7, n)]
-    y, _ = _equality_qp(cap["rows"], cap["rhs"], held, cap["nz"], cap["iW"], cap["n"])
+    held = [(2 * nT + 2 * k + 1, a) for k in range(7)] + [(2 * nT + 2 * k + 1, -a) for k in range(n - 7, n)]
+    idx, val = np.array([i for i, _ in held]), np.array([b for _, b in held])
+    y, _ = _equality_qp(cap["eq"], idx, val, cap["nz"], cap["iW"], cap["n"])
     th, v, w = y[:nT].reshape(n + 1, 2), y[nT:2 * nT].reshape(n + 1, 2), y[2 * nT:].reshape(n, 2)
     x, u = np.hstack([th, v / problem.h]), w / problem.h**2
     assert np.max(np.abs(u)) <= 2.2 + 1e-12  # feasible ...

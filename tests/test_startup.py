@@ -1,10 +1,10 @@
 """``import scp_arm`` stays light: CVXPY, matplotlib and scipy.stats load only when a QP is built
-or a figure drawn (issue 11's start-up rule)."""
+or a figure drawn, scipy.integrate only for a torque verification (issue 11's start-up rule)."""
 
 import subprocess
 import sys
 
-HEAVY = ("cvxpy", "matplotlib", "scipy.stats", "casadi", "dask", "pyarrow")
+HEAVY = ("cvxpy", "matplotlib", "scipy.stats", "scipy.integrate", "casadi", "dask", "pyarrow")
 
 
 def _loaded(code: str) -> list[str]:
