@@ -281,8 +281,10 @@ def _probe_write(flag: str, value: str, parent: Path) -> None:
         os.unlink(tmp)
 
 
-#: above this flow defect an optimal result gets a warning naming --flow-tol
+#: above this flow defect [state units] or open-loop drift [rad, rad/s] an optimal result gets a
+#: warning naming --flow-tol
 FLOW_WARNING = 1e-3
+DRIFT_WARNING = 0.1
 
 
 def _read_guess(path: str, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
@@ -345,10 +347,12 @@ def _solve(args: argparse.Namespace) -> int:
     print(_summary(result), file=out)
     v = result.verification
     if (result.status is Status.OPTIMAL and v is not None and args.flow_tol is None
-            and not math.isnan(v.max_flow_defect) and v.max_flow_defect > FLOW_WARNING):
+            and not math.isnan(v.max_flow_defect)
+            and (v.max_flow_defect > FLOW_WARNING or v.open_loop_drift > DRIFT_WARNING)):
         print(f"scp-arm: warning: the flow defect {v.max_flow_defect:.1e} (the exact flow against the RK4 step "
-              f"over one interval) is large at N = {result.N}, {result.problem.substeps} RK4 step(s) per interval; "
-              "--flow-tol 1e-6 refines the substeps", file=sys.stderr)
+              f"over one interval) and the open-loop drift {v.open_loop_drift:.2g} are large at N = {result.N}, "
+              f"{result.problem.substeps} RK4 step(s) per interval; --flow-tol 1e-6 refines the substeps",
+              file=sys.stderr)
     if result.status is not Status.OPTIMAL:
         print(f"scp-arm: {result.status.value}: {result.message}", file=sys.stderr)
     if args.json == "-":

@@ -191,7 +191,16 @@ def test_ctrl_c_during_the_search_exits_130_with_one_line(tmp_path):
     js = tmp_path / "r.json"
     proc = subprocess.Popen([sys.executable, "-m", "scp_arm.cli", "solve", "torque", "--N", "60", "--jobs", "2",
                              "--json", str(js)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)  # imports done, the search under way on the workers
+    from pathlib import Path
+
+    def workers() -> int:  # forked worker processes of the run (Linux /proc)
+        return sum(len(t.read_text().split()) for t in Path(f"/proc/{proc.pid}/task").glob("*/children"))
+
+    deadline = time.monotonic() + 60.0
+    while workers() == 0 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)  # imports take 1 s on an idle machine, several under load
+    time.sleep(0.5)  # the search under way on the workers
+    assert proc.poll() is None, "the run ended before the search started"
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130
