@@ -189,8 +189,11 @@ def test_ctrl_c_during_the_search_exits_130_with_one_line(tmp_path):
     import time
 
     js = tmp_path / "r.json"
+    # a test run started in the background by a non-interactive shell inherits SIGINT ignored (POSIX),
+    # and Python keeps an ignored SIGINT ignored: give the run the default disposition, as a terminal would
     proc = subprocess.Popen([sys.executable, "-m", "scp_arm.cli", "solve", "torque", "--N", "60", "--jobs", "2",
-                             "--json", str(js)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--json", str(js)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     from pathlib import Path
 
     def workers() -> int:  # forked worker processes of the run (Linux /proc)
