@@ -18,7 +18,8 @@ from .model import Array
 from .nlp import build_nlp
 from .problem import ControlMode, JointBC, Problem
 
-__all__ = ["IpoptMultistart", "IpoptPeer", "IpoptResult", "ipopt_multistart", "peer_guesses", "solve_ipopt"]
+__all__ = ["PEER_METHODS", "IpoptMultistart", "IpoptPeer", "IpoptResult", "ipopt_multistart", "peer_guesses",
+           "solve_ipopt"]
 
 
 @dataclass(frozen=True)
@@ -115,8 +116,14 @@ def _constraints_sx(problem: Problem, X: Any, U: Any, H: Any) -> tuple[list[Any]
     return g_list, lbg, ubg
 
 
+#: the peers' NLP solvers: IPOPT (interior point, MUMPS) and CasADi's sqpmethod with qrqp
+PEER_METHODS = ("ipopt", "sqpmethod")
+
+
 class IpoptPeer:
-    """IPOPT on one joint-space problem (energy or free final time), built once, solved from any guess.
+    """IPOPT (or, with ``method="sqpmethod"``, CasADi's SQP with the active-set QP solver qrqp and
+    the exact Hessian) on one joint-space problem (energy or free final time), built once, solved
+    from any guess.
 
     Bounds from :func:`scp_arm.nlp.build_nlp` (θ2, velocities, direct control limits, h);
     ground (elbow and end effector y ≥ margin) and mixed limits (τ under acceleration control,
@@ -125,8 +132,11 @@ class IpoptPeer:
     """
 
     def __init__(self, problem: Problem, *, print_level: int = 0, tol: float = 1e-10,
-                 options: dict[str, Any] | None = None) -> None:
+                 options: dict[str, Any] | None = None, method: str = "ipopt") -> None:
         import casadi as ca
+
+        if method not in PEER_METHODS:
+            raise ValueError(f"method must be one of {', '.join(PEER_METHODS)}")
 
         if not problem.joint_space:
             raise ValueError("the IPOPT peer handles joint-space problems (compile poses by IK first)")
@@ -140,10 +150,18 @@ class IpoptPeer:
         w = ca.vertcat(ca.vec(X), ca.vec(U), H) if free_time else ca.vertcat(ca.vec(X), ca.vec(U))
         bounds = build_nlp(problem)
         self.lbx, self.ubx, self.lbg, self.ubg = bounds.z_lo, bounds.z_hi, np.concatenate(lbg), np.concatenate(ubg)
-        opts: dict[str, Any] = {"expand": True, "print_time": False,
-                                "ipopt": {"print_level": print_level, "sb": "yes", "tol": tol, "linear_solver": "mumps",
-                                          **(options or {})}}
-        self.solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g_list)}, opts)
+        nlp = {"x": w, "f": J, "g": ca.vertcat(*g_list)}
+        if method == "ipopt":
+            opts: dict[str, Any] = {"expand": True, "print_time": False,
+                                    "ipopt": {"print_level": print_level, "sb": "yes", "tol": tol,
+                                              "linear_solver": "mumps", **(options or {})}}
+            self.solver = ca.nlpsol("ipopt", "ipopt", nlp, opts)
+        else:  # CasADi's SQP with its active-set QP solver qrqp, exact Hessian (the fastest SQP route)
+            opts = {"expand": True, "print_time": False, "print_header": False, "print_iteration": False,
+                    "print_status": False, "qpsol": "qrqp", "tol_pr": tol, "tol_du": tol, "max_iter": 200,
+                    "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                      "error_on_fail": False}, **(options or {})}
+            self.solver = ca.nlpsol("sqp", "sqpmethod", nlp, opts)
         self.build_time_s = time.perf_counter() - t0
 
     def solve(self, x_guess: Array, u_guess: Array, T_guess: float | None = None) -> IpoptResult:

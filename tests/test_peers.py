@@ -100,3 +100,18 @@ def test_time_optimal_with_torque_limits_against_ipopt():
     assert back.status is Status.OPTIMAL
     assert abs(back.T - peer.objective) <= 1e-7 * peer.objective
 
+
+
+def test_the_sqp_peer_reaches_our_optimum_from_the_same_guess():
+    """CasADi's sqpmethod + qrqp (the bench peer of issue 11) on the seed move at N = 50 from our
+    default guess ends where our local solve ends (IPOPT, from the same guess, goes elsewhere)."""
+    from scp_arm.peers import IpoptPeer
+
+    problem = preset("torque", N=50)
+    g = initial_guess(problem)
+    ours = solve(problem, starts=1)
+    sqp = IpoptPeer(problem, method="sqpmethod").solve(g.x, g.u)
+    assert ours.status is Status.OPTIMAL and sqp.success
+    assert_same_optimum(ours, sqp.x, sqp.u, sqp.objective)
+    with pytest.raises(ValueError, match="method"):
+        IpoptPeer(problem, method="snopt")
