@@ -2,7 +2,9 @@
 the same transcription and the same guess, repetitions interleaved, medians (issue 11's peers).
 
 Ours: ``solve(problem, starts=1, verify_continuous=False)``, build included. The peers: their own
-solver time (``t_wall_total``), build excluded (CasADi SX expanded). Needs CasADi (``bench`` extra). Run:
+solver time (``t_wall_total``), build excluded (CasADi SX expanded); a peer that fails is shown as
+failed with its status (the SQP has no globalisation beyond its line search: at N = 20 it diverges
+to NaN from our guess). Needs CasADi (``bench`` extra). Run:
     python benchmarks/bench_peers.py [reps] [N ...]
 """
 
@@ -39,7 +41,8 @@ def main(reps: int = 5, sizes: tuple[int, ...] = (50, 100, 200, 400)) -> None:
                 last[m] = p.solve(g.x, g.u)
                 peer_t[m].append(last[m].ipopt_time_s)
         o = float(np.median(ours_t))
-        cells = [f"{1e3 * float(np.median(peer_t[m])):.1f} | {last[m].iterations} | {last[m].objective:.10g}"
+        cells = [f"{1e3 * float(np.median(peer_t[m])):.1f} | {last[m].iterations} | "
+                 + (f"{last[m].objective:.10g}" if last[m].success else f"failed ({last[m].status})")
                  for m in PEER_METHODS]
         ratios = [f"{float(np.median(peer_t[m])) / o:.2f}" for m in PEER_METHODS]
         print(f"| {n} | {1e3 * o:.1f} | {ours.iterations} | {ours.objective:.10g} | " + " | ".join(cells) + " | "

@@ -41,6 +41,16 @@ def test_torque_benchmark_runs(tmp_path):
     assert j_ours == pytest.approx(j_ipopt, rel=1e-6)  # the same optimum from the same guess
 
 
+def test_peer_benchmark_runs(tmp_path):
+    pytest.importorskip("casadi")
+    out = run("benchmarks/bench_peers.py", "1", "20", cwd=tmp_path)
+    row = next(line for line in out.splitlines() if line.startswith("| 20 |"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    j_ours, j_ipopt = float(cells[3]), float(cells[6])
+    assert j_ours == pytest.approx(j_ipopt, rel=1e-6)  # the same optimum from the same guess at N = 20
+    assert len(cells) == 12  # and a cell for the SQP (it diverges here: "failed (...)")
+
+
 @pytest.mark.peer
 def test_global_search_study_script_runs(tmp_path):
     pytest.importorskip("casadi")
