@@ -24,7 +24,7 @@ from .errors import InvalidParameterError, ScpArmError
 from .model import Arm
 from .presets import PRESETS, preset
 from .problem import ControlMode, JointBC, Objective, PoseBC, Problem
-from .result import Branch, LocalOptimum, Result, Status
+from .result import Branch, LocalOptimum, Status
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_SOLVER = 0, 1, 2, 3
 EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
@@ -93,6 +93,19 @@ def _add_problem_args(s: argparse.ArgumentParser) -> None:
         g.add_argument(f"--{name}", type=float, help=f"[{unit}]")
 
 
+def _add_solver_arg(g: Any) -> None:
+    g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel",
+                   help="solver of the convex QP (acceleration control, energy; refused for SCP problems)")
+
+
+def _progress_or_log() -> tuple[bool, Any]:
+    """(a progress bar?, a line logger or None): the bar on a terminal outside CI, lines otherwise."""
+    from .progress import interactive
+
+    bar = interactive()
+    return bar, (None if bar else (lambda line: print(line, file=sys.stderr)))
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -104,8 +117,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
     _add_problem_args(s)
     g = s.add_argument_group("solver and output")
-    g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel",
-                   help="solver of the convex QP (acceleration control, energy; refused for SCP problems)")
+    _add_solver_arg(g)
     g.add_argument("--json", metavar="FILE", help="write the result as JSON ('-' for stdout)")
     g.add_argument("--plot", metavar="FILE", help="write θ, θ̇ and the control against t (PNG, PDF, SVG)")
     g.add_argument("--convergence-plot", metavar="FILE", help="write the SCP convergence history (SCP problems)")
@@ -141,8 +153,7 @@ def _parser() -> argparse.ArgumentParser:
     grp.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask.distributed scheduler, "
                      "e.g. tcp://127.0.0.1:8786")
     g.add_argument("--starts", type=int, metavar="K", help="starts per problem, as for solve (default: the search)")
-    g.add_argument("--solver", choices=["clarabel", "osqp"], default="clarabel",
-                   help="solver of the convex QP (acceleration control, energy; refused for SCP problems)")
+    _add_solver_arg(g)
     g.add_argument("--no-continuous-check", action="store_true", help="skip the solve_ivp part of the verification")
     g.add_argument("--no-progress", action="store_true",
                    help="no progress bar (shown only when stderr is a terminal, outside CI)")
@@ -231,11 +242,6 @@ def _check_counts(args: argparse.Namespace) -> None:
 
 def _bad(name: str, value: Any, allowed: str) -> ScpArmError:
     return InvalidParameterError(name, value, allowed)
-
-
-def _summary(r: Result) -> str:
-    """The one line the CLI prints for a result (:meth:`Result.summary`)."""
-    return r.summary()
 
 
 #: the figure formats --plot and --convergence-plot write
@@ -344,7 +350,7 @@ def _solve(args: argparse.Namespace) -> int:
                    scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr),
                    search_settings=SearchSettings(progress=None if not args.verbose else False))
     out = sys.stderr if args.json == "-" else sys.stdout
-    print(_summary(result), file=out)
+    print(result.summary(), file=out)
     v = result.verification
     if (result.status is Status.OPTIMAL and v is not None and args.flow_tol is None
             and not math.isnan(v.max_flow_defect)
@@ -386,11 +392,8 @@ def _bench(args: argparse.Namespace) -> int:
     except ImportError:
         raise InvalidParameterError("bench", "casadi", "needs CasADi: pip install '.[bench]'") from None
     from .bench import run_bench, table, write
-    from .progress import interactive
-
-    bar = interactive()
-    rows = run_bench(tuple(args.N), args.reps, tuple(args.presets), progress=bar,
-                     log=None if bar else (lambda m: print(m, file=sys.stderr)))
+    bar, log = _progress_or_log()
+    rows = run_bench(tuple(args.N), args.reps, tuple(args.presets), progress=bar, log=log)
     for path in write(rows, args.out):  # the files first: the table may go to a closed pipe
         print(f"wrote {path}", file=sys.stderr)
     print(table(rows))
@@ -546,12 +549,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "solve":
             return _solve(args)
         if args.command == "report":
-            from .progress import interactive
             from .report import build_report
 
-            bar = interactive()
-            summary = build_report(args.out, N=args.N, gif=not args.no_gif, progress=bar,
-                                   log=None if bar else (lambda line: print(line, file=sys.stderr)))
+            bar, log = _progress_or_log()
+            summary = build_report(args.out, N=args.N, gif=not args.no_gif, progress=bar, log=log)
             print(f"report written to {summary.out} ({len(summary.files)} files, {summary.seconds:.1f} s)")
             return EXIT_OK
         if args.command == "bench":

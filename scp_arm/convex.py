@@ -197,47 +197,15 @@ def polish_active_set(problem: Problem, th: Array, v: Array, w: Array,
     it independently.
     """
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
-    n, h, c = problem.N, problem.h, problem.constraints
+    n = problem.N
     nT = 2 * (n + 1)
     iT = np.arange(nT).reshape(n + 1, 2)
     iV = nT + iT
     iW = 2 * nT + np.arange(2 * n).reshape(n, 2)
     nz = 2 * nT + 2 * n
     y = np.concatenate([th.ravel(), v.ravel(), w.ravel()])
-    # equality rows, per (k, j): Θ_{k+1} − Θ_k − V_k − W_k/2 = 0 and V_{k+1} − V_k − W_k = 0; then the ends
-    k, j = (g.ravel() for g in np.meshgrid(np.arange(n), np.arange(2), indexing="ij"))
-    r_th, r_v = 4 * k + 2 * j, 4 * k + 2 * j + 1
-    ends = ((0, problem.start.theta, h * np.asarray(problem.start.dtheta)),
-            (n, problem.goal.theta, h * np.asarray(problem.goal.dtheta)))
-    end_cols = np.array([[iT[node, jj], iV[node, jj]] for node, _, _ in ends for jj in range(2)]).ravel()
-    end_rhs = np.array([[theta[jj], vel[jj]] for _, theta, vel in ends for jj in range(2)], dtype=float).ravel()
-    r_end = 4 * n + np.arange(end_cols.size)
-    rows = np.concatenate([np.repeat(r_th, 4), np.repeat(r_v, 3), r_end])
-    cols = np.concatenate([np.stack([iT[k + 1, j], iT[k, j], iV[k, j], iW[k, j]], axis=1).ravel(),
-                           np.stack([iV[k + 1, j], iV[k, j], iW[k, j]], axis=1).ravel(), end_cols])
-    vals = np.concatenate([np.tile([1.0, -1.0, -1.0, -0.5], k.size), np.tile([1.0, -1.0, -1.0], k.size),
-                           np.ones(end_cols.size)])
-    eq = _Rows(rows, cols, vals, np.concatenate([np.zeros(4 * n), end_rhs]), 4 * n + end_cols.size)
-    # bounds (index, value, +1 upper / −1 lower)
-    idx_l: list[np.ndarray] = []
-    val_l: list[Array] = []
-    sgn_l: list[Array] = []
-    if c.theta2_bounds is not None:
-        inner = iT[1:n, 1]
-        for bound, sg in ((c.theta2_bounds[1], 1.0), (c.theta2_bounds[0], -1.0)):
-            idx_l.append(inner)
-            val_l.append(np.full(inner.size, bound))
-            sgn_l.append(np.full(inner.size, sg))
-    for lim, block in ((c.amax, iW), (c.vmax, iV[1:n])):
-        if lim is not None:
-            scale = h * h if block is iW else h
-            for sg in (1.0, -1.0):
-                idx_l.append(block.ravel())
-                val_l.append(np.tile(sg * np.asarray(lim) * scale, block.shape[0]))
-                sgn_l.append(np.full(block.size, sg))
-    b_idx = np.concatenate(idx_l).astype(int) if idx_l else np.zeros(0, int)
-    b_val = np.concatenate(val_l) if val_l else np.zeros(0)
-    b_sgn = np.concatenate(sgn_l) if sgn_l else np.zeros(0)
+    eq = _equality_rows(problem, iT, iV, iW)
+    b_idx, b_val, b_sgn = _bounds(problem, iT, iV, iW)
     floor = np.maximum(1.0, np.abs(b_val))
     active = np.abs(y[b_idx] - b_val) <= tol * floor
 
@@ -268,6 +236,50 @@ def polish_active_set(problem: Problem, th: Array, v: Array, w: Array,
     if solved is not None and not violated(solved[0]).any():
         return shaped(solved[0])
     return None
+
+
+def _equality_rows(problem: Problem, iT: np.ndarray, iV: np.ndarray, iW: np.ndarray) -> _Rows:
+    """The QP's equality rows in the polish's variables: per (k, j) Θ_{k+1} − Θ_k − V_k − W_k/2 = 0
+    and V_{k+1} − V_k − W_k = 0, then the boundary conditions (Θ and V = hθ̇ at both ends)."""
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    n, h = problem.N, problem.h
+    k, j = (g.ravel() for g in np.meshgrid(np.arange(n), np.arange(2), indexing="ij"))
+    r_th, r_v = 4 * k + 2 * j, 4 * k + 2 * j + 1
+    ends = ((0, problem.start.theta, h * np.asarray(problem.start.dtheta)),
+            (n, problem.goal.theta, h * np.asarray(problem.goal.dtheta)))
+    end_cols = np.array([[iT[node, jj], iV[node, jj]] for node, _, _ in ends for jj in range(2)]).ravel()
+    end_rhs = np.array([[theta[jj], vel[jj]] for _, theta, vel in ends for jj in range(2)], dtype=float).ravel()
+    r_end = 4 * n + np.arange(end_cols.size)
+    rows = np.concatenate([np.repeat(r_th, 4), np.repeat(r_v, 3), r_end])
+    cols = np.concatenate([np.stack([iT[k + 1, j], iT[k, j], iV[k, j], iW[k, j]], axis=1).ravel(),
+                           np.stack([iV[k + 1, j], iV[k, j], iW[k, j]], axis=1).ravel(), end_cols])
+    vals = np.concatenate([np.tile([1.0, -1.0, -1.0, -0.5], k.size), np.tile([1.0, -1.0, -1.0], k.size),
+                           np.ones(end_cols.size)])
+    return _Rows(rows, cols, vals, np.concatenate([np.zeros(4 * n), end_rhs]), 4 * n + end_cols.size)
+
+
+def _bounds(problem: Problem, iT: np.ndarray, iV: np.ndarray, iW: np.ndarray) -> tuple[np.ndarray, Array, Array]:
+    """The QP's bounds in the polish's variables: (index, value, +1 upper / −1 lower) arrays."""
+    n, h, c = problem.N, problem.h, problem.constraints
+    idx_l: list[np.ndarray] = []
+    val_l: list[Array] = []
+    sgn_l: list[Array] = []
+    if c.theta2_bounds is not None:
+        inner = iT[1:n, 1]
+        for bound, sg in ((c.theta2_bounds[1], 1.0), (c.theta2_bounds[0], -1.0)):
+            idx_l.append(inner)
+            val_l.append(np.full(inner.size, bound))
+            sgn_l.append(np.full(inner.size, sg))
+    for lim, block in ((c.amax, iW), (c.vmax, iV[1:n])):
+        if lim is not None:
+            scale = h * h if block is iW else h
+            for sg in (1.0, -1.0):
+                idx_l.append(block.ravel())
+                val_l.append(np.tile(sg * np.asarray(lim) * scale, block.shape[0]))
+                sgn_l.append(np.full(block.size, sg))
+    if not idx_l:
+        return np.zeros(0, int), np.zeros(0), np.zeros(0)
+    return np.concatenate(idx_l).astype(int), np.concatenate(val_l), np.concatenate(sgn_l)
 
 
 @dataclass(frozen=True)

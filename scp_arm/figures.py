@@ -39,9 +39,8 @@ def _pose(problem: Problem, bc: JointBC | PoseBC) -> tuple[float, float, float |
 def pose_analysis_figure(problem: Problem) -> Figure:
     """Workspace, ground, the IK branches of the goal position with their yaws, the requested yaw and
     the gap to it (zoomed inset), the start."""
-    c = problem.constraints
     return plot_pose_analysis(problem.arm, _pose(problem, problem.start), _pose(problem, problem.goal),
-                              ground=c.ground_margin if c.ground else None)
+                              ground=problem.constraints.ground_height)
 
 
 def write_convexity_figures(out: str | os.PathLike[str], region: Problem, pose: Problem,

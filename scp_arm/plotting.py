@@ -58,8 +58,8 @@ def _panels(ax: Any, n: int, size: tuple[float, float]) -> tuple[Figure, Any]:
     return fig, fig.subplots(n, 1, sharex=True)
 
 
-#: mathtext labels: symbol, joint subscript
 def _sym(name: str, i: int | None = None) -> str:
+    """The mathtext label of a quantity (``theta``, ``dtheta``, ``ddtheta``, ``tau``), joint ``i``."""
     base = {"theta": r"\theta", "dtheta": r"\dot{\theta}", "ddtheta": r"\ddot{\theta}", "tau": r"\tau"}[name]
     return f"${base}_{i}$" if i is not None else f"${base}$"
 
@@ -261,12 +261,12 @@ def _workspace_view(ax: Any, arm: Arm, theta: Array | None = None) -> None:
     ax.set_ylabel("y [m]")
 
 
-def _ground(ax: Any, problem: Problem) -> None:
-    """The ground line and the forbidden half-plane, only when the problem has the constraint."""
-    c = problem.constraints
-    if c.ground:
-        ax.axhspan(-1e3, c.ground_margin, color="saddlebrown", alpha=0.12, lw=0)
-        ax.axhline(c.ground_margin, color="saddlebrown", lw=2, label=f"ground: y $\\geq$ {c.ground_margin:g} m")
+def _ground(ax: Any, height: float | None) -> None:
+    """The ground line at ``height`` [m] and the forbidden half-plane below it; None: no ground."""
+    if height is not None:
+        ax.axhspan(-1e3, height, color="saddlebrown", alpha=0.12, lw=0)
+        ax.axhline(height, color="saddlebrown", lw=2, label=f"ground: y $\\geq$ {height:g} m")
+
 
 
 def _yaw_gap_inset(ax: Any, yaws: list[float], colours: tuple[str, ...], requested: float) -> None:
@@ -309,9 +309,7 @@ def plot_pose_analysis(arm: Arm, start: tuple[float, float, float | None],
     ax.fill(r_in * np.cos(phi), r_in * np.sin(phi), color="white", zorder=0)
     ax.plot(r_out * np.cos(phi), r_out * np.sin(phi), color="0.6", lw=0.8)
     ax.plot(r_in * np.cos(phi), r_in * np.sin(phi), color="0.6", lw=0.8)
-    if ground is not None:
-        ax.axhspan(-1e3, ground, color="saddlebrown", alpha=0.12, lw=0)
-        ax.axhline(ground, color="saddlebrown", lw=2, label=f"ground: y $\\geq$ {ground:g} m")
+    _ground(ax, ground)
     ik0 = arm.ik(start[0], start[1])
     for s in ik0.solutions:
         _draw_arm(ax, arm, np.array(s.theta), color="tab:gray", lw=3, label=f"start θ = [{s.theta[0]:.3f}, "
@@ -351,7 +349,7 @@ def plot_snapshots(result: Result, arm: Arm | None = None, *, frames: int = 12, 
         _draw_arm(ax, arm, result.x[k, :2], color=(0.1, 0.3, 0.7, shade), lw=2, ms=4)
     ee = arm.ee_position(result.x[:, :2])
     ax.plot(ee[:, 0], ee[:, 1], ":", color="tab:orange", label="end-effector path")
-    _ground(ax, result.problem)
+    _ground(ax, result.problem.constraints.ground_height)
     _workspace_view(ax, arm, result.x[:, :2])
     ax.legend(fontsize=8, loc="lower left")
     ax.set_title(title or f"{result.name}: {frames} snapshots over {result.T:.4g} s")
@@ -393,7 +391,7 @@ def save_animation(result: Result, arm: Arm | None, path: str | os.PathLike[str]
     fig = Figure(figsize=(4.0, 3.4))
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    _ground(ax, result.problem)
+    _ground(ax, result.problem.constraints.ground_height)
     _workspace_view(ax, arm, theta)
     (line,) = ax.plot([], [], "-o", color="tab:blue", lw=3)
     (trail,) = ax.plot([], [], ":", color="tab:orange")
@@ -487,9 +485,8 @@ def plot_pareto(front: Any, *, title: str | None = None, ax: Any = None) -> Figu
 
 def plot_bench(rows: list[Any], *, ax: Any = None) -> Figure:
     """The benchmark's scaling: one panel per benchmark row kind, our cold solve and the peer's
-    own solver time [s] against N (log-log), each line labelled at its end with the ratio
-    peer/ours at the largest N. ``rows``: :class:`~scp_arm.bench.BenchRow`; ``ax``: one Axes per
-    kind, in sorted order."""
+    own solver time [s] against N (log-log), the ratio peer/ours at the largest N in each title.
+    ``rows``: :class:`~scp_arm.bench.BenchRow`; ``ax``: one Axes per kind, in sorted order."""
     from matplotlib.ticker import NullFormatter
 
     kinds = sorted({r.preset for r in rows})

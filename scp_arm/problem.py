@@ -179,6 +179,11 @@ class Constraints:
                 object.__setattr__(self, name, _pair(name, v, positive=True, kind=name))
 
     @property
+    def ground_height(self) -> float | None:
+        """The height [m] the elbow and end effector must stay above, None without the ground."""
+        return self.ground_margin if self.ground else None
+
+    @property
     def theta2_bounds(self) -> tuple[float, float] | None:
         """(lower, upper) bound on θ2 [rad] or None."""
         if self.theta2_margin is None:

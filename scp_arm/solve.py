@@ -165,8 +165,9 @@ def _given(problem: Problem, guess: tuple[Array, Array]) -> Guess:
 
 
 def _shortcut(name: PresetName, arm: Arm | None, fields: dict[str, Any], **options: Any) -> Result:
-    """``solve(preset(name, arm, **fields), **options)``, the fields left as None dropped."""
-    return solve(preset(name, arm, **{k: v for k, v in fields.items() if v is not None}), **options)
+    """``solve(preset(name, arm, **fields), **options)`` (``preset`` keeps its own value of a field
+    given as None)."""
+    return solve(preset(name, arm, **fields), **options)
 
 
 def solve_accel(arm: Arm | None = None, *, N: int | None = None, T: float | None = None,

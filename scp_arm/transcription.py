@@ -40,13 +40,16 @@ _DI_B = np.vstack([np.zeros((2, 2)), np.eye(2)])
 def zoh(a: ArrayLike, b: ArrayLike, h: float) -> tuple[Array, Array]:
     """Exact ZOH discretisation (Ad, Bd) of ẋ = Ax + Bu over a step h [s].
 
-    exp([[A, B], [0, 0]] h) = [[Ad, Bd], [0, I]]. For the double integrator this is
-    Ad = [[I, hI], [0, I]], Bd = [[h²/2 I], [h I]].
+    exp([[A, B], [0, 0]] h) = [[Ad, Bd], [0, I]]; for the double integrator θ̈ = u the closed form
+    Ad = [[I, hI], [0, I]], Bd = [[h²/2 I], [h I]] (no matrix exponential).
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     if not (np.isfinite(h) and h > 0):
         raise InvalidParameterError("h", h, "must be a finite number > 0")
+    if np.array_equal(a, _DI_A) and np.array_equal(b, _DI_B):  # the closed form, no matrix exponential
+        eye = np.eye(2)
+        return np.block([[eye, h * eye], [0 * eye, eye]]), np.vstack([0.5 * h * h * eye, h * eye])
     nx, nu = b.shape
     big = np.zeros((nx + nu, nx + nu))
     big[:nx, :nx] = a
@@ -65,11 +68,6 @@ class LinearStep:
     @classmethod
     def of(cls, model: StateSpaceModel, h: float) -> LinearStep:
         fx, fu = model.jacobians(np.zeros(model.nx), np.zeros(model.nu))
-        if fx.shape == (4, 4) and fu.shape == (4, 2) and np.array_equal(fx, _DI_A) and np.array_equal(fu, _DI_B):
-            if not (np.isfinite(h) and h > 0):
-                raise InvalidParameterError("h", h, "must be a finite number > 0")
-            eye = np.eye(2)  # the double integrator's ZOH in closed form (no matrix exponential)
-            return cls(np.block([[eye, h * eye], [0 * eye, eye]]), np.vstack([0.5 * h * h * eye, h * eye]))
         ad, bd = zoh(fx, fu, h)
         return cls(ad, bd)
 

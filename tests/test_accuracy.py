@@ -47,7 +47,9 @@ def test_the_closed_form_continuous_check_under_acceleration_control_equals_an_o
     import numpy as np
     from scipy.integrate import solve_ivp
 
-    from scp_arm.transcription import LinearStep, zoh
+    from scipy.linalg import expm
+
+    from scp_arm.transcription import LinearStep
     from scp_arm.verify import verify
 
     problem = preset("accel", N=25, T=1.7)
@@ -70,5 +72,6 @@ def test_the_closed_form_continuous_check_under_acceleration_control_equals_an_o
     assert v.open_loop_drift == pytest.approx(float(np.max(np.abs(np.array(chain) - r.x))), rel=1e-9)
     step = LinearStep.of(problem.model, h)  # closed form, no matrix exponential
     fx, fu = problem.model.jacobians(np.zeros(4), np.zeros(2))
-    ad, bd = zoh(fx, fu, h)
+    e = expm(np.block([[fx, fu], [np.zeros((2, 6))]]) * h)  # the ZOH by the matrix exponential
+    ad, bd = e[:4, :4], e[:4, 4:]
     assert np.max(np.abs(step.ad - ad)) < 1e-15 and np.max(np.abs(step.bd - bd)) < 1e-15
