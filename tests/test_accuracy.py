@@ -46,7 +46,6 @@ def test_the_closed_form_continuous_check_under_acceleration_control_equals_an_o
     DOP853 integration of θ̈ = u on a perturbed (not optimal) trajectory gives the same numbers."""
     import numpy as np
     from scipy.integrate import solve_ivp
-
     from scipy.linalg import expm
 
     from scp_arm.transcription import LinearStep
