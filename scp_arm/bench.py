@@ -34,15 +34,17 @@ class Row:
     kwargs: dict[str, Any]
     peer_starts: int = 1
     max_N: int | None = None  # noqa: N815 - the grid size
+    default_N: tuple[int, ...] | None = None  # noqa: N815 - its grids unless the caller names grids
 
 
 ROWS: dict[str, Row] = {
     "accel": Row("accel", {}),
     "torque": Row("torque", {"starts": 1}),  # one local solve from the default guess, as IPOPT gets
-    "torque-search": Row("torque", {}, peer_starts=40, max_N=100),  # our default search vs IPOPT from 40 starts
+    # our default search against IPOPT from 40 starts of its own
+    "torque-search": Row("torque", {}, peer_starts=40, default_N=(60, 100)),
     "time": Row("time", {}),
     "time-scp": Row("time", {"relaxation_first": False}),  # SCP even where the relaxation certifies T*
-    "ee-pose": Row("ee-pose", {"starts": 3}),  # three guesses per IK branch
+    "ee-pose": Row("ee-pose", {}),  # the default search per IK branch
     "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets
 }
 
@@ -184,15 +186,20 @@ def _resolve_time(name: str, problem: Problem, res: Any, kwargs: dict[str, Any],
     return _median(lambda: solve(target, guess=(res.x, res.u), verify_continuous=False, **kwargs), reps)[0]
 
 
-def run_bench(Ns: tuple[int, ...] = (50, 100, 200, 400, 800), reps: int = 5,
+#: the grids of a row that does not name its own
+DEFAULT_NS = (50, 100, 200, 400, 800)
+
+
+def run_bench(Ns: tuple[int, ...] | None = None, reps: int = 5,
               presets: tuple[str, ...] = tuple(ROWS), log: Callable[[str], None] | None = None,
               progress: bool | None = False) -> list[BenchRow]:
-    """Measure every row at every N; see the module docstring. Our cold solve and IPOPT are
+    """Measure every row at every N (None: each row's own grids, else ``DEFAULT_NS``); see the
+    module docstring. Our cold solve and IPOPT are
     interleaved repetition by repetition, so that both see the same state of the machine.
     ``progress``: a bar on stderr (None: when stderr is a terminal); ``log`` a line per row."""
     from .progress import progress_bar
 
-    todo = [(name, n) for name in presets for n in Ns
+    todo = [(name, n) for name in presets for n in (Ns or ROWS[name].default_N or DEFAULT_NS)
             if (cap := ROWS[name].max_N) is None or n <= cap]
     bar = progress_bar(len(todo), "bench", "row", enabled=progress)
     rows = []
@@ -262,8 +269,10 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
             "(SCP). IPOPT: CasADi SX expanded, MUMPS, tol 1e-10, the same initial guess; for the pose "
             "problem summed over its IK branches (one guess each). Rows: `time` is our default, which "
             "returns the convex relaxation's optimum when it satisfies every constraint (then globally "
-            "optimal, no SCP); `time-scp` forces SCP on (h, x, u) for the same problem; `ee-pose` is our "
-            "default, three guesses per IK branch; `ee-pose-1` one guess per branch, the work IPOPT gets. "
+            "optimal, no SCP); `time-scp` forces SCP on (h, x, u) for the same problem; `torque-search` is our "
+            "default global search (screen + SCP refinements, 2 worker processes) against IPOPT from 40 "
+            "starts of its own (its own time summed over the starts), at N = 60 and 100; `ee-pose` is our "
+            "default search per IK branch; `ee-pose-1` one guess per branch, the work IPOPT gets. "
             "`own / ours` > 1 means we are faster than IPOPT's own solver time.\n\n"
             + table(rows) + "\n\n" + _different_optima(rows) + "\n\nFitted exponent of time against N (N ≥ 100): "
             + ", ".join(f"{k}: ours {a:.2f}, IPOPT {b:.2f}" for k, (a, b) in exps.items())

@@ -170,7 +170,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--jobs", type=int, metavar="J", help="worker processes for the starts")
     g.add_argument("--out", default="pareto", metavar="DIR", help="folder for pareto.md, pareto.csv, pareto.png")
     bp = sub.add_parser("bench", help="time our solves against CasADi/IPOPT on the same transcription")
-    bp.add_argument("--N", type=int, nargs="+", default=[50, 100, 200, 400, 800], help="grid sizes")
+    bp.add_argument("--N", type=int, nargs="+", default=None,
+                    help="grid sizes (default: 50 100 200 400 800; the torque-search row 60 100)")
     bp.add_argument("--reps", type=int, default=5, help="repetitions after a warm-up (median)")
     bp.add_argument("--presets", nargs="+", default=list(BENCH_ROWS), choices=list(BENCH_ROWS),
                     help="rows: the four presets, time-scp (SCP without the relaxation shortcut), "
@@ -385,7 +386,7 @@ def _solve(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    if any(n < 2 for n in args.N) or args.reps < 1:
+    if (args.N is not None and any(n < 2 for n in args.N)) or args.reps < 1:
         raise InvalidParameterError("--N/--reps", (args.N, args.reps), "N >= 2 and reps >= 1")
     try:
         import casadi  # noqa: F401
@@ -393,7 +394,7 @@ def _bench(args: argparse.Namespace) -> int:
         raise InvalidParameterError("bench", "casadi", "needs CasADi: pip install '.[bench]'") from None
     from .bench import run_bench, table, write
     bar, log = _progress_or_log()
-    rows = run_bench(tuple(args.N), args.reps, tuple(args.presets), progress=bar, log=log)
+    rows = run_bench(tuple(args.N) if args.N else None, args.reps, tuple(args.presets), progress=bar, log=log)
     for path in write(rows, args.out):  # the files first: the table may go to a closed pipe
         print(f"wrote {path}", file=sys.stderr)
     print(table(rows))

@@ -255,6 +255,66 @@ class Arm:
         acc = np.einsum("...ij,...j->...i", m, np.asarray(ddtheta, dtype=float))
         return acc + self.coriolis(theta, dtheta) + self.gravity(theta)
 
+    def inverse_dynamics_and_jacobians(self, theta: ArrayLike, dtheta: ArrayLike,
+                                       ddtheta: ArrayLike) -> tuple[Array, Array, Array, Array]:
+        """(τ ``(..., 2)``, ∂τ/∂θ, ∂τ/∂θ̇, ∂τ/∂θ̈ = M(θ), each ``(..., 2, 2)``) of :meth:`inverse_dynamics`.
+
+        ∂τ/∂θ2 = (∂M/∂θ2) θ̈ + ∂c/∂θ2 + ∂g/∂θ2 with ∂M11/∂θ2 = −2k s2, ∂M12/∂θ2 = −k s2, k = m2 l1 l2;
+        M does not depend on θ1.
+        """
+        th, dth, ddth = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (theta, dtheta, ddtheta)))
+        m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
+        m = self.mass_matrix(th)
+        s2, c2 = np.sin(th[..., 1]), np.cos(th[..., 1])
+        s1, s12 = np.sin(th[..., 0]), np.sin(th[..., 0] + th[..., 1])
+        d1, d2 = dth[..., 0], dth[..., 1]
+        a1, a2 = ddth[..., 0], ddth[..., 1]
+        k = m2 * l1 * l2
+        tau = np.einsum("...ij,...j->...i", m, ddth) + self.coriolis(th, dth) + self.gravity(th)
+        gs12 = m2 * g * l2 * s12
+        d_th = np.empty(th.shape[:-1] + (2, 2))
+        d_th[..., 0, 0] = -(m1 + m2) * l1 * g * s1 - gs12
+        d_th[..., 1, 0] = -gs12
+        d_th[..., 0, 1] = -k * s2 * (2 * a1 + a2) - k * c2 * (2 * d1 * d2 + d2**2) - gs12
+        d_th[..., 1, 1] = -k * s2 * a1 + k * c2 * d1**2 - gs12
+        d_dth = np.empty_like(d_th)
+        d_dth[..., 0, 0] = -2 * k * s2 * d2
+        d_dth[..., 0, 1] = -2 * k * s2 * (d1 + d2)
+        d_dth[..., 1, 0] = 2 * k * s2 * d1
+        d_dth[..., 1, 1] = 0.0
+        return tau, d_th, d_dth, m
+
+    def inverse_dynamics_hessian(self, theta: ArrayLike, dtheta: ArrayLike, ddtheta: ArrayLike,
+                                 w: ArrayLike) -> Array:
+        """∇²(wᵀτ) with respect to (θ1, θ2, θ̇1, θ̇2, θ̈1, θ̈2), ``(..., 6, 6)``, for weights w ``(..., 2)``
+        (τ is linear in θ̈ and quadratic in θ̇; θ1 enters through gravity only)."""
+        th, dth, ddth, w = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (theta, dtheta, ddtheta, w)))
+        m2, l2, g = self.m2, self.l2, self.g
+        k = m2 * self.l1 * l2
+        s2, c2 = np.sin(th[..., 1]), np.cos(th[..., 1])
+        c1, c12 = np.cos(th[..., 0]), np.cos(th[..., 0] + th[..., 1])
+        d1, d2 = dth[..., 0], dth[..., 1]
+        a1, a2 = ddth[..., 0], ddth[..., 1]
+        w1, w2 = w[..., 0], w[..., 1]
+        g1, g2 = (self.m1 + m2) * self.l1 * g, m2 * g * l2
+        hess = np.zeros(th.shape[:-1] + (6, 6))
+        entries = {
+            (0, 0): -w1 * (g1 * c1 + g2 * c12) - w2 * g2 * c12,
+            (0, 1): -(w1 + w2) * g2 * c12,
+            (1, 1): (w1 * (-2 * k * c2 * a1 - k * c2 * a2 + k * s2 * (2 * d1 * d2 + d2**2) - g2 * c12)
+                     + w2 * (-k * c2 * a1 - k * s2 * d1**2 - g2 * c12)),
+            (1, 2): -2 * k * c2 * (w1 * d2 - w2 * d1),
+            (1, 3): -2 * k * c2 * w1 * (d1 + d2),
+            (1, 4): -k * s2 * (2 * w1 + w2),
+            (1, 5): -k * s2 * w1,
+            (2, 2): 2 * k * s2 * w2,
+            (2, 3): -2 * k * s2 * w1,
+            (3, 3): -2 * k * s2 * w1,
+        }
+        for (i, j), value in entries.items():
+            hess[..., i, j] = hess[..., j, i] = value
+        return hess
+
     def joint_acceleration(self, x: ArrayLike, tau: ArrayLike) -> Array:
         """θ̈ = M(θ)⁻¹(τ − c − g) [rad/s²], ``(..., 2)``."""
         x = np.asarray(x, dtype=float)

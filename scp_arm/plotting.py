@@ -190,9 +190,9 @@ def plot_convergence(result: Result, *, title: str | None = None, ax: Any = None
         a.grid(True, alpha=0.3)
         a.legend(fontsize=8)
     n_run = int(it[-1]) if len(hist) else 0
-    what = "starts" if result.starts else "IK combinations"
-    total = (f"\nthe whole solve made {result.iterations} over {len(result.starts) or len(result.branches)} {what}"
-             if result.iterations > n_run else "")
+    what = "local solves" if result.starts else "IK combinations"
+    runs = len(result.local_solves) or len(result.branches)
+    total = f"\nthe whole solve made {result.iterations} over {runs} {what}" if result.iterations > n_run else ""
     fig.suptitle(title or f"{result.name}: the returned run, {n_run} convex solves in {len(hist)} SCP iterations "
                  f"({result.status.value}){total}\n{_run_label(result)}", fontsize=9)
     return fig

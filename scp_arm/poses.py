@@ -143,7 +143,7 @@ def solve_pose(problem: Problem, solve_joint: Callable[[Problem], Result]) -> Re
             branches.append(branch)
             if r is not None and (best is None or r.objective < best.objective):
                 best = r
-    iterations = sum(st.iterations for b in branches for st in b.starts)
+    iterations = sum(st.iterations for b in branches for st in b.starts if st.stage == "scp")
     if best is None:
         status = (Status.INFEASIBLE if {b.status for b in branches} == {Status.INFEASIBLE}
                   else Status.MAX_ITERATIONS)

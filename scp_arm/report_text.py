@@ -223,8 +223,10 @@ form 12‖Δθ‖²/T⁴ · N²/(N² − 1) = {f.j_closed:.12g} (gap {abs(ra.obj
 
 **Torque control** by SCP is not convex and has many local optima. From the straight-line guess
 alone (`--starts 1`, the seed report's method) SCP finds J = {r1.objective:.12g} ({r1.iterations} convex
-solves). The global search over the arm's path classes ({len({s.guess for s in rt.starts})} starts,
-{rt.iterations} convex solves in all, {rt.solve_time_s:.1f} s) finds J = {rt.objective:.12g}
+solves). The global search over the arm's path classes screens {rt.start_count} starts at once on smooth
+spline paths (Newton on the inverse dynamics, two spline grids, {rt.timings.get("screen", 0.0):.2f} s), refines the
+best few and the straight line by SCP ({len(rt.local_solves)} local solves, {rt.iterations} convex solves in all,
+{rt.solve_time_s:.1f} s in all) and finds J = {rt.objective:.12g}
 ({rt.optimality or rt.status.value}): {f.torque_path} — {r1.objective / rt.objective:.0f}× less torque energy,
 gravity doing the work. Its flow defect {flow:.2e} and open-loop drift {drift:.3g} rad are the price of one
 RK4 step per interval on an unstable arm (the straight-line answer: {f.straight_flow:.2e} and
@@ -233,9 +235,10 @@ RK4 step per interval on an unstable arm (the straight-line answer: {f.straight_
 The distinct local optima the search found (best first):
 
 Columns: *J* — the objective of the optimum [(N·m)²]; *path class* — where the upper arm goes relative to
-hanging and what the elbow does; *starts* — how many of the search's starts ended there.
+hanging and what the elbow does; *local solves* — how many of the search's SCP runs (the straight line
+and the refined screened paths) ended there.
 
-| J | path class | starts that reached it |
+| J | path class | local solves that reached it |
 |---|---|---|
 {chr(10).join(f"| {o.objective:.10g} | {_cell(o.path_class)} | {len(o.starts)} |" for o in rt.local_optima[:10])}
 
@@ -277,17 +280,20 @@ limits). {_other_optima(rTq, "T", "s")}
 
 
 def _branch_row(b: Any) -> str:
-    starts = ", ".join(f"{s.guess} {_fmt(s.objective, 12)}" for s in b.starts)
+    solved = [s for s in b.starts if s.stage == "scp"]
+    screened = len({s.guess for s in b.starts if s.stage == "screen"})
+    starts = ", ".join(f"{s.guess} {_fmt(s.objective, 12)}" for s in solved)
+    head = f"{screened} screened, {len(solved)} solved" if screened else f"{len(solved)}"
     return (f"| {b.start_branch} → {b.goal_branch} | θf = {_vec(b.thetaf)} | {b.status.value} | {_fmt(b.objective)} "
-            f"| {len(b.starts)}: {starts} | {_cell(b.reason or b.path_class)} |")
+            f"| {head}: {starts} | {_cell(b.reason or b.path_class)} |")
 
 
 def _other_optima(r: Any, symbol: str, unit: str) -> str:
     """A sentence on the other local optima a search found (none: say so)."""
     others = [o.objective for o in r.local_optima[1:]]
     if not others:
-        return f"Every start of the search that converged reached this optimum ({len(r.starts)} starts)."
-    return (f"The search's {len(r.starts)} starts found {len(r.local_optima)} distinct local optima: the others at "
+        return f"Every start of the search that converged reached this optimum ({len(r.local_solves)} local solves)."
+    return (f"The search's {len(r.local_solves)} local solves found {len(r.local_optima)} distinct local optima: the others at "
             f"{symbol} = " + ", ".join(f"{v:.6g}" for v in others[:6]) + (" …" if len(others) > 6 else "")
             + f" {unit}.")
 
@@ -296,7 +302,7 @@ def _branch_optima(r: Any) -> str:
     """Which IK combinations' starts ended at different local optima."""
     parts = []
     for b in r.branches:
-        js = sorted({round(s.objective, 6) for s in b.starts if s.objective is not None})
+        js = sorted({round(s.objective, 6) for s in b.starts if s.objective is not None and s.stage == "scp"})
         if len(js) > 1:
             parts.append(f"{b.start_branch} → {b.goal_branch}: J = " + ", ".join(f"{j:.6g}" for j in js))
     if not parts:
@@ -309,7 +315,7 @@ def _pose(f: ReportFacts, figs: dict[str, str]) -> str:
     p = rq.problem
     assert isinstance(p.start, PoseBC) and isinstance(p.goal, PoseBC)
     proof = rq.infeasibility[0].reason if rq.infeasibility else "—"
-    starts = {len(b.starts) for b in rr.branches}
+    starts = {len({s.guess for s in b.starts}) for b in rr.branches}
     return f"""## Q5 — end-effector pose ({p.start.x:g}, {p.start.y:g}, {_fmt(p.start.yaw)}) → ({p.goal.x:g}, {p.goal.y:g}, {_fmt(p.goal.yaw)})
 
 Status **{rq.status.value}**, proved by inverse kinematics: {proof}. {f.start_pose[0].upper() + f.start_pose[1:]}.

@@ -102,8 +102,9 @@ class StartRecord:
     guess: str
     status: Status
     objective: float | None  # None unless optimal
-    iterations: int
-    N: int = 0  # the grid it was solved on (screening starts run on a coarser one)
+    iterations: int  # convex solves (stage "scp") or Newton iterations of the screen (stage "screen")
+    N: int = 0  # the grid it was solved on (the screen's: its spline intervals)
+    stage: str = "scp"  # "screen": a screened start, objective the surrogate cost (see scp_arm.screen)
 
 
 @dataclass(frozen=True)
@@ -178,7 +179,7 @@ class Result:
     timings: Mapping[str, float] = field(default_factory=dict)  # [s] per phase, and counts
     nonconvex_parts: tuple[str, ...] = ()
     certificate: Certificate | None = None  # free final time only
-    starts: tuple[StartRecord, ...] = ()  # the local solves behind this result (multistart)
+    starts: tuple[StartRecord, ...] = ()  # the screened starts and local solves behind this result (multistart)
     local_optima: tuple[LocalOptimum, ...] = ()  # the distinct optima a search found, best first
     branches: tuple[Branch, ...] = ()  # pose problems: one per IK combination
     infeasibility: tuple[Infeasibility, ...] = ()  # the proof when status is INFEASIBLE
@@ -187,6 +188,16 @@ class Result:
     def name(self) -> str:
         """The problem's name (its preset)."""
         return self.problem.name
+
+    @property
+    def local_solves(self) -> tuple[StartRecord, ...]:
+        """The SCP runs among ``starts`` (the screen's records left out)."""
+        return tuple(s for s in self.starts if s.stage == "scp")
+
+    @property
+    def start_count(self) -> int:
+        """The distinct initial guesses behind this result (each screened on every grid)."""
+        return len({s.guess for s in self.starts if s.stage == "screen"}) or len(self.starts)
 
     def __repr__(self) -> str:
         what = f"T = {self.T:.6g} s" if self.problem.free_time else f"J = {self.objective:.6g}"

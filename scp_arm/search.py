@@ -1,24 +1,28 @@
-"""The global layer above the local solver: many deterministic starts, screened on a coarse grid,
-the best few refined on the problem's grid, distinct local optima merged and kept.
+"""The global layer above the local solver: many deterministic starts, screened all at once on
+smooth coarse paths, the best few refined by the SCP engine on the problem's grid, distinct local
+optima merged and kept.
 
 The engine is a local solver: which optimum it reaches depends on its start. Rest-to-rest arm
 moves have many local optima, and the cheapest usually swing the upper arm past hanging and let
-gravity do the work — a straight-line start almost never finds them. The search:
+gravity do the work — a straight-line start almost never finds them. For the energy objective
+the search:
 
 1. makes the deterministic starts of :func:`~scp_arm.guesses.starting_guesses` (the default
-   guess, then guesses over the arm's path classes);
-2. solves them on the problem's grid (``explore_iterations`` convex solves at most per start)
-   or, when that grid is finer than ``screen_N`` intervals, screens them on a grid of
-   ``screen_N`` intervals of ``screen_substeps`` RK4 steps each;
-3. refines the best ``refine`` distinct screening optima on the problem's grid, warm-started
-   by interpolation, together with the default guess (so the answer is never worse than the
-   single local solve from it);
+   guess, then guesses over the arm's path classes) on each screening grid;
+2. screens them (:mod:`scp_arm.screen`: Newton on cubic-spline paths with the inverse dynamics
+   as the control, every start at once) on ``screen_intervals`` spline grids — two grids, since
+   each ranks some basins that the other misses;
+3. refines the best ``refine`` distinct screened paths of each grid on the problem's grid with
+   the SCP engine, together with the default guess (so the answer is never worse than the single
+   local solve from it);
 4. merges the optima found into distinct ones (objective and trajectory distance) and returns
    the best, with every start and every distinct optimum recorded, saying what it is:
    "local (best of K starts)".
 
-Starts run on an executor (worker processes by default, any ``concurrent.futures.Executor``,
-or a ``dask.distributed.Client``); the answer does not depend on the number of workers.
+Free final time has no screen: its starts (three by default) run the SCP engine directly.
+Screening chunks and starts run on an executor (worker processes by default, any
+``concurrent.futures.Executor``, or a ``dask.distributed.Client``); the chunks are fixed, so the
+answer does not depend on the number of workers.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -34,12 +38,13 @@ import numpy as np
 from .executors import run_tasks
 from .guesses import Guess, starting_guesses
 from .model import Array
-from .problem import Problem
+from .problem import Objective, Problem
 from .progress import progress_bar
 from .result import LocalOptimum, Result, StartRecord, Status
+from .screen import Screened, ScreenSettings, fine_guess, screen
 
-__all__ = ["SearchSettings", "SolveLocal", "distinct_optima", "path_description", "run_tasks", "search",
-           "start_record"]
+__all__ = ["SearchSettings", "SolveLocal", "best_screened", "distinct_optima", "path_description", "run_tasks",
+           "screen_record", "screenable", "search", "start_record"]
 
 #: one local solve of a joint-space problem from a guess (picklable for worker processes)
 SolveLocal = Callable[[Problem, Guess], Result]
@@ -49,10 +54,11 @@ SolveLocal = Callable[[Problem, Guess], Result]
 class SearchSettings:
     """Options of the global search."""
 
-    screen_N: int = 100  # noqa: N815 - intervals of the screening grid (no screening when the problem's N ≤ this)
-    screen_substeps: int = 2  # RK4 steps per screening interval (the coarse grid keeps the fine grid's basins)
-    explore_iterations: int = 100  # convex solves allowed per exploring start (measured: 60 loses 3 of 30 optima)
-    refine: int = 6  # distinct screening optima refined on the problem's grid
+    screen_intervals: tuple[int, ...] = (24, 32)  # spline grids of the screen (energy objective); () : none
+    refine: int = 3  # distinct screened paths of each grid refined by SCP on the problem's grid
+    screen: ScreenSettings = field(default_factory=ScreenSettings)
+    screen_chunk: int = 32  # starts per screening task (fixed: the answer does not depend on the workers)
+    explore_iterations: int = 100  # convex solves allowed per refined or exploring start
     same_objective: float = 1e-6  # two optima are one when their objectives agree to this (relative) ...
     same_path: float = 0.05  # ... and their angles to this [rad] at every node
     jobs: int | None = None  # worker processes; None: all cores; 1: in this process
@@ -61,6 +67,12 @@ class SearchSettings:
 
 def start_record(name: str, r: Result) -> StartRecord:
     return StartRecord(name, r.status, r.objective if r.status is Status.OPTIMAL else None, r.iterations, r.N)
+
+
+def screen_record(s: Screened) -> StartRecord:
+    """A screened start: its surrogate cost, Newton iterations and spline grid (not a convex solve)."""
+    return StartRecord(s.name, Status.OPTIMAL if s.converged else Status.MAX_ITERATIONS, s.cost,
+                       s.iterations, s.intervals, stage="screen")
 
 
 def path_description(x: Array) -> str:
@@ -100,16 +112,6 @@ def distinct_optima(results: Sequence[tuple[str, Result]], st: SearchSettings) -
             for rep, names, its in groups]
 
 
-def _interpolated(coarse: Result, problem: Problem, name: str) -> Guess:
-    """A coarse solution on the problem's grid: states interpolated linearly between the coarse
-    nodes, controls held (ZOH) as on the coarse grid."""
-    T = coarse.T
-    t_fine = np.linspace(0.0, T, problem.N + 1)
-    x = np.stack([np.interp(t_fine, coarse.t, coarse.x[:, i]) for i in range(coarse.x.shape[1])], axis=1)
-    k = np.minimum((t_fine[:-1] / (T / coarse.N)).astype(int), coarse.N - 1)
-    return Guess(name, x, coarse.u[k], T, f"refined from the screening optimum of {name}")
-
-
 @dataclass(frozen=True)
 class _Task:
     solve_local: SolveLocal
@@ -121,47 +123,84 @@ def _run(task: _Task) -> Result:
     return task.solve_local(task.problem, task.guess)
 
 
-def _run_all(tasks: list[_Task], executor: Any, st: SearchSettings, what: str) -> list[Result]:
-    bar = progress_bar(len(tasks), what, "start", enabled=st.progress)
+@dataclass(frozen=True)
+class _ScreenTask:
+    problem: Problem
+    paths: list[tuple[str, Array]]
+    settings: ScreenSettings
+
+
+def _run_screen(task: _ScreenTask) -> list[Screened]:
+    return screen(task.problem, task.paths, task.settings)
+
+
+def _run_all(fn: Callable[[Any], Any], tasks: list[Any], executor: Any, st: SearchSettings, what: str,
+             unit: str) -> list[Any]:
+    bar = progress_bar(len(tasks), what, unit, enabled=st.progress)
     try:
-        return run_tasks(_run, tasks, executor, st.jobs, on_done=bar.update)
+        return run_tasks(fn, tasks, executor, st.jobs, on_done=bar.update)
     finally:
         bar.close()
+
+
+def screenable(problem: Problem) -> bool:
+    """Does the screen apply (joint-space boundary conditions, the energy objective)?"""
+    return problem.joint_space and problem.objective is Objective.ENERGY
+
+
+def best_screened(screened: Sequence[Screened], count: int, st: SearchSettings) -> list[Screened]:
+    """The ``count`` cheapest distinct screened paths (surrogate costs within ``same_objective``
+    ×100 and control points within ``same_path`` are one)."""
+    out: list[Screened] = []
+    for s in sorted(screened, key=lambda s: s.cost):
+        if len(out) >= count:
+            break
+        if not any(abs(s.cost - o.cost) <= 100 * st.same_objective * (1 + o.cost)
+                   and float(np.max(np.abs(s.control_points - o.control_points))) <= st.same_path for o in out):
+            out.append(s)
+    return out
+
+
+def _screen_all(problem: Problem, starts: int | None, executor: Any, st: SearchSettings) -> tuple[list[Screened], int]:
+    """Every start screened on every grid of ``st.screen_intervals``; (results, starts per grid)."""
+    tasks: list[_ScreenTask] = []
+    n_starts = 0
+    for M in st.screen_intervals:
+        paths = [(g.name, g.x[:, :2]) for g in starting_guesses(problem.replace(N=M), limit=starts)]
+        n_starts = max(n_starts, len(paths))
+        tasks += [_ScreenTask(problem, paths[i:i + st.screen_chunk], replace(st.screen, intervals=M))
+                  for i in range(0, len(paths), st.screen_chunk)]
+    done = _run_all(_run_screen, tasks, executor, st, "screening", "chunk")
+    return [s for chunk in done for s in chunk], n_starts
 
 
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
            settings: SearchSettings | None = None, executor: Any = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
-    solves the default start and the refinements; ``explore_local`` every other start (with
+    solves the default start; ``explore_local`` the refined and other starts (with
     ``explore_iterations`` convex solves at most)."""
     st = settings or SearchSettings()
     t0 = time.perf_counter()
-    screened: list[tuple[str, Result]] = []
-    if starts != 1 and problem.N > st.screen_N:
-        coarse = problem.replace(N=st.screen_N, substeps=max(problem.substeps, st.screen_substeps))
-        coarse_guesses = starting_guesses(coarse, limit=starts)  # the same starts, made on the coarse grid
-        n_starts = len(coarse_guesses)
-        res = _run_all([_Task(explore_local, coarse, g) for g in coarse_guesses], executor, st,
-                       f"screening on N = {coarse.N}")
-        screened = [(g.name, r) for g, r in zip(coarse_guesses, res)]
-        by_name = dict(screened)
-        direct = starting_guesses(problem, limit=1)[0]
-        todo = [direct] + [_interpolated(by_name[o.starts[0]], problem, o.starts[0])
-                           for o in distinct_optima(screened, st)[: st.refine] if o.starts[0] != direct.name]
-        tasks = [_Task(solve_local, problem, g) for g in todo]
+    screened: list[Screened] = []
+    if screenable(problem) and st.screen_intervals and starts != 1:
+        screened, n_starts = _screen_all(problem, starts, executor, st)
+        t_screen = time.perf_counter() - t0
+        picked = [s for M in st.screen_intervals
+                  for s in best_screened([s for s in screened if s.intervals == M], st.refine, st)]
+        todo = starting_guesses(problem, limit=1) + [fine_guess(problem, s) for s in picked]
     else:
         todo = starting_guesses(problem, limit=starts)
-        n_starts = len(todo)
-        tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
-    fine = _run_all(tasks, executor, st, "starts")
+        n_starts, t_screen = len(todo), 0.0
+    tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
+    fine = _run_all(_run, tasks, executor, st, "starts", "start")
     finals = [(g.name, r) for g, r in zip(todo, fine)]
     optima = distinct_optima(finals, st)
-    records = tuple(start_record(n, r) for n, r in screened) + tuple(start_record(n, r) for n, r in finals)
+    records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in finals)
     best = min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))
     optimality = best.optimality
     if best.status is Status.OPTIMAL and not optimality.startswith("global"):
         optimality = f"local (best of {n_starts} starts)" if n_starts > 1 else "local (one start)"
     elapsed = time.perf_counter() - t0
     return replace(best, starts=records, local_optima=tuple(optima), optimality=optimality,
-                   iterations=sum(r.iterations for r in records), solve_time_s=elapsed,
-                   timings={**best.timings, "search": elapsed})
+                   iterations=sum(r.iterations for _, r in finals), solve_time_s=elapsed,
+                   timings={**best.timings, "screen": t_screen, "search": elapsed})

@@ -49,8 +49,10 @@ def test_relaxed_problem_solves_every_branch_and_returns_the_best(relaxed):
     objs = [b.objective for b in branches]
     assert all(b.status is Status.OPTIMAL for b in branches)
     assert r.objective == pytest.approx(min(objs), rel=1e-12)
-    assert all([s.guess for s in b.starts] == ["direct", "folded", "raised"] for b in branches)
-    assert all(b.objective == min(s.objective for s in b.starts) for b in branches)
+    for b in branches:  # each combination screens its 3 starts on both grids, then solves the best and the direct
+        assert {s.guess for s in b.starts if s.stage == "screen"} == {"direct", "folded", "raised"}
+        solved = [s for s in b.starts if s.stage == "scp"]
+        assert solved[0].guess == "direct" and b.objective == min(s.objective for s in solved if s.objective)
     assert r.optimality.startswith("local") and r.problem.name == "ee-pose" and not r.problem.joint_space
     # the end effector reaches (0.4, 0.4) and the start is the stretched arm on the ground
     np.testing.assert_allclose(ARM.ee_position(r.x[-1, :2]), [0.4, 0.4], atol=1e-9)
@@ -58,8 +60,12 @@ def test_relaxed_problem_solves_every_branch_and_returns_the_best(relaxed):
     assert r.verification.violations["ground_ee"] <= 1e-8 and r.verification.violations["ground_elbow"] <= 1e-8
     assert r.verification.max_dynamics_defect <= 1e-8
     assert {b.goal_branch: b.path_class for b in branches} == {
-        "up": "forearm folded against the θ2 limit, elbow on the ground",
+        "up": "forearm folded against the θ2 limit, end effector on the ground",
         "down": "forearm folded against the θ2 limit, end effector on the ground"}
+    # the three starts alone (every one solved by SCP) end at 249.92 on the "up" branch; the screen
+    # ranks a path from "raised" on the finer grid that the SCP refines to a better optimum
+    up = next(b for b in branches if b.goal_branch == "up")
+    assert up.objective < 240.0
     # the continuous-time figures are computed for the returned trajectory (only for it)
     assert 0.0 < r.verification.max_flow_defect < 1e-2 and np.isfinite(r.verification.open_loop_drift)
 

@@ -137,7 +137,8 @@ def test_convergence_plot_is_of_the_returned_run_and_counts_every_solve(results)
     assert f"{r.iterations} convex solves in {len(r.history)} SCP iterations" in title
     assert r.initial_guess in title
     s = solve(preset("torque", N=20), starts=3)
-    assert f"\nthe whole solve made {s.iterations} over {len(s.starts)} starts" in plot_convergence(s).get_suptitle()
+    total = f"\nthe whole solve made {s.iterations} over {len(s.local_solves)} local solves"
+    assert total in plot_convergence(s).get_suptitle()
 
 
 def test_bench_figure_has_one_panel_per_row_kind(tmp_path):

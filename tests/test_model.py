@@ -220,3 +220,32 @@ def test_accel_state_space_matrices():
 def test_accel_and_torque_models_agree_through_inverse_dynamics(x, acc):
     tau = AccelModel(ARM).torques(x, np.array(acc))
     np.testing.assert_allclose(TorqueModel(ARM).f(x, tau), AccelModel(ARM).f(x, np.array(acc)), atol=1e-9)
+
+
+@given(states(), st.floats(-20.0, 20.0), st.floats(-20.0, 20.0), arms())
+def test_inverse_dynamics_jacobians_against_finite_differences(x, a1, a2, arm):
+    q = np.concatenate([x, [a1, a2]])  # (θ, θ̇, θ̈)
+
+    def tau(v: np.ndarray) -> np.ndarray:
+        return arm.inverse_dynamics(v[:2], v[2:4], v[4:])
+
+    value, d_th, d_dth, d_ddth = arm.inverse_dynamics_and_jacobians(q[:2], q[2:4], q[4:])
+    np.testing.assert_allclose(value, tau(q), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(d_ddth, arm.mass_matrix(q[:2]), rtol=1e-14)
+    scale = 1.0 + np.abs(tau(q)).max() + arm.m2 * arm.l1 * arm.l2 * 50
+    np.testing.assert_allclose(np.hstack([d_th, d_dth, d_ddth]), fd_jacobian(tau, q), atol=1e-6 * scale)
+
+
+@given(states(), st.floats(-20.0, 20.0), st.floats(-20.0, 20.0), torques, torques, arms())
+def test_inverse_dynamics_hessian_against_finite_differences_of_the_jacobian(x, a1, a2, w1, w2, arm):
+    q, w = np.concatenate([x, [a1, a2]]), np.array([w1, w2])
+
+    def grad(v: np.ndarray) -> np.ndarray:  # ∇(wᵀτ) from the analytic Jacobians
+        _, d_th, d_dth, d_ddth = arm.inverse_dynamics_and_jacobians(v[:2], v[2:4], v[4:])
+        return w @ np.hstack([d_th, d_dth, d_ddth])
+
+    hess = arm.inverse_dynamics_hessian(q[:2], q[2:4], q[4:], w)
+    np.testing.assert_allclose(hess, hess.T, rtol=0, atol=0)
+    scale = (1.0 + np.abs(w).max()) * (1.0 + arm.m2 * arm.l1 * arm.l2 * 50 + (arm.m1 + arm.m2) * arm.l1 * arm.g)
+    np.testing.assert_allclose(hess, fd_jacobian(grad, q), atol=1e-6 * scale)
+    assert np.all(hess[4:, 4:] == 0.0) and np.all(hess[0, 2:] == 0.0)  # linear in θ̈; θ1 only in gravity

@@ -28,12 +28,16 @@ def test_best_of_starts_keeps_the_best_and_records_every_start():
     three = solve(problem, starts=3, verify_continuous=False)
     one = solve(problem, starts=1, verify_continuous=False)
     assert [s.guess for s in one.starts] == ["direct"] and one.optimality == "local (one start)"
-    assert [s.guess for s in three.starts] == ["direct", "folded", "raised"]
+    screened = [s for s in three.starts if s.stage == "screen"]
+    solved = [s for s in three.starts if s.stage == "scp"]
+    assert [(s.guess, s.N) for s in screened] == [(g, M) for M in (24, 32) for g in ("direct", "folded", "raised")]
+    assert solved[0].guess == "direct" and 2 <= len(solved) <= 7  # the default guess and the refined paths
+    assert all(s.N == 30 for s in solved) and all("spline M = " in s.guess for s in solved[1:])
     assert three.optimality == "local (best of 3 starts)"
-    found = [s.objective for s in three.starts if s.status is Status.OPTIMAL]
+    found = [s.objective for s in solved if s.status is Status.OPTIMAL]
     assert three.objective == pytest.approx(min(found), rel=1e-14)
     assert three.objective <= one.objective * (1 + 1e-12)
-    assert three.iterations == sum(s.iterations for s in three.starts)
+    assert three.iterations == sum(s.iterations for s in solved)  # convex solves; the screen's are Newton steps
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True])
@@ -64,7 +68,8 @@ def test_search_finds_the_swing_that_the_straight_line_misses(a, b, j_best, j_st
     assert "swings past hanging" in found.local_optima[0].path_class
     objs = [o.objective for o in found.local_optima]
     assert objs == sorted(objs) and objs[0] == found.objective
-    assert sum(len(o.starts) for o in found.local_optima) == sum(s.status is Status.OPTIMAL for s in found.starts)
+    assert sum(len(o.starts) for o in found.local_optima) == sum(s.status is Status.OPTIMAL for s in found.starts
+                                                                if s.stage == "scp")
 
 
 def test_the_answer_does_not_depend_on_the_workers():
@@ -79,13 +84,3 @@ def test_the_answer_does_not_depend_on_the_workers():
         assert other.objective == serial.objective
         np.testing.assert_array_equal(other.x, serial.x)
         assert [s.objective for s in other.starts] == [s.objective for s in serial.starts]
-
-
-def test_screening_on_a_coarse_grid_refines_the_best_on_the_fine_one():
-    from scp_arm.search import SearchSettings
-
-    problem = preset("torque", N=40)
-    r = solve(problem, starts=12, search_settings=SearchSettings(screen_N=16, refine=2), verify_continuous=False)
-    grids = [s.N for s in r.starts]
-    assert grids.count(16) == 12 and set(grids) == {16, 40}  # every start screened, then refined
-    assert r.N == 40 and r.status is Status.OPTIMAL and r.objective < 10.0  # the swing, refined on N = 40

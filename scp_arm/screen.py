@@ -1,0 +1,335 @@
+"""A batched screen of many starts on smooth coarse paths.
+
+The global search must find the basin of the best local optimum among a hundred or more
+starts; running the SCP engine from each costs tens to a hundred convex solves per start. The
+screen instead solves, for all starts at once, a surrogate of the energy problem that is an
+unconstrained nonlinear least-squares problem:
+
+* the path θ(t) is a uniform cubic B-spline on M intervals; the boundary conditions fix two
+  control points at each end, the M − 1 others per joint are the unknowns;
+* the control is the inverse dynamics τ(t) = M(θ)θ̈ + c(θ, θ̇) + g(θ) of the spline (torque
+  control) or θ̈(t) (acceleration control), so every path is dynamically consistent — there is
+  no infeasibility to restore, which is what stalls the SCP from a poor start;
+* the cost (1/T)∫‖u‖² dt is integrated by two Gauss–Legendre points per interval, the
+  inequalities (θ2 bounds, ground, torque, acceleration and velocity limits) enter as quadratic
+  penalties ρ·max(0, g)² at the same points. The quadrature is exact for the acceleration
+  problem's cubics; for torques it lets a path look somewhat cheaper than it is (on the seed's
+  move the screened swing costs 1.53 by the quadrature and 1.89 by a dense one) — the screen
+  ranks basins, the SCP refinement gives the answer.
+
+Newton's method with Levenberg–Marquardt damping (the exact Hessian: JᵀJ plus the residuals
+times the inverse dynamics' second derivatives) runs on every start at once, numpy over a
+leading start axis. The search refines the best screened paths with the SCP engine on the
+problem's grid (:func:`fine_guess` turns a spline into a guess there).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .guesses import Guess
+from .model import Array
+from .problem import ControlMode, JointBC, Problem
+
+__all__ = ["ScreenSettings", "Screened", "fine_guess", "screen"]
+
+#: Gauss–Legendre points on [0, 1] and their weights
+_GAUSS_S = 0.5 + 0.5 * np.array([-1.0, 1.0]) / np.sqrt(3.0)
+_GAUSS_W = np.array([0.5, 0.5])
+
+
+@dataclass(frozen=True)
+class ScreenSettings:
+    """Options of the screen."""
+
+    intervals: int = 24  # M, spline intervals
+    penalty: float = 1e4  # ρ of the inequality penalties (units of J per unit violation²)
+    max_iterations: int = 150  # Newton iterations per start
+    tol: float = 1e-9  # a start is done when an accepted step lowers its cost by less than this (relative)
+    merge: float = 0.1  # [rad] a start this close to a cheaper one has joined its basin and stops (0: never)
+
+
+@dataclass(frozen=True)
+class Screened:
+    """One screened start: its surrogate cost, spline control points ``(M+3, 2)``, largest
+    penalised violation, iterations, whether it converged."""
+
+    name: str
+    cost: float
+    control_points: Array
+    violation: float
+    iterations: int
+    converged: bool
+
+    @property
+    def intervals(self) -> int:
+        """M, the spline's intervals."""
+        return self.control_points.shape[0] - 3
+
+
+def _basis(s: Array) -> Array:
+    """Uniform cubic B-spline basis and its first two derivatives in s, ``(len(s), 3, 4)``."""
+    s = np.asarray(s, float)
+    b = np.stack([(1 - s) ** 3, 3 * s**3 - 6 * s**2 + 4, -3 * s**3 + 3 * s**2 + 3 * s + 1, s**3], axis=-1) / 6
+    d = np.stack([-3 * (1 - s) ** 2, 9 * s**2 - 12 * s, -9 * s**2 + 6 * s + 3, 3 * s**2], axis=-1) / 6
+    dd = np.stack([6 * (1 - s), 18 * s - 12, -18 * s + 6, 6 * s], axis=-1) / 6
+    return np.stack([b, d, dd], axis=-2)
+
+
+class _Spline:
+    """The cubic B-spline paths of a problem: control points from the unknowns, evaluation."""
+
+    def __init__(self, problem: Problem, intervals: int) -> None:
+        assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+        self.M, self.T = intervals, problem.T
+        self.h = problem.T / intervals
+        h = self.h
+        th0, thM = np.asarray(problem.start.theta, float), np.asarray(problem.goal.theta, float)
+        v0, vM = np.asarray(problem.start.dtheta, float), np.asarray(problem.goal.dtheta, float)
+        # c0 = c2 − 2h v0 and (c0 + 4c1 + c2)/6 = θ0  →  c1 = 1.5 θ0 − 0.5 c2 + 0.5 h v0; the end alike
+        M = intervals
+        self.coef = np.ones(M + 3)  # control point i = coef_i · z[var_i] + const_i
+        self.var = np.concatenate([[0, 0], np.arange(M - 1), [M - 2, M - 2]])
+        self.coef[[1, M + 1]] = -0.5
+        self.const = np.zeros((M + 3, 2))
+        self.const[0], self.const[1] = -2 * h * v0, 1.5 * th0 + 0.5 * h * v0
+        self.const[M + 2], self.const[M + 1] = 2 * h * vM, 1.5 * thM - 0.5 * h * vM
+
+    def control_points(self, z: Array) -> Array:
+        """``(S, M+3, 2)`` from the unknowns ``(S, M−1, 2)``."""
+        return self.coef[None, :, None] * z[:, self.var] + self.const
+
+    def unknowns(self, theta: Array) -> Array:
+        """Least-squares fit of the unknowns ``(S, M−1, 2)`` to angles at the M + 1 knots ``(S, M+1, 2)``."""
+        M = self.M
+        a = np.zeros((M + 1, M + 3))
+        for j in range(M + 1):
+            a[j, j:j + 3] = (1 / 6, 4 / 6, 1 / 6)
+        amap = a * self.coef[None, :]
+        g = np.zeros((M + 1, M - 1))
+        for i in range(M + 3):
+            g[:, self.var[i]] += amap[:, i]
+        rhs = theta - np.einsum("ji,ik->jk", a, self.const)[None]
+        return np.einsum("uj,sjk->suk", np.linalg.pinv(g), rhs)
+
+    def evaluate(self, cp: Array, t: Array) -> tuple[Array, Array, Array]:
+        """θ, θ̇, θ̈ ``(len(t), 2)`` of one spline (control points ``(M+3, 2)``) at times t [s]."""
+        x = np.clip(np.asarray(t, float) / self.h, 0.0, self.M)
+        j = np.minimum(x.astype(int), self.M - 1)
+        basis = _basis(x - j)  # (n, 3, 4)
+        pts = cp[j[:, None] + np.arange(4)]  # (n, 4, 2)
+        out = np.einsum("nqi,nik->nqk", basis, pts)
+        return out[:, 0], out[:, 1] / self.h, out[:, 2] / self.h**2
+
+
+class _Surrogate:
+    """Residuals, Jacobians and Hessians of the screen's least squares, batched over starts."""
+
+    def __init__(self, problem: Problem, intervals: int, penalty: float) -> None:
+        self.p, self.M = problem, intervals
+        self.spline = _Spline(problem, intervals)
+        M, h = intervals, self.spline.h
+        # evaluation points: the Gauss points of every interval (cost and penalties)
+        g = len(_GAUSS_S)
+        s = np.tile(_GAUSS_S, M)
+        self.interval = np.repeat(np.arange(M), g)
+        w = np.tile(_GAUSS_W, M) / M  # Σ w u² = (1/T)∫‖u‖² dt
+        self.sw = np.sqrt(w)[None, :, None]
+        self.sr = np.sqrt(penalty)
+        # (θ, θ̇, θ̈) of a point from its 4 control points, per angle: (P, 3, 4) → (P, 6, 8)
+        self.basis = _basis(s) * np.array([1.0, 1 / h, 1 / h**2])[None, :, None]  # (P, 3, 4)
+        self.L = np.einsum("pqi,ab->pqaib", self.basis, np.eye(2)).reshape(len(s), 6, 8)
+        self.LT = np.ascontiguousarray(np.swapaxes(self.L, 1, 2))
+        self._scatter()
+
+    def _scatter(self) -> None:
+        """Sparse maps from a point's 8 × 8 products (8-vectors) to the dense JᵀJ (Jᵀr)."""
+        from scipy.sparse import csr_matrix
+
+        sp, n, P = self.spline, 2 * (self.M - 1), len(self.interval)
+        cp = self.interval[:, None] + np.arange(4)  # (P, 4) control point indices
+        var = (2 * sp.var[cp][..., None] + np.arange(2)).reshape(P, 8)
+        coef = np.repeat(sp.coef[cp], 2, axis=1).reshape(P, 8)
+        i, j = np.meshgrid(np.arange(8), np.arange(8), indexing="ij")
+        rows = np.arange(P * 64)
+        cols = (var[:, i] * n + var[:, j]).ravel()
+        data = (coef[:, i] * coef[:, j]).ravel()
+        self.scatter_h_t = csr_matrix((data, (cols, rows)), shape=(n * n, P * 64))
+        diag = (var[:, i] == var[:, j]).ravel()  # the products that land on the diagonal
+        self.scatter_d_t = csr_matrix((data[diag], (var[:, i].ravel()[diag], rows[diag])), shape=(n, P * 64))
+        self.scatter_g_t = csr_matrix((coef.ravel(), (var.ravel(), np.arange(P * 8))), shape=(n, P * 8))
+
+    def residuals(self, z: Array, derivatives: bool = True) -> tuple[Array, Array | None, Array | None, Array]:
+        """(r ``(S, P, R)``: R residuals per point; ∂r/∂(its 4 control points) ``(S, P, R, 8)``;
+        Σ r_i ∇²r_i of the objective's residuals in the same coordinates ``(S, P, 8, 8)`` (None
+        when they are linear); largest penalised violation ``(S,)``). Without ``derivatives``
+        the two middle entries are None."""
+        p, arm, c = self.p, self.p.arm, self.p.constraints
+        S = z.shape[0]
+        cp = self.spline.control_points(z)[:, self.interval[:, None] + np.arange(4)]  # (S, P, 4, 2)
+        q = self.basis[None] @ cp
+        th, dth, ddth = q[:, :, 0], q[:, :, 1], q[:, :, 2]
+        L = self.L  # (P, 6, 8): rows θ1 θ2 θ̇1 θ̇2 θ̈1 θ̈2, columns the 4 control points × 2 angles
+        torque = p.control is ControlMode.TORQUE
+        need_tau = torque or c.tau_max is not None
+        res: list[Array] = []
+        jacs: list[Array] = []
+        viol = np.zeros(S)
+        pos, vel, acc = L[None, :, 0:2], L[None, :, 2:4], L[None, :, 4:6]  # ∂(θ, θ̇, θ̈)/∂(control points)
+        unit = np.broadcast_to(np.ones((1, 1, 1, 1)), th.shape[:2] + (1, 1))
+
+        def chain(d_q: Array, d_dq: Array, d_ddq: Array) -> Array:
+            """∂y/∂(control points) ``(S, P, r, 8)`` from ∂y/∂θ, ∂y/∂θ̇, ∂y/∂θ̈ ``(S, P, r, 2)``."""
+            return np.concatenate([d_q, d_dq, d_ddq], axis=3) @ L[None]
+
+        def add_penalty(excess: Array, jac: Callable[[], Array]) -> None:
+            nonlocal viol
+            active = excess > 0
+            viol = np.maximum(viol, np.max(np.where(active, excess, 0.0), axis=(1, 2)))
+            res.append(self.sr * np.where(active, excess, 0.0))
+            if derivatives:
+                jacs.append(self.sr * jac() * active[..., None])
+
+        second = None
+        if need_tau:
+            if derivatives:
+                tau, d_th, d_dth, mass = arm.inverse_dynamics_and_jacobians(th, dth, ddth)
+                tau_jac = chain(d_th, d_dth, mass)
+            else:
+                tau = arm.inverse_dynamics(th, dth, ddth)
+        if torque:
+            res.append(tau * self.sw)
+            if derivatives:
+                jacs.append(tau_jac * self.sw[..., None])
+                local = arm.inverse_dynamics_hessian(th, dth, ddth, tau * self.sw**2)  # (S, P, 6, 6)
+                second = (self.LT[None] @ local) @ L[None]
+        else:
+            res.append(ddth * self.sw)
+            if derivatives:
+                jacs.append(acc * unit * self.sw[..., None])
+        if c.theta2_bounds is not None:
+            lo, hi = c.theta2_bounds
+            t2 = th[..., 1:2]
+
+            def j_theta2() -> Array:
+                j2 = pos[:, :, 1:2] * unit
+                return np.concatenate([j2, -j2], axis=2)
+            add_penalty(np.concatenate([t2 - hi, lo - t2], axis=-1), j_theta2)
+        if c.ground:
+            y = np.stack([arm.elbow_position(th)[..., 1], arm.ee_position(th)[..., 1]], axis=-1)
+
+            def j_ground() -> Array:
+                dy = np.stack([arm.elbow_jacobian(th)[..., 1, :], arm.ee_jacobian(th)[..., 1, :]], axis=-2)
+                return -(dy @ pos)
+            add_penalty(c.ground_margin - y, j_ground)
+        limits: list[tuple[Any, Array, Callable[[], Array]]] = [
+            (c.amax, ddth, lambda: acc * unit), (c.vmax, dth, lambda: vel * unit)]
+        if need_tau:
+            limits.append((c.tau_max, tau, lambda: tau_jac))
+        for limit, values, jac_fn in limits:
+            if limit is None:
+                continue
+            lim = np.asarray(limit, float)
+
+            def both(f: Callable[[], Array] = jac_fn) -> Array:
+                jv = f()
+                return np.concatenate([jv, -jv], axis=2)
+            add_penalty(np.concatenate([values - lim, -values - lim], axis=-1), both)
+        return np.concatenate(res, axis=2), (np.concatenate(jacs, axis=2) if derivatives else None), second, viol
+
+    def normal_equations(self, r: Array, jac: Array, second: Array | None) -> tuple[Array, Array, Array]:
+        """(JᵀJ + Σ r_i ∇²r_i ``(S, n, n)``, the diagonal of JᵀJ ``(S, n)``, Jᵀr ``(S, n)``), n = 2(M − 1)."""
+        S, n = r.shape[0], 2 * (self.M - 1)
+        jt = np.swapaxes(jac, -1, -2)
+        gn = jt @ jac  # (S, P, 8, 8)
+        g8 = (jt @ r[..., None]).reshape(S, -1)
+        full = (gn if second is None else gn + second).reshape(S, -1)
+        hess = (self.scatter_h_t @ full.T).T.reshape(S, n, n)
+        return hess, (self.scatter_d_t @ gn.reshape(S, -1).T).T, (self.scatter_g_t @ g8.T).T
+
+
+def screen(problem: Problem, paths: list[tuple[str, Array]], settings: ScreenSettings | None = None) -> list[Screened]:
+    """Damped Newton on the surrogate from every start at once; ``paths`` are (name, θ at the
+    M + 1 knots ``(M+1, 2)``) with M = ``settings.intervals``, ends as the problem's. A start
+    that comes within ``merge`` [rad] of a cheaper one stops there (it has joined its basin)."""
+    st = settings or ScreenSettings()
+    sur = _Surrogate(problem, st.intervals, st.penalty)
+    M = st.intervals
+    z = sur.spline.unknowns(np.stack([np.asarray(t, float) for _, t in paths]))
+    S, n = z.shape[0], 2 * (M - 1)
+
+    def newton_system(zz: Array) -> tuple[Array, Array, Array, Array, Array]:
+        """(cost, violation, Hessian, diagonal of JᵀJ, gradient) at the unknowns ``zz``."""
+        r, jac, second, viol = sur.residuals(zz)
+        assert jac is not None
+        return (np.einsum("spr,spr->s", r, r), viol, *sur.normal_equations(r, jac, second))
+
+    cost, viol, hess, diag, grad = newton_system(z)
+    lam = np.full(S, 1e-3)
+    its = np.zeros(S, dtype=int)
+    done = np.zeros(S, dtype=bool)
+    converged = np.zeros(S, dtype=bool)
+    idx = np.arange(n)
+    for it in range(st.max_iterations):
+        act = np.nonzero(~done)[0]
+        if act.size == 0:
+            break
+        lhs = hess[act]
+        lhs[:, idx, idx] += lam[act, None] * np.maximum(diag[act], 1e-9)
+        step = -np.linalg.solve(lhs, grad[act][..., None])[..., 0]
+        descent = np.einsum("si,si->s", step, grad[act]) < 0
+        z_try = z[act] + step.reshape(-1, M - 1, 2)
+        r_try = sur.residuals(z_try, derivatives=False)[0]
+        c_try = np.einsum("spr,spr->s", r_try, r_try)
+        better = descent & (c_try < cost[act])
+        its[act] += 1
+        small = better & ((cost[act] - c_try) <= st.tol * np.maximum(cost[act], 1e-12))
+        converged[act[small]] = True
+        done[act[small | (~better & (lam[act] > 1e10))]] = True
+        lam[act] = np.where(better, np.maximum(lam[act] / 3, 1e-12), lam[act] * 8)
+        acc = act[better & ~small]  # a converged start keeps its last point without new derivatives
+        z[act[small]] = z_try[small]
+        cost[act[small]] = c_try[small]
+        if acc.size:
+            z[acc] = z_try[better & ~small]
+            cost[acc], viol[acc], hess[acc], diag[acc], grad[acc] = newton_system(z[acc])
+        if st.merge > 0 and it % 5 == 4:
+            _merge(z, cost, done, st.merge)
+    if np.any(converged):  # the violation at the converged points
+        idx = np.nonzero(converged)[0]
+        viol[idx] = sur.residuals(z[idx], derivatives=False)[3]
+    cps = sur.spline.control_points(z)
+    return [Screened(name, float(cost[s]), cps[s], float(viol[s]), int(its[s]), bool(converged[s]))
+            for s, (name, _) in enumerate(paths)]
+
+
+def _merge(z: Array, cost: Array, done: NDArray[np.bool_], tol: float) -> None:
+    """Stop every running start within ``tol`` (max-norm of the unknowns) of a cheaper one."""
+    act = np.nonzero(~done)[0]
+    if act.size < 2:
+        return
+    order = act[np.argsort(cost[act])]
+    zz = z[order].reshape(len(order), -1)
+    dist = np.max(np.abs(zz[:, None, :] - zz[None, :, :]), axis=2)
+    near_cheaper = np.any(np.tril(dist < tol, k=-1), axis=1)
+    done[order[near_cheaper]] = True
+
+
+def fine_guess(problem: Problem, screened: Screened) -> Guess:
+    """A guess on the problem's grid from a screened spline: states at the nodes, controls (ZOH)
+    at mid-interval (inverse dynamics under torque control)."""
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    N, T = problem.N, problem.T
+    sp = _Spline(problem, screened.control_points.shape[0] - 3)
+    pos, vel, _ = sp.evaluate(screened.control_points, np.linspace(0.0, T, N + 1, dtype=float))
+    x = np.concatenate([pos, vel], axis=1)
+    x[0], x[-1] = problem.start.state, problem.goal.state
+    pm, vm, am = sp.evaluate(screened.control_points, (np.arange(N, dtype=float) + 0.5) * (T / N))
+    u = problem.arm.inverse_dynamics(pm, vm, am) if problem.control is ControlMode.TORQUE else am
+    return Guess(f"{screened.name} (spline M = {sp.M})", x, u, T,
+                 f"screened as a {sp.M}-interval spline from {screened.name}")
