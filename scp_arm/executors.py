@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["completed", "run_tasks"]
+__all__ = ["completed", "run_tasks", "workers"]
 
 
 def _is_dask(executor: Any) -> bool:
@@ -25,6 +26,21 @@ def _pool(jobs: int, n_tasks: int) -> Any:
 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     return ProcessPoolExecutor(max_workers=min(jobs, n_tasks), mp_context=ctx, initializer=_quiet_worker)
+
+
+@contextmanager
+def workers(executor: Any = None, jobs: int | None = None) -> Iterator[Any]:
+    """An executor for several :func:`run_tasks` calls in a row: ``executor`` itself when given,
+    None (serial) when ``jobs`` is 1 or the machine has one core, else ``jobs`` forked worker
+    processes (None: all cores) kept for the block — one fork instead of one per call."""
+    if executor is not None or jobs == 1 or (jobs is None and (os.cpu_count() or 1) == 1):
+        yield executor
+        return
+    pool = _pool(jobs or os.cpu_count() or 1, jobs or os.cpu_count() or 1)
+    try:
+        yield pool
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = None,

@@ -35,13 +35,13 @@ from typing import Any
 
 import numpy as np
 
-from .executors import run_tasks
+from .executors import run_tasks, workers
 from .guesses import Guess, starting_guesses
 from .model import Array
 from .problem import Objective, Problem
 from .progress import progress_bar
 from .result import LocalOptimum, Result, StartRecord, Status
-from .screen import Screened, ScreenSettings, fine_guess, screen
+from .screen import Screened, ScreenSettings, fine_guess, screen, spline_angles
 
 __all__ = ["SearchSettings", "SolveLocal", "best_screened", "distinct_optima", "path_description", "run_tasks",
            "screen_record", "screenable", "search", "start_record"]
@@ -57,6 +57,7 @@ class SearchSettings:
     screen_intervals: tuple[int, ...] = (24, 32)  # spline grids of the screen (energy objective); () : none
     refine: int = 3  # distinct screened paths of each grid refined by SCP on the problem's grid
     screen: ScreenSettings = field(default_factory=ScreenSettings)
+    screen_warm: bool = False  # grids after the first start from the previous grid's screened paths
     screen_chunk: int = 32  # starts per screening task (fixed: the answer does not depend on the workers)
     explore_iterations: int = 100  # convex solves allowed per refined or exploring start
     same_objective: float = 1e-6  # two optima are one when their objectives agree to this (relative) ...
@@ -162,16 +163,32 @@ def best_screened(screened: Sequence[Screened], count: int, st: SearchSettings) 
 
 
 def _screen_all(problem: Problem, starts: int | None, executor: Any, st: SearchSettings) -> tuple[list[Screened], int]:
-    """Every start screened on every grid of ``st.screen_intervals``; (results, starts per grid)."""
+    """Every start screened on every grid of ``st.screen_intervals``; (results, starts per grid).
+    With ``st.screen_warm`` the grids after the first start from the previous grid's paths."""
+    def tasks_for(M: int, paths: list[tuple[str, Array]]) -> list[_ScreenTask]:
+        return [_ScreenTask(problem, paths[i:i + st.screen_chunk], replace(st.screen, intervals=M))
+                for i in range(0, len(paths), st.screen_chunk)]
+
+    def flat(done: list[list[Screened]]) -> list[Screened]:
+        return [s for chunk in done for s in chunk]
+
+    if st.screen_warm:
+        out: list[Screened] = []
+        for k, M in enumerate(st.screen_intervals):
+            if k == 0:
+                paths = [(g.name, g.x[:, :2]) for g in starting_guesses(problem.replace(N=M), limit=starts)]
+            else:
+                knots = np.linspace(0.0, problem.T, M + 1)
+                paths = [(s.name, spline_angles(problem, s, knots)) for s in out[-len(paths):]]
+            out += flat(_run_all(_run_screen, tasks_for(M, paths), executor, st, f"screening M = {M}", "chunk"))
+        return out, len(paths)
     tasks: list[_ScreenTask] = []
     n_starts = 0
     for M in st.screen_intervals:
         paths = [(g.name, g.x[:, :2]) for g in starting_guesses(problem.replace(N=M), limit=starts)]
         n_starts = max(n_starts, len(paths))
-        tasks += [_ScreenTask(problem, paths[i:i + st.screen_chunk], replace(st.screen, intervals=M))
-                  for i in range(0, len(paths), st.screen_chunk)]
-    done = _run_all(_run_screen, tasks, executor, st, "screening", "chunk")
-    return [s for chunk in done for s in chunk], n_starts
+        tasks += tasks_for(M, paths)
+    return flat(_run_all(_run_screen, tasks, executor, st, "screening", "chunk")), n_starts
 
 
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
@@ -182,17 +199,18 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
     st = settings or SearchSettings()
     t0 = time.perf_counter()
     screened: list[Screened] = []
-    if screenable(problem) and st.screen_intervals and starts != 1:
-        screened, n_starts = _screen_all(problem, starts, executor, st)
-        t_screen = time.perf_counter() - t0
-        picked = [s for M in st.screen_intervals
-                  for s in best_screened([s for s in screened if s.intervals == M], st.refine, st)]
-        todo = starting_guesses(problem, limit=1) + [fine_guess(problem, s) for s in picked]
-    else:
-        todo = starting_guesses(problem, limit=starts)
-        n_starts, t_screen = len(todo), 0.0
-    tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
-    fine = _run_all(_run, tasks, executor, st, "starts", "start")
+    with workers(executor, st.jobs) as ex:  # one set of worker processes for both stages
+        if screenable(problem) and st.screen_intervals and starts != 1:
+            screened, n_starts = _screen_all(problem, starts, ex, st)
+            t_screen = time.perf_counter() - t0
+            picked = [s for M in st.screen_intervals
+                      for s in best_screened([s for s in screened if s.intervals == M], st.refine, st)]
+            todo = starting_guesses(problem, limit=1) + [fine_guess(problem, s) for s in picked]
+        else:
+            todo = starting_guesses(problem, limit=starts)
+            n_starts, t_screen = len(todo), 0.0
+        tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
+        fine = _run_all(_run, tasks, ex, st, "starts", "start")
     finals = [(g.name, r) for g, r in zip(todo, fine)]
     optima = distinct_optima(finals, st)
     records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in finals)
