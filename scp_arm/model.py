@@ -250,10 +250,20 @@ class Arm:
         return kin + self.g * (self.m1 * y1 + self.m2 * y2)
 
     def inverse_dynamics(self, theta: ArrayLike, dtheta: ArrayLike, ddtheta: ArrayLike) -> Array:
-        """τ = M(θ)θ̈ + c(θ, θ̇) + g(θ) [N·m], ``(..., 2)``."""
-        m = self.mass_matrix(theta)
-        acc = np.einsum("...ij,...j->...i", m, np.asarray(ddtheta, dtype=float))
-        return acc + self.coriolis(theta, dtheta) + self.gravity(theta)
+        """τ = M(θ)θ̈ + c(θ, θ̇) + g(θ) [N·m], ``(..., 2)`` (in closed form, one pass)."""
+        th, dth, ddth = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (theta, dtheta, ddtheta)))
+        m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
+        k = m2 * l1 * l2
+        c2, s2 = np.cos(th[..., 1]), np.sin(th[..., 1])
+        c1, c12 = np.cos(th[..., 0]), np.cos(th[..., 0] + th[..., 1])
+        d1, d2, a1, a2 = dth[..., 0], dth[..., 1], ddth[..., 0], ddth[..., 1]
+        m12 = m2 * l2 * l2 + k * c2
+        g2 = m2 * g * l2 * c12
+        tau = np.empty(th.shape)
+        tau[..., 0] = ((m1 * l1 * l1 + m2 * (l1 * l1 + l2 * l2) + 2 * k * c2) * a1 + m12 * a2
+                       - k * s2 * (2 * d1 * d2 + d2 * d2) + (m1 + m2) * l1 * g * c1 + g2)
+        tau[..., 1] = m12 * a1 + m2 * l2 * l2 * a2 + k * s2 * d1 * d1 + g2
+        return tau
 
     def inverse_dynamics_and_jacobians(self, theta: ArrayLike, dtheta: ArrayLike,
                                        ddtheta: ArrayLike) -> tuple[Array, Array, Array, Array]:

@@ -144,12 +144,11 @@ class _Surrogate:
         # (θ, θ̇, θ̈) of a point from its 4 control points, per angle: (P, 3, 4) → (P, 6, 8)
         self.basis = _basis(s) * np.array([1.0, 1 / h, 1 / h**2])[None, :, None]  # (P, 3, 4)
         self.L = np.einsum("pqi,ab->pqaib", self.basis, np.eye(2)).reshape(len(s), 6, 8)
-        self.LT = np.ascontiguousarray(np.swapaxes(self.L, 1, 2))
         self._scatter()
 
     def _scatter(self) -> None:
         """Sparse maps from a point's 8 × 8 products (8-vectors) to the dense JᵀJ (Jᵀr)."""
-        from scipy.sparse import csr_matrix
+        from scipy.sparse import block_diag, csr_matrix
 
         sp, n, P = self.spline, 2 * (self.M - 1), len(self.interval)
         cp = self.interval[:, None] + np.arange(4)  # (P, 4) control point indices
@@ -159,33 +158,39 @@ class _Surrogate:
         rows = np.arange(P * 64)
         cols = (var[:, i] * n + var[:, j]).ravel()
         data = (coef[:, i] * coef[:, j]).ravel()
-        self.scatter_h_t = csr_matrix((data, (cols, rows)), shape=(n * n, P * 64))
+        scatter_h = csr_matrix((data, (cols, rows)), shape=(n * n, P * 64))
         diag = (var[:, i] == var[:, j]).ravel()  # the products that land on the diagonal
-        self.scatter_d_t = csr_matrix((data[diag], (var[:, i].ravel()[diag], rows[diag])), shape=(n, P * 64))
-        self.scatter_g_t = csr_matrix((coef.ravel(), (var.ravel(), np.arange(P * 8))), shape=(n, P * 8))
+        scatter_d = csr_matrix((data[diag], (var[:, i].ravel()[diag], rows[diag])), shape=(n, P * 64))
+        scatter_g = csr_matrix((coef.ravel(), (var.ravel(), np.arange(P * 8))), shape=(n, P * 8))
+        # composed with the chain rule of each point, vec(Lᵀ X L) = (Lᵀ ⊗ Lᵀ) vec(X) and Lᵀ g: the maps
+        # take a point's (θ, θ̇, θ̈) Hessian (36 entries) and gradient (6) straight to the unknowns
+        lt = np.swapaxes(self.L, 1, 2)
+        kron = block_diag([np.kron(m, m) for m in lt], format="csr")
+        self.map_h = (scatter_h @ kron).tocsr()
+        self.map_d = (scatter_d @ kron).tocsr()
+        self.map_g = (scatter_g @ block_diag(list(lt), format="csr")).tocsr()
 
     def residuals(self, z: Array, derivatives: bool = True) -> tuple[Array, Array | None, Array | None, Array]:
-        """(r ``(S, P, R)``: R residuals per point; ∂r/∂(its 4 control points) ``(S, P, R, 8)``;
-        Σ r_i ∇²r_i of the objective's residuals in the same coordinates ``(S, P, 8, 8)`` (None
-        when they are linear); largest penalised violation ``(S,)``). Without ``derivatives``
-        the two middle entries are None."""
+        """(r ``(S, P, R)``: R residuals per point; their derivatives with respect to the point's
+        (θ, θ̇, θ̈) ``(S, P, R, 6)``; Σ r_i ∇²r_i of the objective's residuals in the same
+        coordinates ``(S, P, 6, 6)`` (None when they are linear); largest penalised violation
+        ``(S,)``). Without ``derivatives`` the two middle entries are None."""
         p, arm, c = self.p, self.p.arm, self.p.constraints
         S = z.shape[0]
         cp = self.spline.control_points(z)[:, self.interval[:, None] + np.arange(4)]  # (S, P, 4, 2)
         q = self.basis[None] @ cp
         th, dth, ddth = q[:, :, 0], q[:, :, 1], q[:, :, 2]
-        L = self.L  # (P, 6, 8): rows θ1 θ2 θ̇1 θ̇2 θ̈1 θ̈2, columns the 4 control points × 2 angles
         torque = p.control is ControlMode.TORQUE
         need_tau = torque or c.tau_max is not None
         res: list[Array] = []
         jacs: list[Array] = []
         viol = np.zeros(S)
-        pos, vel, acc = L[None, :, 0:2], L[None, :, 2:4], L[None, :, 4:6]  # ∂(θ, θ̇, θ̈)/∂(control points)
-        unit = np.broadcast_to(np.ones((1, 1, 1, 1)), th.shape[:2] + (1, 1))
 
-        def chain(d_q: Array, d_dq: Array, d_ddq: Array) -> Array:
-            """∂y/∂(control points) ``(S, P, r, 8)`` from ∂y/∂θ, ∂y/∂θ̇, ∂y/∂θ̈ ``(S, P, r, 2)``."""
-            return np.concatenate([d_q, d_dq, d_ddq], axis=3) @ L[None]
+        def unit_rows(which: int, rows: int = 2) -> Array:
+            """∂(θ, θ̇ or θ̈)/∂(θ, θ̇, θ̈) for ``which`` = 0, 1, 2: ``(S, P, 2, 6)``."""
+            e = np.zeros((rows, 6))
+            e[:, 2 * which:2 * which + 2] = np.eye(2)[:rows]
+            return np.broadcast_to(e, th.shape[:2] + (rows, 6))
 
         def add_penalty(excess: Array, jac: Callable[[], Array]) -> None:
             nonlocal viol
@@ -201,36 +206,37 @@ class _Surrogate:
         if need_tau:
             if derivatives:
                 tau, d_th, d_dth, mass = arm.inverse_dynamics_and_jacobians(th, dth, ddth)
-                tau_jac = chain(d_th, d_dth, mass)
+                tau_jac = np.concatenate([d_th, d_dth, mass], axis=3)  # (S, P, 2, 6)
             else:
                 tau = arm.inverse_dynamics(th, dth, ddth)
         if torque:
             res.append(tau * self.sw)
             if derivatives:
                 jacs.append(tau_jac * self.sw[..., None])
-                local = arm.inverse_dynamics_hessian(th, dth, ddth, tau * self.sw**2)  # (S, P, 6, 6)
-                second = (self.LT[None] @ local) @ L[None]
+                second = arm.inverse_dynamics_hessian(th, dth, ddth, tau * self.sw**2)  # (S, P, 6, 6)
         else:
             res.append(ddth * self.sw)
             if derivatives:
-                jacs.append(acc * unit * self.sw[..., None])
+                jacs.append(unit_rows(2) * self.sw[..., None])
         if c.theta2_bounds is not None:
             lo, hi = c.theta2_bounds
             t2 = th[..., 1:2]
 
             def j_theta2() -> Array:
-                j2 = pos[:, :, 1:2] * unit
-                return np.concatenate([j2, -j2], axis=2)
-            add_penalty(np.concatenate([t2 - hi, lo - t2], axis=-1), j_theta2)
+                e2 = np.zeros((2, 6))
+                e2[0, 1], e2[1, 1] = 1.0, -1.0
+                return np.broadcast_to(e2, th.shape[:2] + (2, 6))
+            if t2.max() > hi or t2.min() < lo:  # (the common case, inside: nothing to add)
+                add_penalty(np.concatenate([t2 - hi, lo - t2], axis=-1), j_theta2)
         if c.ground:
             y = np.stack([arm.elbow_position(th)[..., 1], arm.ee_position(th)[..., 1]], axis=-1)
 
             def j_ground() -> Array:
                 dy = np.stack([arm.elbow_jacobian(th)[..., 1, :], arm.ee_jacobian(th)[..., 1, :]], axis=-2)
-                return -(dy @ pos)
+                return -np.concatenate([dy, np.zeros(dy.shape[:-1] + (4,))], axis=-1)
             add_penalty(c.ground_margin - y, j_ground)
         limits: list[tuple[Any, Array, Callable[[], Array]]] = [
-            (c.amax, ddth, lambda: acc * unit), (c.vmax, dth, lambda: vel * unit)]
+            (c.amax, ddth, lambda: unit_rows(2)), (c.vmax, dth, lambda: unit_rows(1))]
         if need_tau:
             limits.append((c.tau_max, tau, lambda: tau_jac))
         for limit, values, jac_fn in limits:
@@ -245,14 +251,16 @@ class _Surrogate:
         return np.concatenate(res, axis=2), (np.concatenate(jacs, axis=2) if derivatives else None), second, viol
 
     def normal_equations(self, r: Array, jac: Array, second: Array | None) -> tuple[Array, Array, Array]:
-        """(JᵀJ + Σ r_i ∇²r_i ``(S, n, n)``, the diagonal of JᵀJ ``(S, n)``, Jᵀr ``(S, n)``), n = 2(M − 1)."""
+        """(JᵀJ + Σ r_i ∇²r_i ``(S, n, n)``, the diagonal of JᵀJ ``(S, n)``, Jᵀr ``(S, n)``), n = 2(M − 1),
+        from the points' residuals ``(S, P, R)``, their derivatives in the points' (θ, θ̇, θ̈)
+        ``(S, P, R, 6)`` and the second-order terms ``(S, P, 6, 6)``."""
         S, n = r.shape[0], 2 * (self.M - 1)
-        jt = np.swapaxes(jac, -1, -2)
-        gn = jt @ jac  # (S, P, 8, 8)
-        g8 = (jt @ r[..., None]).reshape(S, -1)
-        full = (gn if second is None else gn + second).reshape(S, -1)
-        hess = (self.scatter_h_t @ full.T).T.reshape(S, n, n)
-        return hess, (self.scatter_d_t @ gn.reshape(S, -1).T).T, (self.scatter_g_t @ g8.T).T
+        gn = np.swapaxes(jac, -1, -2) @ jac  # (S, P, 6, 6)
+        g6 = np.einsum("spr,spri->spi", r, jac).reshape(S, -1)
+        gn_flat = gn.reshape(S, -1)
+        full = gn_flat if second is None else gn_flat + second.reshape(S, -1)
+        hess = (self.map_h @ full.T).T.reshape(S, n, n)
+        return hess, (self.map_d @ gn_flat.T).T, (self.map_g @ g6.T).T
 
 
 def screen(problem: Problem, paths: list[tuple[str, Array]], settings: ScreenSettings | None = None) -> list[Screened]:

@@ -58,7 +58,8 @@ class SearchSettings:
     refine: int = 3  # distinct screened paths of each grid refined by SCP on the problem's grid
     screen: ScreenSettings = field(default_factory=ScreenSettings)
     screen_warm: bool = False  # grids after the first start from the previous grid's screened paths
-    screen_chunk: int = 32  # starts per screening task (fixed: the answer does not depend on the workers)
+    screen_chunk: int = 61  # starts per screening task, fixed (the answer does not depend on the workers): the
+    # 121 starts in two chunks per grid
     explore_iterations: int = 100  # convex solves allowed per refined or exploring start
     same_objective: float = 1e-6  # two optima are one when their objectives agree to this (relative) ...
     same_path: float = 0.05  # ... and their angles to this [rad] at every node
