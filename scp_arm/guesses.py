@@ -216,7 +216,7 @@ def random_via_guesses(problem: Problem, count: int = _RANDOM_STARTS) -> list[Gu
     return out
 
 
-def starting_guesses(problem: Problem, limit: int | None = None) -> list[Guess]:
+def starting_guesses(problem: Problem, limit: int | None = None, random: bool = True) -> list[Guess]:
     """Up to ``limit`` (None: all) deterministic initial guesses for one joint-space problem:
 
     1. "direct": :func:`initial_guess`;
@@ -224,7 +224,7 @@ def starting_guesses(problem: Problem, limit: int | None = None) -> list[Guess]:
        limit on the side of the end states' mean θ2;
     3. "raised": through a via point at T/2 with the upper arm 0.6 rad above the mean θ1;
     4. … the path-class guesses (:func:`path_class_guesses`);
-    5. … the seeded random two-via-point guesses (:func:`random_via_guesses`).
+    5. … the seeded random via-point guesses (:func:`random_via_guesses`), unless ``random`` is False.
     """
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
     cap = 10**6 if limit is None else limit
@@ -240,6 +240,6 @@ def starting_guesses(problem: Problem, limit: int | None = None) -> list[Guess]:
             out.append(g)
     if len(out) < cap:
         out += path_class_guesses(problem)[: cap - len(out)]
-    if len(out) < cap:
+    if len(out) < cap and random:
         out += random_via_guesses(problem)[: cap - len(out)]
     return out

@@ -36,7 +36,7 @@ from .guesses import Guess
 from .model import Array
 from .problem import ControlMode, JointBC, Problem
 
-__all__ = ["ScreenSettings", "Screened", "fine_guess", "screen", "spline_angles"]
+__all__ = ["ScreenSettings", "Screened", "fine_guess", "screen"]
 
 #: Gauss–Legendre points on [0, 1] and their weights
 _GAUSS_S = 0.5 + 0.5 * np.array([-1.0, 1.0]) / np.sqrt(3.0)
@@ -328,11 +328,6 @@ def _merge(z: Array, cost: Array, done: NDArray[np.bool_], tol: float) -> None:
     dist = np.max(np.abs(zz[:, None, :] - zz[None, :, :]), axis=2)
     near_cheaper = np.any(np.tril(dist < tol, k=-1), axis=1)
     done[order[near_cheaper]] = True
-
-
-def spline_angles(problem: Problem, screened: Screened, t: Array) -> Array:
-    """θ ``(len(t), 2)`` of a screened spline at times ``t`` [s]."""
-    return _Spline(problem, screened.intervals).evaluate(screened.control_points, t)[0]
 
 
 def fine_guess(problem: Problem, screened: Screened) -> Guess:

@@ -41,7 +41,7 @@ from .model import Array
 from .problem import Objective, Problem
 from .progress import progress_bar
 from .result import LocalOptimum, Result, StartRecord, Status
-from .screen import Screened, ScreenSettings, fine_guess, screen, spline_angles
+from .screen import Screened, ScreenSettings, fine_guess, screen
 
 __all__ = ["SearchSettings", "SolveLocal", "best_screened", "distinct_optima", "path_description", "run_tasks",
            "screen_record", "screenable", "search", "start_record"]
@@ -57,9 +57,9 @@ class SearchSettings:
     screen_intervals: tuple[int, ...] = (24, 32)  # spline grids of the screen (energy objective); () : none
     refine: int = 3  # distinct screened paths of each grid refined by SCP on the problem's grid
     screen: ScreenSettings = field(default_factory=ScreenSettings)
-    screen_warm: bool = False  # grids after the first start from the previous grid's screened paths
-    screen_chunk: int = 61  # starts per screening task, fixed (the answer does not depend on the workers): the
-    # 121 starts in two chunks per grid
+    random_on_every_grid: bool = False  # the seeded random starts on the finer grids too (measured: no optimum
+    # gained on the study's 33 moves, 14 % more Newton iterations)
+    screen_chunks: int = 2  # screening tasks per grid (fixed, so the answer does not depend on the workers)
     explore_iterations: int = 100  # convex solves allowed per refined or exploring start
     same_objective: float = 1e-6  # two optima are one when their objectives agree to this (relative) ...
     same_path: float = 0.05  # ... and their angles to this [rad] at every node
@@ -164,32 +164,21 @@ def best_screened(screened: Sequence[Screened], count: int, st: SearchSettings) 
 
 
 def _screen_all(problem: Problem, starts: int | None, executor: Any, st: SearchSettings) -> tuple[list[Screened], int]:
-    """Every start screened on every grid of ``st.screen_intervals``; (results, starts per grid).
-    With ``st.screen_warm`` the grids after the first start from the previous grid's paths."""
+    """Every start screened on every grid of ``st.screen_intervals`` (the seeded random ones on the
+    first grid only, unless ``st.random_on_every_grid``); (results, starts of the first grid)."""
     def tasks_for(M: int, paths: list[tuple[str, Array]]) -> list[_ScreenTask]:
-        return [_ScreenTask(problem, paths[i:i + st.screen_chunk], replace(st.screen, intervals=M))
-                for i in range(0, len(paths), st.screen_chunk)]
+        size = max(1, math.ceil(len(paths) / st.screen_chunks))
+        return [_ScreenTask(problem, paths[i:i + size], replace(st.screen, intervals=M))
+                for i in range(0, len(paths), size)]
 
-    def flat(done: list[list[Screened]]) -> list[Screened]:
-        return [s for chunk in done for s in chunk]
-
-    if st.screen_warm:
-        out: list[Screened] = []
-        for k, M in enumerate(st.screen_intervals):
-            if k == 0:
-                paths = [(g.name, g.x[:, :2]) for g in starting_guesses(problem.replace(N=M), limit=starts)]
-            else:
-                knots = np.linspace(0.0, problem.T, M + 1)
-                paths = [(s.name, spline_angles(problem, s, knots)) for s in out[-len(paths):]]
-            out += flat(_run_all(_run_screen, tasks_for(M, paths), executor, st, f"screening M = {M}", "chunk"))
-        return out, len(paths)
     tasks: list[_ScreenTask] = []
     n_starts = 0
-    for M in st.screen_intervals:
-        paths = [(g.name, g.x[:, :2]) for g in starting_guesses(problem.replace(N=M), limit=starts)]
+    for k, M in enumerate(st.screen_intervals):
+        guesses = starting_guesses(problem.replace(N=M), limit=starts, random=k == 0 or st.random_on_every_grid)
+        paths = [(g.name, g.x[:, :2]) for g in guesses]
         n_starts = max(n_starts, len(paths))
         tasks += tasks_for(M, paths)
-    return flat(_run_all(_run_screen, tasks, executor, st, "screening", "chunk")), n_starts
+    return [s for chunk in _run_all(_run_screen, tasks, executor, st, "screening", "chunk") for s in chunk], n_starts
 
 
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,

@@ -84,6 +84,18 @@ def test_bench_runs_at_a_tiny_size(tmp_path, capsys):
     assert (tmp_path / "bench.md").exists() and (tmp_path / "bench_scaling.png").exists()
 
 
+def test_bench_rows_run_at_their_own_grids_unless_grids_are_named(monkeypatch):
+    import scp_arm.bench as bench
+
+    seen: list[tuple[str, int]] = []
+    monkeypatch.setattr(bench, "_measure", lambda name, n, reps: seen.append((name, n)))
+    bench.run_bench(presets=("torque", "torque-search"))
+    assert seen == [("torque", n) for n in bench.DEFAULT_NS] + [("torque-search", 60), ("torque-search", 100)]
+    seen.clear()
+    bench.run_bench((10,), presets=("torque", "torque-search"))
+    assert seen == [("torque", 10), ("torque-search", 10)]
+
+
 def test_bench_bad_input(capsys):
     assert main(["bench", "--N", "1"]) == 2
     assert "N >= 2" in capsys.readouterr().err
