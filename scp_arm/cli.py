@@ -329,8 +329,7 @@ def _branch_line(b: Branch) -> str:
 
 def _optimum_line(k: int, o: LocalOptimum, free_time: bool) -> str:
     return (f"  local optimum {k}: {'T' if free_time else 'J'} = {o.objective:.10g}, {o.path_class}, "
-            f"reached from {len(o.starts)} "
-            f"start{'s' if len(o.starts) != 1 else ''}")
+            f"reached by {len(o.starts)} local solve{'s' if len(o.starts) != 1 else ''}")
 
 
 def _solve(args: argparse.Namespace) -> int:

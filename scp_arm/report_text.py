@@ -326,10 +326,11 @@ Without the final yaw, every IK combination is solved ({' or '.join(str(s) for s
 initial guesses each) and the best is returned: J = {rr.objective:.10g} ({rr.optimality or rr.status.value}).
 
 Columns: *branch* — the elbow configuration at the start → at the goal; *goal configuration* — its joint
-angles [rad]; *best J* — the best optimum of the combination [(N·m)²]; *guesses* — how many starts, with the J
-each reached (— where a start did not converge); *path* — the class of the best path, or why none is optimal.
+angles [rad]; *best J* — the best optimum of the combination [(N·m)²]; *guesses* — how many starts were
+screened and how many SCP runs (the straight line and the refined screened paths) solved, with the J each run
+reached (— where it did not converge); *path* — the class of the best path, or why none is optimal.
 
-| branch | goal configuration | status | best J | guesses (J per guess) | path |
+| branch | goal configuration | status | best J | guesses (J per SCP run) | path |
 |---|---|---|---|---|---|
 {chr(10).join(_branch_row(b) for b in rr.branches)}
 

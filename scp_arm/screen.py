@@ -248,6 +248,11 @@ class _Surrogate:
                 jv = f()
                 return np.concatenate([jv, -jv], axis=2)
             add_penalty(np.concatenate([values - lim, -values - lim], axis=-1), both)
+            if derivatives and values is tau:  # τ is nonlinear: its penalty's second-order term
+                w = self.sr**2 * (np.maximum(tau - lim, 0.0) - np.maximum(-tau - lim, 0.0))
+                if np.any(w):
+                    extra = arm.inverse_dynamics_hessian(th, dth, ddth, w)
+                    second = extra if second is None else second + extra
         return np.concatenate(res, axis=2), (np.concatenate(jacs, axis=2) if derivatives else None), second, viol
 
     def normal_equations(self, r: Array, jac: Array, second: Array | None) -> tuple[Array, Array, Array]:

@@ -29,7 +29,8 @@ def test_acceleration_energy_screen_is_the_cubic_of_the_closed_form():
     np.testing.assert_allclose(pos, problem.start.theta + np.outer(3 * s**2 - 2 * s**3, delta), atol=1e-7)
 
 
-@pytest.mark.parametrize("constraints", [Constraints(), Constraints(ground=True, tau_max=20.0, vmax=3.0, amax=8.0)])
+@pytest.mark.parametrize("constraints", [Constraints(), Constraints(tau_max=20.0, vmax=3.0, amax=8.0),
+                                         Constraints(ground=True, tau_max=20.0, vmax=3.0, amax=8.0)])
 @pytest.mark.parametrize("control", ["torque", "accel"])
 def test_surrogate_derivatives_against_finite_differences(constraints, control):
     problem = preset("torque", control=control, arm=Arm(m1=2.1, m2=1.3, l1=0.6, l2=0.4), constraints=constraints)
@@ -48,10 +49,11 @@ def test_surrogate_derivatives_against_finite_differences(constraints, control):
             # the gradient Jᵀr is exact: compare with the difference of the cost ½Σr²
             dcost = 0.5 * (np.sum(rp**2, axis=(1, 2)) - np.sum(rm**2, axis=(1, 2))) / (2 * eps)
             np.testing.assert_allclose(grad[:, 2 * i + a], dcost, rtol=1e-5, atol=1e-5)
-            if control == "torque" and not constraints.ground:  # the exact Hessian (no penalties active)
+            if not constraints.ground:  # the exact Hessian (the ground's penalty is Gauss–Newton only)
                 dgrad = (sur.normal_equations(rp, jp, sp)[2] - sur.normal_equations(rm, jm, sm)[2]) / (2 * eps)
                 np.testing.assert_allclose(hess[:, :, 2 * i + a], dgrad, rtol=1e-5, atol=1e-5 * np.abs(hess).max())
-    gn = np.einsum("sii->si", hess) if control == "accel" and not constraints.ground else None
+    linear = control == "accel" and not constraints.ground and constraints.tau_max is None
+    gn = np.einsum("sii->si", hess) if linear else None
     if gn is not None:  # linear residuals: the Hessian is JᵀJ
         np.testing.assert_allclose(diag, gn, rtol=1e-12)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scp_arm import InvalidParameterError, JointBC, Status, preset, solve
+from scp_arm import Constraints, InvalidParameterError, JointBC, Status, preset, solve
 from scp_arm.guesses import starting_guesses
 
 
@@ -84,3 +84,15 @@ def test_the_answer_does_not_depend_on_the_workers():
         assert other.objective == serial.objective
         np.testing.assert_array_equal(other.x, serial.x)
         assert [s.objective for s in other.starts] == [s.objective for s in serial.starts]
+
+
+def test_search_finds_the_swing_under_a_torque_limit_the_straight_line_cannot_meet():
+    # |τ| ≤ 5 N·m cannot even hold the arm at the start, so the straight line stalls; the swing past
+    # hanging needs at most 1.82 N·m and stays the optimum (J = 1.37809 at N = 40, as without the
+    # limit). The screen's torque penalty carries its second-order term, or its Newton steps stall.
+    problem = preset("torque", N=40, constraints=Constraints(tau_max=5.0))
+    assert solve(problem, starts=1, verify_continuous=False).status is not Status.OPTIMAL
+    found = solve(problem)
+    assert found.status is Status.OPTIMAL and found.verification.passed
+    assert found.objective == pytest.approx(1.37809, rel=1e-4)
+    assert np.abs(found.u).max() <= 5.0 + 1e-8
