@@ -58,7 +58,7 @@ class SearchSettings:
     refine: int = 3  # distinct screened paths of each grid refined by SCP on the problem's grid
     screen: ScreenSettings = field(default_factory=ScreenSettings)
     random_on_every_grid: bool = False  # the seeded random starts on the finer grids too (measured: no optimum
-    # gained on the study's 33 moves, 14 % more Newton iterations)
+    # gained on the study's 33 moves, 16 % more Newton iterations)
     screen_chunks: int = 2  # screening tasks per grid (fixed, so the answer does not depend on the workers)
     explore_iterations: int = 100  # convex solves allowed per refined or exploring start
     same_objective: float = 1e-6  # two optima are one when their objectives agree to this (relative) ...
