@@ -86,7 +86,7 @@ class _Spline:
 
     def __init__(self, problem: Problem, intervals: int) -> None:
         assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
-        self.M, self.T = intervals, problem.T
+        self.M = intervals
         self.h = problem.T / intervals
         h = self.h
         th0, thM = np.asarray(problem.start.theta, float), np.asarray(problem.goal.theta, float)
@@ -127,6 +127,64 @@ class _Spline:
         return out[:, 0], out[:, 1] / self.h, out[:, 2] / self.h**2
 
 
+class _Terms:
+    """The residual blocks of one evaluation at P points of S starts, collected term by term:
+    values ``(S, P, r)``, their derivatives in the points' (θ, θ̇, θ̈) ``(S, P, r, 6)`` (only with
+    ``derivatives``), the sum of the residuals' second-order terms and the largest violation."""
+
+    def __init__(self, shape: tuple[int, ...], derivatives: bool, sr: float) -> None:
+        self.shape, self.derivatives, self.sr = shape, derivatives, sr
+        self.res: list[Array] = []
+        self.jacs: list[Array] = []
+        self.second: Array | None = None
+        self.viol = np.zeros(shape[0])
+
+    def unit(self, which: int) -> Array:
+        """∂(θ, θ̇ or θ̈ for ``which`` = 0, 1, 2)/∂(θ, θ̇, θ̈): ``(S, P, 2, 6)``."""
+        e = np.zeros((2, 6))
+        e[:, 2 * which:2 * which + 2] = np.eye(2)
+        return np.broadcast_to(e, self.shape + (2, 6))
+
+    def add(self, values: Array, jac: Callable[[], Array], second: Callable[[], Array] | None = None) -> None:
+        """A block of residuals; its derivatives (and second-order term) evaluated only when needed."""
+        self.res.append(values)
+        if self.derivatives:
+            self.jacs.append(jac())
+            if second is not None:
+                self._add_second(second())
+
+    def _add_second(self, h: Array) -> None:
+        self.second = h if self.second is None else self.second + h
+
+    def penalty(self, excess: Array, jac: Callable[[], Array]) -> bool:
+        """√ρ·max(0, excess) with ``jac`` = ∂excess; nothing (False) when no component is positive:
+        zero residuals add nothing to the cost, JᵀJ or Jᵀr."""
+        active = excess > 0
+        if not active.any():
+            return False
+        self.viol = np.maximum(self.viol, np.max(np.where(active, excess, 0.0), axis=(1, 2)))
+        self.add(self.sr * np.where(active, excess, 0.0), lambda: self.sr * jac() * active[..., None])
+        return True
+
+    def limit(self, values: Array, limit: Any, jac: Callable[[], Array],
+              hessian: Callable[[Array], Array] | None = None) -> None:
+        """|values| ≤ limit as two penalties; ``hessian(w)`` = ∇²(wᵀ values) when values are nonlinear
+        (their penalty's second-order term ρ Σ excess·∇²(±values))."""
+        lim = np.asarray(limit, float)
+        excess = np.concatenate([values - lim, -values - lim], axis=-1)
+
+        def both() -> Array:
+            jv = jac()
+            return np.concatenate([jv, -jv], axis=2)
+        if self.penalty(excess, both) and hessian is not None and self.derivatives:
+            over = np.maximum(excess, 0.0)
+            self._add_second(hessian(self.sr**2 * (over[..., :2] - over[..., 2:])))
+
+    def result(self) -> tuple[Array, Array | None, Array | None, Array]:
+        jac = np.concatenate(self.jacs, axis=2) if self.derivatives else None
+        return np.concatenate(self.res, axis=2), jac, self.second, self.viol
+
+
 class _Surrogate:
     """Residuals, Jacobians and Hessians of the screen's least squares, batched over starts."""
 
@@ -147,7 +205,8 @@ class _Surrogate:
         self._scatter()
 
     def _scatter(self) -> None:
-        """Sparse maps from a point's 8 × 8 products (8-vectors) to the dense JᵀJ (Jᵀr)."""
+        """Sparse maps from a point's (θ, θ̇, θ̈) Hessian (6 × 6) and gradient (6) to the dense ones of
+        the unknowns, and to the diagonal of the Hessian."""
         from scipy.sparse import block_diag, csr_matrix
 
         sp, n, P = self.spline, 2 * (self.M - 1), len(self.interval)
@@ -172,88 +231,63 @@ class _Surrogate:
 
     def residuals(self, z: Array, derivatives: bool = True) -> tuple[Array, Array | None, Array | None, Array]:
         """(r ``(S, P, R)``: R residuals per point; their derivatives with respect to the point's
-        (θ, θ̇, θ̈) ``(S, P, R, 6)``; Σ r_i ∇²r_i of the objective's residuals in the same
-        coordinates ``(S, P, 6, 6)`` (None when they are linear); largest penalised violation
-        ``(S,)``). Without ``derivatives`` the two middle entries are None."""
-        p, arm, c = self.p, self.p.arm, self.p.constraints
-        S = z.shape[0]
+        (θ, θ̇, θ̈) ``(S, P, R, 6)``; Σ r_i ∇²r_i of the residuals in the same coordinates
+        ``(S, P, 6, 6)`` (None when they are linear; the ground's penalty is Gauss–Newton only);
+        largest penalised violation ``(S,)``). Without ``derivatives`` the two middle entries are None."""
         cp = self.spline.control_points(z)[:, self.interval[:, None] + np.arange(4)]  # (S, P, 4, 2)
         q = self.basis[None] @ cp
         th, dth, ddth = q[:, :, 0], q[:, :, 1], q[:, :, 2]
-        torque = p.control is ControlMode.TORQUE
-        need_tau = torque or c.tau_max is not None
-        res: list[Array] = []
-        jacs: list[Array] = []
-        viol = np.zeros(S)
+        terms = _Terms(th.shape[:2], derivatives, self.sr)
+        tau, tau_jac = self._objective(terms, th, dth, ddth)
+        self._penalties(terms, th, dth, ddth, tau, tau_jac)
+        return terms.result()
 
-        def unit_rows(which: int, rows: int = 2) -> Array:
-            """∂(θ, θ̇ or θ̈)/∂(θ, θ̇, θ̈) for ``which`` = 0, 1, 2: ``(S, P, 2, 6)``."""
-            e = np.zeros((rows, 6))
-            e[:, 2 * which:2 * which + 2] = np.eye(2)[:rows]
-            return np.broadcast_to(e, th.shape[:2] + (rows, 6))
-
-        def add_penalty(excess: Array, jac: Callable[[], Array]) -> None:
-            nonlocal viol
-            active = excess > 0
-            if not active.any():  # zero residuals add nothing to the cost, JᵀJ or Jᵀr
-                return
-            viol = np.maximum(viol, np.max(np.where(active, excess, 0.0), axis=(1, 2)))
-            res.append(self.sr * np.where(active, excess, 0.0))
-            if derivatives:
-                jacs.append(self.sr * jac() * active[..., None])
-
-        second = None
-        if need_tau:
-            if derivatives:
-                tau, d_th, d_dth, mass = arm.inverse_dynamics_and_jacobians(th, dth, ddth)
-                tau_jac = np.concatenate([d_th, d_dth, mass], axis=3)  # (S, P, 2, 6)
-            else:
-                tau = arm.inverse_dynamics(th, dth, ddth)
-        if torque:
-            res.append(tau * self.sw)
-            if derivatives:
-                jacs.append(tau_jac * self.sw[..., None])
-                second = arm.inverse_dynamics_hessian(th, dth, ddth, tau * self.sw**2)  # (S, P, 6, 6)
+    def _objective(self, terms: _Terms, th: Array, dth: Array,
+                   ddth: Array) -> tuple[Array | None, Callable[[], Array] | None]:
+        """The cost's residuals √w·u at the Gauss points; returns τ and its derivatives when a
+        torque term needs them (torque control or a torque limit), else (None, None)."""
+        p, arm = self.p, self.p.arm
+        if p.control is not ControlMode.TORQUE and p.constraints.tau_max is None:
+            terms.add(ddth * self.sw, lambda: terms.unit(2) * self.sw[..., None])
+            return None, None
+        if terms.derivatives:
+            tau, d_th, d_dth, mass = arm.inverse_dynamics_and_jacobians(th, dth, ddth)
+            tau_jac = np.concatenate([d_th, d_dth, mass], axis=3)  # (S, P, 2, 6)
         else:
-            res.append(ddth * self.sw)
-            if derivatives:
-                jacs.append(unit_rows(2) * self.sw[..., None])
+            tau = arm.inverse_dynamics(th, dth, ddth)
+        if p.control is ControlMode.TORQUE:
+            terms.add(tau * self.sw, lambda: tau_jac * self.sw[..., None],
+                      lambda: arm.inverse_dynamics_hessian(th, dth, ddth, tau * self.sw**2))
+        else:
+            terms.add(ddth * self.sw, lambda: terms.unit(2) * self.sw[..., None])
+        return tau, (lambda: tau_jac)
+
+    def _penalties(self, terms: _Terms, th: Array, dth: Array, ddth: Array, tau: Array | None,
+                   tau_jac: Callable[[], Array] | None) -> None:
+        """The inequalities' penalties: θ2 bounds, ground, acceleration, velocity and torque limits."""
+        arm, c = self.p.arm, self.p.constraints
         if c.theta2_bounds is not None:
             lo, hi = c.theta2_bounds
             t2 = th[..., 1:2]
-
-            def j_theta2() -> Array:
+            if t2.max() > hi or t2.min() < lo:  # (the common case, inside: nothing to add)
                 e2 = np.zeros((2, 6))
                 e2[0, 1], e2[1, 1] = 1.0, -1.0
-                return np.broadcast_to(e2, th.shape[:2] + (2, 6))
-            if t2.max() > hi or t2.min() < lo:  # (the common case, inside: nothing to add)
-                add_penalty(np.concatenate([t2 - hi, lo - t2], axis=-1), j_theta2)
+                terms.penalty(np.concatenate([t2 - hi, lo - t2], axis=-1),
+                              lambda: np.broadcast_to(e2, th.shape[:2] + (2, 6)))
         if c.ground:
             y = np.stack([arm.elbow_position(th)[..., 1], arm.ee_position(th)[..., 1]], axis=-1)
 
             def j_ground() -> Array:
                 dy = np.stack([arm.elbow_jacobian(th)[..., 1, :], arm.ee_jacobian(th)[..., 1, :]], axis=-2)
                 return -np.concatenate([dy, np.zeros(dy.shape[:-1] + (4,))], axis=-1)
-            add_penalty(c.ground_margin - y, j_ground)
-        limits: list[tuple[Any, Array, Callable[[], Array]]] = [
-            (c.amax, ddth, lambda: unit_rows(2)), (c.vmax, dth, lambda: unit_rows(1))]
-        if need_tau:
-            limits.append((c.tau_max, tau, lambda: tau_jac))
-        for limit, values, jac_fn in limits:
-            if limit is None:
-                continue
-            lim = np.asarray(limit, float)
-
-            def both(f: Callable[[], Array] = jac_fn) -> Array:
-                jv = f()
-                return np.concatenate([jv, -jv], axis=2)
-            add_penalty(np.concatenate([values - lim, -values - lim], axis=-1), both)
-            if derivatives and values is tau:  # τ is nonlinear: its penalty's second-order term
-                w = self.sr**2 * (np.maximum(tau - lim, 0.0) - np.maximum(-tau - lim, 0.0))
-                if np.any(w):
-                    extra = arm.inverse_dynamics_hessian(th, dth, ddth, w)
-                    second = extra if second is None else second + extra
-        return np.concatenate(res, axis=2), (np.concatenate(jacs, axis=2) if derivatives else None), second, viol
+            terms.penalty(c.ground_margin - y, j_ground)
+        if c.amax is not None:
+            terms.limit(ddth, c.amax, lambda: terms.unit(2))
+        if c.vmax is not None:
+            terms.limit(dth, c.vmax, lambda: terms.unit(1))
+        if c.tau_max is not None:
+            assert tau is not None and tau_jac is not None
+            terms.limit(tau, c.tau_max, tau_jac, lambda w: arm.inverse_dynamics_hessian(th, dth, ddth, w))
 
     def normal_equations(self, r: Array, jac: Array, second: Array | None) -> tuple[Array, Array, Array]:
         """(JᵀJ + Σ r_i ∇²r_i ``(S, n, n)``, the diagonal of JᵀJ ``(S, n)``, Jᵀr ``(S, n)``), n = 2(M − 1),
@@ -316,8 +350,8 @@ def screen(problem: Problem, paths: list[tuple[str, Array]], settings: ScreenSet
         if st.merge > 0 and it % 5 == 4:
             _merge(z, cost, done, st.merge)
     if np.any(converged):  # the violation at the converged points
-        idx = np.nonzero(converged)[0]
-        viol[idx] = sur.residuals(z[idx], derivatives=False)[3]
+        ended = np.nonzero(converged)[0]
+        viol[ended] = sur.residuals(z[ended], derivatives=False)[3]
     cps = sur.spline.control_points(z)
     return [Screened(name, float(cost[s]), cps[s], float(viol[s]), int(its[s]), bool(converged[s]))
             for s, (name, _) in enumerate(paths)]
@@ -340,7 +374,7 @@ def fine_guess(problem: Problem, screened: Screened) -> Guess:
     at mid-interval (inverse dynamics under torque control)."""
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
     N, T = problem.N, problem.T
-    sp = _Spline(problem, screened.control_points.shape[0] - 3)
+    sp = _Spline(problem, screened.intervals)
     pos, vel, _ = sp.evaluate(screened.control_points, np.linspace(0.0, T, N + 1, dtype=float))
     x = np.concatenate([pos, vel], axis=1)
     x[0], x[-1] = problem.start.state, problem.goal.state
