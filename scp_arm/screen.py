@@ -38,6 +38,8 @@ from .problem import ControlMode, JointBC, Problem
 
 __all__ = ["ScreenSettings", "Screened", "fine_guess", "screen"]
 
+#: half-bandwidth of the Hessian in the unknowns (a point moves 4 control points of 2 angles)
+BAND = 7
 #: Gauss–Legendre points on [0, 1] and their weights
 _GAUSS_S = 0.5 + 0.5 * np.array([-1.0, 1.0]) / np.sqrt(3.0)
 _GAUSS_W = np.array([0.5, 0.5])
@@ -205,21 +207,26 @@ class _Surrogate:
         self._scatter()
 
     def _scatter(self) -> None:
-        """Sparse maps from a point's (θ, θ̇, θ̈) Hessian (6 × 6) and gradient (6) to the dense ones of
-        the unknowns, and to the diagonal of the Hessian."""
+        """Sparse maps from a point's (θ, θ̇, θ̈) Hessian (6 × 6) and gradient (6) to the banded
+        Hessian of the unknowns, to its diagonal, and to the gradient of the unknowns."""
         from scipy.sparse import block_diag, csr_matrix
 
-        sp, n, P = self.spline, 2 * (self.M - 1), len(self.interval)
+        sp, n, P, kd = self.spline, 2 * (self.M - 1), len(self.interval), BAND
         cp = self.interval[:, None] + np.arange(4)  # (P, 4) control point indices
         var = (2 * sp.var[cp][..., None] + np.arange(2)).reshape(P, 8)
         coef = np.repeat(sp.coef[cp], 2, axis=1).reshape(P, 8)
         i, j = np.meshgrid(np.arange(8), np.arange(8), indexing="ij")
         rows = np.arange(P * 64)
-        cols = (var[:, i] * n + var[:, j]).ravel()
         data = (coef[:, i] * coef[:, j]).ravel()
-        scatter_h = csr_matrix((data, (cols, rows)), shape=(n * n, P * 64))
-        diag = (var[:, i] == var[:, j]).ravel()  # the products that land on the diagonal
-        scatter_d = csr_matrix((data[diag], (var[:, i].ravel()[diag], rows[diag])), shape=(n, P * 64))
+        row, col = var[:, i].ravel(), var[:, j].ravel()
+        # the lower band: entry (row, col), row ≥ col, at [col, row − col] of an (n, kd + 1) array
+        # (LAPACK's lower band storage, transposed); the upper triangle's products are its mirror
+        low = row >= col
+        assert np.all(row - col <= kd)
+        scatter_h = csr_matrix((data[low], (col[low] * (kd + 1) + (row - col)[low], rows[low])),
+                               shape=(n * (kd + 1), P * 64))
+        diag = row == col  # the products that land on the diagonal
+        scatter_d = csr_matrix((data[diag], (row[diag], rows[diag])), shape=(n, P * 64))
         scatter_g = csr_matrix((coef.ravel(), (var.ravel(), np.arange(P * 8))), shape=(n, P * 8))
         # composed with the chain rule of each point, vec(Lᵀ X L) = (Lᵀ ⊗ Lᵀ) vec(X) and Lᵀ g: the maps
         # take a point's (θ, θ̇, θ̈) Hessian (36 entries) and gradient (6) straight to the unknowns
@@ -290,16 +297,46 @@ class _Surrogate:
             terms.limit(tau, c.tau_max, tau_jac, lambda w: arm.inverse_dynamics_hessian(th, dth, ddth, w))
 
     def normal_equations(self, r: Array, jac: Array, second: Array | None) -> tuple[Array, Array, Array]:
-        """(JᵀJ + Σ r_i ∇²r_i ``(S, n, n)``, the diagonal of JᵀJ ``(S, n)``, Jᵀr ``(S, n)``), n = 2(M − 1),
-        from the points' residuals ``(S, P, R)``, their derivatives in the points' (θ, θ̇, θ̈)
-        ``(S, P, R, 6)`` and the second-order terms ``(S, P, 6, 6)``."""
+        """(the lower band of JᵀJ + Σ r_i ∇²r_i ``(S, n, BAND + 1)``: [s, j, d] is entry (j + d, j); the
+        diagonal of JᵀJ ``(S, n)``; Jᵀr ``(S, n)``), n = 2(M − 1), from the points' residuals
+        ``(S, P, R)``, their derivatives in the points' (θ, θ̇, θ̈) ``(S, P, R, 6)`` and the
+        second-order terms ``(S, P, 6, 6)``. :func:`band_to_dense` gives the full matrix."""
         S, n = r.shape[0], 2 * (self.M - 1)
         gn = np.swapaxes(jac, -1, -2) @ jac  # (S, P, 6, 6)
         g6 = np.einsum("spr,spri->spi", r, jac).reshape(S, -1)
         gn_flat = gn.reshape(S, -1)
         full = gn_flat if second is None else gn_flat + second.reshape(S, -1)
-        hess = (self.map_h @ full.T).T.reshape(S, n, n)
-        return hess, (self.map_d @ gn_flat.T).T, (self.map_g @ g6.T).T
+        band = (self.map_h @ full.T).T.reshape(S, n, BAND + 1)
+        return band, (self.map_d @ gn_flat.T).T, (self.map_g @ g6.T).T
+
+
+def band_to_dense(band: Array) -> Array:
+    """The symmetric matrices ``(S, n, n)`` of lower bands ``(S, n, kd + 1)`` ([s, j, d] = entry (j + d, j))."""
+    S, n, k = band.shape
+    out = np.zeros((S, n, n))
+    for d in range(k):
+        j = np.arange(n - d)
+        out[:, j + d, j] = band[:, : n - d, d]
+        out[:, j, j + d] = band[:, : n - d, d]
+    return out
+
+
+def _solve_band(band: Array, rhs: Array) -> Array:
+    """x with A x = rhs for each symmetric banded A (lower bands ``(S, n, kd + 1)``): banded
+    Cholesky, or dense LU where A is not positive definite (the exact Hessian far from a minimum)."""
+    from scipy.linalg.lapack import dpbsv
+
+    x = np.zeros_like(rhs)
+    indefinite = []
+    for s in range(len(rhs)):
+        _, xs, info = dpbsv(band[s].T, rhs[s], lower=1)  # band[s].T: LAPACK's (kd + 1, n), Fortran order
+        if info == 0:
+            x[s] = xs
+        else:
+            indefinite.append(s)
+    if indefinite:
+        x[indefinite] = np.linalg.solve(band_to_dense(band[indefinite]), rhs[indefinite][..., None])[..., 0]
+    return x
 
 
 def screen(problem: Problem, paths: list[tuple[str, Array]], settings: ScreenSettings | None = None) -> list[Screened]:
@@ -310,7 +347,7 @@ def screen(problem: Problem, paths: list[tuple[str, Array]], settings: ScreenSet
     sur = _Surrogate(problem, st.intervals, st.penalty)
     M = st.intervals
     z = sur.spline.unknowns(np.stack([np.asarray(t, float) for _, t in paths]))
-    S, n = z.shape[0], 2 * (M - 1)
+    S = z.shape[0]
 
     def newton_system(zz: Array) -> tuple[Array, Array, Array, Array, Array]:
         """(cost, violation, Hessian, diagonal of JᵀJ, gradient) at the unknowns ``zz``."""
@@ -323,14 +360,13 @@ def screen(problem: Problem, paths: list[tuple[str, Array]], settings: ScreenSet
     its = np.zeros(S, dtype=int)
     done = np.zeros(S, dtype=bool)
     converged = np.zeros(S, dtype=bool)
-    idx = np.arange(n)
     for it in range(st.max_iterations):
         act = np.nonzero(~done)[0]
         if act.size == 0:
             break
         lhs = hess[act]
-        lhs[:, idx, idx] += lam[act, None] * np.maximum(diag[act], 1e-9)
-        step = -np.linalg.solve(lhs, grad[act][..., None])[..., 0]
+        lhs[:, :, 0] += lam[act, None] * np.maximum(diag[act], 1e-9)
+        step = _solve_band(lhs, -grad[act])
         descent = np.einsum("si,si->s", step, grad[act]) < 0
         z_try = z[act] + step.reshape(-1, M - 1, 2)
         r_try = sur.residuals(z_try, derivatives=False)[0]

@@ -7,7 +7,7 @@ import pytest
 
 from scp_arm import Arm, Constraints, JointBC, preset
 from scp_arm.guesses import starting_guesses
-from scp_arm.screen import ScreenSettings, _Spline, _Surrogate, fine_guess, screen
+from scp_arm.screen import ScreenSettings, _Spline, _Surrogate, band_to_dense, fine_guess, screen
 
 
 def _paths(problem, M, limit=None):
@@ -37,7 +37,8 @@ def test_surrogate_derivatives_against_finite_differences(constraints, control):
     sur = _Surrogate(problem, 8, 1e4)
     z = np.random.default_rng(0).normal(size=(3, 7, 2)) * 1.5
     r, jac, second, _ = sur.residuals(z)
-    hess, diag, grad = sur.normal_equations(r, jac, second)
+    band, diag, grad = sur.normal_equations(r, jac, second)
+    hess = band_to_dense(band)
     eps = 1e-6
     for i in range(7):
         for a in range(2):
