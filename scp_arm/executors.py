@@ -1,9 +1,10 @@
 """Where independent solves run: serially, on forked worker processes, on any
 ``concurrent.futures.Executor``, or on a ``dask.distributed.Client`` (anything with ``submit``).
 
-Two primitives, used by the global search and by sweeps: :func:`run_tasks` (results in order)
-and :func:`completed` (results as they finish, with their index). The answers never depend on
-where the work ran: every task is a pure function of its argument.
+Three primitives, used by the global search and by sweeps: :func:`run_tasks` (results in order),
+:func:`completed` (results as they finish, with their index) and :class:`Dynamic` (tasks
+submitted as earlier ones finish). The answers never depend on where the work ran: every task
+is a pure function of its argument.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["completed", "run_tasks", "workers"]
+__all__ = ["Dynamic", "completed", "run_tasks", "workers"]
 
 
 def _is_dask(executor: Any) -> bool:
@@ -83,6 +84,57 @@ def completed(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = No
     finally:
         if own:
             ex.shutdown(wait=True, cancel_futures=True)
+
+
+class Dynamic:
+    """Tasks submitted while others run, collected as they finish: on ``executor`` (a
+    concurrent.futures Executor or a dask.distributed Client), or (None) run at submission."""
+
+    def __init__(self, executor: Any = None) -> None:
+        self.executor = executor
+        self._pending: dict[Any, int] = {}
+        self._done: list[tuple[int, Any]] = []
+        self._failed: list[Exception] = []
+        self._count = 0
+
+    def submit(self, fn: Callable[[Any], Any], task: Any) -> int:
+        """Start ``fn(task)``; its key (0, 1, … in submission order)."""
+        key, self._count = self._count, self._count + 1
+        if self.executor is None:
+            try:
+                self._done.append((key, fn(task)))
+            except Exception as exc:  # raised by finished(), as on an executor
+                self._failed.append(exc)
+        elif _is_dask(self.executor):
+            self._pending[self.executor.submit(fn, task, pure=False, retries=1)] = key
+        else:
+            self._pending[self.executor.submit(fn, task)] = key
+        return key
+
+    @property
+    def busy(self) -> bool:
+        """Are results left to collect?"""
+        return bool(self._pending or self._done or self._failed)
+
+    def finished(self) -> list[tuple[int, Any]]:
+        """(key, result) of the tasks that have finished since the last call, at least one
+        (waiting for it); an exception raised by a task is raised here."""
+        if self._failed:
+            raise self._failed.pop(0)
+        if not self._done and self._pending:
+            if _is_dask(self.executor):
+                from distributed import wait as dask_wait
+
+                done = dask_wait(list(self._pending), return_when="FIRST_COMPLETED").done
+            else:
+                from concurrent.futures import FIRST_COMPLETED, wait
+
+                done = wait(list(self._pending), return_when=FIRST_COMPLETED).done
+            # in submission order, so that a serial and a parallel run see equal batches alike
+            for fut in sorted(done, key=lambda f: self._pending[f]):
+                self._done.append((self._pending.pop(fut), fut.result()))
+        out, self._done = self._done, []
+        return out
 
 
 def _quiet_worker() -> None:

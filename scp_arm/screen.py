@@ -59,7 +59,8 @@ class ScreenSettings:
 @dataclass(frozen=True)
 class Screened:
     """One screened start: its surrogate cost, spline control points ``(M+3, 2)``, largest
-    penalised violation, iterations, whether it converged."""
+    penalised violation, iterations, whether it converged, and whether it stopped near a cheaper
+    start (``merged``: it had joined that start's basin)."""
 
     name: str
     cost: float
@@ -67,6 +68,7 @@ class Screened:
     violation: float
     iterations: int
     converged: bool
+    merged: bool = False
 
     @property
     def intervals(self) -> int:
@@ -360,6 +362,7 @@ def screen(problem: Problem, paths: list[tuple[str, Array]], settings: ScreenSet
     its = np.zeros(S, dtype=int)
     done = np.zeros(S, dtype=bool)
     converged = np.zeros(S, dtype=bool)
+    merged = np.zeros(S, dtype=bool)
     for it in range(st.max_iterations):
         act = np.nonzero(~done)[0]
         if act.size == 0:
@@ -384,25 +387,28 @@ def screen(problem: Problem, paths: list[tuple[str, Array]], settings: ScreenSet
             z[acc] = z_try[better & ~small]
             cost[acc], viol[acc], hess[acc], diag[acc], grad[acc] = newton_system(z[acc])
         if st.merge > 0 and it % 5 == 4:
-            _merge(z, cost, done, st.merge)
+            merged |= _merge(z, cost, done, st.merge)
     if np.any(converged):  # the violation at the converged points
         ended = np.nonzero(converged)[0]
         viol[ended] = sur.residuals(z[ended], derivatives=False)[3]
     cps = sur.spline.control_points(z)
-    return [Screened(name, float(cost[s]), cps[s], float(viol[s]), int(its[s]), bool(converged[s]))
+    return [Screened(name, float(cost[s]), cps[s], float(viol[s]), int(its[s]), bool(converged[s]), bool(merged[s]))
             for s, (name, _) in enumerate(paths)]
 
 
-def _merge(z: Array, cost: Array, done: NDArray[np.bool_], tol: float) -> None:
-    """Stop every running start within ``tol`` (max-norm of the unknowns) of a cheaper one."""
+def _merge(z: Array, cost: Array, done: NDArray[np.bool_], tol: float) -> NDArray[np.bool_]:
+    """Stop every running start within ``tol`` (max-norm of the unknowns) of a cheaper one; which stopped."""
+    stopped = np.zeros(len(done), dtype=bool)
     act = np.nonzero(~done)[0]
     if act.size < 2:
-        return
+        return stopped
     order = act[np.argsort(cost[act])]
     zz = z[order].reshape(len(order), -1)
     dist = np.max(np.abs(zz[:, None, :] - zz[None, :, :]), axis=2)
     near_cheaper = np.any(np.tril(dist < tol, k=-1), axis=1)
-    done[order[near_cheaper]] = True
+    stopped[order[near_cheaper]] = True
+    done |= stopped
+    return stopped
 
 
 def fine_guess(problem: Problem, screened: Screened) -> Guess:

@@ -91,6 +91,48 @@ def test_merge_stops_a_start_that_joined_a_cheaper_one():
     twins = [(name, theta), ("twin", theta + 1e-4 * np.sin(np.linspace(0, np.pi, 17))[:, None])]
     out = screen(problem, twins, ScreenSettings(intervals=16, merge=0.02))
     assert sum(s.converged for s in out) == 1  # the dearer twin stopped when it came within 0.02 rad
+    dearer = max(out, key=lambda s: s.cost)
+    assert dearer.merged and not dearer.converged and not min(out, key=lambda s: s.cost).merged
+
+
+def test_best_screened_leaves_out_merged_starts_and_keeps_distinct_ones():
+    from dataclasses import replace
+
+    from scp_arm.search import SearchSettings, best_screened
+
+    problem = preset("torque", N=40)
+    out = screen(problem, _paths(problem, 16, limit=12), ScreenSettings(intervals=16))
+    cheapest = min(out, key=lambda s: s.cost)
+    twin = replace(cheapest, name="twin", cost=cheapest.cost * 1.5, merged=True)
+    picks = best_screened([*out, twin], 3, SearchSettings())
+    assert picks[0] is cheapest and all(p.name != "twin" and not p.merged for p in picks)
+    assert [p.cost for p in picks] == sorted(p.cost for p in picks) and len(picks) == 3
+    for i, a in enumerate(picks):  # distinct: no two within the cost and path tolerances at once
+        for b in picks[:i]:
+            far = np.abs(a.control_points - b.control_points).max() > 0.05
+            assert abs(a.cost - b.cost) > 1e-4 * (1 + b.cost) or far
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_banded_hessian_solve_equals_the_dense_one(seed):
+    # the normal equations' lower band (half-bandwidth 7) and its banded Cholesky against dense LU,
+    # also for indefinite matrices (the exact Hessian away from a minimum), which fall back to LU
+    from scp_arm.screen import _solve_band
+
+    problem = preset("torque", arm=Arm(m1=1.7, m2=0.9, l1=0.5, l2=0.45), constraints=Constraints(tau_max=15.0))
+    sur = _Surrogate(problem, 10, 1e4)
+    z = np.random.default_rng(seed).normal(size=(6, 9, 2)) * 2.0
+    band, _, grad = sur.normal_equations(*sur.residuals(z)[:3])
+    dense = band_to_dense(band)
+    assert np.all(dense[:, np.abs(np.subtract.outer(np.arange(18), np.arange(18))) > 7] == 0)
+    definite = band.copy()
+    definite[:, :, 0] += 2 * np.abs(dense).sum(axis=2)  # diagonally dominant: the Cholesky path
+    assert np.all(np.linalg.eigvalsh(band_to_dense(definite)) > 0)
+    assert np.all(np.linalg.eigvalsh(dense).min(axis=1) < 0)  # far from a minimum: the LU path
+    for b in (definite, band):
+        x = _solve_band(b.copy(), grad)
+        np.testing.assert_allclose(np.einsum("sij,sj->si", band_to_dense(b), x), grad, rtol=0,
+                                   atol=1e-12 * np.abs(grad).max())
 
 
 def test_ground_is_kept_by_the_penalty():

@@ -96,3 +96,65 @@ def test_search_finds_the_swing_under_a_torque_limit_the_straight_line_cannot_me
     assert found.status is Status.OPTIMAL and found.verification.passed
     assert found.objective == pytest.approx(1.37809, rel=1e-4)
     assert np.abs(found.u).max() <= 5.0 + 1e-8
+
+
+def _square(x: int) -> int:
+    if x < 0:
+        raise ValueError("negative")
+    return x * x
+
+
+@pytest.mark.parametrize("threads", [0, 2])
+def test_dynamic_collects_tasks_submitted_while_others_run(threads):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from scp_arm.executors import Dynamic
+
+    pool = ThreadPoolExecutor(threads) if threads else None
+    run = Dynamic(pool)
+    assert [run.submit(_square, i) for i in range(3)] == [0, 1, 2]
+    got: dict[int, int] = {}
+    while run.busy:
+        for key, value in run.finished():
+            got[key] = value
+            if value == 4:  # a task that depends on a finished one
+                run.submit(_square, 10)
+    assert got == {0: 0, 1: 1, 2: 4, 3: 100} and not run.busy
+    run.submit(_square, -1)
+    with pytest.raises(ValueError, match="negative"):
+        run.finished()
+    if pool is not None:
+        pool.shutdown()
+
+
+class _Recorder:
+    """A local solve that records its guesses (serial search only)."""
+
+    def __init__(self) -> None:
+        self.guesses: list = []
+
+    def __call__(self, problem, guess):
+        from scp_arm.local import solve_local
+        from scp_arm.scp.settings import SCPSettings
+
+        self.guesses.append(guess)
+        return solve_local(problem, guess, settings=SCPSettings(max_iterations=10), verify_continuous=False)
+
+
+def test_refined_paths_are_distinct_across_grids():
+    # on the seed's move both spline grids find the swing past hanging: the finer grid's copy of a
+    # coarser grid's pick (within same_pick at every node) is not refined a second time
+    from scp_arm.search import SearchSettings, search
+
+    problem = preset("torque", N=40)
+    st = SearchSettings(jobs=1)
+    rec = _Recorder()
+    res = search(problem, rec, rec, None, st)
+    refined = rec.guesses[1:]
+    assert rec.guesses[0].name == "direct" and len(refined) == len(res.local_solves) - 1
+    assert 2 <= len(refined) < st.refine * len(st.screen_intervals)
+    grids = [int(g.name.rsplit("M = ", 1)[1].rstrip(")")) for g in refined]
+    assert grids == sorted(grids) and set(grids) <= set(st.screen_intervals)
+    for i, a in enumerate(refined):
+        for b in refined[:i]:
+            assert np.abs(a.x[:, :2] - b.x[:, :2]).max() > st.same_pick
