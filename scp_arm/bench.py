@@ -1,12 +1,14 @@
-"""``scp-arm bench``: our solves against CasADi/IPOPT on the same transcription, side by side.
+"""``scp-arm bench``: our solves against CasADi peers on the same transcription, side by side.
 
-For each preset and N, in one process: the median wall time over ``reps`` repetitions after a
-warm-up of (a) a cold solve, problem building included (interleaved with IPOPT's repetitions,
+For each row and N, in one process: the median wall time over ``reps`` repetitions after a
+warm-up of (a) a cold solve, problem building included (interleaved with the peer's repetitions,
 so both meet the same machine), and (b) a re-solve with new boundary
 conditions reusing what can be reused (the compiled QP for the accel problem; the previous
-solution as the initial guess for SCP); IPOPT (CasADi SX expanded, MUMPS, default options, tol
-1e-10) from the same initial guess as ours, its wall time and its own time from its statistics;
-objectives and their relative difference. CasADi is needed (extras ``bench`` or ``test``).
+solution as the initial guess for SCP); the peer from the same initial guess as ours (CasADi SX
+expanded, tol 1e-10): IPOPT (MUMPS, default options), CasADi's ``sqpmethod`` with the active-set
+QP solver ``qrqp`` and the exact Hessian, or FATROP (the stage-wise form, its Riccati-based
+linear solver) — its wall time and its own time from its statistics; objectives and their
+relative difference. CasADi is needed (extras ``bench`` or ``test``).
 """
 
 from __future__ import annotations
@@ -23,16 +25,18 @@ import numpy as np
 from .presets import PresetName, preset
 from .problem import JointBC, PoseBC, Problem
 
-__all__ = ["ROWS", "BenchRow", "run_bench"]
+__all__ = ["PEER_NAMES", "ROWS", "BenchRow", "run_bench"]
 
 @dataclass(frozen=True)
 class Row:
-    """A benchmark row: the preset solved, keyword arguments of our ``solve``, how many starts
-    the IPOPT peer gets (its own seeded multistart when > 1), and the largest N it runs at."""
+    """A benchmark row: the preset solved, keyword arguments of our ``solve``, the peer's method
+    (:data:`~scp_arm.peers.PEER_METHODS`) and how many starts it gets (IPOPT's own seeded
+    multistart when > 1), and the largest N it runs at."""
 
     preset: str
     kwargs: dict[str, Any]
     peer_starts: int = 1
+    peer: str = "ipopt"
     max_N: int | None = None  # noqa: N815 - the grid size
     default_N: tuple[int, ...] | None = None  # noqa: N815 - its grids unless the caller names grids
 
@@ -40,6 +44,8 @@ class Row:
 ROWS: dict[str, Row] = {
     "accel": Row("accel", {}),
     "torque": Row("torque", {"starts": 1}),  # one local solve from the default guess, as IPOPT gets
+    "torque-sqp": Row("torque", {"starts": 1}, peer="sqpmethod"),  # the same against SQP + qrqp ...
+    "torque-fatrop": Row("torque", {"starts": 1}, peer="fatrop"),  # ... and against FATROP
     # our default search against IPOPT from 40 starts of its own
     "torque-search": Row("torque", {}, peer_starts=40, default_N=(60, 100)),
     "time": Row("time", {}),
@@ -51,25 +57,28 @@ ROWS: dict[str, Row] = {
 
 @dataclass(frozen=True)
 class BenchRow:
+    """One measured row at one N: times [s], iterations (ours: convex solves), objectives."""
+
     preset: str
     N: int
     ours_cold_s: float
     ours_resolve_s: float
-    ipopt_wall_s: float
-    ipopt_own_s: float
-    ipopt_iterations: int
+    peer_wall_s: float
+    peer_own_s: float
+    peer_iterations: int
     ours_objective: float
-    ipopt_objective: float
+    peer_objective: float
     ours_iterations: int
+    peer: str = "ipopt"
 
     @property
     def rel_diff(self) -> float:
-        return abs(self.ours_objective - self.ipopt_objective) / max(abs(self.ipopt_objective), 1e-300)
+        return abs(self.ours_objective - self.peer_objective) / max(abs(self.peer_objective), 1e-300)
 
     @property
     def ratio_own(self) -> float:
-        """IPOPT's own time / our cold time (> 1: we are faster)."""
-        return self.ipopt_own_s / self.ours_cold_s
+        """The peer's own time / our cold time (> 1: we are faster)."""
+        return self.peer_own_s / self.ours_cold_s
 
 
 def _problem(name: str, n: int) -> Problem:
@@ -98,12 +107,13 @@ def _median(fn: Callable[[], Any], reps: int) -> tuple[float, Any]:
     return float(np.median(times)), last
 
 
-def _ipopt_runner(problem: Problem, starts: int = 1) -> Callable[[], tuple[float, float, int, float]]:
-    """One IPOPT repetition: (wall, own, iterations, objective), for pose problems summed over IK
-    branches (the best objective); every branch from the same initial-guess rule as ours, or
-    (``starts`` > 1) from the peer's own seeded multistart."""
+def _peer_runner(problem: Problem, starts: int = 1,
+                 method: str = "ipopt") -> Callable[[], tuple[float, float, int, float]]:
+    """One repetition of the peer ``method``: (wall, own, iterations, objective), for pose problems
+    summed over IK branches (the best objective); every branch from the same initial-guess rule as
+    ours, or (``starts`` > 1, IPOPT) from the peer's own seeded multistart."""
     from .guesses import initial_guess
-    from .peers import ipopt_multistart, solve_ipopt
+    from .peers import IpoptPeer, ipopt_multistart
     from .poses import compile_pose
 
     if starts > 1:
@@ -130,7 +140,7 @@ def _ipopt_runner(problem: Problem, starts: int = 1) -> Callable[[], tuple[float
         wall = own = 0.0
         its, best = 0, math.inf
         for sub, x0, u0, t_guess in inputs:
-            r = solve_ipopt(sub, x0, u0, T_guess=t_guess)
+            r = IpoptPeer(sub, method=method).solve(x0, u0, t_guess)
             wall += r.build_time_s + r.solve_time_s
             own += r.ipopt_time_s
             its += r.iterations
@@ -147,7 +157,7 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
 
     row = ROWS[name]
     problem, kwargs = _problem(row.preset, n), row.kwargs
-    peer = _ipopt_runner(problem, row.peer_starts)
+    peer = _peer_runner(problem, row.peer_starts, row.peer)
 
     def cold_solve() -> Any:
         return solve(problem, verify_continuous=False, **kwargs)
@@ -164,7 +174,7 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
         walls.append(wall)
         owns.append(own)
     return BenchRow(name, n, float(np.median(ours_t)), _resolve_time(name, problem, res, kwargs, reps),
-                    float(np.median(walls)), float(np.median(owns)), its, res.objective, obj, res.iterations)
+                    float(np.median(walls)), float(np.median(owns)), its, res.objective, obj, res.iterations, row.peer)
 
 
 def _resolve_time(name: str, problem: Problem, res: Any, kwargs: dict[str, Any], reps: int) -> float:
@@ -215,15 +225,20 @@ def run_bench(Ns: tuple[int, ...] | None = None, reps: int = 5,
     return rows
 
 
+#: how the tables and figures name the peers
+PEER_NAMES = {"ipopt": "IPOPT", "sqpmethod": "SQP + qrqp", "fatrop": "FATROP"}
+
+
 def table(rows: list[BenchRow]) -> str:
     """The Markdown table of the measurements."""
-    out = ["| preset | N | ours cold [ms] | ours re-solve [ms] | IPOPT build+solve [ms] | IPOPT own [ms] | "
-           "IPOPT it | own / ours | J ours | J IPOPT | rel. diff |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["| row | N | ours cold [ms] | ours re-solve [ms] | peer | peer build+solve [ms] | peer own [ms] | "
+           "peer it | own / ours | J ours | J peer | rel. diff |", "|---" * 12 + "|"]
     for r in rows:
         out.append(f"| {r.preset} | {r.N} | {1e3 * r.ours_cold_s:.1f} | "
                    f"{'—' if math.isnan(r.ours_resolve_s) else f'{1e3 * r.ours_resolve_s:.1f}'} | "
-                   f"{1e3 * r.ipopt_wall_s:.1f} | {1e3 * r.ipopt_own_s:.1f} | {r.ipopt_iterations} | "
-                   f"{r.ratio_own:.2f} | {r.ours_objective:.10g} | {r.ipopt_objective:.10g} | {r.rel_diff:.1e} |")
+                   f"{PEER_NAMES.get(r.peer, r.peer)} | {1e3 * r.peer_wall_s:.1f} | {1e3 * r.peer_own_s:.1f} | "
+                   f"{r.peer_iterations} | {r.ratio_own:.2f} | {r.ours_objective:.10g} | {r.peer_objective:.10g} | "
+                   f"{r.rel_diff:.1e} |")
     return "\n".join(out)
 
 
@@ -233,19 +248,20 @@ def _different_optima(rows: list[BenchRow]) -> str:
     if not diff:
         return "In every row both solvers reached the same optimum (relative difference ≤ 1e-6)."
     return ("Different local optima from the same guess (relative difference > 1e-6; the problem is nonconvex, "
-            "neither is wrong): " + ", ".join(f"{r.preset} N = {r.N} (ours {r.ours_objective:.8g}, IPOPT "
-                                              f"{r.ipopt_objective:.8g})" for r in diff) + ".")
+            "neither is wrong): " + ", ".join(f"{r.preset} N = {r.N} (ours {r.ours_objective:.8g}, "
+                                              f"{PEER_NAMES.get(r.peer, r.peer)} {r.peer_objective:.8g})"
+                                              for r in diff) + ".")
 
 
 def exponents(rows: list[BenchRow], lo: int = 100) -> dict[str, tuple[float, float]]:
-    """Fitted exponent of time against N (N ≥ lo) per preset: (ours cold, IPOPT own)."""
+    """Fitted exponent of time against N (N ≥ lo) per row: (ours cold, the peer's own)."""
     out = {}
     for name in sorted({r.preset for r in rows}):
         sel = [r for r in rows if r.preset == name and r.N >= lo]
         if len(sel) >= 2:
             ln = np.log([r.N for r in sel])
             out[name] = (float(np.polyfit(ln, np.log([r.ours_cold_s for r in sel]), 1)[0]),
-                         float(np.polyfit(ln, np.log([r.ipopt_own_s for r in sel]), 1)[0]))
+                         float(np.polyfit(ln, np.log([r.peer_own_s for r in sel]), 1)[0]))
     return out
 
 
@@ -261,21 +277,25 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
     fig = plot_bench(rows)
     png = save_figure(fig, out / "bench_scaling.png")
     exps = exponents(rows)
-    text = ("# Benchmark: scp_arm against CasADi/IPOPT on the same transcription\n\n"
-            "Medians after a warm-up, one process, one run; our cold solves and IPOPT's runs alternate "
+    text = ("# Benchmark: scp_arm against CasADi peers on the same transcription\n\n"
+            "Medians after a warm-up, one process, one run; our cold solves and the peer's runs alternate "
             "repetition by repetition (the machine's speed drifts by tens of percent between runs). "
             "Ours cold: build + solve. Re-solve: new "
             "boundary conditions, reusing the compiled QP (accel) or the previous solution as the guess "
-            "(SCP). IPOPT: CasADi SX expanded, MUMPS, tol 1e-10, the same initial guess; for the pose "
-            "problem summed over its IK branches (one guess each). Rows: `time` is our default, which "
-            "returns the convex relaxation's optimum when it satisfies every constraint (then globally "
-            "optimal, no SCP); `time-scp` forces SCP on (h, x, u) for the same problem; `torque-search` is our "
-            "default global search (screen + SCP refinements, 2 worker processes) against IPOPT from 40 "
-            "starts of its own (its own time summed over the starts), at N = 60 and 100; `ee-pose` is our "
-            "default search per IK branch; `ee-pose-1` one guess per branch, the work IPOPT gets. "
-            "`own / ours` > 1 means we are faster than IPOPT's own solver time.\n\n"
+            "(SCP). Peers (CasADi SX expanded, tol 1e-10, the same initial guess as ours): IPOPT with MUMPS; "
+            "`sqpmethod` with the active-set QP solver `qrqp` and the exact Hessian (row `torque-sqp`); "
+            "FATROP on the stage-wise form [x0, u0, x1, …], gap-closing constraints in stage order, the "
+            "boundary conditions as bounds, `structure_detection: auto` (row `torque-fatrop`); for the pose "
+            "problem summed over its IK branches (one guess each). Rows: `torque`, `torque-sqp` and "
+            "`torque-fatrop` are one local solve of ours (`starts=1`) against each peer; `time` is our "
+            "default, which returns the convex relaxation's optimum when it satisfies every constraint "
+            "(then globally optimal, no SCP); `time-scp` forces SCP on (h, x, u) for the same problem; "
+            "`torque-search` is our default global search (screen + SCP refinements, 2 worker processes) "
+            "against IPOPT from 40 starts of its own (its own time summed over the starts), at N = 60 and "
+            "100; `ee-pose` is our default search per IK branch; `ee-pose-1` one guess per branch, the work "
+            "IPOPT gets. `own / ours` > 1 means we are faster than the peer's own solver time.\n\n"
             + table(rows) + "\n\n" + _different_optima(rows) + "\n\nFitted exponent of time against N (N ≥ 100): "
-            + ", ".join(f"{k}: ours {a:.2f}, IPOPT {b:.2f}" for k, (a, b) in exps.items())
+            + ", ".join(f"{k}: ours {a:.2f}, peer {b:.2f}" for k, (a, b) in exps.items())
             + "\n\n![scaling](bench_scaling.png)\n")
     md = atomic_write_text(out / "bench.md", text)
     data = atomic_write_text(out / "bench.json", json.dumps([asdict(r) for r in rows], indent=1) + "\n")

@@ -169,13 +169,15 @@ def _parser() -> argparse.ArgumentParser:
                    help="torque: starts per point (default 1: continuation from the previous point)")
     g.add_argument("--jobs", type=int, metavar="J", help="worker processes for the starts")
     g.add_argument("--out", default="pareto", metavar="DIR", help="folder for pareto.md, pareto.csv, pareto.png")
-    bp = sub.add_parser("bench", help="time our solves against CasADi/IPOPT on the same transcription")
+    bp = sub.add_parser("bench", help="time our solves against CasADi peers (IPOPT, SQP + qrqp, FATROP) on the same "
+                                      "transcription")
     bp.add_argument("--N", type=int, nargs="+", default=None,
                     help="grid sizes (default: 50 100 200 400 800; the torque-search row 60 100)")
     bp.add_argument("--reps", type=int, default=5, help="repetitions after a warm-up (median)")
     bp.add_argument("--presets", nargs="+", default=list(BENCH_ROWS), choices=list(BENCH_ROWS),
-                    help="rows: the four presets, time-scp (SCP without the relaxation shortcut), "
-                         "ee-pose-1 (one guess per IK branch)")
+                    help="rows: the four presets against IPOPT, torque-sqp and torque-fatrop (one local "
+                         "solve against SQP + qrqp and FATROP), torque-search (our search against IPOPT x40), "
+                         "time-scp (SCP without the relaxation shortcut), ee-pose-1 (one guess per IK branch)")
     bp.add_argument("--out", default="report", help="folder for bench.md and bench_scaling.png")
     return p
 

@@ -116,8 +116,33 @@ def _constraints_sx(problem: Problem, X: Any, U: Any, H: Any) -> tuple[list[Any]
     return g_list, lbg, ubg
 
 
-#: the peers' NLP solvers: IPOPT (interior point, MUMPS) and CasADi's sqpmethod with qrqp
-PEER_METHODS = ("ipopt", "sqpmethod")
+#: the peers' NLP solvers: IPOPT (interior point, MUMPS), CasADi's sqpmethod with qrqp, and
+#: FATROP (interior point with a Riccati-based linear solver, on the stage-wise form)
+PEER_METHODS = ("ipopt", "sqpmethod", "fatrop")
+
+
+def _stage_order(N: int) -> Array:
+    """Indices of [x0, u0, x1, u1, …, xN] in our variable order [x0 … xN, u0 … u_{N−1}]."""
+    nx = 4 * (N + 1)
+    order = [np.r_[4 * k:4 * k + 4, nx + 2 * k:nx + 2 * k + 2] for k in range(N)] + [np.arange(4 * N, 4 * N + 4)]
+    return np.concatenate(order)
+
+
+def _fatrop_nlp(problem: Problem) -> tuple[dict[str, Any], Array]:
+    """FATROP's form of a fixed-time problem without path constraints: stage-wise variables, the
+    gap-closing constraints x_{k+1} − F(x_k, u_k) in stage order, the boundary conditions as bounds;
+    (the NLP, the permutation from our variable order)."""
+    import casadi as ca
+
+    c = problem.constraints
+    if problem.free_time or c.ground or c.amax is not None or c.tau_max is not None:
+        raise ValueError("the FATROP peer takes fixed-time problems without ground or mixed limits")
+    N, F = problem.N, _step_sx(problem)
+    xs = [ca.SX.sym(f"x{k}", 4) for k in range(N + 1)]
+    us = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
+    w = ca.vertcat(*[v for k in range(N) for v in (xs[k], us[k])], xs[N])
+    gaps = ca.vertcat(*[xs[k + 1] - F(xs[k], us[k], problem.h) for k in range(N)])
+    return {"x": w, "f": ca.sumsqr(ca.vertcat(*us)) / N, "g": gaps}, _stage_order(N)
 
 
 class IpoptPeer:
@@ -141,7 +166,12 @@ class IpoptPeer:
         if not problem.joint_space:
             raise ValueError("the IPOPT peer handles joint-space problems (compile poses by IK first)")
         t0 = time.perf_counter()
-        self.problem = problem
+        self.problem, self.method = problem, method
+        self.order: Array | None = None  # FATROP's variable order, when it differs from ours
+        if method == "fatrop":
+            self._build_fatrop(problem, print_level, tol, options)
+            self.build_time_s = time.perf_counter() - t0
+            return
         N, free_time = problem.N, problem.free_time
         X, U = ca.SX.sym("X", 4, N + 1), ca.SX.sym("U", 2, N)
         H = ca.SX.sym("H") if free_time else problem.h
@@ -164,18 +194,41 @@ class IpoptPeer:
             self.solver = ca.nlpsol("sqp", "sqpmethod", nlp, opts)
         self.build_time_s = time.perf_counter() - t0
 
+    def _build_fatrop(self, problem: Problem, print_level: int, tol: float, options: dict[str, Any] | None) -> None:
+        import casadi as ca
+
+        assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+        nlp, self.order = _fatrop_nlp(problem)
+        bounds = build_nlp(problem)
+        lo, hi = bounds.z_lo.copy(), bounds.z_hi.copy()
+        N = problem.N
+        for at, state in ((0, problem.start.state), (4 * N, problem.goal.state)):  # the BCs as bounds
+            lo[at:at + 4] = hi[at:at + 4] = state
+        self.lbx, self.ubx = lo[self.order], hi[self.order]
+        self.lbg = self.ubg = np.zeros(4 * N)
+        opts: dict[str, Any] = {"expand": True, "print_time": False, "structure_detection": "auto",
+                                "equality": [True] * (4 * N),
+                                "fatrop": {"print_level": print_level, "tol": tol, **(options or {})}}
+        self.solver = ca.nlpsol("fatrop", "fatrop", nlp, opts)
+
     def solve(self, x_guess: Array, u_guess: Array, T_guess: float | None = None) -> IpoptResult:
-        """IPOPT from x ``(N+1, 4)``, u ``(N, 2)`` (and T for free final time)."""
+        """The peer from x ``(N+1, 4)``, u ``(N, 2)`` (and T for free final time)."""
         problem = self.problem
         N = problem.N
         parts = [np.asarray(x_guess).ravel(), np.asarray(u_guess).ravel()]
         if problem.free_time:
             parts.append(np.array([(T_guess if T_guess is not None else problem.T) / N]))
+        w0 = np.concatenate(parts)
         t1 = time.perf_counter()
-        sol = self.solver(x0=np.concatenate(parts), lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        sol = self.solver(x0=w0 if self.order is None else w0[self.order], lbx=self.lbx, ubx=self.ubx,
+                          lbg=self.lbg, ubg=self.ubg)
         wall = time.perf_counter() - t1
         stats = self.solver.stats()
         wopt, nx_all = np.asarray(sol["x"]).ravel(), 4 * (N + 1)
+        if self.order is not None:
+            ours = np.empty_like(wopt)
+            ours[self.order] = wopt
+            wopt = ours
         return IpoptResult(status=str(stats["return_status"]), success=bool(stats["success"]),
                            objective=float(sol["f"]), x=wopt[:nx_all].reshape(N + 1, 4),
                            u=wopt[nx_all:nx_all + 2 * N].reshape(N, 2), iterations=int(stats["iter_count"]),
@@ -185,9 +238,12 @@ class IpoptPeer:
 
 
 def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: float | None = None,
-                print_level: int = 0, tol: float = 1e-10, options: dict[str, Any] | None = None) -> IpoptResult:
-    """Build :class:`IpoptPeer` for ``problem`` and solve it once from the given guess."""
-    return IpoptPeer(problem, print_level=print_level, tol=tol, options=options).solve(x_guess, u_guess, T_guess)
+                print_level: int = 0, tol: float = 1e-10, options: dict[str, Any] | None = None,
+                method: str = "ipopt") -> IpoptResult:
+    """Build :class:`IpoptPeer` for ``problem`` (``method``: one of :data:`PEER_METHODS`) and solve it
+    once from the given guess."""
+    return IpoptPeer(problem, print_level=print_level, tol=tol, options=options, method=method).solve(
+        x_guess, u_guess, T_guess)
 
 
 def _inverse_dynamics_sx(problem: Problem) -> Any:

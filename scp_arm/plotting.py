@@ -484,10 +484,12 @@ def plot_pareto(front: Any, *, title: str | None = None, ax: Any = None) -> Figu
 
 
 def plot_bench(rows: list[Any], *, ax: Any = None) -> Figure:
-    """The benchmark's scaling: one panel per benchmark row kind, our cold solve and the peer's
-    own solver time [s] against N (log-log), the ratio peer/ours at the largest N in each title.
+    """The benchmark's scaling: one panel per benchmark row, our cold solve and the peer's own
+    solver time [s] against N (log-log), the ratio peer/ours at the largest N in each title.
     ``rows``: :class:`~scp_arm.bench.BenchRow`; ``ax``: one Axes per kind, in sorted order."""
     from matplotlib.ticker import NullFormatter
+
+    from .bench import PEER_NAMES
 
     kinds = sorted({r.preset for r in rows})
     if ax is not None:
@@ -503,8 +505,9 @@ def plot_bench(rows: list[Any], *, ax: Any = None) -> Figure:
         sel = sorted((r for r in rows if r.preset == name), key=lambda r: r.N)
         n = [r.N for r in sel]
         a.loglog(n, [r.ours_cold_s for r in sel], "o-", color="tab:blue", label="ours (build + solve)")
-        a.loglog(n, [r.ipopt_own_s for r in sel], "s--", color="tab:red", label="IPOPT own time")
-        a.set_title(f"{name}: IPOPT/ours at N = {n[-1]}: {sel[-1].ratio_own:.2g}", fontsize=9)
+        peer = PEER_NAMES.get(sel[-1].peer, sel[-1].peer)
+        a.loglog(n, [r.peer_own_s for r in sel], "s--", color="tab:red", label="the peer's own time")
+        a.set_title(f"{name}: {peer}/ours at N = {n[-1]}: {sel[-1].ratio_own:.2g}", fontsize=9)
         a.grid(True, which="both", alpha=0.3)
         a.set_xlabel("N (intervals)", fontsize=8)
         a.set_ylabel("time [s]", fontsize=8)

@@ -144,15 +144,21 @@ def test_convergence_plot_is_of_the_returned_run_and_counts_every_solve(results)
 def test_bench_figure_has_one_panel_per_row_kind(tmp_path):
     rows = [BenchRow(k, n, 0.01 * n, math.nan, 0.0, 0.02 * n, 5, 1.0, 1.0, 3) for k in ("accel", "torque", "time")
             for n in (50, 100)]
+    rows += [BenchRow("torque-fatrop", n, 0.01 * n, math.nan, 0.0, 0.005 * n, 5, 1.0, 1.0, 3, "fatrop")
+             for n in (50, 100)]
     fig = plot_bench(rows)
     shown = [a for a in fig.axes if a.get_visible()]
-    assert len(shown) == 3
-    assert all("IPOPT/ours at N = 100: 2" in a.get_title() for a in shown)
+    assert len(shown) == 4
+    assert sum("IPOPT/ours at N = 100: 2" in a.get_title() for a in shown) == 3
+    assert any(a.get_title() == "torque-fatrop: FATROP/ours at N = 100: 0.5" for a in shown)
     files = write(rows, tmp_path)
     import json
 
     back = [BenchRow(**d) for d in json.loads((tmp_path / "bench.json").read_text())]
-    assert [b.ours_cold_s for b in back] == [r.ours_cold_s for r in rows] and len(files) == 3
+    key = [(b.preset, b.N, b.peer, b.ours_cold_s, b.peer_own_s, b.peer_iterations) for b in back]
+    assert key == [(r.preset, r.N, r.peer, r.ours_cold_s, r.peer_own_s, r.peer_iterations) for r in rows]
+    assert len(files) == 3
+    assert "| torque-fatrop | 100 | 1000.0 | — | FATROP |" in files[0].read_text()
 
 
 def test_solver_is_refused_where_no_convex_qp_is_solved():

@@ -115,3 +115,28 @@ def test_the_sqp_peer_reaches_our_optimum_from_the_same_guess():
     assert_same_optimum(ours, sqp.x, sqp.u, sqp.objective)
     with pytest.raises(ValueError, match="method"):
         IpoptPeer(problem, method="snopt")
+
+
+@pytest.mark.parametrize("n", [50, 100])
+def test_the_fatrop_peer_reaches_our_optimum_from_the_same_guess(n):
+    """FATROP on the stage-wise form (variables [x0, u0, x1, …], the boundary conditions as bounds)
+    solves the same transcription: from our default guess it ends at our local optimum, with the
+    boundary conditions met exactly and the dynamics to its tolerance; it refuses what its form
+    does not hold (ground, mixed limits, free final time)."""
+    from scp_arm.peers import IpoptPeer
+    from scp_arm.transcription import RK4
+
+    problem = preset("torque", N=n)
+    g = initial_guess(problem)
+    ours = solve(problem, starts=1, verify_continuous=False)
+    fat = IpoptPeer(problem, method="fatrop").solve(g.x, g.u)
+    assert ours.status is Status.OPTIMAL and fat.success
+    assert_same_optimum(ours, fat.x, fat.u, fat.objective)
+    np.testing.assert_allclose(fat.x[0], problem.start.state, atol=1e-7)  # bounds, met to the
+    np.testing.assert_allclose(fat.x[-1], problem.goal.state, atol=1e-7)  # interior point's relaxation
+    step = RK4(problem.model, problem.h)
+    assert np.abs(step(fat.x[:-1], fat.u) - fat.x[1:]).max() < 1e-8
+    assert fat.objective == pytest.approx(np.sum(fat.u**2) / n, rel=1e-12)
+    for bad in (problem.replace(constraints=Constraints(ground=True)), preset("time")):
+        with pytest.raises(ValueError, match="FATROP"):
+            IpoptPeer(bad, method="fatrop")
