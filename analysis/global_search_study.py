@@ -83,7 +83,8 @@ def run(per_group: int, seed: int, peer_starts: int, starts: int | None = None,
                          ipopt_own_s=peer_own, ipopt_build_s=peer_build,
                          starts=len({s.guess for s in ours.starts}), optima=len(ours.local_optima),
                          path=ours.local_optima[0].path_class if ours.local_optima else "",
-                         verified=bool(ours.verification is not None and ours.verification.passed)))
+                         verified=bool(ours.verification is not None and ours.verification.passed),
+                         flow_defect=ours.verification.max_flow_defect if ours.verification is not None else math.nan))
         print(f"{i:2d} {group:11s} N={p.N:3d}  ours {j_ours:.8g} ({t_ours:.1f} s)  straight {j_single:.8g}  "
               f"IPOPT×{peer_starts} {j_peer:.8g} ({peer_own:.1f} s)", flush=True)
     return rows
@@ -113,13 +114,20 @@ def summary(rows: list[dict], peer_starts: int) -> str:
                      f"{np.median([r['ours_s'] for r in sel]):.2f} | "
                      f"{np.median([r['ipopt_own_s'] for r in sel]):.2f} |")
     body = "\n".join(lines).replace("IPOPT×K", f"IPOPT×{peer_starts}")
-    detail = ["| move | group | N | θ0 | θf | J ours | J straight line | J IPOPT | best path (ours) | ours [s] | "
-              "IPOPT own [s] |", "|---" * 11 + "|"]
+    detail = ["| move | group | N | θ0 | θf | J ours | J straight line | J IPOPT | best path (ours) | "
+              "flow defect (ours) | ours [s] | IPOPT own [s] |", "|---" * 12 + "|"]
     for r in rows:
         detail.append(f"| {r['move']} | {r['group']} | {r['N']} | ({r['theta0'][0]:.2f}, {r['theta0'][1]:.2f}) | "
                       f"({r['thetaf'][0]:.2f}, {r['thetaf'][1]:.2f}) | {r['ours']:.8g} | {r['single']:.6g} | "
-                      f"{r['ipopt']:.8g} | {r['path']} | {r['ours_s']:.2f} | {r['ipopt_own_s']:.2f} |")
-    return body + "\n\n" + "\n".join(detail)
+                      f"{r['ipopt']:.8g} | {r['path']} | {r.get('flow_defect', math.nan):.2g} | {r['ours_s']:.2f} | "
+                      f"{r['ipopt_own_s']:.2f} |")
+    unresolved = [r for r in rows if r.get("flow_defect", 0.0) > 0.1]
+    note = ("Moves whose returned optimum has a flow defect above 0.1 (the exact flow against the RK4 step over one "
+            "interval: the transcription does not resolve the motion, and its optima — ours and IPOPT's — are partly "
+            "artifacts of the integrator): " + (", ".join(
+                f"{r['move']} ({r['flow_defect']:.2g}, ours {_rel(r['ours'], r['best']):.2g} from the best)"
+                for r in unresolved) or "none") + ".")
+    return body + "\n\n" + note + "\n\n" + "\n".join(detail)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -19,8 +19,11 @@ unconstrained nonlinear least-squares problem:
 
 Newton's method with Levenberg–Marquardt damping (the exact Hessian: JᵀJ plus the residuals
 times the inverse dynamics' second derivatives) runs on every start at once, numpy over a
-leading start axis. The search refines the best screened paths with the SCP engine on the
-problem's grid (:func:`fine_guess` turns a spline into a guess there).
+leading start axis. A point of the path moves four control points, so the Hessian in the
+unknowns is banded (half-bandwidth 7): it is assembled as its lower band and solved by banded
+Cholesky (dense LU where the damped exact Hessian is not positive definite). The search refines
+the best screened paths with the SCP engine on the problem's grid (:func:`fine_guess` turns a
+spline into a guess there).
 """
 
 from __future__ import annotations
