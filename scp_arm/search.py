@@ -176,6 +176,19 @@ def _screen_tasks(problem: Problem, starts: int | None, st: SearchSettings) -> t
     return out, n_starts
 
 
+def _new_picks(problem: Problem, grid: list[Screened], picked_paths: list[Array],
+               st: SearchSettings) -> list[tuple[int, Guess]]:
+    """(rank, fine guess) of a grid's best screened paths, leaving out a path within
+    ``st.same_pick`` of an earlier grid's pick (``picked_paths``, extended here)."""
+    out = []
+    for rank, picked in enumerate(best_screened(grid, st.refine, st)):
+        g = fine_guess(problem, picked)
+        if not any(float(np.max(np.abs(g.x[:, :2] - e))) <= st.same_pick for e in picked_paths):
+            picked_paths.append(g.x[:, :2])
+            out.append((rank, g))
+    return out
+
+
 def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None,
                        executor: Any, st: SearchSettings) -> tuple[list[tuple[str, Result]], list[Screened], int,
                                                                    float]:
@@ -193,7 +206,7 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
     refined: dict[int, tuple[int, int, Guess]] = {}  # key: (grid, rank, guess)
     results: dict[int, Result] = {}
     t_screen = 0.0
-    next_grid = 0  # the grids' picks are made in grid order
+    next_grid = 0  # the grids' picks are made in grid order, so that they do not depend on the workers
     picked_paths: list[Array] = []
     bar = progress_bar(len(chunk_of) + 1 + st.refine * len(grids), "searching", "task", enabled=st.progress)
     try:
@@ -207,14 +220,9 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
                 chunks[k][i] = out
                 if all(c is not None for grid_chunks in chunks for c in grid_chunks):
                     t_screen = time.perf_counter() - t0  # (serially, the default guess's solve included)
-                # a path near an earlier grid's pick is not refined again
                 while next_grid < len(grids) and all(c is not None for c in chunks[next_grid]):
                     grid = [s for c in chunks[next_grid] if c is not None for s in c]
-                    for rank, picked in enumerate(best_screened(grid, st.refine, st)):
-                        g = fine_guess(problem, picked)
-                        if any(float(np.max(np.abs(g.x[:, :2] - e))) <= st.same_pick for e in picked_paths):
-                            continue
-                        picked_paths.append(g.x[:, :2])
+                    for rank, g in _new_picks(problem, grid, picked_paths, st):
                         refined[run.submit(_run, _Task(explore_local, problem, g))] = (next_grid, rank, g)
                     next_grid += 1
     finally:
