@@ -132,7 +132,8 @@ def summary(rows: list[dict], peer_starts: int) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", required=True, help="folder for global_search_study.md and .json")
+    ap.add_argument("--out", required=True, help="folder for global_search_study.md and .json (with --seed S > 0: "
+                                                 "global_search_study_seedS.md and .json)")
     ap.add_argument("--per-group", type=int, default=10, help="moves per group")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--peer-starts", type=int, default=40, help="IPOPT starts per move")
@@ -148,11 +149,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             cache_path.write_text(json.dumps(cache, default=float), encoding="utf-8")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "global_search_study.json").write_text(json.dumps(rows, indent=1, default=float), encoding="utf-8")
-    text = (f"# The global search against IPOPT from {args.peer_starts} starts\n\n"
+    stem = "global_search_study" + (f"_seed{args.seed}" if args.seed else "")  # seed 0: the main study
+    (out / f"{stem}.json").write_text(json.dumps(rows, indent=1, default=float), encoding="utf-8")
+    text = (f"# The global search against IPOPT from {args.peer_starts} starts"
+            + (f" (moves of seed {args.seed})" if args.seed else "") + "\n\n"
             + (__doc__ or "").split("\n\nRun:")[0].split("\n", 2)[2] + "\n\n" + summary(rows, args.peer_starts) + "\n")
-    (out / "global_search_study.md").write_text(text, encoding="utf-8")
-    print(f"wrote {out / 'global_search_study.md'}")
+    (out / f"{stem}.md").write_text(text, encoding="utf-8")
+    print(f"wrote {out / f'{stem}.md'}")
     return 0
 
 

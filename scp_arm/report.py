@@ -89,7 +89,9 @@ def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
 
 #: outputs of the slow commands (``scp-arm bench``, ``analysis/global_search_study.py``) that a
 #: report run carries over from the previous report instead of recomputing
-CARRIED = ("bench.md", "bench_scaling.png", "bench.json", "global_search_study.md", "global_search_study.json")
+CARRIED = ("bench.md", "bench_scaling.png", "bench.json", "global_search_study.md", "global_search_study.json",
+           "global_search_study_seed1.md", "global_search_study_seed1.json", "global_search_study_seed2.md",
+           "global_search_study_seed2.json")
 
 
 def _carry_bench(out: Path, tmp: Path) -> list[str]:
@@ -100,9 +102,12 @@ def _carry_bench(out: Path, tmp: Path) -> list[str]:
         shutil.copy2(out / n, tmp / n)
     with (tmp / "report.md").open("a", encoding="utf-8") as fh:
         if "global_search_study.md" in names:
+            more = [n for n in ("global_search_study_seed1.md", "global_search_study_seed2.md") if n in names]
             fh.write("\n## The global search against IPOPT from 40 starts\n\n30 seeded random moves, carried over "
                      "from the last run of `analysis/global_search_study.py`: "
-                     "[global_search_study.md](global_search_study.md).\n")
+                     "[global_search_study.md](global_search_study.md)"
+                     + (" (and 30 more per seed: " + ", ".join(f"[{n}]({n})" for n in more) + ")" if more else "")
+                     + ".\n")
         if "bench.md" in names:
             body = (out / "bench.md").read_text(encoding="utf-8").split("\n", 1)[1]
             fh.write("\n## Speed (from `scp-arm bench`, carried over from its last run)\n" + body)

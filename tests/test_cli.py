@@ -140,9 +140,12 @@ def test_report_command_regenerates_the_folder(tmp_path, capsys):
     (out / ".scp-arm-report").write_text("a previous report")
     (out / "stale.txt").write_text("old")
     (out / "global_search_study.md").write_text("# the study's table")  # a slow command's output: kept
+    (out / "global_search_study_seed2.md").write_text("# more moves")
     assert main(["report", "--out", str(out), "--N", "16", "--no-gif"]) == 0
     assert (out / "global_search_study.md").read_text() == "# the study's table"
-    assert "[global_search_study.md](global_search_study.md)" in (out / "report.md").read_text()
+    assert (out / "global_search_study_seed2.md").read_text() == "# more moves"
+    assert "[global_search_study.md](global_search_study.md) (and 30 more per seed: " \
+           "[global_search_study_seed2.md](global_search_study_seed2.md))" in (out / "report.md").read_text()
     names = {p.name for p in out.iterdir()}
     assert "stale.txt" not in names  # regenerated from nothing
     assert {"report.md", "results.json", "fig_accel.png", "fig_feasible_region.png", "fig_pose_analysis.png"} <= names
