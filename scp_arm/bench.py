@@ -52,6 +52,9 @@ ROWS: dict[str, Row] = {
     "time-scp": Row("time", {"relaxation_first": False}),  # SCP even where the relaxation certifies T*
     "ee-pose": Row("ee-pose", {}),  # the default search per IK branch
     "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets
+    # the process `scp-arm solve torque --starts 1 --N n` against `python -c "import numpy, scipy.sparse,
+    # scipy.linalg, clarabel"` (what any such tool must load): start-up included
+    "cli": Row("torque", {"starts": 1}, peer="imports", default_N=(100,)),
 }
 
 
@@ -156,6 +159,8 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
     from .solve import solve
 
     row = ROWS[name]
+    if row.peer == "imports":
+        return _measure_process(name, n, reps)
     problem, kwargs = _problem(row.preset, n), row.kwargs
     peer = _peer_runner(problem, row.peer_starts, row.peer)
 
@@ -175,6 +180,33 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
         owns.append(own)
     return BenchRow(name, n, float(np.median(ours_t)), _resolve_time(name, problem, res, kwargs, reps),
                     float(np.median(walls)), float(np.median(owns)), its, res.objective, obj, res.iterations, row.peer)
+
+
+def _measure_process(name: str, n: int, reps: int) -> BenchRow:
+    """The CLI as a process (`scp-arm solve torque --starts 1 --N n`, start-up included) against
+    the bare imports, interleaved; medians of wall times [s]; the objective read from the JSON."""
+    import json
+    import subprocess
+    import sys
+
+    ours = [sys.executable, "-m", "scp_arm.cli", "solve", "torque", "--starts", "1", "--N", str(n), "--json", "-"]
+    base = [sys.executable, "-c", "import numpy, scipy.sparse, scipy.linalg, clarabel"]
+
+    def wall(cmd: list[str]) -> tuple[float, str]:
+        t0 = time.perf_counter()
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+        return time.perf_counter() - t0, out
+
+    wall(ours)
+    wall(base)  # warm-up of both (the file cache)
+    t_ours, t_base, out = [], [], ""
+    for _ in range(reps):
+        t, out = wall(ours)
+        t_ours.append(t)
+        t_base.append(wall(base)[0])
+    objective = float(json.loads(out)["objective"])
+    med = float(np.median(t_base))
+    return BenchRow(name, n, float(np.median(t_ours)), math.nan, med, med, 0, objective, math.nan, 0, "imports")
 
 
 def _resolve_time(name: str, problem: Problem, res: Any, kwargs: dict[str, Any], reps: int) -> float:
@@ -226,7 +258,8 @@ def run_bench(Ns: tuple[int, ...] | None = None, reps: int = 5,
 
 
 #: how the tables and figures name the peers
-PEER_NAMES = {"ipopt": "IPOPT", "sqpmethod": "SQP + qrqp", "fatrop": "FATROP"}
+PEER_NAMES = {"ipopt": "IPOPT", "sqpmethod": "SQP + qrqp", "fatrop": "FATROP",
+              "imports": "python -c 'import numpy, scipy.sparse, scipy.linalg, clarabel'"}
 
 
 def table(rows: list[BenchRow]) -> str:
