@@ -193,8 +193,8 @@ def _measure_process(name: str, n: int, reps: int) -> BenchRow:
     base = [sys.executable, "-c", "import numpy, scipy.sparse, scipy.linalg, clarabel"]
 
     def wall(cmd: list[str]) -> tuple[float, str]:
-        t0 = time.perf_counter()
-        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+        t0 = time.perf_counter()  # (a solve that fails exits 1 and still prints its result)
+        out = subprocess.run(cmd, capture_output=True, text=True, check=False).stdout
         return time.perf_counter() - t0, out
 
     wall(ours)
@@ -204,7 +204,10 @@ def _measure_process(name: str, n: int, reps: int) -> BenchRow:
         t, out = wall(ours)
         t_ours.append(t)
         t_base.append(wall(base)[0])
-    objective = float(json.loads(out)["objective"])
+    try:
+        objective = float(json.loads(out)["objective"])
+    except (ValueError, KeyError, TypeError):  # no result printed
+        objective = math.nan
     med = float(np.median(t_base))
     return BenchRow(name, n, float(np.median(t_ours)), math.nan, med, med, 0, objective, math.nan, 0, "imports")
 
