@@ -1,5 +1,6 @@
-"""One local torque solve: ours against IPOPT and CasADi's SQP (sqpmethod + qrqp, exact Hessian) on
-the same transcription and the same guess, repetitions interleaved, medians (issue 11's peers).
+"""One local torque solve: ours against IPOPT, CasADi's SQP (sqpmethod + qrqp, exact Hessian) and
+FATROP (stage-wise form) on the same transcription and the same guess, repetitions interleaved,
+medians (issue 11's peers; ``scp-arm bench`` has the same as its torque rows).
 
 Ours: ``solve(problem, starts=1, verify_continuous=False)``, build included. The peers: their own
 solver time (``t_wall_total``), build excluded (CasADi SX expanded); a peer that fails is shown as

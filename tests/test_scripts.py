@@ -48,7 +48,8 @@ def test_peer_benchmark_runs(tmp_path):
     cells = [c.strip() for c in row.split("|")[1:-1]]
     j_ours, j_ipopt = float(cells[3]), float(cells[6])
     assert j_ours == pytest.approx(j_ipopt, rel=1e-6)  # the same optimum from the same guess at N = 20
-    assert len(cells) == 12  # and a cell for the SQP (it diverges here: "failed (...)")
+    assert len(cells) == 16  # and cells for the SQP (it diverges here: "failed (...)") and FATROP
+    assert float(cells[12]) == pytest.approx(j_ours, rel=1e-6)  # FATROP: the same optimum
 
 
 @pytest.mark.peer
