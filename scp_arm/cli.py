@@ -130,7 +130,7 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--no-shortcut", action="store_true",
                    help="time-optimal: run SCP even when the relaxation's optimum is feasible")
     g.add_argument("--no-continuous-check", action="store_true",
-                   help="skip the solve_ivp part of the verification")
+                   help="skip the continuous-time part of the verification")
     g.add_argument("--flow-tol", type=float, metavar="TOL",
                    help="torque control: double the RK4 substeps (warm-started) until the continuous-time flow "
                         "defect is <= TOL")
@@ -154,7 +154,8 @@ def _parser() -> argparse.ArgumentParser:
                      "e.g. tcp://127.0.0.1:8786")
     g.add_argument("--starts", type=int, metavar="K", help="starts per problem, as for solve (default: the search)")
     _add_solver_arg(g)
-    g.add_argument("--no-continuous-check", action="store_true", help="skip the solve_ivp part of the verification")
+    g.add_argument("--no-continuous-check", action="store_true",
+                   help="skip the continuous-time part of the verification")
     g.add_argument("--no-progress", action="store_true",
                    help="no progress bar (shown only when stderr is a terminal, outside CI)")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder (new, empty, or this sweep's own)")

@@ -172,7 +172,7 @@ def _numbers(f: ReportFacts) -> str:
             "(≤ 1e-5: the first-order optimality of the transcribed problem, its multipliers recomputed from the "
             "trajectory, not taken from the solver; — for the pose problems, whose IK branches carry their own); "
             "the flow defect (exact "
-            "flow from each node under its ZOH control: closed form under acceleration control, `solve_ivp` DOP853 under torque control), the violation on 8 points per interval and "
+            "flow from each node under its ZOH control: closed form under acceleration control, RK4 with step doubling to 1e-10 under torque control), the violation on 8 points per interval and "
             "the open-loop drift (one simulation from x0) are reported: the arm is open-loop unstable.\n\n"
             "Columns: *status* — `optimal` only when the verification passed, `infeasible` only with a proof; "
             "*objective* — J as above, or T [s]; *T* — the horizon [s]; *N* — intervals of the grid; *convex "

@@ -50,7 +50,7 @@ class Verification:
         convex QP a certificate of global optimality to the tolerance. NaN (not gated) for
         pose problems, whose joint problems carry their own.
     Reported (continuous time: the closed-form flow of θ̈ = u under acceleration control,
-    scipy ``solve_ivp`` DOP853 at rtol 1e-10 under torque control):
+    RK4 with step doubling to 1e-10 relative under torque control, see :mod:`scp_arm.verify`):
       max_flow_defect — max_k ‖φ_h(x_k; u_k) − x_{k+1}‖∞, the exact flow from each node;
       max_refined_violation — path-constraint violation on ``refine`` points per interval
         of the flow from each node;

@@ -2,7 +2,9 @@
 
 Everything here is recomputed from the model: the transcription's step for the
 discrete defect; for the continuous figures the closed-form flow of θ̈ = u (acceleration control) or
-scipy ``solve_ivp`` (DOP853, rtol 1e-10; torque control).
+a reference flow under torque control: classic RK4 with the substeps doubled until two successive
+results agree to 1e-10 relative (Richardson: the finer one's error is 1/15 of their difference),
+vectorised over the intervals — no scipy.integrate on the path of a solve.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from .constraints import node_violations, path_violations
 from .model import Array
 from .problem import ControlMode, Problem
 from .result import DEFECT_TOL, KKT_TOL, VIOLATION_TOL, Certificate, IterationRecord, Result, Status, Verification
-from .transcription import double_integrator_rollout
+from .transcription import RK4, double_integrator_rollout
 
 __all__ = ["ATOL", "RTOL", "energy_objective", "finalize", "verify"]
 
@@ -25,46 +27,94 @@ RTOL = 1e-10
 ATOL = 1e-12
 
 
-def _flow_from_nodes(problem: Problem, h: float, x: Array, u: Array, refine: int) -> Array:
-    """Exact flow over [0, h] from every node x_k under u_k, all intervals at once: closed form
-    for θ̈ = u (acceleration control), one DOP853 solve of all intervals together otherwise.
+#: substeps of the reference flow per sample point: first, and the most before it stops doubling
+_FLOW_SUBSTEPS, _FLOW_MAX_SUBSTEPS = 4, 1024
 
-    Returns ``(refine+1, N, 4)``: the state at fractions j/refine of each interval.
+
+def _rk4_samples(problem: Problem, x0: Array, u: Array, h: float, refine: int, per: int) -> Array:
+    """RK4 with ``per`` substeps per sample from every row of x0 under its control, all rows at
+    once: the states at fractions j/refine of h, ``(refine+1, n, 4)``."""
+    step = RK4(problem.model, h / refine, per)
+    out = [np.asarray(x0, dtype=float)]
+    for _ in range(refine):
+        out.append(step(out[-1], u))
+    return np.stack(out)
+
+
+def _reference_flow(problem: Problem, h: float, x0: Array, u: Array, refine: int) -> tuple[Array, int]:
+    """The flow over [0, h] from every row of x0 under its ZOH control, sampled at j/refine:
+    RK4 with the substeps doubled until two successive results agree to RTOL (relative to the
+    state's size; at most ``_FLOW_MAX_SUBSTEPS`` per sample). ((refine+1, n, 4), substeps per sample)."""
+    per = _FLOW_SUBSTEPS
+    coarse = _rk4_samples(problem, x0, u, h, refine, per)
+    while True:
+        fine = _rk4_samples(problem, x0, u, h, refine, 2 * per)
+        per *= 2
+        if not np.all(np.isfinite(fine)):
+            return fine, per
+        if np.max(np.abs(fine - coarse)) / 15.0 <= RTOL * (1.0 + np.max(np.abs(fine))) or per >= _FLOW_MAX_SUBSTEPS:
+            return fine, per
+        coarse = fine
+
+
+def _flow_from_nodes(problem: Problem, h: float, x: Array, u: Array, refine: int) -> tuple[Array, int]:
+    """Flow over [0, h] from every node x_k under u_k, all intervals at once: closed form for
+    θ̈ = u (acceleration control), :func:`_reference_flow` otherwise.
+
+    Returns ``(refine+1, N, 4)``: the state at fractions j/refine of each interval, and the RK4
+    substeps per interval used (0: closed form).
     """
     if problem.control is ControlMode.ACCEL:
         s = (h * np.linspace(0.0, 1.0, refine + 1))[:, None, None]
         th, v = x[None, :-1, :2], x[None, :-1, 2:]
-        return np.concatenate([th + s * v + 0.5 * s * s * u[None], v + s * u[None]], axis=-1)
-    from scipy.integrate import solve_ivp  # only here: scipy.integrate costs 0.4 s to import
-
-    model = problem.model
-    n = u.shape[0]
-
-    def rhs(_t: float, y: Array) -> Array:
-        return model.f(y.reshape(n, 4), u).ravel()
-
-    sol = solve_ivp(rhs, (0.0, h), x[:-1].ravel(), method="DOP853", rtol=RTOL, atol=ATOL,
-                    t_eval=np.linspace(0.0, h, refine + 1))
-    if not sol.success:  # pragma: no cover - DOP853 on a smooth ODE
-        raise RuntimeError(f"solve_ivp failed: {sol.message}")
-    return sol.y.T.reshape(refine + 1, n, 4)
+        return np.concatenate([th + s * v + 0.5 * s * s * u[None], v + s * u[None]], axis=-1), 0
+    flows, per = _reference_flow(problem, h, x[:-1], u, refine)
+    return flows, per * refine
 
 
-def _open_loop(problem: Problem, h: float, x0: Array, u: Array) -> Array:
-    """One simulation from x0 under the ZOH controls, interval by interval; ``(N+1, 4)`` (the
-    exact rollout in closed form for θ̈ = u)."""
+def _open_loop(problem: Problem, h: float, x: Array, u: Array, substeps: int = 64) -> Array:
+    """One simulation from x[0] under the ZOH controls; ``(N+1, 4)`` (the exact rollout in closed
+    form for θ̈ = u). Under torque control y_{k+1} = Φ(y_k, u_k) with Φ the reference flow's RK4
+    (``substeps`` per interval), solved for all nodes at once by Newton's method on the shooting
+    equations (the one-step RK4 Jacobians as its derivative: a few vectorised sweeps instead of N
+    sequential integrations), started from the nodes' own states; interval by interval if that
+    does not converge. A simulation that blows up (|y| > 1e6) is NaN from there on."""
+    x = np.asarray(x, dtype=float)
     if problem.control is ControlMode.ACCEL:
-        return double_integrator_rollout(x0[:2], x0[2:], u, h)
-    from scipy.integrate import solve_ivp
+        return double_integrator_rollout(x[0, :2], x[0, 2:], u, h)
+    fine, coarse = RK4(problem.model, h, substeps), RK4(problem.model, h)
+    return _shooting(fine, coarse, x, u)
 
-    model = problem.model
+
+def _shooting(fine: RK4, coarse: RK4, x: Array, u: Array) -> Array:
+    """y_0 = x_0, y_{k+1} = fine(y_k, u_k) for all k, by Newton's method from y = x."""
+    n = u.shape[0]
+    y = x.copy()
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging sweep falls back, below
+        for _ in range(30):
+            r = fine(y[:-1], u) - y[1:]
+            if not np.all(np.isfinite(r)) or np.max(np.abs(y)) > 1e6:
+                break
+            if np.max(np.abs(r)) <= ATOL * (1.0 + np.max(np.abs(y))):
+                return y
+            jac = coarse.jacobians(y[:-1], u)[1]
+            d = np.zeros(4)
+            for k in range(n):  # δ_{k+1} = J_k δ_k + r_k
+                d = jac[k] @ d + r[k]
+                y[k + 1] += d
+    # interval by interval, with at most 128 substeps (the drift of a diverging simulation is a
+    # coarse figure; 128 against 512 substeps changed the heavy-forearm move's drift by < 1e-6)
+    return _sequential(RK4(fine.model, fine.h, min(fine.substeps, 128)), x[0], u, n)
+
+
+def _sequential(fine: RK4, x0: Array, u: Array, n: int) -> Array:
+    """The simulation interval by interval (the fallback of :func:`_shooting`)."""
     xs = [np.asarray(x0, dtype=float)]
-    for uk in u:
-        sol = solve_ivp(lambda _t, y, uk=uk: model.f(y, uk), (0.0, h), xs[-1], method="DOP853",
-                        rtol=RTOL, atol=ATOL)
-        xs.append(sol.y[:, -1])
+    for k in range(n):
+        with np.errstate(over="ignore", invalid="ignore"):
+            xs.append(fine(xs[-1], u[k]))
         if not np.all(np.isfinite(xs[-1])) or np.max(np.abs(xs[-1])) > 1e6:
-            xs.extend([np.full(4, np.nan)] * (u.shape[0] + 1 - len(xs)))
+            xs.extend([np.full(4, np.nan)] * (n + 1 - len(xs)))
             break
     return np.array(xs)
 
@@ -86,12 +136,12 @@ def verify(problem: Problem, x: Array, u: Array, T: float | None = None, *, refi
     max_viol = max(viol.values(), default=0.0)
     flow_defect = refined = drift = final = math.nan
     if continuous and np.all(np.isfinite(x)) and np.all(np.isfinite(u)):
-        flows = _flow_from_nodes(problem, h, x, u, refine)
+        flows, substeps = _flow_from_nodes(problem, h, x, u, refine)
         flow_defect = float(np.max(np.abs(flows[-1] - x[1:])))
         uu = np.broadcast_to(u, flows.shape[:-1] + (2,))
         pv = path_violations(problem, flows, uu)
         refined = max((float(np.max(v)) for v in pv.values()), default=0.0)
-        ol = _open_loop(problem, h, x[0], u)
+        ol = _open_loop(problem, h, x, u, max(substeps, 1))
         err = np.max(np.abs(ol - x), axis=1)
         drift = float(np.max(err)) if np.all(np.isfinite(err)) else math.inf
         final = float(err[-1]) if np.isfinite(err[-1]) else math.inf

@@ -1,5 +1,6 @@
 """``import scp_arm`` stays light: CVXPY, matplotlib and scipy.stats load only when a QP is built
-or a figure drawn, scipy.integrate only for a torque verification (issue 11's start-up rule)."""
+or a figure drawn, scipy.integrate never on the way of a solve and its verification (only
+``Result.sample`` of a torque result uses it) — issue 11's start-up rule."""
 
 import subprocess
 import sys
@@ -20,3 +21,9 @@ def test_import_loads_no_heavy_module():
 def test_a_qp_loads_cvxpy_and_no_plotting():
     loaded = _loaded("import scp_arm\nscp_arm.solve(scp_arm.preset('accel', N=10))")
     assert "cvxpy" in loaded and not {"matplotlib", "casadi", "dask", "pyarrow"} & set(loaded)
+
+
+def test_a_verified_torque_solve_loads_no_ode_solver_cvxpy_or_plotting():
+    loaded = _loaded("import scp_arm\nr = scp_arm.solve(scp_arm.preset('torque', N=20), starts=1)\n"
+                     "assert r.verification is not None and r.verification.max_flow_defect > 0")
+    assert loaded == []
