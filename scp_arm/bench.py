@@ -160,7 +160,7 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
 
     row = ROWS[name]
     if row.peer == "imports":
-        return _measure_process(name, n, reps)
+        return _measure_process(name, row, n, reps)
     problem, kwargs = _problem(row.preset, n), row.kwargs
     peer = _peer_runner(problem, row.peer_starts, row.peer)
 
@@ -182,14 +182,15 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
                     float(np.median(walls)), float(np.median(owns)), its, res.objective, obj, res.iterations, row.peer)
 
 
-def _measure_process(name: str, n: int, reps: int) -> BenchRow:
-    """The CLI as a process (`scp-arm solve torque --starts 1 --N n`, start-up included) against
-    the bare imports, interleaved; medians of wall times [s]; the objective read from the JSON."""
+def _measure_process(name: str, row: Row, n: int, reps: int) -> BenchRow:
+    """The CLI as a process (`scp-arm solve PRESET --starts K --N n` of the row, start-up included)
+    against the bare imports, interleaved; medians of wall times [s]; the objective read from the JSON."""
     import json
     import subprocess
     import sys
 
-    ours = [sys.executable, "-m", "scp_arm.cli", "solve", "torque", "--starts", "1", "--N", str(n), "--json", "-"]
+    ours = [sys.executable, "-m", "scp_arm.cli", "solve", row.preset, "--starts", str(row.kwargs["starts"]),
+            "--N", str(n), "--json", "-"]
     base = [sys.executable, "-c", "import numpy, scipy.sparse, scipy.linalg, clarabel"]
 
     def wall(cmd: list[str]) -> tuple[float, str]:

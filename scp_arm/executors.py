@@ -29,6 +29,14 @@ def _pool(jobs: int, n_tasks: int) -> Any:
     return ProcessPoolExecutor(max_workers=min(jobs, n_tasks), mp_context=ctx, initializer=_quiet_worker)
 
 
+def _submit(executor: Any, fn: Callable[[Any], Any], task: Any, retries: int = 1) -> Any:
+    """``fn(task)`` submitted to a concurrent.futures executor or (impure, retried ``retries``
+    times when its worker is lost) to a Dask client; its future."""
+    if _is_dask(executor):
+        return executor.submit(fn, task, pure=False, retries=retries)
+    return executor.submit(fn, task)
+
+
 @contextmanager
 def workers(executor: Any = None, jobs: int | None = None) -> Iterator[Any]:
     """An executor for several :func:`run_tasks` calls in a row: ``executor`` itself when given,
@@ -69,18 +77,17 @@ def completed(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = No
     own = executor is None
     ex = _pool(jobs or os.cpu_count() or 1, len(tasks)) if own else executor
     try:
+        futures = {_submit(ex, fn, t, retries): i for i, t in enumerate(tasks)}
         if _is_dask(ex):
             from distributed import as_completed as dask_completed
 
-            futures = {ex.submit(fn, t, pure=False, retries=retries): i for i, t in enumerate(tasks)}
             for fut in dask_completed(list(futures)):
                 yield futures[fut], fut.result()
         else:
             from concurrent.futures import as_completed
 
-            cfutures = {ex.submit(fn, t): i for i, t in enumerate(tasks)}
-            for cf in as_completed(cfutures):
-                yield cfutures[cf], cf.result()
+            for cf in as_completed(futures):
+                yield futures[cf], cf.result()
     finally:
         if own:
             ex.shutdown(wait=True, cancel_futures=True)
@@ -105,10 +112,8 @@ class Dynamic:
                 self._done.append((key, fn(task)))
             except Exception as exc:  # raised by finished(), as on an executor
                 self._failed.append(exc)
-        elif _is_dask(self.executor):
-            self._pending[self.executor.submit(fn, task, pure=False, retries=1)] = key
         else:
-            self._pending[self.executor.submit(fn, task)] = key
+            self._pending[_submit(self.executor, fn, task)] = key
         return key
 
     @property

@@ -238,12 +238,9 @@ class IpoptPeer:
 
 
 def solve_ipopt(problem: Problem, x_guess: Array, u_guess: Array, *, T_guess: float | None = None,
-                print_level: int = 0, tol: float = 1e-10, options: dict[str, Any] | None = None,
-                method: str = "ipopt") -> IpoptResult:
-    """Build :class:`IpoptPeer` for ``problem`` (``method``: one of :data:`PEER_METHODS`) and solve it
-    once from the given guess."""
-    return IpoptPeer(problem, print_level=print_level, tol=tol, options=options, method=method).solve(
-        x_guess, u_guess, T_guess)
+                print_level: int = 0, tol: float = 1e-10, options: dict[str, Any] | None = None) -> IpoptResult:
+    """Build :class:`IpoptPeer` for ``problem`` and solve it once from the given guess."""
+    return IpoptPeer(problem, print_level=print_level, tol=tol, options=options).solve(x_guess, u_guess, T_guess)
 
 
 def _inverse_dynamics_sx(problem: Problem) -> Any:

@@ -87,11 +87,12 @@ def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
     return files
 
 
+#: the search study's outputs (the main one, then those of other seeds)
+_STUDIES = ("global_search_study", "global_search_study_seed1", "global_search_study_seed2")
 #: outputs of the slow commands (``scp-arm bench``, ``analysis/global_search_study.py``) that a
 #: report run carries over from the previous report instead of recomputing
-CARRIED = ("bench.md", "bench_scaling.png", "bench.json", "global_search_study.md", "global_search_study.json",
-           "global_search_study_seed1.md", "global_search_study_seed1.json", "global_search_study_seed2.md",
-           "global_search_study_seed2.json")
+CARRIED = ("bench.md", "bench_scaling.png", "bench.json") + tuple(f"{s}.{ext}" for s in _STUDIES
+                                                                   for ext in ("md", "json"))
 
 
 def _carry_bench(out: Path, tmp: Path) -> list[str]:
@@ -102,7 +103,7 @@ def _carry_bench(out: Path, tmp: Path) -> list[str]:
         shutil.copy2(out / n, tmp / n)
     with (tmp / "report.md").open("a", encoding="utf-8") as fh:
         if "global_search_study.md" in names:
-            more = [n for n in ("global_search_study_seed1.md", "global_search_study_seed2.md") if n in names]
+            more = [f"{s}.md" for s in _STUDIES[1:] if f"{s}.md" in names]
             fh.write("\n## The global search against IPOPT from 40 starts\n\n30 seeded random moves, carried over "
                      "from the last run of `analysis/global_search_study.py`: "
                      "[global_search_study.md](global_search_study.md)"
