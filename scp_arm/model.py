@@ -265,34 +265,42 @@ class Arm:
         tau[..., 1] = m12 * a1 + m2 * l2 * l2 * a2 + k * s2 * d1 * d1 + g2
         return tau
 
-    def inverse_dynamics_and_jacobians(self, theta: ArrayLike, dtheta: ArrayLike,
-                                       ddtheta: ArrayLike) -> tuple[Array, Array, Array, Array]:
-        """(τ ``(..., 2)``, ∂τ/∂θ, ∂τ/∂θ̇, ∂τ/∂θ̈ = M(θ), each ``(..., 2, 2)``) of :meth:`inverse_dynamics`.
+    def inverse_dynamics_jacobian(self, theta: ArrayLike, dtheta: ArrayLike, ddtheta: ArrayLike) -> tuple[Array, Array]:
+        """(τ ``(..., 2)``, ∂τ/∂(θ1, θ2, θ̇1, θ̇2, θ̈1, θ̈2) ``(..., 2, 6)``) of :meth:`inverse_dynamics`, in
+        one closed-form pass.
 
         ∂τ/∂θ2 = (∂M/∂θ2) θ̈ + ∂c/∂θ2 + ∂g/∂θ2 with ∂M11/∂θ2 = −2k s2, ∂M12/∂θ2 = −k s2, k = m2 l1 l2;
-        M does not depend on θ1.
+        M does not depend on θ1; ∂τ/∂θ̈ = M(θ).
         """
         th, dth, ddth = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (theta, dtheta, ddtheta)))
         m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
-        m = self.mass_matrix(th)
-        s2, c2 = np.sin(th[..., 1]), np.cos(th[..., 1])
-        s1, s12 = np.sin(th[..., 0]), np.sin(th[..., 0] + th[..., 1])
-        d1, d2 = dth[..., 0], dth[..., 1]
-        a1, a2 = ddth[..., 0], ddth[..., 1]
         k = m2 * l1 * l2
-        tau = np.einsum("...ij,...j->...i", m, ddth) + self.coriolis(th, dth) + self.gravity(th)
-        gs12 = m2 * g * l2 * s12
-        d_th = np.empty(th.shape[:-1] + (2, 2))
-        d_th[..., 0, 0] = -(m1 + m2) * l1 * g * s1 - gs12
-        d_th[..., 1, 0] = -gs12
-        d_th[..., 0, 1] = -k * s2 * (2 * a1 + a2) - k * c2 * (2 * d1 * d2 + d2**2) - gs12
-        d_th[..., 1, 1] = -k * s2 * a1 + k * c2 * d1**2 - gs12
-        d_dth = np.empty_like(d_th)
-        d_dth[..., 0, 0] = -2 * k * s2 * d2
-        d_dth[..., 0, 1] = -2 * k * s2 * (d1 + d2)
-        d_dth[..., 1, 0] = 2 * k * s2 * d1
-        d_dth[..., 1, 1] = 0.0
-        return tau, d_th, d_dth, m
+        s2, c2 = np.sin(th[..., 1]), np.cos(th[..., 1])
+        t1, t12 = th[..., 0], th[..., 0] + th[..., 1]
+        c1, c12, s1, s12 = np.cos(t1), np.cos(t12), np.sin(t1), np.sin(t12)
+        d1, d2, a1, a2 = dth[..., 0], dth[..., 1], ddth[..., 0], ddth[..., 1]
+        ks2, kc2 = k * s2, k * c2
+        m11 = m1 * l1 * l1 + m2 * (l1 * l1 + l2 * l2) + 2 * kc2
+        m12 = m2 * l2 * l2 + kc2
+        m22 = m2 * l2 * l2
+        g1, g2 = (m1 + m2) * l1 * g, m2 * g * l2
+        gc12, gs12 = g2 * c12, g2 * s12
+        tau = np.empty(th.shape)
+        tau[..., 0] = m11 * a1 + m12 * a2 - ks2 * (2 * d1 * d2 + d2 * d2) + g1 * c1 + gc12
+        tau[..., 1] = m12 * a1 + m22 * a2 + ks2 * d1 * d1 + gc12
+        jac = np.empty(th.shape[:-1] + (2, 6))
+        jac[..., 0, 0] = -g1 * s1 - gs12
+        jac[..., 1, 0] = -gs12
+        jac[..., 0, 1] = -ks2 * (2 * a1 + a2) - kc2 * (2 * d1 * d2 + d2 * d2) - gs12
+        jac[..., 1, 1] = -ks2 * a1 + kc2 * d1 * d1 - gs12
+        jac[..., 0, 2] = -2 * ks2 * d2
+        jac[..., 0, 3] = -2 * ks2 * (d1 + d2)
+        jac[..., 1, 2] = 2 * ks2 * d1
+        jac[..., 1, 3] = 0.0
+        jac[..., 0, 4] = m11
+        jac[..., 0, 5] = jac[..., 1, 4] = m12
+        jac[..., 1, 5] = m22
+        return tau, jac
 
     def inverse_dynamics_hessian(self, theta: ArrayLike, dtheta: ArrayLike, ddtheta: ArrayLike,
                                  w: ArrayLike) -> Array:
@@ -307,7 +315,6 @@ class Arm:
         a1, a2 = ddth[..., 0], ddth[..., 1]
         w1, w2 = w[..., 0], w[..., 1]
         g1, g2 = (self.m1 + m2) * self.l1 * g, m2 * g * l2
-        hess = np.zeros(th.shape[:-1] + (6, 6))
         entries = {
             (0, 0): -w1 * (g1 * c1 + g2 * c12) - w2 * g2 * c12,
             (0, 1): -(w1 + w2) * g2 * c12,
@@ -321,6 +328,7 @@ class Arm:
             (2, 3): -2 * k * s2 * w1,
             (3, 3): -2 * k * s2 * w1,
         }
+        hess = np.zeros(th.shape[:-1] + (6, 6))
         for (i, j), value in entries.items():
             hess[..., i, j] = hess[..., j, i] = value
         return hess

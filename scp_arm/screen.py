@@ -56,7 +56,8 @@ class ScreenSettings:
     penalty: float = 1e4  # ρ of the inequality penalties (units of J per unit violation²)
     max_iterations: int = 150  # Newton iterations per start
     tol: float = 1e-9  # a start is done when an accepted step lowers its cost by less than this (relative)
-    merge: float = 0.1  # [rad] a start this close to a cheaper one has joined its basin and stops (0: never)
+    merge: float = 0.3  # [rad] a start this close to a cheaper one has joined its basin and stops (0: never;
+    # measured on 93 moves: 0.1 and 0.3 give the same optima, 0.3 with 11 % fewer iterations; 0.7 loses two)
 
 
 @dataclass(frozen=True)
@@ -263,8 +264,7 @@ class _Surrogate:
             terms.add(ddth * self.sw, lambda: terms.unit(2) * self.sw[..., None])
             return None, None
         if terms.derivatives:
-            tau, d_th, d_dth, mass = arm.inverse_dynamics_and_jacobians(th, dth, ddth)
-            tau_jac = np.concatenate([d_th, d_dth, mass], axis=3)  # (S, P, 2, 6)
+            tau, tau_jac = arm.inverse_dynamics_jacobian(th, dth, ddth)  # (S, P, 2), (S, P, 2, 6)
         else:
             tau = arm.inverse_dynamics(th, dth, ddth)
         if p.control is ControlMode.TORQUE:

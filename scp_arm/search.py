@@ -63,7 +63,8 @@ class SearchSettings:
     screen: ScreenSettings = field(default_factory=ScreenSettings)
     random_on_every_grid: bool = False  # the seeded random starts on the finer grids too (measured: no optimum
     # gained on the study's 33 moves, 16 % more Newton iterations)
-    screen_chunks: int = 2  # screening tasks per grid (fixed, so the answer does not depend on the workers)
+    screen_chunks: int = 1  # screening tasks per grid (fixed, so the answer does not depend on the workers;
+    # 2 cost 18 % more CPU: each chunk pays its fixed cost per iteration until its slowest start ends)
     explore_iterations: int = 100  # convex solves allowed per refined or exploring start
     same_objective: float = 1e-6  # two optima are one when their objectives agree to this (relative) ...
     same_path: float = 0.05  # ... and their angles to this [rad] at every node

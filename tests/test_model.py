@@ -229,11 +229,11 @@ def test_inverse_dynamics_jacobians_against_finite_differences(x, a1, a2, arm):
     def tau(v: np.ndarray) -> np.ndarray:
         return arm.inverse_dynamics(v[:2], v[2:4], v[4:])
 
-    value, d_th, d_dth, d_ddth = arm.inverse_dynamics_and_jacobians(q[:2], q[2:4], q[4:])
+    value, jac = arm.inverse_dynamics_jacobian(q[:2], q[2:4], q[4:])
     np.testing.assert_allclose(value, tau(q), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(d_ddth, arm.mass_matrix(q[:2]), rtol=1e-14)
+    np.testing.assert_allclose(jac[:, 4:], arm.mass_matrix(q[:2]), rtol=1e-14)
     scale = 1.0 + np.abs(tau(q)).max() + arm.m2 * arm.l1 * arm.l2 * 50
-    np.testing.assert_allclose(np.hstack([d_th, d_dth, d_ddth]), fd_jacobian(tau, q), atol=1e-6 * scale)
+    np.testing.assert_allclose(jac, fd_jacobian(tau, q), atol=1e-6 * scale)
 
 
 @given(states(), st.floats(-20.0, 20.0), st.floats(-20.0, 20.0), torques, torques, arms())
@@ -241,8 +241,7 @@ def test_inverse_dynamics_hessian_against_finite_differences_of_the_jacobian(x, 
     q, w = np.concatenate([x, [a1, a2]]), np.array([w1, w2])
 
     def grad(v: np.ndarray) -> np.ndarray:  # ∇(wᵀτ) from the analytic Jacobians
-        _, d_th, d_dth, d_ddth = arm.inverse_dynamics_and_jacobians(v[:2], v[2:4], v[4:])
-        return w @ np.hstack([d_th, d_dth, d_ddth])
+        return w @ arm.inverse_dynamics_jacobian(v[:2], v[2:4], v[4:])[1]
 
     hess = arm.inverse_dynamics_hessian(q[:2], q[2:4], q[4:], w)
     np.testing.assert_allclose(hess, hess.T, rtol=0, atol=0)
