@@ -345,6 +345,28 @@ class Arm:
         x = np.asarray(x, dtype=float)
         return np.concatenate([x[..., 2:], self.joint_acceleration(x, tau)], axis=-1)
 
+    def forward_dynamics_hessian(self, x: ArrayLike, tau: ArrayLike, w: ArrayLike) -> Array:
+        """∇²(wᵀθ̈) with respect to (θ1, θ2, θ̇1, θ̇2, τ1, τ2), ``(..., 6, 6)``, for weights w ``(..., 2)``
+        on the accelerations θ̈ = M⁻¹(τ − c − g), exact.
+
+        θ̈(v) solves ID(θ, θ̇, θ̈) = τ for v = (θ, θ̇, τ) (the inverse dynamics, :meth:`inverse_dynamics`),
+        so by the implicit function theorem ∇²(wᵀθ̈) = −Wᵀ ∇²(yᵀ ID) W with y = M⁻¹w and
+        W = ∂(θ, θ̇, θ̈)/∂v = [[I₄, 0], [∂θ̈/∂(θ, θ̇), M⁻¹]] (ID is linear in τ's place).
+        """
+        x = np.asarray(x, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        shape = np.broadcast_shapes(x.shape[:-1], tau.shape[:-1], np.shape(w)[:-1])
+        x, tau = np.broadcast_to(x, shape + (4,)), np.broadcast_to(tau, shape + (2,))
+        acc, fx, fu = self.forward_dynamics_and_jacobians(x, tau)
+        minv = fu[..., 2:, :]
+        y = np.einsum("...ij,...j->...i", minv, np.broadcast_to(np.asarray(w, dtype=float), shape + (2,)))
+        h_id = self.inverse_dynamics_hessian(x[..., :2], x[..., 2:], acc[..., 2:], y)
+        wm = np.zeros(shape + (6, 6))
+        wm[..., 0, 0] = wm[..., 1, 1] = wm[..., 2, 2] = wm[..., 3, 3] = 1.0
+        wm[..., 4:, :4] = fx[..., 2:, :]
+        wm[..., 4:, 4:] = minv
+        return -np.swapaxes(wm, -1, -2) @ h_id @ wm
+
     def forward_dynamics_jacobians(self, x: ArrayLike, tau: ArrayLike) -> tuple[Array, Array]:
         """Analytic ∂f/∂x ``(..., 4, 4)`` and ∂f/∂τ ``(..., 4, 2)`` of :meth:`forward_dynamics`.
 
@@ -453,6 +475,10 @@ class StateSpaceModel(Protocol):
         """(f, ∂f/∂x, ∂f/∂u) at once."""
         ...
 
+    def f_hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike) -> Array:
+        """∇²(wᵀf) with respect to (x, u), ``(..., nx + nu, nx + nu)``, for weights w ``(..., nx)``."""
+        ...
+
     def torques(self, x: ArrayLike, u: ArrayLike) -> Array:
         """Joint torques τ [N·m] along (x, u), ``(..., 2)``."""
         ...
@@ -509,6 +535,10 @@ class AccelModel:
     def f_and_jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array]:
         return (self.f(x, u), *self.jacobians(x, u))
 
+    def f_hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike) -> Array:
+        """Zero: f is linear, ``(..., 6, 6)``."""
+        return np.zeros(np.broadcast_shapes(np.shape(x)[:-1], np.shape(u)[:-1], np.shape(w)[:-1]) + (6, 6))
+
     def output(self, x: ArrayLike, u: ArrayLike) -> Array:
         """y = Cx + Du, ``(..., 4)``."""
         return np.asarray(x, dtype=float) @ self.C.T + np.asarray(u, dtype=float) @ self.D.T
@@ -541,6 +571,10 @@ class TorqueModel:
 
     def f_and_jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array]:
         return self.arm.forward_dynamics_and_jacobians(x, u)
+
+    def f_hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike) -> Array:
+        """∇²(wᵀf) over (x, τ), ``(..., 6, 6)``: only the accelerations are nonlinear."""
+        return self.arm.forward_dynamics_hessian(x, u, np.asarray(w, dtype=float)[..., 2:])
 
     def output(self, x: ArrayLike, u: ArrayLike) -> Array:
         """y = x, ``(..., 4)``."""

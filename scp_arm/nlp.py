@@ -1,7 +1,7 @@
 """Transcribe a :class:`~scp_arm.problem.Problem` into the engine's :class:`~scp_arm.scp.NLP`.
 
 This is the only place that knows both the arm and the engine: dynamics from the
-transcription (exact ZOH or RK4 with exact Jacobians), the interval length h as a
+transcription (exact ZOH or RK4 with exact Jacobians and second derivatives), the interval length h as a
 variable for free final time, bounds from the convex constraints, and the nonconvex
 constraints (ground; torque limits under acceleration control; acceleration limits under
 torque control) with their analytic Jacobians.
@@ -55,6 +55,21 @@ def _dynamics(problem: Problem) -> Callable[[Array, Array, Array], tuple[Array, 
         return F, A, B, Fh[:, :, None]
 
     return dynamics
+
+
+def _dynamics_hessian(problem: Problem) -> Callable[[Array, Array, Array, Array], Array]:
+    """∇²_{(x, u)}(w_kᵀF) per interval, exact: the RK4 map's (:meth:`~scp_arm.transcription.RK4.hessian`),
+    zero under acceleration control (the ZOH map is linear in (x, u) for a given h)."""
+    model, fixed_step = problem.model, problem.step()
+    if problem.control is ControlMode.ACCEL:
+        return lambda x, u, p, w: np.zeros((x.shape[0], 6, 6))
+
+    def hessian(x: Array, u: Array, p: Array, w: Array) -> Array:
+        step = RK4(model, float(p[0]), problem.substeps) if problem.free_time else fixed_step
+        assert isinstance(step, RK4)
+        return step.hessian(x, u, w)
+
+    return hessian
 
 
 def _bounds(problem: Problem) -> tuple[Array, Array, Array, Array, Array, Array]:
@@ -127,6 +142,7 @@ def build_nlp(problem: Problem) -> NLP:
     x_lo, x_hi, u_lo, u_hi, p_lo, p_hi = _bounds(problem)
     nlp = NLP(
         N=N, nx=4, nu=2, n_p=1 if free_time else 0, dynamics=_dynamics(problem),
+        dynamics_hessian=_dynamics_hessian(problem),
         x0=problem.start.state, xN=problem.goal.state, x_lo=x_lo, x_hi=x_hi, u_lo=u_lo, u_hi=u_hi,
         p_lo=p_lo, p_hi=p_hi, cost_hess_u=cost_hess_u, cost_lin_p=cost_lin_p,
         x_scale=np.array([0.5, 0.5, 1.0, 1.0]), u_scale=_control_scale(problem),

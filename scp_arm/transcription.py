@@ -124,6 +124,62 @@ class RK4:
         xn, jx, ju, _ = self.jacobians_h(x, u)
         return xn, jx, ju
 
+    def hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike) -> Array:
+        """∇²(wᵀF) with respect to (x, u) for weights w ``(..., nx)``, ``(..., nx + nu, nx + nu)``, exact.
+
+        F is linear in the stage values k_j = f(x_j, u) except through f, so the Hessian is the sum
+        over the 4·substeps evaluations of f of G_jᵀ ∇²(k̄_jᵀ f)(x_j, u) G_j: G_j = ∂(x_j, u)/∂(x, u)
+        from the forward sweep, k̄_j = ∂(wᵀF)/∂k_j from a reverse sweep through the stages.
+        """
+        m = self.model
+        nx, nu = m.nx, m.nu
+        dt = self.h / self.substeps
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1], np.shape(w)[:-1])
+        x, u = np.broadcast_to(x, lead + (nx,)), np.broadcast_to(u, lead + (nu,))
+        g = np.zeros(lead + (nx, nx + nu))  # ∂x_j/∂(x, u) of the current stage input
+        g[..., :, :nx] = np.eye(nx)
+        coef = (0.5, 0.5, 1.0)
+        weights = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
+        inputs, grads, amats = [], [], []  # per substep and stage: x_j, G_j's state rows, ∂f/∂x at x_j
+        for _ in range(self.substeps):
+            x_sub, g_sub = x, g
+            k_sum, gk_sum = np.zeros_like(x), np.zeros_like(g)
+            xs, gs = x_sub, g_sub
+            for j in range(4):
+                k, a, b = m.f_and_jacobians(xs, u)
+                gk = a @ gs
+                gk[..., :, nx:] += b
+                inputs.append(xs)
+                grads.append(gs)
+                amats.append(a)
+                k_sum, gk_sum = k_sum + weights[j] * k, gk_sum + weights[j] * gk
+                if j < 3:
+                    xs, gs = x_sub + coef[j] * dt * k, g_sub + coef[j] * dt * gk
+            x, g = x_sub + dt * k_sum, g_sub + dt * gk_sum
+        # reverse sweep: the adjoint of every stage value k_j
+        lam = np.broadcast_to(np.asarray(w, dtype=float), lead + (nx,))
+        kbar: list[Array] = [np.zeros(0)] * len(inputs)
+        for i in reversed(range(self.substeps)):
+            base = 4 * i
+            lam_x = lam.copy()  # x_{i+1} = x_i + dt Σ b_j k_j, x_j = x_i + c_j dt k_{j−1}
+            carry = np.zeros_like(lam)
+            for j in reversed(range(4)):
+                kb = dt * weights[j] * lam + carry
+                kbar[base + j] = kb
+                xb = np.einsum("...ji,...j->...i", amats[base + j], kb)  # adjoint of x_j
+                lam_x = lam_x + xb
+                carry = coef[j - 1] * dt * xb if j > 0 else np.zeros_like(lam)
+            lam = lam_x
+        hess = np.zeros(lead + (nx + nu, nx + nu))
+        eye_u = np.zeros((nu, nx + nu))
+        eye_u[:, nx:] = np.eye(nu)
+        for xs, gs, kb in zip(inputs, grads, kbar):
+            full = np.concatenate([gs, np.broadcast_to(eye_u, lead + (nu, nx + nu))], axis=-2)  # ∂(x_j, u)/∂(x, u)
+            hess += np.swapaxes(full, -1, -2) @ m.f_hessian(xs, u, kb) @ full
+        return hess
+
     def jacobians_h(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array, Array]:
         """As :meth:`jacobians`, plus ∂F/∂h ``(..., nx)`` (free final time: h is a variable).
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -33,12 +35,17 @@ def test_engine_on_the_linear_model_converges_at_once_to_the_qp_optimum():
 
 
 def test_dynamics_hessian_against_second_differences():
+    # the NLP's exact curvature (the RK4 map's second derivatives) and the fallback by forward
+    # differences of the Jacobians, both against central differences of the Jacobians
     problem = preset("torque", N=4)
     nlp = build_nlp(problem)
+    assert nlp.dynamics_hessian is not None
+    by_differences = replace(nlp, dynamics_hessian=None)
     rng = np.random.default_rng(5)
     x, u, w = rng.normal(size=(4, 4)), rng.normal(size=(4, 2)) * 10, rng.normal(size=(4, 4))
-    hess = dynamics_hessian(nlp, x, u, np.zeros(0), w, np.full(6, 1e-7))
-    coarse = dynamics_hessian(nlp, x, u, np.zeros(0), w, np.full(6, 1e-4))
+    exact = dynamics_hessian(nlp, x, u, np.zeros(0), w, np.full(6, 1e-4))
+    hess = dynamics_hessian(by_differences, x, u, np.zeros(0), w, np.full(6, 1e-7))
+    coarse = dynamics_hessian(by_differences, x, u, np.zeros(0), w, np.full(6, 1e-4))
     k = 1
 
     def grad(z):
@@ -49,10 +56,33 @@ def test_dynamics_hessian_against_second_differences():
 
     ref = fd_jacobian(grad, np.concatenate([x[k], u[k]]), eps=1e-5)
     sym = 0.5 * (ref + ref.T)
+    np.testing.assert_allclose(exact[k], sym, atol=1e-8 * np.abs(ref).max())  # (the step is not used)
     np.testing.assert_allclose(hess[k], sym, atol=2e-5 * np.abs(ref).max())
     # forward differences: the error is first order in the step (1e-4 → 1e-7: about 1000× smaller)
     err_fine, err_coarse = np.abs(hess[k] - sym).max(), np.abs(coarse[k] - sym).max()
     assert 100.0 * err_fine < err_coarse < 1e-2 * np.abs(ref).max()
+
+
+def test_dynamics_hessian_of_free_final_time_under_torque_control():
+    # exact in (x, u), differences in the h column; the (x, u) block against central differences
+    problem = preset("time", N=5, control="torque", constraints=Constraints(tau_max=(20.0, 10.0)), substeps=2)
+    nlp = build_nlp(problem)
+    rng = np.random.default_rng(6)
+    x, u, w = rng.normal(size=(5, 4)), rng.normal(size=(5, 2)) * 3, rng.normal(size=(5, 4))
+    p = np.array([problem.T / problem.N])
+    hess = dynamics_hessian(nlp, x, u, p, w, np.full(7, 1e-8))
+    np.testing.assert_allclose(hess, hess.transpose(0, 2, 1), rtol=0, atol=1e-12 * np.abs(hess).max())
+    k = 3
+
+    def grad(z):
+        xx, uu = x.copy(), u.copy()
+        xx[k], uu[k] = z[:4], z[4:6]
+        _, a, b, ph = nlp.dynamics(xx, uu, z[6:])
+        return np.concatenate([w[k] @ a[k], w[k] @ b[k], w[k] @ ph[k]])
+
+    ref = fd_jacobian(grad, np.concatenate([x[k], u[k], p]), eps=1e-6)
+    np.testing.assert_allclose(hess[k, :6, :6], ref[:6, :6], atol=1e-7 * np.abs(ref).max())
+    np.testing.assert_allclose(hess[k, :, 6], ref[:, 6], atol=1e-5 * np.abs(ref).max())
 
 
 def test_pattern_sums_duplicates_in_csc_order():

@@ -236,6 +236,24 @@ def test_inverse_dynamics_jacobians_against_finite_differences(x, a1, a2, arm):
     np.testing.assert_allclose(jac, fd_jacobian(tau, q), atol=1e-6 * scale)
 
 
+@given(states(), torques, torques, torques, torques, arms())
+def test_forward_dynamics_hessian_against_finite_differences_of_the_jacobians(x, t1, t2, w1, w2, arm):
+    # ∇²(wᵀθ̈) over (θ, θ̇, τ) by the implicit function theorem on the inverse dynamics, against central
+    # differences of the analytic ∂θ̈/∂(x, τ)
+    v, w = np.concatenate([x, [t1, t2]]), np.array([w1, w2])
+
+    def grad(z: np.ndarray) -> np.ndarray:
+        _, fx, fu = arm.forward_dynamics_and_jacobians(z[:4], z[4:])
+        return w @ np.hstack([fx[2:], fu[2:]])
+
+    hess = arm.forward_dynamics_hessian(v[:4], v[4:], w)
+    np.testing.assert_allclose(hess, hess.T, rtol=0, atol=1e-12 * (1 + np.abs(hess).max()))
+    num = fd_jacobian(grad, v)
+    np.testing.assert_allclose(hess, num, atol=1e-6 * (1 + np.abs(num).max()))
+    np.testing.assert_allclose(TorqueModel(arm).f_hessian(v[:4], v[4:], np.concatenate([[9.0, -3.0], w])), hess,
+                               rtol=0, atol=0)  # θ̇'s rows of f are linear: their weights add nothing
+
+
 @given(states(), st.floats(-20.0, 20.0), st.floats(-20.0, 20.0), torques, torques, arms())
 def test_inverse_dynamics_hessian_against_finite_differences_of_the_jacobian(x, a1, a2, w1, w2, arm):
     q, w = np.concatenate([x, [a1, a2]]), np.array([w1, w2])

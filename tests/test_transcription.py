@@ -50,6 +50,35 @@ def test_rk4_jacobians_against_finite_differences(x, tau, substeps, h):
     np.testing.assert_allclose(ju, nju, atol=1e-7 * (1 + np.abs(nju).max()))
 
 
+@given(states(), st.tuples(torques, torques), st.tuples(torques, torques, torques, torques), st.sampled_from([1, 2, 3]),
+       st.floats(0.005, 0.1))
+def test_rk4_hessian_against_finite_differences_of_its_jacobians(x, tau, w, substeps, h):
+    # ∇²(wᵀF) over (x, τ), exact (forward and reverse sweep through the stages, the model's closed-form
+    # ∇²f), against central differences of the exact Jacobians wᵀ[∂F/∂x, ∂F/∂τ]
+    step = RK4(TorqueModel(ARM), h, substeps)
+    tau, w = np.array(tau), np.array(w)
+
+    def grad(v: np.ndarray) -> np.ndarray:
+        _, jx, ju = step.jacobians(v[:4], v[4:])
+        return w @ np.hstack([jx, ju])
+
+    hess = step.hessian(x, tau, w)
+    assert hess.shape == (6, 6)
+    np.testing.assert_allclose(hess, hess.T, rtol=0, atol=1e-13 * (1 + np.abs(hess).max()))
+    num = fd_jacobian(grad, np.concatenate([x, tau]))
+    np.testing.assert_allclose(hess, num, atol=1e-6 * (1 + np.abs(num).max()))
+
+
+def test_rk4_hessian_vectorised_and_zero_for_the_double_integrator():
+    rng = np.random.default_rng(4)
+    x, u, w = rng.normal(size=(5, 4)), rng.normal(size=(5, 2)) * 10, rng.normal(size=(5, 4))
+    step = RK4(TorqueModel(ARM), 0.02, 2)
+    hess = step.hessian(x, u, w)
+    for k in range(5):
+        np.testing.assert_allclose(hess[k], step.hessian(x[k], u[k], w[k]), rtol=1e-13, atol=1e-13)
+    assert np.all(RK4(AccelModel(ARM), 0.02, 2).hessian(x, u, w) == 0.0)  # F is linear in (x, u)
+
+
 def test_rk4_jacobians_vectorised_over_steps():
     rng = np.random.default_rng(3)
     x, u = rng.normal(size=(5, 4)), rng.normal(size=(5, 2)) * 10

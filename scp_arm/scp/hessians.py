@@ -1,7 +1,10 @@
 """Second derivatives for the QP Hessian and the polish, and the test of second-order sufficiency.
 
-The Jacobians are exact (analytic, chained through the integrator); only the curvature model
-∇²(μᵀF) is formed by forward differences of them. x ``(N+1, nx)``, u ``(N, nu)``.
+The Jacobians are exact (analytic, chained through the integrator). The curvature ∇²(μᵀF) is
+exact in (x_k, u_k) when the NLP gives ``dynamics_hessian`` (the RK4 map's, from the model's
+closed forms), else formed by forward differences of the Jacobians; its parameter columns (h of
+free final time) are always differences. The inequalities' curvature is by differences.
+x ``(N+1, nx)``, u ``(N, nu)``.
 """
 
 from __future__ import annotations
@@ -54,11 +57,21 @@ def dynamics_hessian(nlp: NLP, x: Array, u: Array, p: Array, w: Array, eps: Arra
         return _weighted(w, copies, A, B, *([P] if n_p else []))
 
     m = nx + nu
-    g0, hess[:, :, :m] = _forward_differences(lambda xx, uu, c: gradient(xx, uu, p, c), x, u, eps[:m])
+    if nlp.dynamics_hessian is not None:
+        hess[:, :m, :m] = nlp.dynamics_hessian(x, u, p, w)
+        if n_p == 0:
+            return hess
+        g0 = gradient(x, u, p, 1)
+    else:
+        g0, hess[:, :, :m] = _forward_differences(lambda xx, uu, c: gradient(xx, uu, p, c), x, u, eps[:m])
     for j in range(m, nz):  # the parameters, shared by every interval: one call each
         dp = np.zeros(n_p)
         dp[j - m] = eps[j]
         hess[:, :, j] = (gradient(x, u, p + dp, 1) - g0) / eps[j]
+    if nlp.dynamics_hessian is not None:  # the exact block as it is; the parameter columns mirrored
+        hess[:, m:, :m] = hess[:, :m, m:].transpose(0, 2, 1)
+        hess[:, m:, m:] = 0.5 * (hess[:, m:, m:] + hess[:, m:, m:].transpose(0, 2, 1))
+        return hess
     return 0.5 * (hess + hess.transpose(0, 2, 1))
 
 

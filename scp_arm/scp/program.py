@@ -26,6 +26,7 @@ class NLP:
     (F ``(N, nx)``, ∂F/∂x ``(N, nx, nx)``, ∂F/∂u ``(N, nx, nu)``, ∂F/∂p ``(N, nx, np)``).
     ``state_ineq(x)`` with x ``(N+1, nx)`` returns (g ``(N+1, m)``, ∂g/∂x ``(N+1, m, nx)``).
     ``stage_ineq(x, u)`` with x ``(N, nx)`` returns (c ``(N, q)``, ∂c/∂x, ∂c/∂u).
+    ``dynamics_hessian(x, u, p, w)``, when given, is the exact curvature of the dynamics in (x_k, u_k).
     Boundary values are NaN where free; bounds ±inf where absent.
     """
 
@@ -48,6 +49,9 @@ class NLP:
     n_state_ineq: int = 0
     stage_ineq: Callable[[Array, Array], tuple[Array, Array, Array]] | None = None
     n_stage_ineq: int = 0
+    #: ∇²_{(x_k, u_k)} (w_kᵀ F(x_k, u_k, p)) per interval for weights w ``(N, nx)``, ``(N, nx + nu, nx + nu)``,
+    #: exact (None: differences of the Jacobians); arguments (x, u, p, w)
+    dynamics_hessian: Callable[[Array, Array, Array, Array], Array] | None = None
     x_scale: Array | None = None  # characteristic size of each state component (floor of the scaling)
     u_scale: Array | None = None  # ... of each control component
     p_scale: Array | None = None  # ... of each parameter
