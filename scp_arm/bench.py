@@ -184,10 +184,16 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
 
 def _measure_process(name: str, row: Row, n: int, reps: int) -> BenchRow:
     """The CLI as a process (`scp-arm solve PRESET --starts K --N n` of the row, start-up included)
-    against the bare imports, interleaved; medians of wall times [s]; the objective read from the JSON."""
+    against the bare imports, interleaved; medians of wall times [s]; the objective read from the JSON.
+    Both run with bytecode caching on, whatever ``PYTHONDONTWRITEBYTECODE`` says: the warm-up caches
+    the package's bytecode as ``pip install`` does (numpy's and scipy's are cached by theirs); an
+    editable install otherwise compiles every module of ours on every start (measured: +70 ms)."""
     import json
+    import os
     import subprocess
     import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
     ours = [sys.executable, "-m", "scp_arm.cli", "solve", row.preset, "--starts", str(row.kwargs["starts"]),
             "--N", str(n), "--json", "-"]
@@ -195,7 +201,7 @@ def _measure_process(name: str, row: Row, n: int, reps: int) -> BenchRow:
 
     def wall(cmd: list[str]) -> tuple[float, str]:
         t0 = time.perf_counter()  # (a solve that fails exits 1 and still prints its result)
-        out = subprocess.run(cmd, capture_output=True, text=True, check=False).stdout
+        out = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env).stdout
         return time.perf_counter() - t0, out
 
     wall(ours)
