@@ -280,9 +280,9 @@ class Arm:
         c1, c12, s1, s12 = np.cos(t1), np.cos(t12), np.sin(t1), np.sin(t12)
         d1, d2, a1, a2 = dth[..., 0], dth[..., 1], ddth[..., 0], ddth[..., 1]
         ks2, kc2 = k * s2, k * c2
-        m11 = m1 * l1 * l1 + m2 * (l1 * l1 + l2 * l2) + 2 * kc2
-        m12 = m2 * l2 * l2 + kc2
-        m22 = m2 * l2 * l2
+        m11 = m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2)  # M(θ) as :meth:`mass_matrix` writes it
+        m12 = m2 * (l1 * l2 * c2 + l2**2)
+        m22 = m2 * l2**2
         g1, g2 = (m1 + m2) * l1 * g, m2 * g * l2
         gc12, gs12 = g2 * c12, g2 * s12
         tau = np.empty(th.shape)

@@ -60,16 +60,11 @@ def _dynamics(problem: Problem) -> Callable[[Array, Array, Array], tuple[Array, 
 def _dynamics_hessian(problem: Problem) -> Callable[[Array, Array, Array, Array], Array]:
     """∇²_{(x, u)}(w_kᵀF) per interval, exact: the RK4 map's (:meth:`~scp_arm.transcription.RK4.hessian`),
     zero under acceleration control (the ZOH map is linear in (x, u) for a given h)."""
-    model, fixed_step = problem.model, problem.step()
     if problem.control is ControlMode.ACCEL:
         return lambda x, u, p, w: np.zeros((x.shape[0], 6, 6))
-
-    def hessian(x: Array, u: Array, p: Array, w: Array) -> Array:
-        step = RK4(model, float(p[0]), problem.substeps) if problem.free_time else fixed_step
-        assert isinstance(step, RK4)
-        return step.hessian(x, u, w)
-
-    return hessian
+    if not problem.free_time:
+        return lambda x, u, p, w: RK4(problem.model, problem.h, problem.substeps).hessian(x, u, w)
+    return lambda x, u, p, w: RK4(problem.model, float(p[0]), problem.substeps).hessian(x, u, w)
 
 
 def _bounds(problem: Problem) -> tuple[Array, Array, Array, Array, Array, Array]:

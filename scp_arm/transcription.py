@@ -170,7 +170,8 @@ class RK4:
                 kbar[base + j] = kb
                 xb = np.einsum("...ji,...j->...i", amats[base + j], kb)  # adjoint of x_j
                 lam_x = lam_x + xb
-                carry = coef[j - 1] * dt * xb if j > 0 else np.zeros_like(lam)
+                if j:
+                    carry = coef[j - 1] * dt * xb
             lam = lam_x
         hess = np.zeros(lead + (nx + nu, nx + nu))
         eye_u = np.zeros((nu, nx + nu))

@@ -57,21 +57,18 @@ def dynamics_hessian(nlp: NLP, x: Array, u: Array, p: Array, w: Array, eps: Arra
         return _weighted(w, copies, A, B, *([P] if n_p else []))
 
     m = nx + nu
-    if nlp.dynamics_hessian is not None:
-        hess[:, :m, :m] = nlp.dynamics_hessian(x, u, p, w)
-        if n_p == 0:
-            return hess
-        g0 = gradient(x, u, p, 1)
+    exact = nlp.dynamics_hessian
+    if exact is not None:
+        hess[:, :m, :m] = exact(x, u, p, w)
+        g0 = gradient(x, u, p, 1) if n_p else np.zeros(0)
     else:
         g0, hess[:, :, :m] = _forward_differences(lambda xx, uu, c: gradient(xx, uu, p, c), x, u, eps[:m])
     for j in range(m, nz):  # the parameters, shared by every interval: one call each
         dp = np.zeros(n_p)
         dp[j - m] = eps[j]
         hess[:, :, j] = (gradient(x, u, p + dp, 1) - g0) / eps[j]
-    if nlp.dynamics_hessian is not None:  # the exact block as it is; the parameter columns mirrored
-        hess[:, m:, :m] = hess[:, :m, m:].transpose(0, 2, 1)
-        hess[:, m:, m:] = 0.5 * (hess[:, m:, m:] + hess[:, m:, m:].transpose(0, 2, 1))
-        return hess
+        if exact is not None:  # its row is the column (the exact block has no parameter rows of its own)
+            hess[:, j, :m] = hess[:, :m, j]
     return 0.5 * (hess + hess.transpose(0, 2, 1))
 
 
