@@ -49,7 +49,8 @@ ROWS: dict[str, Row] = {
     # our default search against IPOPT from 40 starts of its own
     "torque-search": Row("torque", {}, peer_starts=40, default_N=(60, 100)),
     "time": Row("time", {}),
-    "time-scp": Row("time", {"relaxation_first": False}),  # SCP even where the relaxation certifies T*
+    # SCP even where the relaxation certifies T*, from the default guess (one start, as IPOPT gets)
+    "time-scp": Row("time", {"relaxation_first": False, "starts": 1}),
     "ee-pose": Row("ee-pose", {}),  # the default search per IK branch
     "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets
     # the process `scp-arm solve torque --starts 1 --N n` against `python -c "import numpy, scipy.sparse,
@@ -332,7 +333,9 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
             "problem summed over its IK branches (one guess each). Rows: `torque`, `torque-sqp` and "
             "`torque-fatrop` are one local solve of ours (`starts=1`) against each peer; `time` is our "
             "default, which returns the convex relaxation's optimum when it satisfies every constraint "
-            "(then globally optimal, no SCP); `time-scp` forces SCP on (h, x, u) for the same problem; "
+            "(then globally optimal, no SCP); `time-scp` forces one SCP run for the same problem from the "
+            "default guess (the work IPOPT gets; in dilated time: state (θ, Tθ̇, T²), control T²θ̈, the "
+            "same transcription with linear dynamics — IPOPT solves the (h, x, u) form); "
             "`torque-search` is our default global search (screen + SCP refinements, 2 worker processes) "
             "against IPOPT from 40 starts of its own (its own time summed over the starts), at N = 60 and "
             "100; `ee-pose` is our default search per IK branch; `ee-pose-1` one guess per branch, the work "

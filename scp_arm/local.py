@@ -12,7 +12,7 @@ from collections.abc import Callable
 import numpy as np
 
 from .guesses import Guess, initial_guess
-from .nlp import build_nlp
+from .nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, undilate
 from .problem import Problem
 from .result import Result
 from .scp import SCPSettings, solve_scp
@@ -23,22 +23,31 @@ __all__ = ["solve_local"]
 
 
 def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSettings | None = None,
-                verify_continuous: bool = True, log: Callable[[str], None] | None = None) -> Result:
+                verify_continuous: bool = True, log: Callable[[str], None] | None = None,
+                dilated: bool | None = None) -> Result:
     """SCP from ``guess`` (None: :func:`~scp_arm.guesses.initial_guess`); ``solve_time_s``
-    includes making the default guess. The status is the engine's, demoted by the verification."""
+    includes making the default guess. The status is the engine's, demoted by the verification.
+    ``dilated``: free final time in dilated time (:func:`~scp_arm.nlp.build_dilated_nlp`; None:
+    wherever it applies), else on (h, x, u)."""
     t0 = time.perf_counter()
-    nlp = build_nlp(problem)
+    dilated = dilation_applies(problem) if dilated is None else dilated
+    nlp = build_dilated_nlp(problem) if dilated else build_nlp(problem)
     t_nlp = time.perf_counter() - t0
     guess = initial_guess(problem) if guess is None else guess
     t_guess = time.perf_counter() - t0 - t_nlp
-    p0 = np.array([guess.T / problem.N]) if problem.free_time else None
-    out = solve_scp(nlp, guess.x, guess.u, p0, settings=settings, log=log)
-    T = float(out.p[0]) * problem.N if problem.free_time else problem.T
+    if dilated:
+        out = solve_scp(nlp, *dilate(guess.x, guess.u, guess.T), settings=settings, log=log)
+        x, u, T = undilate(out.x, out.u)
+    else:
+        p0 = np.array([guess.T / problem.N]) if problem.free_time else None
+        out = solve_scp(nlp, guess.x, guess.u, p0, settings=settings, log=log)
+        x, u = out.x, out.u
+        T = float(out.p[0]) * problem.N if problem.free_time else problem.T
     cert = certificate(problem, T, out.status) if problem.free_time else None
     proved = cert is not None and cert.globally_optimal
-    return finalize(problem, status=out.status, message=out.message, x=out.x, u=out.u, T=T,
+    return finalize(problem, status=out.status, message=out.message, x=x, u=u, T=T,
                     solver="scp+clarabel", iterations=out.iterations, solve_time_s=time.perf_counter() - t0,
-                    history=tuple(out.history), method="scp",
+                    history=tuple(out.history), method="scp in dilated time" if dilated else "scp",
                     optimality="global (certified: T attains the lower bound)" if proved else "local (one start)",
                     initial_guess=guess.how or guess.name,
                     timings={"nlp_build": t_nlp, "initial_guess": t_guess, **out.timings},

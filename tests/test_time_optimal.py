@@ -68,7 +68,7 @@ def test_q3_shortcut_and_scp_agree():
     assert fast.T == T_STAR and fast.certificate.globally_optimal is True and fast.optimality.startswith("global")
     assert fast.verification.max_dynamics_defect <= 1e-13
     scp = solve(preset("time", N=100), relaxation_first=False, starts=1)
-    assert scp.status is Status.OPTIMAL and scp.method == "scp" and scp.iterations > 0
+    assert scp.status is Status.OPTIMAL and scp.method == "scp in dilated time" and scp.iterations > 0
     assert abs(scp.T - fast.T) <= 1e-9
 
 
@@ -80,7 +80,7 @@ def test_shortcut_declined_when_the_straight_line_hits_the_ground():
     x, _u, _ = relaxation_optimum(p)
     assert min(p.arm.ee_position(x[:, :2])[:, 1]) < -1e-3
     r = solve(p, starts=1)
-    assert r.status is Status.OPTIMAL and r.method == "scp", r.message
+    assert r.status is Status.OPTIMAL and r.method == "scp in dilated time", r.message
     assert r.verification.violations["ground_ee"] <= 1e-8
     lb = time_lower_bound(p)[0]
     assert lb is not None and abs(r.T - lb) <= 1e-9 and r.certificate.globally_optimal is True

@@ -52,8 +52,8 @@ class ClarabelBackend:
         st.tol_ktratio = 1e-8
         st.max_iter = 200
         st.max_threads = 1  # one thread per solve: the search runs starts on all cores instead
-        # iterative refinement costs 40 % of the time on these QPs and is needed only for the
-        # nearly degenerate LP-like QPs of flat costs (free final time)
+        # iterative refinement doubles the time of these QPs and is needed only for the nearly
+        # degenerate ones of flat costs with a proximal term (free final time on (h, x, u))
         st.iterative_refinement_enable = refinement
         self.settings = st
         self.solver: Any = None

@@ -68,7 +68,7 @@ def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_to
     norms = np.asarray(abs(Ms).max(axis=1).todense()).ravel()
     norms[norms == 0.0] = 1.0
     Ms = sp.diags(1.0 / norms) @ Ms
-    g = np.concatenate([np.zeros((N + 1) * nlp.nx), (nlp.cost_hess_u * u).ravel(), nlp.cost_lin_p]) * scale
+    g = nlp.cost_gradient(u) * scale
     gnorm = max(float(np.max(np.abs(g))), 1e-300)  # relative: J's own scale does not matter
     mult = _released_least_squares(Ms, g, ineq_start, gnorm)
     if mult is None:  # pragma: no cover - the regularised system is nonsingular

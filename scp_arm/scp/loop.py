@@ -79,7 +79,7 @@ def _start(nlp: NLP, x: Array, u: Array, p: Array | None, settings: SCPSettings 
     """The initial record: the guess made to satisfy the (convex) boundary conditions and bounds,
     the scaling (the guess's magnitude per component, floored by the NLP's characteristic sizes),
     the SCvx QP, the penalty and the proximal weight."""
-    st = (settings or SCPSettings()).for_problem(nlp.flat_cost)
+    st = (settings or SCPSettings()).for_problem(nlp.flat_cost, nlp.linear_dynamics)
     N = nlp.N
     x = np.array(x, dtype=float)
     u = np.array(u, dtype=float)
@@ -93,10 +93,13 @@ def _start(nlp: NLP, x: Array, u: Array, p: Array | None, settings: SCPSettings 
 
     sx, su, spp = nlp.magnitudes(x, u, p, st.scale_floor)
     scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), spp])
-    # a proximal term ½w‖d/scale‖² regularises QPs whose cost is flat in some directions (free
-    # final time: J = N h is linear); it vanishes at a fixed point (d = 0)
-    j0 = abs(nlp.cost(u, p))
-    prox_w = st.proximal if st.proximal is not None else (1e-6 * (1.0 + j0) if nlp.flat_cost else 0.0)
+    # a proximal term ½w‖d/scale‖² regularises QPs whose cost is flat in some directions of
+    # nonlinear dynamics (free final time on (h, x, u): singular arcs); it vanishes at a fixed
+    # point (d = 0). With affine dynamics the flat QPs are LPs over the trust region, whose
+    # interior-point solution (the centre of an optimal face) is well defined: no term
+    j0 = abs(nlp.cost(x, u, p))
+    prox_w = st.proximal if st.proximal is not None else (
+        1e-6 * (1.0 + j0) if nlp.flat_cost and not nlp.linear_dynamics else 0.0)
     penalty = st.penalty if st.penalty is not None else 1e3 * (1.0 + j0)
     w = Weights(scale, np.tile(1.0 / sx, N), penalty)
     if prox_w > 0.0:
@@ -162,7 +165,7 @@ def _predict(run: Run, step: Step, hess: HessianChoice) -> Prediction:
     nlp, ev = run.nlp, run.ev
     th_model = float(run.w.nu_weight @ np.abs(step.nu).ravel()) + step.slack
     dz = np.concatenate([step.dx[:-1], step.du, np.broadcast_to(step.dp, (nlp.N, nlp.n_p))], axis=1)
-    dq = -(float(np.sum(nlp.cost_hess_u * run.u * step.du)) + float(nlp.cost_lin_p @ step.dp)
+    dq = -(float(nlp.cost_gradient(run.u) @ step.flat)
            + 0.5 * float(np.einsum("ka,kab,kb->", dz, hess.model, dz)))
     th0 = run.theta(ev)
     return Prediction(th0, ev.cost, dq, th_model, dq > 0 and dq >= run.st.f_type_kappa * th0 * th0)
@@ -262,9 +265,10 @@ def _polish(run: Run, pred: Prediction) -> bool:
 
 
 def _next_variant(run: Run, step: Step, pred: Prediction, eta_used: float) -> None:
-    """Without ν next time if this step needed none; without trust rows too if it stayed inside."""
+    """Without ν next time if this step needed none; without trust rows too if it stayed inside
+    (never for a flat cost: without the region only the proximal term bounds its QP)."""
     nu_zero = float(run.w.nu_weight @ np.abs(step.nu).ravel()) <= 1e-9 * (1.0 + pred.theta0)
-    inside = step.size(run.scale) < 0.999 * min(run.eta, eta_used)
+    inside = step.size(run.scale) < 0.999 * min(run.eta, eta_used) and not run.nlp.flat_cost
     run.lean_next = None if not nu_zero else ("lean" if inside else "no_virtual")
 
 

@@ -126,9 +126,7 @@ class _Polisher:
             vals.append(ev.c.ravel()[c_rows])
         qp.set_jacobians(ev)
         jac = qp.A[np.concatenate([np.arange(nlp.N * nlp.nx), ineq_rows]), :qp.n_box]
-        grad = np.zeros(qp.n_box)
-        grad[qp.o_u:qp.o_p] = (nlp.cost_hess_u * uu).ravel()
-        grad[qp.o_p:] = nlp.cost_lin_p
+        grad = nlp.cost_gradient(uu)
         return np.concatenate(vals), jac, grad
 
     def _multipliers(self, lam: Array, act: _ActiveSet) -> tuple[Array, Array]:
@@ -165,6 +163,9 @@ class _Polisher:
             if hess_mat is None or last_step > 1e-6:  # reuse the Hessian once the steps are small
                 hess_mat = self._hessian(z, lam, act, free)
             cf = jac[:, free]
+            if free.size > cf.shape[0] and not np.any(hess_mat.data):  # would be singular (SuperLU warns)
+                raise _NewtonFailedError("no curvature and fewer active constraints than free variables: "
+                                         "a face of optimal points, not a vertex")
             kkt = sp.bmat([[hess_mat, cf.T], [cf, None]], format="csc")
             try:
                 sol = spla.splu(kkt).solve(np.concatenate([-grad[free], -c]))

@@ -19,7 +19,7 @@ __all__ = ["NLP", "Evaluation", "SCPOutcome", "evaluate"]
 
 @dataclass
 class NLP:
-    """minimise Σ ½ w_u u² + c_pᵀ p  s.t.  x_{k+1} = F(x_k, u_k, p), boundary values, bounds,
+    """minimise Σ ½ w_u u² + c_pᵀ p + Σ c_xᵀ x  s.t.  x_{k+1} = F(x_k, u_k, p), boundary values, bounds,
     g(x_k) ≤ 0 (nodes 0..N) and c(x_k, u_k) ≤ 0 (intervals 0..N−1).
 
     ``dynamics(x, u, p)`` with x ``(N, nx)`` (nodes 0..N−1), u ``(N, nu)`` returns
@@ -55,9 +55,38 @@ class NLP:
     x_scale: Array | None = None  # characteristic size of each state component (floor of the scaling)
     u_scale: Array | None = None  # ... of each control component
     p_scale: Array | None = None  # ... of each parameter
+    cost_lin_x: Array | None = None  # (N+1, nx): c_x, a linear cost on the states (None: none)
+    #: which entries of one stage's A, B, P, G, Cx, Cu can be nonzero (boolean, that block's shape);
+    #: a missing key: all. The QP stores only these (fewer entries to factorise)
+    sparsity: dict[str, Array] | None = None
+    #: (q,) which stage rows c are linear in (x_k, u_k): kept exactly, without a slack, in the QPs
+    #: that need no virtual controls (None: none)
+    linear_stage_rows: Array | None = None
+    #: F is affine in (x, u) and independent of p: a flat cost then needs no proximal term
+    linear_dynamics: bool = False
 
-    def cost(self, u: Array, p: Array) -> float:
-        return float(0.5 * np.sum(self.cost_hess_u * u * u) + self.cost_lin_p @ p)
+    def jacobian_masks(self) -> dict[str, Array]:
+        """The sparsity masks of every Jacobian block (see ``sparsity``)."""
+        shapes = {"A": (self.nx, self.nx), "B": (self.nx, self.nu), "P": (self.nx, self.n_p),
+                  "G": (self.n_state_ineq, self.nx), "Cx": (self.n_stage_ineq, self.nx),
+                  "Cu": (self.n_stage_ineq, self.nu)}
+        given = self.sparsity or {}
+        out = {}
+        for key, shape in shapes.items():
+            m = np.asarray(given[key], dtype=bool) if key in given else np.ones(shape, dtype=bool)
+            if m.shape != shape:
+                raise ValueError(f"sparsity[{key!r}] has shape {m.shape}, expected {shape}")
+            out[key] = m
+        return out
+
+    def cost(self, x: Array, u: Array, p: Array) -> float:
+        j = 0.5 * np.sum(self.cost_hess_u * u * u) + self.cost_lin_p @ p
+        return float(j if self.cost_lin_x is None else j + np.sum(self.cost_lin_x * x))
+
+    def cost_gradient(self, u: Array) -> Array:
+        """∇J over z = (x, u, p) flattened (J is quadratic in u, linear in x and p)."""
+        gx = np.zeros((self.N + 1) * self.nx) if self.cost_lin_x is None else self.cost_lin_x.ravel()
+        return np.concatenate([gx, (self.cost_hess_u * u).ravel(), self.cost_lin_p])
 
     def magnitudes(self, x: Array, u: Array, p: Array, floor: float) -> tuple[Array, Array, Array]:
         """The size of each component of x, u, p over the grid, floored by the characteristic
@@ -125,7 +154,7 @@ def evaluate(nlp: NLP, x: Array, u: Array, p: Array) -> Evaluation:
         g, G = nlp.state_ineq(x)
     if nlp.stage_ineq is not None:
         c, Cx, Cu = nlp.stage_ineq(x[:-1], u)
-    return Evaluation(F - x[1:], A, B, P, nlp.cost(u, p), g, G, c, Cx, Cu)
+    return Evaluation(F - x[1:], A, B, P, nlp.cost(x, u, p), g, G, c, Cx, Cu)
 
 
 @dataclass

@@ -38,7 +38,7 @@ class SCPSettings:
     grow: float = 2.0  # radius factor; range (1.5, 10)
     second_order_correction: bool = True  # re-solve with the measured defect when a step is rejected
     hessian: HessianKind | None = None  # QP Hessian: cost only, or exact Lagrangian; None: exact, cost if flat
-    proximal: float | None = None  # weight of ½w‖d/scale‖²; None: 0, or 1e-6(1 + |J0|) for flat costs
+    proximal: float | None = None  # weight of ½w‖d/scale‖²; None: 1e-6(1 + |J0|) if flat with nonlinear F, else 0
     exact_below: float = 1e-1  # use the exact Hessian once the defect is below this [state units]
     aug_factor: float = 1e2  # ρ = factor·(1 + max|H|) in the convexification ρCᵀC; range (10, 1e6)
     polish: bool = True  # Newton–Lagrange steps on the identified active set near the solution
@@ -51,8 +51,8 @@ class SCPSettings:
     predicted_tol: float = 1e-10  # predicted decrease / (1 + |J|) below which the iterate is stationary
     step_tol: float = 1e-9  # scaled ∞-norm step below which the iterate is stationary
     qp_tol: float = 1e-10  # QP gap and feasibility tolerance; range (1e-12, 1e-7)
-    lean_qp: bool | None = None  # smaller QP variants when they give the same step; None: unless flat
-    qp_refinement: bool | None = None  # Clarabel's iterative refinement; None: only for flat costs
+    lean_qp: bool | None = None  # smaller QP variants when they give the same step; None: unless flat with nonlinear F
+    qp_refinement: bool | None = None  # Clarabel's iterative refinement; None: for flat costs of nonlinear dynamics
     scale_floor: float = 1e-2  # smallest scale of a component (its own units)
     verbose: bool = False  # one line per iteration through ``log``
 
@@ -74,12 +74,14 @@ class SCPSettings:
         if self.hessian not in (None, "cost", "exact"):
             raise InvalidParameterError("hessian", self.hessian, "must be 'cost', 'exact' or None")
 
-    def for_problem(self, flat_cost: bool) -> SCPSettings:
+    def for_problem(self, flat_cost: bool, linear_dynamics: bool = False) -> SCPSettings:
         """These settings with every ``None`` resolved for a cost with flat directions (free
-        final time) or without."""
+        final time) or without, and dynamics affine in (x, u) or not (``proximal`` is resolved
+        by the loop, which knows J0)."""
         return replace(
             self,
             trust_radius=self.trust_radius if self.trust_radius is not None else (1.0 if flat_cost else 4.0),
             hessian=self.hessian if self.hessian is not None else ("cost" if flat_cost else "exact"),
-            lean_qp=self.lean_qp if self.lean_qp is not None else not flat_cost,
-            qp_refinement=self.qp_refinement if self.qp_refinement is not None else flat_cost)
+            lean_qp=self.lean_qp if self.lean_qp is not None else not flat_cost or linear_dynamics,
+            qp_refinement=(self.qp_refinement if self.qp_refinement is not None
+                           else flat_cost and not linear_dynamics))

@@ -58,8 +58,12 @@ class _Triplets:
         self.slots: dict[str, slice] = {}
         self.nnz = 0
 
-    def add(self, name: str, r: Ints, c: Ints, const: float | None = None) -> None:
+    def add(self, name: str, r: Ints, c: Ints, const: float | None = None, mask: Array | None = None) -> None:
+        """Entries (r, c) broadcast together; ``mask`` keeps only those of a per-stage Jacobian
+        block (shape: the trailing dimensions) that can be nonzero."""
         r, c = np.broadcast_arrays(np.asarray(r, dtype=np.int64), np.asarray(c, dtype=np.int64))
+        if mask is not None:
+            r, c = r[..., mask], c[..., mask]
         self.rows.append(r.ravel())
         self.cols.append(c.ravel())
         self.slots[name] = slice(self.nnz, self.nnz + r.size)
@@ -117,6 +121,7 @@ class SubQP:
     def __init__(self, nlp: NLP, settings: SCPSettings, virtual: bool = True, trust: bool = True,
                  backend: QPBackend | None = None) -> None:
         self.nlp, self.virtual, self.trust = nlp, virtual, trust
+        self.mask = nlp.jacobian_masks()
         self._layout()
         trip = _Triplets()
         self.m_eq = self._equality_rows(trip)
@@ -125,13 +130,15 @@ class SubQP:
         self._A = Pattern(np.concatenate(trip.rows), np.concatenate(trip.cols), (self.m, self.n))
         self.A = self._A.matrix
         self.vals = trip.values()
+        # the cost Hessian alone (no exact curvature, no augmentation) is diagonal: so is P then
+        self.diagonal_p = settings.for_problem(nlp.flat_cost, nlp.linear_dynamics).hessian != "exact"
         self._hessian_pattern()
         self.q = np.zeros(self.n)
         self.b = np.zeros(self.m)
         self.aug_rho = 0.0
         self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
         self.set_hessian(self.cost_hess)
-        refine = bool(settings.for_problem(nlp.flat_cost).qp_refinement)
+        refine = bool(settings.for_problem(nlp.flat_cost, nlp.linear_dynamics).qp_refinement)
         self.backend = backend or ClarabelBackend(self.m_eq, self.m, settings.qp_tol, refine)
 
     # ------------------------------------------------------------------ structure
@@ -139,7 +146,12 @@ class SubQP:
         nlp = self.nlp
         N, nx = nlp.N, nlp.nx
         nvirt = N * nx if self.virtual else 0
-        sizes = [(N + 1) * nx, N * nlp.nu, nlp.n_p, nvirt, nvirt, (N + 1) * nlp.n_state_ineq, N * nlp.n_stage_ineq]
+        # the stage rows with a slack: all in the SCvx QP; in the variants without ν (the
+        # linearisation is feasible) only the nonlinear ones — linear rows are kept exactly
+        linear = np.zeros(nlp.n_stage_ineq, dtype=bool) if nlp.linear_stage_rows is None else (
+            np.asarray(nlp.linear_stage_rows, dtype=bool))
+        self.soft_c = np.flatnonzero(~linear) if not self.virtual else np.arange(nlp.n_stage_ineq)
+        sizes = [(N + 1) * nx, N * nlp.nu, nlp.n_p, nvirt, nvirt, (N + 1) * nlp.n_state_ineq, N * self.soft_c.size]
         offs = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         self.o_x, self.o_u, self.o_p, self.o_vp, self.o_vm, self.o_sg, self.o_sc, self.n = (int(o) for o in offs)
         self.n_box = self.o_vp  # dx, du, dp carry the trust-region box
@@ -159,10 +171,11 @@ class SubQP:
         k = np.arange(N)
         rdyn = k[:, None] * nx + np.arange(nx)  # (N, nx)
         trip.add("dyn_next", rdyn, self._x_cols(k + 1), 1.0)
-        trip.add("dyn_A", rdyn[:, :, None], self._x_cols(k)[:, None, :])
-        trip.add("dyn_B", rdyn[:, :, None], self._u_cols(k)[:, None, :])
+        mask = self.mask
+        trip.add("dyn_A", rdyn[:, :, None], self._x_cols(k)[:, None, :], mask=mask["A"])
+        trip.add("dyn_B", rdyn[:, :, None], self._u_cols(k)[:, None, :], mask=mask["B"])
         if n_p:
-            trip.add("dyn_P", rdyn[:, :, None], self.o_p + np.arange(n_p)[None, None, :])
+            trip.add("dyn_P", rdyn[:, :, None], self.o_p + np.arange(n_p)[None, None, :], mask=mask["P"])
         if self.virtual:
             trip.add("dyn_vp", rdyn, self.o_vp + rdyn, -1.0)
             trip.add("dyn_vm", rdyn, self.o_vm + rdyn, 1.0)
@@ -189,16 +202,17 @@ class SubQP:
         if mg:
             kk = np.arange(N + 1)
             rg = row + kk[:, None] * mg + np.arange(mg)  # (N+1, mg)
-            trip.add("g_x", rg[:, :, None], self._x_cols(kk)[:, None, :])
+            trip.add("g_x", rg[:, :, None], self._x_cols(kk)[:, None, :], mask=self.mask["G"])
             trip.add("g_s", rg, self.o_sg + (rg - row), -1.0)
             row += (N + 1) * mg
         self.row_c = row
         if mc:
             k = np.arange(N)
             rc = row + k[:, None] * mc + np.arange(mc)
-            trip.add("c_x", rc[:, :, None], self._x_cols(k)[:, None, :])
-            trip.add("c_u", rc[:, :, None], self._u_cols(k)[:, None, :])
-            trip.add("c_s", rc, self.o_sc + (rc - row), -1.0)
+            trip.add("c_x", rc[:, :, None], self._x_cols(k)[:, None, :], mask=self.mask["Cx"])
+            trip.add("c_u", rc[:, :, None], self._u_cols(k)[:, None, :], mask=self.mask["Cu"])
+            soft = rc[:, self.soft_c]
+            trip.add("c_s", soft, self.o_sc + np.arange(soft.size).reshape(soft.shape), -1.0)
             row += N * mc
         return row
 
@@ -206,7 +220,9 @@ class SubQP:
         """P is the union of fixed patterns (upper triangle), values summed: (1) one
         (nx+nu+np)-square block per interval over (dx_k, du_k, dp), the Hessian; (2) one block
         over (dx_k, du_k, dx_{k+1}, dp), the augmentation ρC_kᵀC_k; (3) the boundary-condition
-        variables' diagonal, ρEᵀE; (4) a diagonal on (dx, du, dp) (proximal term, active bounds)."""
+        variables' diagonal, ρEᵀE; (4) a diagonal on (dx, du, dp) (proximal term, active bounds).
+        With the cost Hessian only (``diagonal_p``) P is diagonal: (1) shrinks to the blocks'
+        diagonals, (2) and (3) are absent."""
         nlp = self.nlp
         N, nx, nu, n_p = nlp.N, nlp.nx, nlp.nu, nlp.n_p
         k = np.arange(N)
@@ -221,8 +237,12 @@ class SubQP:
         self._n_aug = N * self._aug[0].size
         self._bc_idx = np.concatenate([self.o_x + self.bc0, self.o_x + N * nx + self.bcN])
         diag = np.arange(self.n_box)
-        prow = np.concatenate([blk[:, self._tri[0]].ravel(), ablk[:, self._aug[0]].ravel(), self._bc_idx, diag])
-        pcol = np.concatenate([blk[:, self._tri[1]].ravel(), ablk[:, self._aug[1]].ravel(), self._bc_idx, diag])
+        if self.diagonal_p:  # (1') the blocks' diagonals and (4)
+            self._blk_diag = blk.ravel()
+            prow = pcol = np.concatenate([self._blk_diag, diag])
+        else:
+            prow = np.concatenate([blk[:, self._tri[0]].ravel(), ablk[:, self._aug[0]].ravel(), self._bc_idx, diag])
+            pcol = np.concatenate([blk[:, self._tri[1]].ravel(), ablk[:, self._aug[1]].ravel(), self._bc_idx, diag])
         self._P = Pattern(prow, pcol, (self.n, self.n))
         self.P = self._P.matrix
         self.prox = np.zeros(self.n_box)
@@ -235,16 +255,16 @@ class SubQP:
     # ------------------------------------------------------------------- values
     def set_jacobians(self, ev: Evaluation) -> None:
         """The linearisation's Jacobians into A."""
-        s = self._slots
-        self.vals[s["dyn_A"]] = -ev.A.ravel()
-        self.vals[s["dyn_B"]] = -ev.B.ravel()
+        s, m = self._slots, self.mask
+        self.vals[s["dyn_A"]] = -ev.A[:, m["A"]].ravel()
+        self.vals[s["dyn_B"]] = -ev.B[:, m["B"]].ravel()
         if self.nlp.n_p:
-            self.vals[s["dyn_P"]] = -ev.P.ravel()
+            self.vals[s["dyn_P"]] = -ev.P[:, m["P"]].ravel()
         if ev.G is not None:
-            self.vals[s["g_x"]] = ev.G.ravel()
+            self.vals[s["g_x"]] = ev.G[:, m["G"]].ravel()
         if ev.Cx is not None and ev.Cu is not None:
-            self.vals[s["c_x"]] = ev.Cx.ravel()
-            self.vals[s["c_u"]] = ev.Cu.ravel()
+            self.vals[s["c_x"]] = ev.Cx[:, m["Cx"]].ravel()
+            self.vals[s["c_u"]] = ev.Cu[:, m["Cu"]].ravel()
         self._A.fill(self.vals)
 
     def set_hessian(self, hess: Array, ev: Evaluation | None = None, rho: float = 0.0,
@@ -258,6 +278,11 @@ class SubQP:
         definite (Finsler) when the Lagrangian is positive on their null space.
         """
         self.aug_rho = rho
+        if self.diagonal_p:
+            if rho > 0.0 or np.any(hess[:, ~np.eye(hess.shape[1], dtype=bool)]):
+                raise ValueError("this QP was built for a diagonal Hessian (SCPSettings.hessian 'cost')")
+            self._P.fill(np.concatenate([np.diagonal(hess, axis1=1, axis2=2).ravel(), self.prox]))
+            return
         if rho > 0.0 and ev is not None:
             nx = ev.A.shape[1]
             parts = [-ev.A, -ev.B, np.broadcast_to(np.eye(nx), ev.A.shape)]
@@ -300,8 +325,7 @@ class SubQP:
     def _fill_q(self, u: Array, w: Weights) -> None:
         nlp = self.nlp
         self.q[:] = 0.0
-        self.q[self.o_u:self.o_p] = (nlp.cost_hess_u * u).ravel()
-        self.q[self.o_p:self.o_vp] = nlp.cost_lin_p
+        self.q[:self.o_vp] = nlp.cost_gradient(u)
         if self.virtual:
             self.q[self.o_vp:self.o_vm] = w.penalty * w.nu_weight
             self.q[self.o_vm:self.o_sg] = w.penalty * w.nu_weight
