@@ -264,7 +264,8 @@ T ≥ max_i 2√(|Δθ_i|/a_max) = {cert.lower_bound_s:.12g} s; gap {cert.gap_s:
 {'globally optimal' if cert.globally_optimal else 'optimality not certified'} (method: {rT.method}).
 On the returned move {joints} sits on its acceleration limit at every interval (bang-bang){'; ' + slack if slack else ''}.
 The ground constraints are {ground} (lowest elbow y = {f.lowest_time[0]:.4g} m, lowest end-effector y =
-{f.lowest_time[1]:.4g} m). The same problem by SCP on (h, x, u), started from the usual guess and not told
+{f.lowest_time[1]:.4g} m). The same problem by SCP ({rS.method}: the same transcription in the variables
+(θ, Tθ̇, T²) and T²θ̈, with linear dynamics; `docs/problem.md`), started from the usual guesses and not told
 about the relaxation: T = {rS.T:.12g} s after {rS.iterations} convex solves (difference {rS.T - rT.T:.1e} s).
 
 ![time]({figs['traj:time']})

@@ -186,7 +186,8 @@ def solve_time(arm: Arm | None = None, *, N: int | None = None, T: float | None 
                control: ControlMode | str | None = None, starts: int | None = None, jobs: int | None = None,
                scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | None = None) -> Result:
     """The time-optimal move (preset ``time``; ``T`` [s] is the initial guess of the free final
-    time): the relaxation's certified optimum when feasible, else SCP on (h, x, u); the result
+    time): the relaxation's certified optimum when feasible, else SCP (in dilated time when it
+    applies, :func:`~scp_arm.nlp.build_dilated_nlp`; else on (h, x, u)); the result
     carries ``certificate`` (lower bound and gap). Statuses and exceptions as :func:`solve`."""
     fields = {"N": N, "T": T, "start": start, "goal": goal, "constraints": constraints, "control": control}
     return _shortcut("time", arm, fields, starts=starts, jobs=jobs, scp_settings=scp_settings, guess=guess)

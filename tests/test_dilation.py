@@ -127,11 +127,11 @@ def test_the_qps_of_the_dilated_form_are_small():
     assert dyn_entries == 10 * (7 + 4)  # of 25 + 10 dense
 
 
-def test_applies_only_to_accel_rest_to_rest():
+def test_applies_to_acceleration_control_at_rest_only():
     assert dilation_applies(preset("time"))
     assert not dilation_applies(preset("torque"))  # fixed T
     torque_time = preset("time", control=ControlMode.TORQUE, constraints=Constraints(tau_max=30.0))
-    assert not dilation_applies(torque_time)
+    assert not dilation_applies(torque_time)  # torque control: on (h, x, u)
     moving = preset("time", start=JointBC((0.1, 0.5), (0.3, 0.0), label="theta0"))
     assert not dilation_applies(moving)
     with pytest.raises(UnsupportedProblemError, match="dilated"):
@@ -159,3 +159,4 @@ def test_dilated_and_h_forms_reach_the_same_optimum(constraints):
         assert d.T == pytest.approx(lb, rel=1e-12)
     else:
         assert d.T > lb * (1 + 1e-3)  # the extra limit binds
+
