@@ -160,3 +160,21 @@ def test_dilated_and_h_forms_reach_the_same_optimum(constraints):
     else:
         assert d.T > lb * (1 + 1e-3)  # the extra limit binds
 
+
+
+@pytest.mark.parametrize("problem", [
+    preset("time", N=4, constraints=LIMITS),  # (h, x, u) form: the double integrator's A, B and the ground
+    preset("torque", N=4, constraints=Constraints(ground=True, tau_max=30.0)),  # RK4: only the ground declared
+])
+def test_declared_sparsity_of_the_h_form_holds_at_random_points(problem):
+    nlp = build_nlp(problem)
+    masks = nlp.jacobian_masks()
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        x, u = rng.normal(size=(5, 4)) * 2, rng.normal(size=(4, 2)) * 5
+        p = np.full(nlp.n_p, problem.h * rng.uniform(0.5, 2.0))
+        _, A, B, P = nlp.dynamics(x[:-1], u, p)
+        _, G = nlp.state_ineq(x)
+        for name, jac in (("A", A), ("B", B), ("P", P), ("G", G)):
+            assert not np.any(jac[:, ~masks[name]]), name
+    assert masks["G"].sum() == 4  # the ground rows depend on θ only
