@@ -37,13 +37,19 @@ class Guess:
     how: str = ""
 
 
+#: the initial guess of free final time is at least this × the lower bound: the minimum-energy
+#: path in closed form then keeps the acceleration limits (its peak is 6|Δθ|/T², the bound's
+#: bang-bang 4|Δθ|/T²: above √1.5 = 1.2247×), so no acceleration QP (CVXPY) is needed for it
+GUESS_HORIZON_FACTOR = 1.25
+
+
 def guess_horizon(problem: Problem) -> float:
-    """The horizon of the initial guess [s]: T, raised for free final time to 1.05 × the lower
-    bound (a horizon at which the acceleration QP with the same limits is feasible)."""
+    """The horizon of the initial guess [s]: T, raised for free final time to
+    :data:`GUESS_HORIZON_FACTOR` × the lower bound."""
     if problem.free_time:
         lb = time_lower_bound(problem)[0]
         if lb is not None:
-            return max(problem.T, 1.05 * lb)
+            return max(problem.T, GUESS_HORIZON_FACTOR * lb)
     return problem.T
 
 

@@ -27,3 +27,12 @@ def test_a_verified_torque_solve_loads_no_ode_solver_cvxpy_or_plotting():
     loaded = _loaded("import scp_arm\nr = scp_arm.solve(scp_arm.preset('torque', N=20), starts=1)\n"
                      "assert r.verification is not None and r.verification.max_flow_defect > 0")
     assert loaded == []
+
+
+
+def test_the_free_time_search_loads_no_cvxpy():
+    # its starts' guesses are minimum-energy paths in closed form at 1.25 × the time bound (no
+    # acceleration QP): importing CVXPY cost more than the three dilated-time solves together
+    r = ("import scp_arm\nr = scp_arm.solve(scp_arm.preset('time', N=20), relaxation_first=False)\n"
+         "assert r.status is scp_arm.Status.OPTIMAL and len(r.starts) == 3, r.message")
+    assert _loaded(r) == []
