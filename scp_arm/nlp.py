@@ -170,9 +170,9 @@ def dilation_applies(problem: Problem) -> bool:
     return not (any(problem.start.dtheta) or any(problem.goal.dtheta))
 
 
-#: the double integrator θ'' = v over one interval Δs = 1/N of dilated time, σ carried unchanged:
-#: the ZOH map of (θ, w, σ) is linear and does not depend on the final time
 def _dilated_step(N: int) -> tuple[Array, Array]:
+    """(A ``(5, 5)``, B ``(5, 2)``): the double integrator θ'' = v over one interval Δs = 1/N of
+    dilated time, σ carried unchanged — the ZOH map of (θ, w, σ), linear and independent of T."""
     ds, eye = 1.0 / N, np.eye(2)
     A = np.eye(5)
     A[:2, 2:4] = ds * eye
