@@ -130,16 +130,16 @@ class SubQP:
         self._A = Pattern(np.concatenate(trip.rows), np.concatenate(trip.cols), (self.m, self.n))
         self.A = self._A.matrix
         self.vals = trip.values()
+        resolved = settings.for_problem(nlp.flat_cost, nlp.linear_dynamics)
         # the cost Hessian alone (no exact curvature, no augmentation) is diagonal: so is P then
-        self.diagonal_p = settings.for_problem(nlp.flat_cost, nlp.linear_dynamics).hessian != "exact"
+        self.diagonal_p = resolved.hessian != "exact"
         self._hessian_pattern()
         self.q = np.zeros(self.n)
         self.b = np.zeros(self.m)
         self.aug_rho = 0.0
         self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
         self.set_hessian(self.cost_hess)
-        refine = bool(settings.for_problem(nlp.flat_cost, nlp.linear_dynamics).qp_refinement)
-        self.backend = backend or ClarabelBackend(self.m_eq, self.m, settings.qp_tol, refine)
+        self.backend = backend or ClarabelBackend(self.m_eq, self.m, settings.qp_tol, bool(resolved.qp_refinement))
 
     # ------------------------------------------------------------------ structure
     def _layout(self) -> None:
@@ -238,8 +238,7 @@ class SubQP:
         self._bc_idx = np.concatenate([self.o_x + self.bc0, self.o_x + N * nx + self.bcN])
         diag = np.arange(self.n_box)
         if self.diagonal_p:  # (1') the blocks' diagonals and (4)
-            self._blk_diag = blk.ravel()
-            prow = pcol = np.concatenate([self._blk_diag, diag])
+            prow = pcol = np.concatenate([blk.ravel(), diag])
         else:
             prow = np.concatenate([blk[:, self._tri[0]].ravel(), ablk[:, self._aug[0]].ravel(), self._bc_idx, diag])
             pcol = np.concatenate([blk[:, self._tri[1]].ravel(), ablk[:, self._aug[1]].ravel(), self._bc_idx, diag])
