@@ -335,15 +335,36 @@ class Arm:
 
     def joint_acceleration(self, x: ArrayLike, tau: ArrayLike) -> Array:
         """θ̈ = M(θ)⁻¹(τ − c − g) [rad/s²], ``(..., 2)``."""
-        x = np.asarray(x, dtype=float)
-        th, dth = x[..., :2], x[..., 2:]
-        rhs = np.asarray(tau, dtype=float) - self.coriolis(th, dth) - self.gravity(th)
-        return _solve2(self.mass_matrix(th), rhs)
+        x, tau = np.asarray(x, dtype=float), np.asarray(tau, dtype=float)
+        out = np.empty(np.broadcast_shapes(x.shape[:-1], tau.shape[:-1]) + (2,))
+        out[..., 0], out[..., 1] = self._accelerations(x, tau)
+        return out
 
     def forward_dynamics(self, x: ArrayLike, tau: ArrayLike) -> Array:
         """ẋ = f(x, τ) = [θ̇; M(θ)⁻¹(τ − c − g)], ``(..., 4)``."""
-        x = np.asarray(x, dtype=float)
-        return np.concatenate([x[..., 2:], self.joint_acceleration(x, tau)], axis=-1)
+        x, tau = np.asarray(x, dtype=float), np.asarray(tau, dtype=float)
+        out = np.empty(np.broadcast_shapes(x.shape[:-1], tau.shape[:-1]) + (4,))
+        out[..., :2] = x[..., 2:]
+        out[..., 2], out[..., 3] = self._accelerations(x, tau)
+        return out
+
+    def _accelerations(self, x: Array, tau: Array) -> tuple[Array, Array]:
+        """(θ̈1, θ̈2) = M⁻¹(τ − c − g) by Cramer's rule on the closed forms of M, c and g, one
+        pass without stacking (the RK4 steps of the verification evaluate this thousands of
+        times; M is symmetric positive definite, det M = m2 l2² (m1 l1² + m2 l1² sin²θ2) > 0)."""
+        m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
+        k = m2 * l1 * l2
+        th1, th2, d1, d2 = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
+        c2, s2 = np.cos(th2), np.sin(th2)
+        g2 = (m2 * g * l2) * np.cos(th1 + th2)
+        m22 = m2 * l2 * l2
+        m12 = m22 + k * c2
+        m11 = m1 * l1 * l1 + m2 * (l1 * l1 + l2 * l2) + (2 * k) * c2
+        ks2 = k * s2
+        r1 = tau[..., 0] + ks2 * (2 * d1 * d2 + d2 * d2) - ((m1 + m2) * l1 * g * np.cos(th1) + g2)
+        r2 = tau[..., 1] - ks2 * d1 * d1 - g2
+        det = m11 * m22 - m12 * m12
+        return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
     def forward_dynamics_hessian(self, x: ArrayLike, tau: ArrayLike, w: ArrayLike) -> Array:
         """∇²(wᵀθ̈) with respect to (θ1, θ2, θ̇1, θ̇2, τ1, τ2), ``(..., 6, 6)``, for weights w ``(..., 2)``
@@ -435,10 +456,6 @@ def _inv2(m: Array) -> Array:
     inv[..., 0, 1] = -m[..., 0, 1] / det
     inv[..., 1, 0] = -m[..., 1, 0] / det
     return inv
-
-
-def _solve2(m: Array, b: Array) -> Array:
-    return np.einsum("...ij,...j->...i", _inv2(m), b)
 
 
 # ------------------------------------------------------------- state-space models

@@ -12,10 +12,12 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from .errors import InvalidParameterError
+from .executors import run_tasks
 from .model import Arm, IKSolution, wrap_angle
 from .problem import JointBC, PoseBC, Problem
 from .result import Branch, Infeasibility, Result, Status
@@ -122,12 +124,21 @@ def _solve_branch(problem: Problem, s: IKSolution, g: IKSolution,
                   optimality=r.optimality), (r if ok else None)
 
 
-def solve_pose(problem: Problem, solve_joint: Callable[[Problem], Result]) -> Result:
+def _branch_task(task: tuple[Problem, IKSolution, IKSolution, Callable[[Problem], Result]]
+                 ) -> tuple[Branch, Result | None]:
+    return _solve_branch(*task)
+
+
+def solve_pose(problem: Problem, solve_joint: Callable[[Problem], Result], executor: Any = None,
+               jobs: int | None = 1) -> Result:
     """Solve a problem with pose boundary conditions as its family of joint-space problems.
 
-    ``solve_joint(problem)`` solves one joint-space problem (with its own starts). Returns the
-    best branch's result with ``branches`` (one per IK combination) for the original problem or,
-    with no IK combination, status INFEASIBLE and ``infeasibility`` (the proof).
+    ``solve_joint(problem)`` solves one joint-space problem (with its own starts). The IK
+    combinations run one after the other (``jobs`` 1, no ``executor``), or side by side on
+    ``executor`` or ``jobs`` worker processes (None: all cores; ``solve_joint`` must then be
+    picklable); the answer is the same. Returns the best branch's result with ``branches`` (one
+    per IK combination) for the original problem or, with no IK combination, status INFEASIBLE
+    and ``infeasibility`` (the proof).
     """
     t0 = time.perf_counter()
     ends = _end_options(problem)
@@ -136,13 +147,12 @@ def solve_pose(problem: Problem, solve_joint: Callable[[Problem], Result]) -> Re
         why = "; ".join(p.reason for p in proofs)
         return _empty(problem, Status.INFEASIBLE, f"proved by inverse kinematics: {why}", "ik", t0, method="ik",
                       infeasibility=proofs)
+    tasks = [(problem, s, g, solve_joint) for s in ends[0].solutions for g in ends[1].solutions]
     branches, best = [], None
-    for s in ends[0].solutions:
-        for g in ends[1].solutions:
-            branch, r = _solve_branch(problem, s, g, solve_joint)
-            branches.append(branch)
-            if r is not None and (best is None or r.objective < best.objective):
-                best = r
+    for branch, r in run_tasks(_branch_task, tasks, executor, jobs):  # in IK order
+        branches.append(branch)
+        if r is not None and (best is None or r.objective < best.objective):
+            best = r
     iterations = sum(st.iterations for b in branches for st in b.starts if st.stage == "scp")
     if best is None:
         status = (Status.INFEASIBLE if {b.status for b in branches} == {Status.INFEASIBLE}

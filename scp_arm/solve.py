@@ -18,6 +18,7 @@ import numpy as np
 
 from .convex import AccelQP, QPSettings
 from .errors import InvalidParameterError
+from .executors import workers
 from .guesses import Guess
 from .local import solve_local
 from .model import Arm, Array
@@ -80,7 +81,14 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     if guess is not None:
         raise InvalidParameterError("guess", "given", "applies to joint-space problems only")
     # every branch × start verified on the nodes; the continuous figures only for the answer
-    res = solve_pose(problem, lambda sub: _solve_joint(sub, opts, None, False))
+    with workers(executor, opts.search_settings.jobs) as ex:  # one pool for every IK combination
+        if opts.starts == 1 and log is None:  # one local solve each: the combinations side by side
+            one = replace(opts, executor=None, search_settings=replace(opts.search_settings, jobs=1))
+            res = solve_pose(problem, partial(_solve_joint, o=one, guess=None, verify_continuous=False), ex,
+                             opts.search_settings.jobs)
+        else:  # each combination's search runs its starts on the pool
+            res = solve_pose(problem, partial(_solve_joint, o=replace(opts, executor=ex), guess=None,
+                                              verify_continuous=False))
     return _verified(problem, res, verify_continuous)
 
 

@@ -72,27 +72,31 @@ def _flow_from_nodes(problem: Problem, h: float, x: Array, u: Array, refine: int
     return flows, per * refine
 
 
-def _open_loop(problem: Problem, h: float, x: Array, u: Array, substeps: int = 64) -> Array:
+def _open_loop(problem: Problem, h: float, x: Array, u: Array, substeps: int = 64,
+               first: Array | None = None) -> Array:
     """One simulation from x[0] under the ZOH controls; ``(N+1, 4)`` (the exact rollout in closed
     form for θ̈ = u). Under torque control y_{k+1} = Φ(y_k, u_k) with Φ the reference flow's RK4
     (``substeps`` per interval), solved for all nodes at once by Newton's method on the shooting
     equations (the one-step RK4 Jacobians as its derivative: a few vectorised sweeps instead of N
     sequential integrations), started from the nodes' own states; interval by interval if that
-    does not converge. A simulation that blows up (|y| > 1e6) is NaN from there on."""
+    does not converge. ``first``: Φ(x_k, u_k) for every node when already known (the reference
+    flow's last samples: the same substeps, bit for bit), saving the first sweep. A simulation
+    that blows up (|y| > 1e6) is NaN from there on."""
     x = np.asarray(x, dtype=float)
     if problem.control is ControlMode.ACCEL:
         return double_integrator_rollout(x[0, :2], x[0, 2:], u, h)
     fine, coarse = RK4(problem.model, h, substeps), RK4(problem.model, h)
-    return _shooting(fine, coarse, x, u)
+    return _shooting(fine, coarse, x, u, first)
 
 
-def _shooting(fine: RK4, coarse: RK4, x: Array, u: Array) -> Array:
-    """y_0 = x_0, y_{k+1} = fine(y_k, u_k) for all k, by Newton's method from y = x."""
+def _shooting(fine: RK4, coarse: RK4, x: Array, u: Array, first: Array | None = None) -> Array:
+    """y_0 = x_0, y_{k+1} = fine(y_k, u_k) for all k, by Newton's method from y = x (``first``:
+    fine(x_k, u_k), when known)."""
     n = u.shape[0]
     y = x.copy()
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging sweep falls back, below
-        for _ in range(30):
-            r = fine(y[:-1], u) - y[1:]
+        for sweep in range(30):
+            r = (first if sweep == 0 and first is not None else fine(y[:-1], u)) - y[1:]
             if not np.all(np.isfinite(r)) or np.max(np.abs(y)) > 1e6:
                 break
             if np.max(np.abs(r)) <= ATOL * (1.0 + np.max(np.abs(y))):
@@ -141,7 +145,7 @@ def verify(problem: Problem, x: Array, u: Array, T: float | None = None, *, refi
         uu = np.broadcast_to(u, flows.shape[:-1] + (2,))
         pv = path_violations(problem, flows, uu)
         refined = max((float(np.max(v)) for v in pv.values()), default=0.0)
-        ol = _open_loop(problem, h, x, u, max(substeps, 1))
+        ol = _open_loop(problem, h, x, u, max(substeps, 1), flows[-1] if substeps else None)
         err = np.max(np.abs(ol - x), axis=1)
         drift = float(np.max(err)) if np.all(np.isfinite(err)) else math.inf
         final = float(err[-1]) if np.isfinite(err[-1]) else math.inf

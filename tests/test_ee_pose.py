@@ -77,6 +77,19 @@ def test_single_start_tries_one_guess_per_branch_and_finds_the_same_optimum(rela
     assert one.objective == pytest.approx(relaxed.objective, rel=1e-9)
 
 
+def test_single_start_branches_side_by_side_give_the_serial_answer():
+    # one local solve per IK combination: the combinations run on worker processes (jobs 2)
+    # or one after the other (jobs 1), with the same branches, objectives and trajectory
+    problem = preset("ee-pose", N=30, goal=PoseBC(0.4, 0.4, None, label="posef"))
+    serial = solve(problem, starts=1, jobs=1, verify_continuous=False)
+    side = solve(problem, starts=1, jobs=2, verify_continuous=False)
+    assert serial.status is Status.OPTIMAL and side.status is Status.OPTIMAL
+    assert [(b.goal_branch, b.objective) for b in side.branches] == [(b.goal_branch, b.objective)
+                                                                      for b in serial.branches]
+    assert len(side.branches) == 2 and side.branches[0].objective != side.branches[1].objective
+    np.testing.assert_array_equal(side.x, serial.x)
+
+
 def test_accel_min_energy_between_two_poses_is_a_qp_per_branch():
     r = solve(preset("accel", N=30, start=PoseBC(0.5, 0.3, None, label="pose0"),
                      goal=PoseBC(-0.2, 0.5, None, label="posef")))

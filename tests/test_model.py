@@ -153,6 +153,22 @@ def test_inverse_dynamics_inverts_forward_dynamics(x, tau, arm):
     np.testing.assert_allclose(arm.joint_acceleration(x, tau2), acc2, atol=1e-9 * (1 + np.abs(tau2).max()))
 
 
+@given(states(), st.tuples(torques, torques), arms())
+def test_forward_dynamics_is_m_inverse_of_tau_minus_c_minus_g(x, tau, arm):
+    # the fused closed form (Cramer's rule) against the matrix form solved by LAPACK
+    th, dth = np.asarray(x[:2]), np.asarray(x[2:])
+    rhs = np.asarray(tau) - arm.coriolis(th, dth) - arm.gravity(th)
+    acc = np.linalg.solve(arm.mass_matrix(th), rhs)
+    f = arm.forward_dynamics(x, tau)
+    np.testing.assert_array_equal(f[:2], dth)
+    np.testing.assert_allclose(f[2:], acc, rtol=1e-12, atol=1e-12 * (1 + np.abs(acc).max()))
+    np.testing.assert_array_equal(arm.joint_acceleration(x, tau), f[2:])
+    # broadcasting: one state against many torques and many states against one torque
+    taus = np.array([tau, np.asarray(tau) * 0.5])
+    np.testing.assert_array_equal(arm.forward_dynamics(x, taus)[0], f)
+    np.testing.assert_array_equal(arm.forward_dynamics(np.array([x, x]), tau)[1], f)
+
+
 @given(states())
 def test_unforced_motion_conserves_energy(x0):
     model = TorqueModel(ARM)

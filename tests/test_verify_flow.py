@@ -29,6 +29,8 @@ def test_reference_flow_and_open_loop_match_an_independent_ode_solver(arm, a, b)
     np.testing.assert_allclose(flows[-1], exact, rtol=0, atol=1e-9)
     assert np.max(np.abs(flows[-1] - r.x[1:])) > 1e-6  # the RK4 step's own error, well above that
     ol = _open_loop(problem, h, r.x, r.u, substeps)  # Newton on the shooting equations
+    # the flow's last samples are the first sweep of the shooting, bit for bit
+    np.testing.assert_array_equal(_open_loop(problem, h, r.x, r.u, substeps, flows[-1]), ol)
     seq = _sequential(RK4(problem.model, h, substeps), r.x[0], r.u, 30)
     np.testing.assert_allclose(ol, seq, rtol=0, atol=1e-9)
     ref = [r.x[0]]
