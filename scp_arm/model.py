@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -352,19 +352,23 @@ class Arm:
         """(θ̈1, θ̈2) = M⁻¹(τ − c − g) by Cramer's rule on the closed forms of M, c and g, one
         pass without stacking (the RK4 steps of the verification evaluate this thousands of
         times; M is symmetric positive definite, det M = m2 l2² (m1 l1² + m2 l1² sin²θ2) > 0)."""
+        t = self._terms(x, tau)
+        return (t.m22 * t.r1 - t.m12 * t.r2) / t.det, (t.m11 * t.r2 - t.m12 * t.r1) / t.det
+
+    def _terms(self, x: Array, tau: Array) -> _Terms:
         m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
         k = m2 * l1 * l2
         th1, th2, d1, d2 = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
         c2, s2 = np.cos(th2), np.sin(th2)
-        g2 = (m2 * g * l2) * np.cos(th1 + th2)
+        th12 = th1 + th2
+        g2 = (m2 * g * l2) * np.cos(th12)
         m22 = m2 * l2 * l2
         m12 = m22 + k * c2
         m11 = m1 * l1 * l1 + m2 * (l1 * l1 + l2 * l2) + (2 * k) * c2
         ks2 = k * s2
         r1 = tau[..., 0] + ks2 * (2 * d1 * d2 + d2 * d2) - ((m1 + m2) * l1 * g * np.cos(th1) + g2)
         r2 = tau[..., 1] - ks2 * d1 * d1 - g2
-        det = m11 * m22 - m12 * m12
-        return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+        return _Terms(th1, th12, d1, d2, k * c2, ks2, m11, m12, m22, r1, r2, m11 * m22 - m12 * m12)
 
     def forward_dynamics_hessian(self, x: ArrayLike, tau: ArrayLike, w: ArrayLike) -> Array:
         """∇²(wᵀθ̈) with respect to (θ1, θ2, θ̇1, θ̇2, τ1, τ2), ``(..., 6, 6)``, for weights w ``(..., 2)``
@@ -397,40 +401,57 @@ class Arm:
         return fx, fu
 
     def forward_dynamics_and_jacobians(self, x: ArrayLike, tau: ArrayLike) -> tuple[Array, Array, Array]:
-        """(f ``(..., 4)``, ∂f/∂x, ∂f/∂τ) from one evaluation of M, c, g (RK4 stages need all three)."""
+        """(f ``(..., 4)``, ∂f/∂x, ∂f/∂τ) from one evaluation of M, c, g (RK4 stages need all three),
+        entry by entry in closed form: M⁻¹ by its adjugate, ∂θ̈/∂q = M⁻¹ ∂r/∂q with r = τ − c − g
+        − M θ̈ held at the solution (the −(∂M/∂θ2) θ̈ term)."""
         x = np.asarray(x, dtype=float)
         tau = np.asarray(tau, dtype=float)
-        shape = np.broadcast_shapes(x.shape[:-1], tau.shape[:-1])
-        x = np.broadcast_to(x, shape + (4,))
-        tau = np.broadcast_to(tau, shape + (2,))
-        th, dth = x[..., :2], x[..., 2:]
-        m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
-        minv = _inv2(self.mass_matrix(th))
-        acc = np.einsum("...ij,...j->...i", minv, tau - self.coriolis(th, dth) - self.gravity(th))
-        s2, c2 = np.sin(th[..., 1]), np.cos(th[..., 1])
-        s1 = np.sin(th[..., 0])
-        s12 = np.sin(th[..., 0] + th[..., 1])
-        d1, d2 = dth[..., 0], dth[..., 1]
-        k = m2 * l1 * l2
-        # ∂r/∂q for q in (θ1, θ2, θ̇1, θ̇2): r = τ − c − g, columns stacked as (..., 2, 4)
-        dr = np.zeros(shape + (2, 4))
-        gs12 = m2 * g * l2 * s12
-        dr[..., 0, 0] = (m1 + m2) * l1 * g * s1 + gs12
-        dr[..., 1, 0] = gs12
-        dr[..., 0, 1] = k * c2 * (2 * d1 * d2 + d2**2) + gs12
-        dr[..., 1, 1] = -k * c2 * d1**2 + gs12
-        dr[..., 0, 2] = 2 * k * s2 * d2
-        dr[..., 0, 3] = 2 * k * s2 * (d1 + d2)
-        dr[..., 1, 2] = -2 * k * s2 * d1
-        # −(∂M/∂θ2) θ̈ enters column θ2: ∂M11 = −2k s2, ∂M12 = −k s2, ∂M22 = 0
-        dr[..., 0, 1] += 2 * k * s2 * acc[..., 0] + k * s2 * acc[..., 1]
-        dr[..., 1, 1] += k * s2 * acc[..., 0]
+        shape = x.shape[:-1] if x.shape[:-1] == tau.shape[:-1] else np.broadcast_shapes(x.shape[:-1],
+                                                                                         tau.shape[:-1])
+        t = self._terms(x, tau)
+        m1, m2, l1, g = self.m1, self.m2, self.l1, self.g
+        th1, d1, d2, kc2, ks2 = t.th1, t.d1, t.d2, t.kc2, t.ks2
+        gs12 = (m2 * g * self.l2) * np.sin(t.th12)
+        a1, a2 = (t.m22 * t.r1 - t.m12 * t.r2) / t.det, (t.m11 * t.r2 - t.m12 * t.r1) / t.det
+        i11, i12, i22 = t.m22 / t.det, -t.m12 / t.det, t.m11 / t.det
+        # ∂r/∂q for q in (θ1, θ2, θ̇1, θ̇2), −(∂M/∂θ2) θ̈ in the θ2 column (∂M11 = −2k s2, ∂M12 = −k s2)
+        dr10 = gs12
+        dr00 = (m1 + m2) * l1 * g * np.sin(th1) + gs12
+        dr01 = kc2 * (2 * d1 * d2 + d2 * d2) + gs12 + ks2 * (2 * a1 + a2)
+        dr11 = -kc2 * d1 * d1 + gs12 + ks2 * a1
+        dr02 = 2 * ks2 * d2
+        dr03 = 2 * ks2 * (d1 + d2)
+        dr12 = -2 * ks2 * d1
+        f = np.empty(shape + (4,))
+        f[..., :2] = x[..., 2:]
+        f[..., 2], f[..., 3] = a1, a2
         fx = np.zeros(shape + (4, 4))
         fx[..., 0, 2] = fx[..., 1, 3] = 1.0
-        fx[..., 2:, :] = minv @ dr
+        fx[..., 2, 0], fx[..., 3, 0] = i11 * dr00 + i12 * dr10, i12 * dr00 + i22 * dr10
+        fx[..., 2, 1], fx[..., 3, 1] = i11 * dr01 + i12 * dr11, i12 * dr01 + i22 * dr11
+        fx[..., 2, 2], fx[..., 3, 2] = i11 * dr02 + i12 * dr12, i12 * dr02 + i22 * dr12
+        fx[..., 2, 3], fx[..., 3, 3] = i11 * dr03, i12 * dr03
         fu = np.zeros(shape + (4, 2))
-        fu[..., 2:, :] = minv
-        return np.concatenate([dth, acc], axis=-1), fx, fu
+        fu[..., 2, 0], fu[..., 2, 1], fu[..., 3, 0], fu[..., 3, 1] = i11, i12, i12, i22
+        return f, fx, fu
+
+
+class _Terms(NamedTuple):
+    """The closed-form pieces of M(θ) and r = τ − c(θ, θ̇) − g(θ) shared by the dynamics and
+    their Jacobians (arrays over the leading dimensions)."""
+
+    th1: Array
+    th12: Array
+    d1: Array
+    d2: Array
+    kc2: Array  # m2 l1 l2 cos θ2
+    ks2: Array  # m2 l1 l2 sin θ2
+    m11: Array
+    m12: Array
+    m22: float
+    r1: Array
+    r2: Array
+    det: Array
 
 
 def _broadcast_control(x: ArrayLike, u: ArrayLike) -> Array:
