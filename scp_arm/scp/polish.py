@@ -31,6 +31,10 @@ Ints = np.ndarray  # index arrays
 
 #: Newton steps per round of the active set
 _NEWTON_STEPS = 8
+#: a scaled Newton step this small that shrank by less than 4× is at the rounding floor of the
+#: KKT solve (1e-10 … 1e-9 at N = 800, measured): the run stops there instead of taking all
+#: _NEWTON_STEPS (the converged-step test 1e-12 is below that floor on long grids)
+_STEP_FLOOR = 1e-8
 
 
 @dataclass(frozen=True)
@@ -155,7 +159,7 @@ class _Polisher:
         z = self.z_start.copy()
         z[act.at_hi], z[act.at_lo] = self.hi[act.at_hi], self.lo[act.at_lo]
         lam = np.concatenate([mu.ravel(), np.zeros(act.rows(self.qp)[2].size)])
-        hess_mat, last_step = None, math.inf
+        hess_mat, last_step, prev_step = None, math.inf, math.inf
         o_p, scale = self.qp.o_p, self.scale[free]
         for _ in range(_NEWTON_STEPS):
             self.steps += 1
@@ -178,10 +182,10 @@ class _Polisher:
                 raise _NewtonFailedError("the Newton iteration diverged")
             z[free] += d
             lam = sol[free.size:]
-            last_step = float(np.max(np.abs(d) / scale))
+            prev_step, last_step = last_step, float(np.max(np.abs(d) / scale))
             self.say(f"     newton {self.steps}: |c| {np.max(np.abs(c)):.2e}  step {last_step:.2e}")
-            if last_step <= 1e-12:
-                break
+            if last_step <= 1e-12 or (last_step <= _STEP_FLOOR and last_step > 0.25 * prev_step):
+                break  # converged, or at the rounding floor: a step that no longer shrinks
             if np.any(z[o_p:] < self.lo[o_p:]) or np.any(z[o_p:] > self.hi[o_p:]):
                 break  # a parameter left its bounds (h ≤ 0 has no dynamics): fix it and retry
         assert hess_mat is not None
