@@ -91,6 +91,27 @@ def test_pattern_sums_duplicates_in_csc_order():
     np.testing.assert_array_equal(pat.matrix.toarray(), [[0.0, 4.0], [0.0, 4.0], [2.0, 0.0]])
 
 
+def test_pattern_cache_shares_indices_not_values():
+    rng = np.random.default_rng(3)
+    rows, cols = rng.integers(0, 200, 3000), rng.integers(0, 150, 3000)
+    vals = rng.normal(size=3000)
+    first, second = Pattern(rows, cols, (200, 150)), Pattern(rows, cols, (200, 150))  # a miss, then a hit
+    first.fill(vals)
+    second.fill(2.0 * vals)
+    dense = np.zeros((200, 150))
+    np.add.at(dense, (rows, cols), vals)
+    np.testing.assert_allclose(first.matrix.toarray(), dense, atol=1e-12)
+    np.testing.assert_allclose(second.matrix.toarray(), 2.0 * dense, atol=1e-12)  # its own values
+    # same sampled bucket (shape, size, every 64th entry), different pattern: no confusion
+    other = cols.copy()
+    other[1] = (other[1] + 1) % 150
+    third = Pattern(rows, other, (200, 150))
+    third.fill(vals)
+    dense3 = np.zeros((200, 150))
+    np.add.at(dense3, (rows, other), vals)
+    np.testing.assert_allclose(third.matrix.toarray(), dense3, atol=1e-12)
+
+
 def test_settings_reach_the_engine():
     r = solve_torque(starts=1, N=30, scp_settings=SCPSettings(max_iterations=2, polish=False))
     assert r.status is Status.MAX_ITERATIONS

@@ -16,7 +16,9 @@ solution has ν = 0 and lies inside the trust region it is the SCvx QP's solutio
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import scipy.linalg
@@ -34,14 +36,34 @@ Ints = np.ndarray  # integer index arrays (rows, columns, node numbers)
 
 
 class Pattern:
-    """A CSC matrix with a fixed sparsity pattern filled from COO values (duplicates summed)."""
+    """A CSC matrix with a fixed sparsity pattern filled from COO values (duplicates summed).
+
+    The pattern's index arrays (the sort behind them is most of a QP's set-up on long grids) are
+    kept per process for the most recent patterns (up to ``_CACHE_BYTES``): every SCP run of a
+    search with the same structure shares them (read-only); each matrix has its own values."""
+
+    _cache: ClassVar[OrderedDict[tuple[int, int, int, bytes], tuple[Ints, Ints, Ints, Ints]]] = OrderedDict()
+    _CACHE_BYTES: ClassVar[int] = 32 * 2**20  # the six patterns of one N = 800 torque run take 5.8 MB
 
     def __init__(self, rows: Ints, cols: Ints, shape: tuple[int, int]) -> None:
         key = np.asarray(cols, dtype=np.int64) * shape[0] + np.asarray(rows, dtype=np.int64)
-        uniq, self.idx = np.unique(key, return_inverse=True)
-        self.nnz = uniq.size
-        r, c = uniq % shape[0], uniq // shape[0]
-        indptr = np.searchsorted(c, np.arange(shape[1] + 1))
+        # a cheap bucket (shape, size, every 64th entry); a hit is confirmed entry by entry
+        ckey = (shape[0], shape[1], key.size, key[:: max(1, key.size // 64)].tobytes())
+        hit = Pattern._cache.get(ckey)
+        if hit is not None and np.array_equal(hit[0], key):
+            Pattern._cache.move_to_end(ckey)
+            _, self.idx, r, indptr = hit
+        else:
+            uniq, idx = np.unique(key, return_inverse=True)
+            r, c = uniq % shape[0], uniq // shape[0]
+            indptr = np.searchsorted(c, np.arange(shape[1] + 1))
+            self.idx = idx
+            for a in (key, idx, r, indptr):
+                a.setflags(write=False)
+            Pattern._cache[ckey] = (key, idx, r, indptr)
+            while sum(sum(a.nbytes for a in v) for v in Pattern._cache.values()) > Pattern._CACHE_BYTES:
+                Pattern._cache.popitem(last=False)
+        self.nnz = r.size
         self.matrix = sp.csc_matrix((np.zeros(self.nnz), r, indptr), shape=shape)
 
     def fill(self, vals: Array) -> None:
