@@ -370,19 +370,21 @@ class Arm:
         r2 = tau[..., 1] - ks2 * d1 * d1 - g2
         return _Terms(th1, th12, d1, d2, k * c2, ks2, m11, m12, m22, r1, r2, m11 * m22 - m12 * m12)
 
-    def forward_dynamics_hessian(self, x: ArrayLike, tau: ArrayLike, w: ArrayLike) -> Array:
+    def forward_dynamics_hessian(self, x: ArrayLike, tau: ArrayLike, w: ArrayLike,
+                                 fj: tuple[Array, Array, Array] | None = None) -> Array:
         """∇²(wᵀθ̈) with respect to (θ1, θ2, θ̇1, θ̇2, τ1, τ2), ``(..., 6, 6)``, for weights w ``(..., 2)``
         on the accelerations θ̈ = M⁻¹(τ − c − g), exact.
 
         θ̈(v) solves ID(θ, θ̇, θ̈) = τ for v = (θ, θ̇, τ) (the inverse dynamics, :meth:`inverse_dynamics`),
         so by the implicit function theorem ∇²(wᵀθ̈) = −Wᵀ ∇²(yᵀ ID) W with y = M⁻¹w and
-        W = ∂(θ, θ̇, θ̈)/∂v = [[I₄, 0], [∂θ̈/∂(θ, θ̇), M⁻¹]] (ID is linear in τ's place).
+        W = ∂(θ, θ̇, θ̈)/∂v = [[I₄, 0], [∂θ̈/∂(θ, θ̇), M⁻¹]] (ID is linear in τ's place). ``fj``:
+        :meth:`forward_dynamics_and_jacobians` at (x, τ), when the caller has it (RK4's sweeps do).
         """
         x = np.asarray(x, dtype=float)
         tau = np.asarray(tau, dtype=float)
         shape = np.broadcast_shapes(x.shape[:-1], tau.shape[:-1], np.shape(w)[:-1])
         x, tau = np.broadcast_to(x, shape + (4,)), np.broadcast_to(tau, shape + (2,))
-        acc, fx, fu = self.forward_dynamics_and_jacobians(x, tau)
+        acc, fx, fu = self.forward_dynamics_and_jacobians(x, tau) if fj is None else fj
         minv = fu[..., 2:, :]
         y = np.einsum("...ij,...j->...i", minv, np.broadcast_to(np.asarray(w, dtype=float), shape + (2,)))
         h_id = self.inverse_dynamics_hessian(x[..., :2], x[..., 2:], acc[..., 2:], y)
@@ -513,8 +515,10 @@ class StateSpaceModel(Protocol):
         """(f, ∂f/∂x, ∂f/∂u) at once."""
         ...
 
-    def f_hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike) -> Array:
-        """∇²(wᵀf) with respect to (x, u), ``(..., nx + nu, nx + nu)``, for weights w ``(..., nx)``."""
+    def f_hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike,
+                  fj: tuple[Array, Array, Array] | None = None) -> Array:
+        """∇²(wᵀf) with respect to (x, u), ``(..., nx + nu, nx + nu)``, for weights w ``(..., nx)``;
+        ``fj``: :meth:`f_and_jacobians` at (x, u) when the caller has it."""
         ...
 
     def torques(self, x: ArrayLike, u: ArrayLike) -> Array:
@@ -573,7 +577,8 @@ class AccelModel:
     def f_and_jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array]:
         return (self.f(x, u), *self.jacobians(x, u))
 
-    def f_hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike) -> Array:
+    def f_hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike,
+                  fj: tuple[Array, Array, Array] | None = None) -> Array:
         """Zero: f is linear, ``(..., 6, 6)``."""
         return np.zeros(np.broadcast_shapes(np.shape(x)[:-1], np.shape(u)[:-1], np.shape(w)[:-1]) + (6, 6))
 
@@ -610,9 +615,10 @@ class TorqueModel:
     def f_and_jacobians(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array]:
         return self.arm.forward_dynamics_and_jacobians(x, u)
 
-    def f_hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike) -> Array:
+    def f_hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike,
+                  fj: tuple[Array, Array, Array] | None = None) -> Array:
         """∇²(wᵀf) over (x, τ), ``(..., 6, 6)``: only the accelerations are nonlinear."""
-        return self.arm.forward_dynamics_hessian(x, u, np.asarray(w, dtype=float)[..., 2:])
+        return self.arm.forward_dynamics_hessian(x, u, np.asarray(w, dtype=float)[..., 2:], fj)
 
     def output(self, x: ArrayLike, u: ArrayLike) -> Array:
         """y = x, ``(..., 4)``."""

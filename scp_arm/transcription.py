@@ -142,18 +142,19 @@ class RK4:
         g[..., :, :nx] = np.eye(nx)
         coef = (0.5, 0.5, 1.0)
         weights = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
-        inputs, grads, amats = [], [], []  # per substep and stage: x_j, G_j's state rows, ∂f/∂x at x_j
+        inputs, grads, fjs = [], [], []  # per substep and stage: x_j, G_j's state rows, (f, ∂f/∂x, ∂f/∂u) at x_j
         for _ in range(self.substeps):
             x_sub, g_sub = x, g
             k_sum, gk_sum = np.zeros_like(x), np.zeros_like(g)
             xs, gs = x_sub, g_sub
             for j in range(4):
-                k, a, b = m.f_and_jacobians(xs, u)
+                fj = m.f_and_jacobians(xs, u)
+                k, a, b = fj
                 gk = a @ gs
                 gk[..., :, nx:] += b
                 inputs.append(xs)
                 grads.append(gs)
-                amats.append(a)
+                fjs.append(fj)
                 k_sum, gk_sum = k_sum + weights[j] * k, gk_sum + weights[j] * gk
                 if j < 3:
                     xs, gs = x_sub + coef[j] * dt * k, g_sub + coef[j] * dt * gk
@@ -168,7 +169,7 @@ class RK4:
             for j in reversed(range(4)):
                 kb = dt * weights[j] * lam + carry
                 kbar[base + j] = kb
-                xb = np.einsum("...ji,...j->...i", amats[base + j], kb)  # adjoint of x_j
+                xb = np.einsum("...ji,...j->...i", fjs[base + j][1], kb)  # adjoint of x_j
                 lam_x = lam_x + xb
                 if j:
                     carry = coef[j - 1] * dt * xb
@@ -176,9 +177,9 @@ class RK4:
         hess = np.zeros(lead + (nx + nu, nx + nu))
         eye_u = np.zeros((nu, nx + nu))
         eye_u[:, nx:] = np.eye(nu)
-        for xs, gs, kb in zip(inputs, grads, kbar):
+        for xs, gs, kb, fj in zip(inputs, grads, kbar, fjs):
             full = np.concatenate([gs, np.broadcast_to(eye_u, lead + (nu, nx + nu))], axis=-2)  # ∂(x_j, u)/∂(x, u)
-            hess += np.swapaxes(full, -1, -2) @ m.f_hessian(xs, u, kb) @ full
+            hess += np.swapaxes(full, -1, -2) @ m.f_hessian(xs, u, kb, fj) @ full
         return hess
 
     def jacobians_h(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array, Array]:

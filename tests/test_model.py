@@ -268,6 +268,9 @@ def test_forward_dynamics_hessian_against_finite_differences_of_the_jacobians(x,
     np.testing.assert_allclose(hess, num, atol=1e-6 * (1 + np.abs(num).max()))
     np.testing.assert_allclose(TorqueModel(arm).f_hessian(v[:4], v[4:], np.concatenate([[9.0, -3.0], w])), hess,
                                rtol=0, atol=0)  # θ̇'s rows of f are linear: their weights add nothing
+    # the caller's own f_and_jacobians at the point (RK4's sweeps pass theirs): the same, bit for bit
+    fj = arm.forward_dynamics_and_jacobians(v[:4], v[4:])
+    np.testing.assert_array_equal(arm.forward_dynamics_hessian(v[:4], v[4:], w, fj), hess)
 
 
 @given(states(), st.floats(-20.0, 20.0), st.floats(-20.0, 20.0), torques, torques, arms())
