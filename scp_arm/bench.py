@@ -52,7 +52,8 @@ ROWS: dict[str, Row] = {
     # SCP even where the relaxation certifies T*, from the default guess (one start, as IPOPT gets)
     "time-scp": Row("time", {"relaxation_first": False, "starts": 1}),
     "ee-pose": Row("ee-pose", {}),  # the default search per IK branch
-    "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets
+    "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets (branches side by side)
+    "ee-pose-1-serial": Row("ee-pose", {"starts": 1, "jobs": 1}),  # ... one branch after the other, one core
     # the process `scp-arm solve torque --starts 1 --N n` against `python -c "import numpy, scipy.sparse,
     # scipy.linalg, clarabel"` (what any such tool must load): start-up included
     "cli": Row("torque", {"starts": 1}, peer="imports", default_N=(100,)),
@@ -339,7 +340,10 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
             "`torque-search` is our default global search (screen + SCP refinements, 2 worker processes) "
             "against IPOPT from 40 starts of its own (its own time summed over the starts), at N = 60 and "
             "100; `ee-pose` is our default search per IK branch; `ee-pose-1` one guess per branch, the work "
-            "IPOPT gets. `own / ours` > 1 means we are faster than the peer's own solver time.\n\n"
+            "IPOPT gets, the branches side by side on 2 worker processes as `solve` runs them by default, "
+            "and `ee-pose-1-serial` the same one branch after the other in this process (IPOPT's own time "
+            "is summed over the branches, one core). `own / ours` > 1 means we are faster than the peer's "
+            "own solver time.\n\n"
             + table(rows) + "\n\n" + _different_optima(rows) + "\n\nFitted exponent of time against N (N ≥ 100): "
             + ", ".join(f"{k}: ours {a:.2f}, peer {b:.2f}" for k, (a, b) in exps.items())
             + "\n\n![scaling](bench_scaling.png)\n")

@@ -178,7 +178,8 @@ def _parser() -> argparse.ArgumentParser:
     bp.add_argument("--presets", nargs="+", default=list(BENCH_ROWS), choices=list(BENCH_ROWS),
                     help="rows: the four presets against IPOPT, torque-sqp and torque-fatrop (one local "
                          "solve against SQP + qrqp and FATROP), torque-search (our search against IPOPT x40), "
-                         "time-scp (SCP without the relaxation shortcut), ee-pose-1 (one guess per IK branch)")
+                         "time-scp (SCP without the relaxation shortcut), ee-pose-1 (one guess per IK branch; "
+                         "-serial: one branch after the other)")
     bp.add_argument("--out", default="report", help="folder for bench.md and bench_scaling.png")
     return p
 

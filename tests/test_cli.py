@@ -80,7 +80,8 @@ def test_bench_runs_at_a_tiny_size(tmp_path, capsys):
     # the benchmark command must not rot: one repetition at N = 10 (no timing is asserted)
     assert main(["bench", "--N", "10", "--reps", "1", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    for row in ("accel", "torque", "torque-sqp", "torque-fatrop", "time", "time-scp", "ee-pose", "ee-pose-1", "cli"):
+    for row in ("accel", "torque", "torque-sqp", "torque-fatrop", "time", "time-scp", "ee-pose", "ee-pose-1",
+                "ee-pose-1-serial", "cli"):
         assert f"| {row} | 10 |" in out
     assert "| cli | 10 |" in out and "| python -c 'import numpy" in out
     assert (tmp_path / "bench.md").exists() and (tmp_path / "bench_scaling.png").exists()
@@ -88,6 +89,7 @@ def test_bench_runs_at_a_tiny_size(tmp_path, capsys):
     assert rows["torque-fatrop"]["peer"] == "fatrop" and rows["torque-sqp"]["peer"] == "sqpmethod"
     assert all(math.isfinite(rows[r]["peer_objective"]) for r in ("torque", "torque-sqp", "torque-fatrop"))
     assert rows["cli"]["ours_objective"] == pytest.approx(rows["torque"]["ours_objective"], rel=1e-12)  # one solve
+    assert rows["ee-pose-1-serial"]["ours_objective"] == rows["ee-pose-1"]["ours_objective"]  # the same answer
 
 
 def test_bench_rows_run_at_their_own_grids_unless_grids_are_named(monkeypatch):
