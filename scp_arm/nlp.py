@@ -282,7 +282,6 @@ def build_dilated_nlp(problem: Problem) -> NLP:
         nlp.state_ineq, nlp.n_state_ineq = _dilated_state(problem)
     nlp.sparsity = _dilated_sparsity(problem, A, B)
     nlp.linear_dynamics = True
-    nlp.linear_stage_rows = np.array([True] * 4 * (c.amax is not None) + [False] * 4 * (c.tau_max is not None))
     return nlp
 
 

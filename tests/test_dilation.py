@@ -94,9 +94,8 @@ def test_dilated_jacobians_against_differences_and_inside_the_declared_sparsity(
     np.testing.assert_allclose(gx[k], ref_gx, atol=1e-7 * (1.0 + np.abs(g).max()))
     for name, jac in (("A", A), ("B", B), ("Cx", cx), ("Cu", cu), ("G", gx)):
         assert not np.any(jac[:, ~masks[name]]), name  # nothing outside the declared pattern
-    # the linear rows are linear: the Jacobian does not depend on the point
-    lin = nlp.linear_stage_rows
-    assert lin is not None and lin.sum() == 4
+    # the amax rows |v| ≤ amax σ (the first four) are linear: their Jacobian does not depend on the point
+    lin = np.arange(nlp.n_stage_ineq) < 4
     _, cx2, cu2 = nlp.stage_ineq(x[:-1] * 1.7 + 0.3, u * -2.0)
     np.testing.assert_array_equal(cx2[:, lin], cx[:, lin])
     np.testing.assert_array_equal(cu2[:, lin], cu[:, lin])
@@ -113,8 +112,8 @@ def test_cost_gradient_is_the_gradient_of_the_cost():
 
 
 def test_the_qps_of_the_dilated_form_are_small():
-    # P diagonal (cost Hessian only), masked Jacobian entries, no slack on the linear amax rows
-    # in the QP without virtual controls
+    # P diagonal (cost Hessian only), masked Jacobian entries, no slack on any inequality row in
+    # the QP without virtual controls
     nlp = build_dilated_nlp(preset("time", N=10))
     full = SubQP(nlp, SCPSettings())
     lean = SubQP(nlp, SCPSettings(), virtual=False)
@@ -122,7 +121,7 @@ def test_the_qps_of_the_dilated_form_are_small():
     with pytest.raises(ValueError, match="diagonal"):
         full.set_hessian(np.ones((10, 7, 7)))
     assert full.o_vm - full.o_vp == 50 and lean.o_vm == lean.o_vp  # ν only in the SCvx QP
-    assert full.n - full.o_sc == 40 and lean.n == lean.o_sc  # the 4 amax rows: slacks only in the SCvx QP
+    assert full.n - full.o_sc == 40 and lean.n == lean.n_box  # the 4 amax rows: slacks only in the SCvx QP
     dyn_entries = 10 * (int(nlp.jacobian_masks()["A"].sum()) + int(nlp.jacobian_masks()["B"].sum()))
     assert dyn_entries == 10 * (7 + 4)  # of 25 + 10 dense
 

@@ -9,11 +9,11 @@ import pytest
 import scipy.sparse as sp
 from conftest import fd_jacobian
 
-from scp_arm import Constraints, SCPSettings, Status, preset, solve, solve_torque
+from scp_arm import Constraints, JointBC, PoseBC, SCPSettings, Status, preset, solve, solve_torque
 from scp_arm.convex import AccelQP
 from scp_arm.nlp import build_nlp
 from scp_arm.scp import dynamics_hessian, inequality_hessian, reduced_hessian_positive, solve_scp
-from scp_arm.scp.subqp import Pattern
+from scp_arm.scp.subqp import Pattern, SubQP
 
 
 @pytest.fixture(scope="module")
@@ -165,6 +165,26 @@ def test_smaller_qp_variants_give_the_scvx_iterates():
     assert lean.objective == pytest.approx(full.objective, rel=1e-11)
     np.testing.assert_allclose(lean.x, full.x, atol=1e-7)
 
+
+
+def test_the_qps_without_virtual_controls_keep_the_ground_rows_exactly():
+    # the IK branch of the pose problem that runs along the ground (elbow on it, forearm on its θ2
+    # limit): the QPs without ν have no slack columns either, and give the SCvx QP's optimum
+    base = preset("ee-pose", N=30, goal=PoseBC(0.4, 0.4, None, label="posef"))
+    problem = base.replace(start=JointBC((0.0, 0.0), label="theta0"),
+                           goal=JointBC((0.22779933669791141, 1.6375124752051218), label="thetaf"))
+    nlp = build_nlp(problem)
+    full, lean = SubQP(nlp, SCPSettings()), SubQP(nlp, SCPSettings(), virtual=False, trust=False)
+    assert nlp.n_state_ineq == 2 and full.n - full.o_sg == 31 * 2  # a slack per ground row, SCvx QP only
+    # rows: equalities, box (trust region / finite bounds), signs of ν and slacks, ground rows
+    assert full.m == full.m_eq + 2 * full.n_box + (full.n - full.o_vp) + 31 * 2
+    assert lean.n == lean.n_box and lean.m == lean.m_eq + lean.box_hi.size + lean.box_lo.size + 31 * 2
+    smaller = solve(problem, starts=1, verify_continuous=False, scp_settings=SCPSettings(lean_qp=True))
+    scvx = solve(problem, starts=1, verify_continuous=False, scp_settings=SCPSettings(lean_qp=False))
+    assert smaller.status is Status.OPTIMAL and scvx.status is Status.OPTIMAL
+    assert smaller.timings["steps_from_smaller_qp"] > 0
+    assert smaller.verification.violations["ground_elbow"] <= 1e-8
+    assert smaller.objective == pytest.approx(scvx.objective, rel=1e-9)
 
 
 def test_a_backend_behind_the_qp_interface_is_used_for_every_solve():

@@ -59,9 +59,6 @@ class NLP:
     #: which entries of one stage's A, B, P, G, Cx, Cu can be nonzero (boolean, that block's shape);
     #: a missing key: all. The QP stores only these (fewer entries to factorise)
     sparsity: dict[str, Array] | None = None
-    #: (q,) which stage rows c are linear in (x_k, u_k): kept exactly, without a slack, in the QPs
-    #: that need no virtual controls (None: none)
-    linear_stage_rows: Array | None = None
     #: F is affine in (x, u) and independent of p: a flat cost then needs no proximal term
     linear_dynamics: bool = False
 
