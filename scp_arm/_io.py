@@ -1,11 +1,13 @@
-"""Atomic file writes: a run that fails leaves no half-written file behind."""
+"""Atomic file writes (a run that fails leaves no half-written file behind), and C-level stderr
+silenced around sparse factorisations that may print."""
 
 from __future__ import annotations
 
 import os
 import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -49,3 +51,42 @@ def linux_libc() -> Any | None:
         return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
     except OSError:  # pragma: no cover
         return None
+
+
+_LIBC: list[Any] = []  # the C library, loaded on first use (fflush of C stdio)
+
+
+def _c_flush() -> None:
+    if not _LIBC:
+        _LIBC.append(linux_libc())
+    if _LIBC[0] is not None:
+        _LIBC[0].fflush(None)
+
+
+@contextmanager
+def c_output_silenced() -> Iterator[None]:
+    """File descriptors 1 and 2 sent to /dev/null for the block: on a numerically singular matrix
+    SuperLU's BLAS calls print "On entry to DTRSV parameter number 6 had an illegal value"
+    (OpenBLAS's xerbla, through C stdio) before scipy raises ``RuntimeError``, which the callers
+    catch and report as a status; the lines would otherwise reach the terminal (or, buffered,
+    the end of a piped run). Python's and C's buffers are flushed on entry (nothing of theirs is
+    lost) and C's again on exit (into /dev/null)."""
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        _c_flush()
+        saved = [os.dup(1), os.dup(2)]
+    except (OSError, ValueError, AttributeError):  # pragma: no cover - no descriptors (embedded interpreters)
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        _c_flush()
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)

@@ -316,3 +316,17 @@ def test_result_json_describes_itself_and_repr_is_short() -> None:
     assert d["verification"]["kkt_residual"] <= KKT_TOL and set(d["verification"]["kkt"]) >= {"stationarity"}
     assert len(repr(r)) < 200 and "optimal" in repr(r)
     assert r.summary().startswith("torque: optimal  J = ")
+
+
+def test_c_output_is_silenced_around_factorisations_and_nothing_else_is_lost(capfd) -> None:
+    # SuperLU's BLAS prints xerbla lines through C stdio on singular systems before scipy raises;
+    # the polish, the KKT check and the second-order check run it inside c_output_silenced
+    from scp_arm._io import c_output_silenced
+
+    print("before", flush=False)  # still buffered in Python when the block starts: flushed, not lost
+    with c_output_silenced():
+        os.write(1, b"C stdout inside\n")
+        os.write(2, b"C stderr inside\n")
+    os.write(2, b"after\n")
+    out, err = capfd.readouterr()
+    assert out == "before\n" and err == "after\n"

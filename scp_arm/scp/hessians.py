@@ -15,6 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .._io import c_output_silenced
 from ..model import Array
 from .program import NLP
 
@@ -114,7 +115,8 @@ def reduced_hessian_positive(hess: sp.csc_matrix, jac: sp.csc_matrix, rho: float
         rho = 1e4 * (1.0 + hmax) / (jmax * jmax)
     m = sp.csc_matrix(hess + rho * (jac.T @ jac))
     try:
-        lu = spla.splu(m, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        with c_output_silenced():
+            lu = spla.splu(m, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     except RuntimeError:
         return False
     if not np.array_equal(lu.perm_r, lu.perm_c):

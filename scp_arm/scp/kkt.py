@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .._io import c_output_silenced
 from ..model import Array
 from .program import NLP, Evaluation, evaluate
 
@@ -177,7 +178,8 @@ def _least_squares(Ms: sp.csr_matrix, g: Array, keep: np.ndarray) -> Array | Non
     A = Ms[np.flatnonzero(keep)]
     K = sp.bmat([[sp.identity(nz), A.T], [A, -1e-13 * sp.identity(m)]], format="csc")
     try:
-        sol = spla.splu(K).solve(np.concatenate([g, np.zeros(m)]))
+        with c_output_silenced():
+            sol = spla.splu(K).solve(np.concatenate([g, np.zeros(m)]))
     except RuntimeError:  # pragma: no cover
         return None
     nu = np.zeros(Ms.shape[0])

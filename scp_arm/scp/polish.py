@@ -18,6 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .._io import c_output_silenced
 from ..model import Array
 from .hessians import dynamics_hessian, inequality_hessian, reduced_hessian_positive
 from .program import NLP, evaluate
@@ -172,7 +173,8 @@ class _Polisher:
                                          "a face of optimal points, not a vertex")
             kkt = sp.bmat([[hess_mat, cf.T], [cf, None]], format="csc")
             try:
-                sol = spla.splu(kkt).solve(np.concatenate([-grad[free], -c]))
+                with c_output_silenced():  # a singular system: SuperLU's BLAS prints before raising
+                    sol = spla.splu(kkt).solve(np.concatenate([-grad[free], -c]))
             except RuntimeError as exc:  # singular KKT matrix
                 raise _NewtonFailedError(f"singular KKT system: {exc}") from None
             if not np.all(np.isfinite(sol)):
