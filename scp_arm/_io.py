@@ -3,6 +3,7 @@ silenced around sparse factorisations that may print."""
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import tempfile
@@ -53,14 +54,16 @@ def linux_libc() -> Any | None:
         return None
 
 
-_LIBC: list[Any] = []  # the C library, loaded on first use (fflush of C stdio)
-
-
 def _c_flush() -> None:
-    if not _LIBC:
-        _LIBC.append(linux_libc())
-    if _LIBC[0] is not None:
-        _LIBC[0].fflush(None)
+    """fflush(NULL): C stdio's buffers written out (Linux; nothing elsewhere)."""
+    libc = _libc()
+    if libc is not None:
+        libc.fflush(None)
+
+
+@functools.cache
+def _libc() -> Any | None:
+    return linux_libc()
 
 
 @contextmanager

@@ -352,8 +352,7 @@ class Arm:
         """(θ̈1, θ̈2) = M⁻¹(τ − c − g) by Cramer's rule on the closed forms of M, c and g, one
         pass without stacking (the RK4 steps of the verification evaluate this thousands of
         times; M is symmetric positive definite, det M = m2 l2² (m1 l1² + m2 l1² sin²θ2) > 0)."""
-        t = self._terms(x, tau)
-        return (t.m22 * t.r1 - t.m12 * t.r2) / t.det, (t.m11 * t.r2 - t.m12 * t.r1) / t.det
+        return self._terms(x, tau).accelerations()
 
     def _terms(self, x: Array, tau: Array) -> _Terms:
         m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
@@ -414,7 +413,7 @@ class Arm:
         m1, m2, l1, g = self.m1, self.m2, self.l1, self.g
         th1, d1, d2, kc2, ks2 = t.th1, t.d1, t.d2, t.kc2, t.ks2
         gs12 = (m2 * g * self.l2) * np.sin(t.th12)
-        a1, a2 = (t.m22 * t.r1 - t.m12 * t.r2) / t.det, (t.m11 * t.r2 - t.m12 * t.r1) / t.det
+        a1, a2 = t.accelerations()
         i11, i12, i22 = t.m22 / t.det, -t.m12 / t.det, t.m11 / t.det
         # ∂r/∂q for q in (θ1, θ2, θ̇1, θ̇2), −(∂M/∂θ2) θ̈ in the θ2 column (∂M11 = −2k s2, ∂M12 = −k s2)
         dr10 = gs12
@@ -454,6 +453,11 @@ class _Terms(NamedTuple):
     r1: Array
     r2: Array
     det: Array
+
+    def accelerations(self) -> tuple[Array, Array]:
+        """(θ̈1, θ̈2) = M⁻¹r by Cramer's rule."""
+        a1 = (self.m22 * self.r1 - self.m12 * self.r2) / self.det
+        return a1, (self.m11 * self.r2 - self.m12 * self.r1) / self.det
 
 
 def _broadcast_control(x: ArrayLike, u: ArrayLike) -> Array:

@@ -168,15 +168,13 @@ class SubQP:
     def _layout(self) -> None:
         nlp = self.nlp
         N, nx = nlp.N, nlp.nx
-        nvirt = N * nx if self.virtual else 0
-        # the inequality rows carry slacks in the SCvx QP only: the variants without ν are tried
-        # when the last linearisation was feasible, and keep every row exactly (a variant that is
-        # then infeasible hands over to the next one). Measured on ee-pose, both IK branches,
-        # N = 50…400: 20–29 % fewer interior-point iterations than with the slacks, the same optima
-        self.soft_g = self.virtual
-        self.soft_c = np.arange(nlp.n_stage_ineq) if self.virtual else np.zeros(0, dtype=np.int64)
-        sizes = [(N + 1) * nx, N * nlp.nu, nlp.n_p, nvirt, nvirt, (N + 1) * nlp.n_state_ineq * self.soft_g,
-                 N * self.soft_c.size]
+        # ν and the inequality rows' slacks are in the SCvx QP only: the variants without them are
+        # tried when the last linearisation was feasible, and keep every row exactly (a variant
+        # that is then infeasible hands over to the next one). Measured on ee-pose, both IK
+        # branches, N = 50…400: 20–29 % fewer interior-point iterations than with the slacks
+        soft = 1 if self.virtual else 0
+        sizes = [(N + 1) * nx, N * nlp.nu, nlp.n_p, soft * N * nx, soft * N * nx,
+                 soft * (N + 1) * nlp.n_state_ineq, soft * N * nlp.n_stage_ineq]
         offs = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         self.o_x, self.o_u, self.o_p, self.o_vp, self.o_vm, self.o_sg, self.o_sc, self.n = (int(o) for o in offs)
         self.n_box = self.o_vp  # dx, du, dp carry the trust-region box
@@ -228,7 +226,7 @@ class SubQP:
             kk = np.arange(N + 1)
             rg = row + kk[:, None] * mg + np.arange(mg)  # (N+1, mg)
             trip.add("g_x", rg[:, :, None], self._x_cols(kk)[:, None, :], mask=self.mask["G"])
-            if self.soft_g:
+            if self.virtual:
                 trip.add("g_s", rg, self.o_sg + (rg - row), -1.0)
             row += (N + 1) * mg
         self.row_c = row
@@ -237,8 +235,8 @@ class SubQP:
             rc = row + k[:, None] * mc + np.arange(mc)
             trip.add("c_x", rc[:, :, None], self._x_cols(k)[:, None, :], mask=self.mask["Cx"])
             trip.add("c_u", rc[:, :, None], self._u_cols(k)[:, None, :], mask=self.mask["Cu"])
-            soft = rc[:, self.soft_c]
-            trip.add("c_s", soft, self.o_sc + np.arange(soft.size).reshape(soft.shape), -1.0)
+            if self.virtual:
+                trip.add("c_s", rc, self.o_sc + (rc - row), -1.0)
             row += N * mc
         return row
 
