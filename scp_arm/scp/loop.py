@@ -17,6 +17,7 @@ import numpy as np
 from ..model import Array
 from ..status import IterationRecord, Status
 from .acceptance import Prediction, Verdict, correction_shift, judge, update_filter, update_radius
+from .active_set import ActiveSetBackend
 from .backend import QPSolution
 from .convexify import HessianChoice, active_inequalities, choose_hessian
 from .polish import newton_polish
@@ -145,6 +146,8 @@ def _solve_subproblem(run: Run, hess: HessianChoice) -> tuple[SubQP, QPSolution 
     for kind in kinds:
         cur = run.variant(kind)
         _fill(run, cur, hess)
+        if isinstance(cur.backend, ActiveSetBackend) and run.bound_hint is not None:
+            cur.backend.warm_start(*run.bound_hint, _ineq_hint(run))  # the last QP's active set
         sol = _qp_solve(run, cur)
         qstatus = sol.status
         if sol.solved:
@@ -158,6 +161,14 @@ def _solve_subproblem(run: Run, hess: HessianChoice) -> tuple[SubQP, QPSolution 
             break
     run.lean_used[cur is not run.qp] += 1
     return cur, (sol if qstatus in _SOLVED else None), qstatus
+
+
+def _ineq_hint(run: Run) -> Array | None:
+    """The inequality rows (state rows, then stage rows) the last QP without ν held."""
+    parts = [lam > 1e-9 * (1.0 + float(np.max(np.abs(lam)))) for lam in run.ineq_duals if lam is not None]
+    if len(parts) != sum(1 for n in (run.nlp.n_state_ineq, run.nlp.n_stage_ineq) if n):
+        return None
+    return np.concatenate([a.ravel() for a in parts]) if parts else None
 
 
 def _predict(run: Run, step: Step, hess: HessianChoice) -> Prediction:
@@ -251,8 +262,9 @@ def _polish(run: Run, pred: Prediction) -> bool:
             and run.settled and run.ev.infeasibility[0] <= run.polish_below):
         return False
     t0 = time.perf_counter()
+    banded = run.variant("lean") if st.lean_qp and run.nlp.n_p == 0 and st.hessian == "exact" else None
     out = newton_polish(run.nlp, run.qp, run.x, run.u, run.p, run.duals, run.scale, st,
-                        run.say if st.verbose else None, run.bound_hint, active_inequalities(run, run.ev))
+                        run.say if st.verbose else None, run.bound_hint, active_inequalities(run, run.ev), banded)
     run.tick("polish", t0)
     run.newton_steps += out.steps
     if out.ok:

@@ -20,6 +20,7 @@ import scipy.sparse.linalg as spla
 
 from .._io import c_output_silenced
 from ..model import Array
+from .active_set import ActiveSetBackend
 from .hessians import dynamics_hessian, inequality_hessian, reduced_hessian_positive
 from .program import NLP, evaluate
 from .settings import SCPSettings
@@ -70,10 +71,14 @@ class _NewtonFailedError(Exception):
 def newton_polish(nlp: NLP, qp: SubQP, x: Array, u: Array, p: Array, mu: Array, scale: Array,
                   st: SCPSettings, say: Callable[[str], None] | None = None,
                   hint: tuple[Mask, Mask] | None = None,
-                  ineq_hint: tuple[Mask, Mask] | None = None) -> PolishOutcome:
+                  ineq_hint: tuple[Mask, Mask] | None = None, banded: SubQP | None = None) -> PolishOutcome:
     """Polish (x, u, p) with dynamics multipliers ``mu`` ``(N, nx)``; ``hint`` / ``ineq_hint``
-    are the bounds and inequalities the last QP held with a positive multiplier."""
+    are the bounds and inequalities the last QP held with a positive multiplier. ``banded``: a
+    QP variant with the same rows whose backend has a banded KKT matrix (stage order), used for
+    the Newton steps instead of a sparse LU of the assembled system."""
     polisher = _Polisher(nlp, qp, st, scale, say or (lambda _m: None), np.concatenate([x.ravel(), u.ravel(), p]))
+    if banded is not None and isinstance(banded.backend, ActiveSetBackend) and not banded.diagonal_p:
+        polisher.banded = banded
     with np.errstate(all="ignore"):  # a diverging Newton run is detected and declined, not warned about
         ok, z, reason = polisher.run(polisher.active_set(x, u, hint, ineq_hint), mu)
     xx, uu, pp = polisher.unpack(z) if ok else (x, u, p)
@@ -91,6 +96,7 @@ class _Polisher:
         self.bc_fixed[qp.o_x + N * nx + qp.bcN] = True
         self.eps = np.concatenate([scale[:nx], scale[qp.o_u:qp.o_u + nu], scale[qp.o_p:]]) * st.hessian_eps
         self.steps = 0
+        self.banded: SubQP | None = None
 
     def unpack(self, z: Array) -> tuple[Array, Array, Array]:
         N, nx, nu, qp = self.nlp.N, self.nlp.nx, self.nlp.nu, self.qp
@@ -144,14 +150,49 @@ class _Polisher:
         lc[c_rows] = lam[N * nx + g_rows.size:]
         return lg.reshape(N + 1, mg), lc.reshape(N, mc)
 
-    def _hessian(self, z: Array, lam: Array, act: _ActiveSet, free: Ints) -> sp.csc_matrix:
+    def _hessian_blocks(self, z: Array, lam: Array, act: _ActiveSet) -> Array:
+        """The Lagrangian's per-interval Hessian blocks ``(N, nz, nz)``."""
         nlp = self.nlp
         xx, uu, pp = self.unpack(z)
         w = -lam[: nlp.N * nlp.nx].reshape(nlp.N, nlp.nx)
         hess = dynamics_hessian(nlp, xx[:-1], uu, pp, w, self.eps) + self.qp.cost_hess
         if act.rows(self.qp)[2].size:
             hess = hess + inequality_hessian(nlp, xx, uu, *self._multipliers(lam, act), self.eps)
-        return self.qp.full_hessian(hess)[free][:, free]
+        return hess
+
+    def _hessian(self, z: Array, lam: Array, act: _ActiveSet, free: Ints) -> sp.csc_matrix:
+        return self.qp.full_hessian(self._hessian_blocks(z, lam, act))[free][:, free]
+
+    def _banded_step(self, band: SubQP, z: Array, blocks: Array, act: _ActiveSet, held: Mask
+                     ) -> tuple[Array, Array, float]:
+        """The Newton step on the banded KKT matrix: (d on every variable, λ ordered as the
+        sparse path's, the largest dynamics defect)."""
+        nlp = self.nlp
+        xx, uu, pp = self.unpack(z)
+        ev = evaluate(nlp, xx, uu, pp)
+        band.set_curvature(blocks)
+        band.set_jacobians(ev)
+        assert isinstance(band.backend, ActiveSetBackend)
+        kkt = band.backend.kkt(band.P, band.A)
+        lay = band.backend.lay
+        vp, rp = lay.var_pos, lay.row_pos
+        g_rows, c_rows, _ = act.rows(self.qp)
+        on_rows = np.concatenate([band.row_g + g_rows, band.row_c + c_rows])
+        rhs = np.zeros(lay.n_kkt)
+        rhs[vp] = -nlp.cost_gradient(uu)
+        rhs[rp[: nlp.N * nlp.nx]] = ev.defect.ravel()
+        if ev.g is not None:
+            rhs[rp[band.row_g + g_rows]] = -ev.g.ravel()[g_rows]
+        if ev.c is not None:
+            rhs[rp[band.row_c + c_rows]] = -ev.c.ravel()[c_rows]
+        off = np.ones(band.m, dtype=bool)
+        off[on_rows] = False
+        off_pos = rp[lay.gen_rows[off[lay.gen_rows]]]
+        rhs[vp[held]] = 0.0
+        w = kkt.solve(rhs, np.concatenate([vp[held], off_pos]))
+        if w is None:
+            raise _NewtonFailedError("singular KKT system")
+        return w[vp], np.concatenate([w[rp[: nlp.N * nlp.nx]], w[rp[on_rows]]]), float(np.max(np.abs(ev.defect)))
 
     def _newton(self, act: _ActiveSet, mu: Array) -> tuple[Array, Array, sp.csc_matrix, Ints]:
         """Newton steps on the KKT system with the variables in ``act`` fixed; returns
@@ -162,34 +203,46 @@ class _Polisher:
         lam = np.concatenate([mu.ravel(), np.zeros(act.rows(self.qp)[2].size)])
         hess_mat, last_step, prev_step = None, math.inf, math.inf
         o_p, scale = self.qp.o_p, self.scale[free]
+        band, blocks = self.banded, None
+        held = act.at_hi | act.at_lo | self.bc_fixed
         for _ in range(_NEWTON_STEPS):
             self.steps += 1
-            c, jac, grad = self._linearise(z, act)
-            if hess_mat is None or last_step > 1e-6:  # reuse the Hessian once the steps are small
-                hess_mat = self._hessian(z, lam, act, free)
-            cf = jac[:, free]
-            if free.size > cf.shape[0] and not np.any(hess_mat.data):  # would be singular (SuperLU warns)
-                raise _NewtonFailedError("no curvature and fewer active constraints than free variables: "
-                                         "a face of optimal points, not a vertex")
-            kkt = sp.bmat([[hess_mat, cf.T], [cf, None]], format="csc")
-            try:
-                with c_output_silenced():  # a singular system: SuperLU's BLAS prints before raising
-                    sol = spla.splu(kkt).solve(np.concatenate([-grad[free], -c]))
-            except RuntimeError as exc:  # singular KKT matrix
-                raise _NewtonFailedError(f"singular KKT system: {exc}") from None
-            if not np.all(np.isfinite(sol)):
-                raise _NewtonFailedError("non-finite Newton step")
-            d = sol[: free.size]
+            if band is not None:  # the banded KKT matrix in stage order
+                if blocks is None or last_step > 1e-6:
+                    blocks = self._hessian_blocks(z, lam, act)
+                d_all, lam, c_norm = self._banded_step(band, z, blocks, act, held)
+                d = d_all[free]
+            else:
+                c, jac, grad = self._linearise(z, act)
+                if hess_mat is None or last_step > 1e-6:  # reuse the Hessian once the steps are small
+                    hess_mat = self._hessian(z, lam, act, free)
+                cf = jac[:, free]
+                if free.size > cf.shape[0] and not np.any(hess_mat.data):  # would be singular (SuperLU warns)
+                    raise _NewtonFailedError("no curvature and fewer active constraints than free variables: "
+                                             "a face of optimal points, not a vertex")
+                kkt = sp.bmat([[hess_mat, cf.T], [cf, None]], format="csc")
+                try:
+                    with c_output_silenced():  # a singular system: SuperLU's BLAS prints before raising
+                        sol = spla.splu(kkt).solve(np.concatenate([-grad[free], -c]))
+                except RuntimeError as exc:  # singular KKT matrix
+                    raise _NewtonFailedError(f"singular KKT system: {exc}") from None
+                if not np.all(np.isfinite(sol)):
+                    raise _NewtonFailedError("non-finite Newton step")
+                d = sol[: free.size]
+                lam = sol[free.size:]
+                c_norm = float(np.max(np.abs(c)))
             if not np.all(np.isfinite(z[free] + d)) or np.max(np.abs(d) / scale) > 1e3:
                 raise _NewtonFailedError("the Newton iteration diverged")
             z[free] += d
-            lam = sol[free.size:]
             prev_step, last_step = last_step, float(np.max(np.abs(d) / scale))
-            self.say(f"     newton {self.steps}: |c| {np.max(np.abs(c)):.2e}  step {last_step:.2e}")
+            self.say(f"     newton {self.steps}: |c| {c_norm:.2e}  step {last_step:.2e}")
             if last_step <= 1e-12 or (last_step <= _STEP_FLOOR and last_step > 0.25 * prev_step):
                 break  # converged, or at the rounding floor: a step that no longer shrinks
             if np.any(z[o_p:] < self.lo[o_p:]) or np.any(z[o_p:] > self.hi[o_p:]):
                 break  # a parameter left its bounds (h ≤ 0 has no dynamics): fix it and retry
+        if band is not None:  # the check's reduced Hessian: the blocks of the last step
+            assert blocks is not None
+            hess_mat = self.qp.full_hessian(blocks)[free][:, free]
         assert hess_mat is not None
         return z, lam, hess_mat, free
 

@@ -26,6 +26,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from ..model import Array
+from .active_set import ActiveSetBackend, StageLayout
 from .backend import ClarabelBackend, QPBackend, QPSolution
 from .hessians import reduced_hessian_positive
 from .program import NLP, Evaluation
@@ -162,7 +163,10 @@ class SubQP:
         self.aug_rho = 0.0
         self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
         self.set_hessian(self.cost_hess)
-        self.backend = backend or ClarabelBackend(self.m_eq, self.m, settings.qp_tol, bool(resolved.qp_refinement))
+        clarabel = ClarabelBackend(self.m_eq, self.m, settings.qp_tol, bool(resolved.qp_refinement))
+        if backend is None and not virtual and not trust and nlp.n_p == 0:
+            backend = ActiveSetBackend(self.stage_layout(), clarabel, settings.qp_tol)
+        self.backend = backend or clarabel
 
     # ------------------------------------------------------------------ structure
     def _layout(self) -> None:
@@ -180,6 +184,49 @@ class SubQP:
         self.n_box = self.o_vp  # dx, du, dp carry the trust-region box
         self.bc0 = np.flatnonzero(np.isfinite(nlp.x0))
         self.bcN = np.flatnonzero(np.isfinite(nlp.xN))
+
+    def stage_layout(self) -> StageLayout:
+        """The KKT unknowns in stage order: x_k, u_k, stage k's inequality multipliers, λ_k
+        (a variant without ν and without parameters: its KKT matrix is then banded)."""
+        nlp = self.nlp
+        N, nx, nu, mg, mc = nlp.N, nlp.nx, nlp.nu, nlp.n_state_ineq, nlp.n_stage_ineq
+        if self.virtual or nlp.n_p:
+            raise ValueError("the banded layout is for QPs without virtual controls and parameters")
+        s = 2 * nx + nu + mg + mc
+        var_pos = np.empty(self.n, dtype=np.int64)
+        k, i = np.divmod(np.arange((N + 1) * nx), nx)
+        var_pos[self.o_x:self.o_u] = k * s + i
+        k, j = np.divmod(np.arange(N * nu), nu)
+        var_pos[self.o_u:self.o_p] = k * s + nx + j
+        row_pos = np.full(self.m, -1, dtype=np.int64)
+        k, i = np.divmod(np.arange(N * nx), nx)
+        row_pos[:N * nx] = k * s + nx + nu + mg + mc + i
+        if mg:
+            k, a = np.divmod(np.arange((N + 1) * mg), mg)
+            row_pos[self.row_g:self.row_g + (N + 1) * mg] = k * s + nx + np.where(k < N, nu, 0) + a  # no u_N
+        if mc:
+            k, a = np.divmod(np.arange(N * mc), mc)
+            row_pos[self.row_c:self.row_c + N * mc] = k * s + nx + nu + mg + a
+        n_bc = self.bc0.size + self.bcN.size
+        nh, nl = self.box_hi.size, self.box_lo.size
+        gen = np.arange(self.row_g, self.m)
+        # (component, node) of every variable and inequality row; components of one node share the
+        # node, and a run is one component at consecutive nodes (the order below puts them adjacent)
+        k, i = np.divmod(np.arange((N + 1) * nx), nx)
+        ku, j = np.divmod(np.arange(N * nu), nu)
+        var_comp, var_node = np.concatenate([i, nx + j]), np.concatenate([k, ku])
+        kg, ag = np.divmod(np.arange((N + 1) * mg), mg)
+        kc, ac = np.divmod(np.arange(N * mc), mc)
+        gen_comp, gen_node = np.concatenate([ag, mg + ac]), np.concatenate([kg, kc])
+        return StageLayout(
+            n=self.n, m=self.m, n_kkt=N * s + nx + mg, var_pos=var_pos, row_pos=row_pos,
+            bc_rows=N * nx + np.arange(n_bc),
+            bc_vars=np.concatenate([self.o_x + self.bc0, self.o_x + N * nx + self.bcN]),
+            hi_rows=self.m_eq + np.arange(nh), hi_vars=self.box_hi,
+            lo_rows=self.m_eq + nh + np.arange(nl), lo_vars=self.box_lo,
+            dyn_rows=np.arange(N * nx), gen_rows=gen,
+            var_run=np.lexsort((var_node, var_comp)), var_node=var_node,
+            gen_run=np.lexsort((gen_node, gen_comp)), gen_node=gen_node)
 
     def _x_cols(self, k: Ints) -> Ints:
         """Columns of dx_k, ``k.shape + (nx,)``."""
@@ -318,6 +365,15 @@ class SubQP:
         diag = self.prox if active is None else self.prox + rho * active
         ta, tb = self._tri
         self._P.fill(np.concatenate([hess[:, ta, tb].ravel(), vals_aug, np.full(self._bc_idx.size, rho), diag]))
+
+    def set_curvature(self, hess: Array) -> None:
+        """P from per-interval Hessian blocks ``(N, nz, nz)`` alone: no augmentation, no proximal
+        diagonal (the polish's exact Lagrangian Hessian, which may be indefinite)."""
+        if self.diagonal_p:
+            raise ValueError("this QP was built for a diagonal Hessian (SCPSettings.hessian 'cost')")
+        self.aug_rho = 0.0
+        ta, tb = self._tri
+        self._P.fill(np.concatenate([hess[:, ta, tb].ravel(), np.zeros(self._n_aug + self._bc_idx.size + self.n_box)]))
 
     def fill_rhs(self, ev: Evaluation, x: Array, u: Array, p: Array, eta: float, w: Weights,
                  shift: Shift | None = None) -> None:
