@@ -149,6 +149,8 @@ class ActiveSetBackend:
         self.rounds = 0
         self.fallbacks = 0
         self.solved = 0
+        self._failed_last = False  # after a hand-over only a short search: is the warm start right?
+        self._strikes = 0  # hand-overs in a row; after two the search is not tried again
 
     def kkt(self, P: sp.csc_matrix, A: sp.csc_matrix) -> BandedKKT:
         """The banded KKT matrix with the current values of P and A."""
@@ -158,13 +160,17 @@ class ActiveSetBackend:
         return self.maps
 
     def solve(self, P: sp.csc_matrix, q: Array, A: sp.csc_matrix, b: Array) -> QPSolution:
-        mp = self.kkt(P, A)
-        with np.errstate(all="ignore"):
-            sol = self._active_set(mp, q, A, b)
+        sol = None
+        if self._strikes < 2:
+            mp = self.kkt(P, A)
+            with np.errstate(all="ignore"):
+                sol = self._active_set(mp, q, A, b)
         if sol is not None:
             self.solved += 1
+            self._failed_last, self._strikes = False, 0
             return sol
         self.fallbacks += 1
+        self._failed_last, self._strikes = True, self._strikes + 1
         out = self.fallback.solve(P, q, A, b)
         if out.solved:  # the next search starts from Clarabel's active set
             self.last = self._sets_from_duals(out.z)
@@ -210,7 +216,7 @@ class ActiveSetBackend:
                      sets.rows.copy())
         seen: set[bytes] = set()
         A_gen = A[lay.gen_rows] if lay.gen_rows.size else None
-        for _ in range(self.max_rounds):
+        for _ in range(2 if self._failed_last else self.max_rounds):
             key = sets.key()
             if key in seen:
                 return None  # cycling
