@@ -97,6 +97,7 @@ class _Polisher:
         self.eps = np.concatenate([scale[:nx], scale[qp.o_u:qp.o_u + nu], scale[qp.o_p:]]) * st.hessian_eps
         self.steps = 0
         self.banded: SubQP | None = None
+        self._blocks = np.zeros(0)  # the banded path's last Hessian blocks
 
     def unpack(self, z: Array) -> tuple[Array, Array, Array]:
         N, nx, nu, qp = self.nlp.N, self.nlp.nx, self.nlp.nu, self.qp
@@ -194,9 +195,10 @@ class _Polisher:
             raise _NewtonFailedError("singular KKT system")
         return w[vp], np.concatenate([w[rp[: nlp.N * nlp.nx]], w[rp[on_rows]]]), float(np.max(np.abs(ev.defect)))
 
-    def _newton(self, act: _ActiveSet, mu: Array) -> tuple[Array, Array, sp.csc_matrix, Ints]:
+    def _newton(self, act: _ActiveSet, mu: Array) -> tuple[Array, Array, sp.csc_matrix | None, Ints]:
         """Newton steps on the KKT system with the variables in ``act`` fixed; returns
-        (z, λ, the reduced Hessian on the free variables, the free variables)."""
+        (z, λ, the reduced Hessian on the free variables — None on the banded path, whose
+        per-interval blocks are kept in ``_blocks`` —, the free variables)."""
         free = np.flatnonzero(~(act.at_hi | act.at_lo | self.bc_fixed))
         z = self.z_start.copy()
         z[act.at_hi], z[act.at_lo] = self.hi[act.at_hi], self.lo[act.at_lo]
@@ -240,10 +242,10 @@ class _Polisher:
                 break  # converged, or at the rounding floor: a step that no longer shrinks
             if np.any(z[o_p:] < self.lo[o_p:]) or np.any(z[o_p:] > self.hi[o_p:]):
                 break  # a parameter left its bounds (h ≤ 0 has no dynamics): fix it and retry
-        if band is not None:  # the check's reduced Hessian: the blocks of the last step
+        if band is not None:  # the check's curvature: the blocks of the last step
             assert blocks is not None
-            hess_mat = self.qp.full_hessian(blocks)[free][:, free]
-        assert hess_mat is not None
+            self._blocks = blocks
+            hess_mat = None
         return z, lam, hess_mat, free
 
     def run(self, act: _ActiveSet, mu: Array) -> tuple[bool, Array, str]:
@@ -260,7 +262,46 @@ class _Polisher:
             mu = lam[: N * nx]
         return False, self.z_start, f"the active set did not settle in {self.st.polish_rounds} rounds"
 
-    def _check(self, act: _ActiveSet, z: Array, lam: Array, hess_mat: sp.csc_matrix, free: Ints,
+    def _banded_check(self, band: SubQP, act: _ActiveSet, z: Array, lam: Array, free: Ints
+                      ) -> tuple[float, bool, Array, Array] | None:
+        """(defect, reduced Hessian shown positive, ∇J + Jᵀλ over z, ∇J) on the banded matrix:
+        H + ρ(CᵀC + EᵀE + Σ active rows' GᵀG) positive definite — banded Cholesky in stage order —
+        proves dᵀHd > 0 on the null space of the active constraints for any ρ (Finsler's easy
+        direction). None when an active row at node N on a free state would be left out."""
+        nlp, qp = self.nlp, self.qp
+        N, nx, nu = nlp.N, nlp.nx, nlp.nu
+        held = np.ones(qp.n_box, dtype=bool)
+        held[free] = False
+        if np.any(band.prox) or (act.g[N].any() and not held[qp.o_x + N * nx:qp.o_u].all()):
+            return None
+        xx, uu, pp = self.unpack(z)
+        ev = evaluate(nlp, xx, uu, pp)
+        band.set_jacobians(ev)
+        g_rows, c_rows, _ = act.rows(qp)
+        zfull = np.zeros(band.m)
+        zfull[: N * nx] = lam[: N * nx]
+        zfull[band.row_g + g_rows] = lam[N * nx:N * nx + g_rows.size]
+        zfull[band.row_c + c_rows] = lam[N * nx + g_rows.size:]
+        grad = nlp.cost_gradient(uu)
+        r = grad + band.A.T @ zfull
+        blocks = self._blocks.copy()
+        rows = np.concatenate([np.abs(ev.A).ravel(), np.abs(ev.B).ravel(), [1.0]])
+        if ev.G is not None:
+            G = ev.G[:N] * act.g[:N, :, None]
+            rows = np.concatenate([rows, np.abs(G).ravel()])
+        if ev.Cx is not None and ev.Cu is not None:
+            C = np.concatenate([ev.Cx, ev.Cu], axis=2) * act.c[:, :, None]
+            rows = np.concatenate([rows, np.abs(C).ravel()])
+        jmax = float(np.max(rows))
+        rho = 1e4 * (1.0 + float(np.max(np.abs(blocks)))) / (jmax * jmax)
+        if ev.G is not None:
+            blocks[:, :nx, :nx] += rho * np.einsum("kia,kib->kab", G, G)
+        if ev.Cx is not None and ev.Cu is not None:
+            blocks[:, :nx + nu, :nx + nu] += rho * np.einsum("kia,kib->kab", C, C)
+        band.set_hessian(blocks, ev, rho, held.astype(float))
+        return float(np.max(np.abs(ev.defect))), band.box_hessian_positive(), r, grad
+
+    def _check(self, act: _ActiveSet, z: Array, lam: Array, hess_mat: sp.csc_matrix | None, free: Ints,
                rnd: int) -> str:
         """"ok", or "retry" after correcting ``act`` in place; raises when the run fails."""
         st, scale, N, nx = self.st, self.scale, self.nlp.N, self.nlp.nx
@@ -271,17 +312,23 @@ class _Polisher:
             act.at_hi |= over
             act.at_lo |= under
             return "retry"
-        c, jac, grad = self._linearise(z, act)
-        defect = float(np.max(np.abs(c[: N * nx])))
+        parts = None if self.banded is None else self._banded_check(self.banded, act, z, lam, free)
+        if parts is None:
+            if hess_mat is None:
+                hess_mat = self.qp.full_hessian(self._blocks)[free][:, free]
+            c, jac, grad = self._linearise(z, act)
+            defect = float(np.max(np.abs(c[: N * nx])))
+            parts = defect, reduced_hessian_positive(hess_mat, jac[:, free]), grad + jac.T @ lam, grad
+        defect, positive, r, grad = parts
         if defect > 1e-2 * st.defect_tol:
             raise _NewtonFailedError(f"Newton did not converge (defect {defect:.1e})")
         if float(np.max(np.abs(z - self.z_start) / scale)) > st.polish_max_move:
             raise _NewtonFailedError("the polish moved away from the SCP iterate")
-        if not reduced_hessian_positive(hess_mat, jac[:, free]):
+        if not positive:
             raise _NewtonFailedError("second-order sufficiency not shown (reduced Hessian not positive)")
         if self._add_violated_inequalities(act, z, rnd):
             return "retry"
-        return self._release_wrong_signs(act, lam, grad + jac.T @ lam, grad, rnd)
+        return self._release_wrong_signs(act, lam, r, grad, rnd)
 
     def _add_violated_inequalities(self, act: _ActiveSet, z: Array, rnd: int) -> bool:
         nlp, tol = self.nlp, 1e-2 * self.st.constraint_tol

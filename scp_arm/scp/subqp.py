@@ -165,7 +165,9 @@ class SubQP:
         self.set_hessian(self.cost_hess)
         clarabel = ClarabelBackend(self.m_eq, self.m, settings.qp_tol, bool(resolved.qp_refinement))
         if backend is None and not virtual and not trust and nlp.n_p == 0:
-            backend = ActiveSetBackend(self.stage_layout(), clarabel, settings.qp_tol)
+            # a round is one banded solve, worth more against an interior-point solve as N grows
+            # (measured: N = 50 a round 0.5 ms, Clarabel 2.4 ms; N = 800 8 ms against 70–140 ms)
+            backend = ActiveSetBackend(self.stage_layout(), clarabel, settings.qp_tol, min(20, 6 + nlp.N // 50))
         self.backend = backend or clarabel
 
     # ------------------------------------------------------------------ structure
