@@ -15,7 +15,8 @@ from scp_arm.scp.subqp import SubQP
 PROBLEMS = {
     # the θ2 limit touched at one node on the way (the straight-line optimum)
     "torque": preset("torque", N=40),
-    # the elbow and the end effector kept above the ground: inequality rows in the KKT matrix
+    # the elbow and the end effector kept above the ground: inequality rows in the KKT matrix, and
+    # the end effector starts on the ground (a row on the fixed start state only: never active)
     "ground": preset("ee-pose", N=30, goal=PoseBC(0.4, 0.4, None, label="posef")),
     # acceleration limits under torque control: stage rows on (x_k, u_k), dozens of them active
     "stage rows": preset("torque", N=30, constraints=Constraints(amax=(8.0, 8.0), ground=True)),
@@ -66,8 +67,7 @@ def test_the_active_set_optimum_is_clarabels(name, monkeypatch):
         assert np.max(np.abs(grad)) <= 1e-8 * scale_z
         assert abs(float(ours.z[m_eq:] @ s[m_eq:])) <= 1e-8 * scale_z * (1.0 + np.max(np.abs(b)))
         n_active += int(np.sum(ours.z[m_eq:] > 0))
-    if name != "ground":  # there the QPs with active ground rows did not settle in 6 rounds (Clarabel's)
-        assert n_active > 0, "no QP with an active bound or row was compared"
+    assert n_active > 0, "no QP with an active bound or row was compared"
 
 
 def test_the_layout_is_banded_and_one_to_one():

@@ -102,7 +102,7 @@ class BandedKKT:
         self.K = sp.csr_matrix((np.zeros(i.size), j[order], np.searchsorted(i[order], np.arange(n + 1))),
                                shape=(n, n))
         self.n = n
-        self.ab0 = np.zeros((self.n_rows, n))
+        self.ab0 = np.zeros((self.n_rows, n), order="F")  # LAPACK's order: no copy in the call
 
     def load(self, P: sp.csc_matrix, A: sp.csc_matrix) -> None:
         """Take the current values of P and A (same patterns as at construction)."""
@@ -114,7 +114,7 @@ class BandedKKT:
         """Solve K w = rhs with the KKT rows at positions ``unit`` replaced by unit rows (the
         unknown there is its right-hand side: a variable held, a multiplier set to zero).
         None when the matrix is singular or the solution not finite."""
-        ab = self.ab0.copy()
+        ab = self.ab0.copy(order="F")
         if unit.size:
             cols = unit[:, None] + self.offsets[None, :]
             band = np.broadcast_to(self.kl + self.ku - self.offsets, cols.shape)
@@ -216,6 +216,13 @@ class ActiveSetBackend:
                      sets.rows.copy())
         seen: set[bytes] = set()
         A_gen = A[lay.gen_rows] if lay.gen_rows.size else None
+        if A_gen is not None:
+            # rows on held variables only (an inequality at a node the boundary conditions fix)
+            # have no multiplier of their own: never active, only checked
+            const = (abs(A_gen) @ (~fixed).astype(float)) == 0.0
+            if np.any(const & (A_gen @ np.where(fixed, rhs0[vp], 0.0) - gen_b > tol_g)):
+                return None
+            sets.rows &= ~const
         for _ in range(2 if self._failed_last else self.max_rounds):
             key = sets.key()
             if key in seen:
@@ -240,7 +247,7 @@ class ActiveSetBackend:
                 mu = z[lay.gen_rows]
                 gval = A_gen @ y - gen_b
                 wrong_r = sets.rows & (mu < -self.tol * (1.0 + np.abs(mu)))
-                viol_r = _peaks(~sets.rows & (gval > tol_g), gval, lay.gen_run, lay.gen_node)
+                viol_r = _peaks(~sets.rows & ~const & (gval > tol_g), gval, lay.gen_run, lay.gen_node)
             else:
                 wrong_r = viol_r = np.zeros(0, dtype=bool)
             if not (wrong_hi.any() or wrong_lo.any() or over.any() or under.any()
