@@ -267,9 +267,9 @@ def _polish(run: Run, pred: Prediction) -> bool:
                         run.say if st.verbose else None, run.bound_hint, active_inequalities(run, run.ev), banded)
     run.tick("polish", t0)
     run.newton_steps += out.steps
-    if out.ok:
+    if out.ok:  # the polish's last check evaluated the NLP at its point (the same arrays' values)
         run.x, run.u, run.p = out.x, out.u, out.p
-        run.ev = run.evaluate(run.x, run.u, run.p)
+        run.ev = out.ev if out.ev is not None else run.evaluate(run.x, run.u, run.p)
         return True
     run.polish_below = run.ev.infeasibility[0] / 100.0
     run.say(f"     polish declined: {out.reason}")

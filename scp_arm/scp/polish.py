@@ -22,7 +22,7 @@ from .._io import c_output_silenced
 from ..model import Array
 from .active_set import ActiveSetBackend
 from .hessians import dynamics_hessian, inequality_hessian, reduced_hessian_positive
-from .program import NLP, evaluate
+from .program import NLP, Evaluation, evaluate
 from .settings import SCPSettings
 from .subqp import SubQP
 
@@ -47,6 +47,7 @@ class PolishOutcome:
     p: Array
     reason: str
     steps: int  # Newton steps taken
+    ev: Evaluation | None = None  # the NLP evaluated at the polished point (when ok)
 
 
 @dataclass
@@ -82,7 +83,7 @@ def newton_polish(nlp: NLP, qp: SubQP, x: Array, u: Array, p: Array, mu: Array, 
     with np.errstate(all="ignore"):  # a diverging Newton run is detected and declined, not warned about
         ok, z, reason = polisher.run(polisher.active_set(x, u, hint, ineq_hint), mu)
     xx, uu, pp = polisher.unpack(z) if ok else (x, u, p)
-    return PolishOutcome(ok, xx.copy(), uu.copy(), pp.copy(), reason, polisher.steps)
+    return PolishOutcome(ok, xx.copy(), uu.copy(), pp.copy(), reason, polisher.steps, polisher.final_ev if ok else None)
 
 
 class _Polisher:
@@ -98,6 +99,7 @@ class _Polisher:
         self.steps = 0
         self.banded: SubQP | None = None
         self._blocks = np.zeros(0)  # the banded path's last Hessian blocks
+        self.final_ev: Evaluation | None = None  # the evaluation of the last point checked
 
     def unpack(self, z: Array) -> tuple[Array, Array, Array]:
         N, nx, nu, qp = self.nlp.N, self.nlp.nx, self.nlp.nu, self.qp
@@ -129,7 +131,7 @@ class _Polisher:
         """(active constraint values, their Jacobian on (dx, du, dp), the cost gradient)."""
         nlp, qp = self.nlp, self.qp
         xx, uu, pp = self.unpack(z)
-        ev = evaluate(nlp, xx, uu, pp)
+        ev = self.final_ev = evaluate(nlp, xx, uu, pp)
         g_rows, c_rows, ineq_rows = act.rows(qp)
         vals = [-ev.defect.ravel()]
         if ev.g is not None:
@@ -275,7 +277,7 @@ class _Polisher:
         if np.any(band.prox) or (act.g[N].any() and not held[qp.o_x + N * nx:qp.o_u].all()):
             return None
         xx, uu, pp = self.unpack(z)
-        ev = evaluate(nlp, xx, uu, pp)
+        ev = self.final_ev = evaluate(nlp, xx, uu, pp)
         band.set_jacobians(ev)
         g_rows, c_rows, _ = act.rows(qp)
         zfull = np.zeros(band.m)
