@@ -107,3 +107,31 @@ def test_the_banded_newton_polish_is_the_sparse_one(name, monkeypatch):
     assert banded.objective == pytest.approx(sparse.objective, rel=1e-10)
     np.testing.assert_allclose(banded.x, sparse.x, rtol=0, atol=1e-8)
     np.testing.assert_allclose(banded.u, sparse.u, rtol=0, atol=1e-7)
+
+
+def test_an_inaccurate_banded_solve_is_never_returned(monkeypatch):
+    # a nearly singular KKT matrix solves without an error but inaccurately: the residual check
+    # sees it and hands the QP over, so the answer is Clarabel's (the same optimum)
+    problem = PROBLEMS["torque"]
+    ref = solve(problem, starts=1, jobs=1, verify_continuous=False)
+    orig = active_set.BandedKKT.solve
+    handed = []
+
+    def noisy(self, rhs, unit):
+        w = orig(self, rhs, unit)
+        return None if w is None else w * (1.0 + 1e-6 * np.cos(np.arange(w.size)))
+
+    orig_fb = ActiveSetBackend.solve
+
+    def counting(self, P, q, A, b):
+        before = self.fallbacks
+        out = orig_fb(self, P, q, A, b)
+        handed.append(self.fallbacks > before)
+        return out
+
+    monkeypatch.setattr(active_set.BandedKKT, "solve", noisy)
+    monkeypatch.setattr(ActiveSetBackend, "solve", counting)
+    r = solve(problem, starts=1, jobs=1, verify_continuous=False)
+    assert handed and all(handed)
+    assert r.status is Status.OPTIMAL
+    assert r.objective == pytest.approx(ref.objective, rel=1e-9)

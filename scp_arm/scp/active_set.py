@@ -252,6 +252,15 @@ class ActiveSetBackend:
                 wrong_r = viol_r = np.zeros(0, dtype=bool)
             if not (wrong_hi.any() or wrong_lo.any() or over.any() or under.any()
                     or wrong_r.any() or viol_r.any()):
+                # a nearly singular system solves without an error but not accurately: the rows
+                # solved for (free variables' stationarity, equalities, active rows) must hold
+                held_rows = np.zeros(nk, dtype=bool)
+                held_rows[vp[~free]] = True
+                held_rows[lay.row_pos[lay.gen_rows[~sets.rows]]] = True
+                res = np.abs(kw - rhs0)[~held_rows]
+                if res.size and float(np.max(res)) > 1e-8 * (1.0 + float(np.max(np.abs(rhs0)))
+                                                           + float(np.max(np.abs(w)))):
+                    return None
                 z[lay.bc_rows] = -r[lay.bc_vars]
                 z[lay.hi_rows] = np.where(sets.at_hi[lay.hi_vars], np.maximum(z_hi[lay.hi_vars], 0.0), 0.0)
                 z[lay.lo_rows] = np.where(sets.at_lo[lay.lo_vars], np.maximum(z_lo[lay.lo_vars], 0.0), 0.0)
@@ -277,6 +286,7 @@ class ActiveSetBackend:
         off_rows = self.lay.row_pos[self.lay.gen_rows[~sets.rows]]
         rhs[off_rows] = 0.0
         return mp.solve(rhs, np.concatenate([vp[sets.at_hi | sets.at_lo | fixed], off_rows]))
+
 
 def _peaks(mask: Mask, amount: Array, order: Ints, node: Ints) -> Mask:
     """The most violated entry of each run of ``mask`` (one component at consecutive nodes).
