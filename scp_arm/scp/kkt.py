@@ -65,10 +65,14 @@ def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_to
     scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), spp])
     M, cval, ineq_start = _active_rows(nlp, ev, np.concatenate([x.ravel(), u.ravel(), p]), scale, active_tol)
     m = M.shape[0]
-    Ms = M @ sp.diags(scale)  # derivatives with respect to the scaled variables
-    norms = np.asarray(abs(Ms).max(axis=1).todense()).ravel()
+    # derivatives with respect to the scaled variables, each row normalised by its largest entry
+    # (entry-wise on the CSR arrays: the same numbers as M·diag(scale) and diag(1/norms)·(...))
+    row_of = np.repeat(np.arange(m), np.diff(M.indptr))
+    vals = M.data * scale[M.indices]
+    norms = np.zeros(m)
+    np.maximum.at(norms, row_of, np.abs(vals))
     norms[norms == 0.0] = 1.0
-    Ms = sp.diags(1.0 / norms) @ Ms
+    Ms = sp.csr_matrix((vals / norms[row_of], M.indices, M.indptr), shape=M.shape)
     g = nlp.cost_gradient(u) * scale
     gnorm = max(float(np.max(np.abs(g))), 1e-300)  # relative: J's own scale does not matter
     mult = _released_least_squares(Ms, g, ineq_start, gnorm)
@@ -175,8 +179,11 @@ def _least_squares(Ms: sp.csr_matrix, g: Array, keep: np.ndarray) -> Array | Non
     """ν minimising ‖g + Msᵀν‖ with ν = 0 on the rows not kept: the augmented system
     [[I, Aᵀ], [A, −δI]] [r; −ν] = [g; 0] with A the kept rows (δ = 1e-13 regularises dependent rows)."""
     nz, m = Ms.shape[1], int(np.sum(keep))
-    A = Ms[np.flatnonzero(keep)]
-    K = sp.bmat([[sp.identity(nz), A.T], [A, -1e-13 * sp.identity(m)]], format="csc")
+    A = Ms[np.flatnonzero(keep)].tocoo()
+    d = np.arange(nz + m)
+    K = sp.csc_matrix((np.concatenate([np.ones(nz), np.full(m, -1e-13), A.data, A.data]),
+                       (np.concatenate([d, nz + A.row, A.col]), np.concatenate([d, A.col, nz + A.row]))),
+                      shape=(nz + m, nz + m))
     try:
         with c_output_silenced():
             sol = spla.splu(K).solve(np.concatenate([g, np.zeros(m)]))
