@@ -112,6 +112,41 @@ def test_pattern_cache_shares_indices_not_values():
     np.testing.assert_allclose(third.matrix.toarray(), dense3, atol=1e-12)
 
 
+def test_a_qp_from_the_cached_structure_is_the_freshly_built_one_with_its_own_values():
+    # the second SubQP of one structure comes from the per-process cache: the same matrices,
+    # right-hand sides and solution as one built from scratch, and no values shared
+    from scp_arm.scp import evaluate
+    from scp_arm.scp.subqp import Weights
+
+    problem = preset("torque", N=14, constraints=Constraints(ground=True))
+    nlp, st = build_nlp(problem), SCPSettings()
+    x = np.linspace(problem.start.state, problem.goal.state, 15)
+    u = np.tile(problem.arm.gravity(problem.start.theta), (14, 1))
+    ev = evaluate(nlp, x, u, np.zeros(0))
+    for virtual, trust in ((True, True), (False, True), (False, False)):
+        SubQP._structures.clear()
+        fresh = SubQP(nlp, st, virtual, trust)
+        cached = SubQP(nlp, st, virtual, trust)  # a hit
+        assert len(SubQP._structures) == 1
+        w = Weights(np.ones(fresh.n_box), np.ones(14 * 4), 1e3)
+        for qp in (fresh, cached):
+            qp.set_jacobians(ev)
+            qp.fill_rhs(ev, x, u, np.zeros(0), 1.0, w)
+        assert cached.A is not fresh.A and cached.P is not fresh.P and cached.vals is not fresh.vals
+        assert (cached.A != fresh.A).nnz == 0 and (cached.P != fresh.P).nnz == 0
+        np.testing.assert_array_equal(cached.b, fresh.b)
+        np.testing.assert_array_equal(cached.q, fresh.q)
+        a, b = fresh.solve(), cached.solve()
+        assert a.status == b.status  # (the exact-row variants may be infeasible at this guess)
+        if a.solved:
+            np.testing.assert_allclose(b.y, a.y, atol=1e-12)
+        cached.A.data[:] = 0.0  # a QP's values are its own
+        assert fresh.A.data.any()
+    # another structure (other finite bounds) is a miss, not a confusion
+    other = build_nlp(preset("torque", N=14))
+    assert SubQP(other, st, False, False).m != SubQP(nlp, st, False, False).m
+
+
 def test_settings_reach_the_engine():
     r = solve_torque(starts=1, N=30, scp_settings=SCPSettings(max_iterations=2, polish=False))
     assert r.status is Status.MAX_ITERATIONS

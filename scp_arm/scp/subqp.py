@@ -71,6 +71,14 @@ class Pattern:
     def fill(self, vals: Array) -> None:
         self.matrix.data[:] = np.bincount(self.idx, weights=vals, minlength=self.nnz)
 
+    def clone(self) -> Pattern:
+        """The same pattern with its own matrix (values zero, index arrays copied)."""
+        out = object.__new__(Pattern)
+        out.idx, out.nnz = self.idx, self.nnz
+        m = self.matrix
+        out.matrix = sp.csc_matrix((np.zeros(self.nnz), m.indices.copy(), m.indptr.copy()), shape=m.shape)
+        return out
+
 
 class _Triplets:
     """COO entries added block by block; each block is a named slot of the value vector."""
@@ -142,8 +150,66 @@ class Step:
 class SubQP:
     """One variant of the subproblem, in the backend's form (see the module docstring)."""
 
+    #: the structure of recently built QPs (everything but the values), per process: every SCP run
+    #: of a search, and every re-solve of one structure, builds its variants from it
+    _structures: ClassVar[OrderedDict[tuple[object, ...], tuple[dict[str, object], Array, Array]]] = OrderedDict()
+    _STRUCTURES_KEPT: ClassVar[int] = 16
+    #: the attributes that carry values (each QP its own), not structure
+    _VALUES: ClassVar[frozenset[str]] = frozenset({
+        "nlp", "vals", "_A", "A", "_P", "P", "_H", "q", "b", "prox", "aug_rho", "aug_ineq", "cost_hess",
+        "backend", "_band"})
+
     def __init__(self, nlp: NLP, settings: SCPSettings, virtual: bool = True, trust: bool = True,
                  backend: QPBackend | None = None) -> None:
+        resolved = settings.for_problem(nlp.flat_cost, nlp.linear_dynamics)
+        key = self._structure_key(nlp, resolved, virtual, trust)
+        hit = SubQP._structures.get(key) if backend is None else None
+        if hit is not None:
+            SubQP._structures.move_to_end(key)
+            self._from_structure(nlp, *hit)
+        else:
+            self._build(nlp, virtual, trust, resolved)
+            if backend is None:
+                struct = {k: v for k, v in self.__dict__.items() if k not in SubQP._VALUES}
+                SubQP._structures[key] = (struct, self.vals.copy(), self.cost_hess.copy())
+                while len(SubQP._structures) > SubQP._STRUCTURES_KEPT:
+                    SubQP._structures.popitem(last=False)
+        self.q = np.zeros(self.n)
+        self.b = np.zeros(self.m)
+        self.aug_rho = 0.0
+        self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
+        self.set_hessian(self.cost_hess)
+        clarabel = ClarabelBackend(self.m_eq, self.m, settings.qp_tol, bool(resolved.qp_refinement))
+        if backend is None and not virtual and not trust and nlp.n_p == 0:
+            # a round is one banded solve, worth more against an interior-point solve as N grows
+            # (measured: N = 50 a round 0.5 ms, Clarabel 2.4 ms; N = 800 8 ms against 70–140 ms)
+            assert self._stage_layout is not None
+            backend = ActiveSetBackend(self._stage_layout, clarabel, settings.qp_tol, min(20, 6 + nlp.N // 50))
+        self.backend = backend or clarabel
+
+    @staticmethod
+    def _structure_key(nlp: NLP, resolved: SCPSettings, virtual: bool, trust: bool) -> tuple[object, ...]:
+        """Everything the structure depends on: sizes, Jacobian masks, which boundary values and
+        bounds are finite, the cost's curvature, the Hessian kind, the variant."""
+        masks = tuple((k, v.shape, v.tobytes()) for k, v in sorted(nlp.jacobian_masks().items()))
+        return (nlp.N, nlp.nx, nlp.nu, nlp.n_p, nlp.n_state_ineq, nlp.n_stage_ineq, masks,
+                np.isfinite(nlp.x0).tobytes(), np.isfinite(nlp.xN).tobytes(), np.isfinite(nlp.z_hi).tobytes(),
+                np.isfinite(nlp.z_lo).tobytes(), np.asarray(nlp.cost_hess_u, dtype=float).tobytes(),
+                resolved.hessian, virtual, trust)
+
+    def _from_structure(self, nlp: NLP, struct: dict[str, object], vals: Array, cost_hess: Array) -> None:
+        """This QP from a cached structure: shared (read-only) index arrays, its own values."""
+        self.__dict__.update(struct)
+        self.nlp = nlp
+        self.vals = vals.copy()
+        self.cost_hess = cost_hess.copy()
+        protos = [struct[k] for k in ("_A_proto", "_P_proto", "_H_proto")]
+        assert all(isinstance(pat, Pattern) for pat in protos)
+        self._A, self._P, self._H = (pat.clone() for pat in protos if isinstance(pat, Pattern))
+        self.A, self.P = self._A.matrix, self._P.matrix
+        self.prox = np.zeros(self.n_box)
+
+    def _build(self, nlp: NLP, virtual: bool, trust: bool, resolved: SCPSettings) -> None:
         self.nlp, self.virtual, self.trust = nlp, virtual, trust
         self.mask = nlp.jacobian_masks()
         self._layout()
@@ -154,21 +220,11 @@ class SubQP:
         self._A = Pattern(np.concatenate(trip.rows), np.concatenate(trip.cols), (self.m, self.n))
         self.A = self._A.matrix
         self.vals = trip.values()
-        resolved = settings.for_problem(nlp.flat_cost, nlp.linear_dynamics)
         # the cost Hessian alone (no exact curvature, no augmentation) is diagonal: so is P then
         self.diagonal_p = resolved.hessian != "exact"
         self._hessian_pattern()
-        self.q = np.zeros(self.n)
-        self.b = np.zeros(self.m)
-        self.aug_rho = 0.0
-        self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
-        self.set_hessian(self.cost_hess)
-        clarabel = ClarabelBackend(self.m_eq, self.m, settings.qp_tol, bool(resolved.qp_refinement))
-        if backend is None and not virtual and not trust and nlp.n_p == 0:
-            # a round is one banded solve, worth more against an interior-point solve as N grows
-            # (measured: N = 50 a round 0.5 ms, Clarabel 2.4 ms; N = 800 8 ms against 70–140 ms)
-            backend = ActiveSetBackend(self.stage_layout(), clarabel, settings.qp_tol, min(20, 6 + nlp.N // 50))
-        self.backend = backend or clarabel
+        self._stage_layout = self.stage_layout() if not virtual and not trust and nlp.n_p == 0 else None
+        self._A_proto, self._P_proto, self._H_proto = self._A.clone(), self._P.clone(), self._H.clone()
 
     # ------------------------------------------------------------------ structure
     def _layout(self) -> None:
