@@ -7,7 +7,9 @@ problem. Its rooms:
 
 * ``settings`` — :class:`SCPSettings`, the engine's options;
 * ``program`` — :class:`NLP`, its evaluation at a point, :class:`SCPOutcome`;
-* ``subqp`` and ``backend`` — the QP of one iteration and the solver behind it (Clarabel);
+* ``subqp``, ``backend`` and ``active_set`` — the QP of one iteration and the solvers behind it
+  (Clarabel; a primal–dual active set on the banded KKT matrix in stage order for the smallest
+  variant, also the polish's linear algebra);
 * ``hessians`` and ``convexify`` — second derivatives and the convexified exact Hessian;
 * ``acceptance`` — filter, second-order correction, trust radius;
 * ``polish`` — Newton–Lagrange steps on the identified active set;
