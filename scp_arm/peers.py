@@ -172,6 +172,13 @@ class IpoptPeer:
             self._build_fatrop(problem, print_level, tol, options)
             self.build_time_s = time.perf_counter() - t0
             return
+        c = problem.constraints
+        if method == "sqpmethod" and not (problem.free_time or c.ground or c.amax is not None or c.tau_max is not None):
+            # the stage-wise form, boundary conditions as bounds: qrqp's factorisations fill in far
+            # less than on [vec(X), vec(U)] (N = 800: 477 against 1372 ms, the same 8 iterations)
+            self._build_stagewise(problem, "sqpmethod", print_level, tol, options)
+            self.build_time_s = time.perf_counter() - t0
+            return
         N, free_time = problem.N, problem.free_time
         X, U = ca.SX.sym("X", 4, N + 1), ca.SX.sym("U", 2, N)
         H = ca.SX.sym("H") if free_time else problem.h
@@ -195,6 +202,11 @@ class IpoptPeer:
         self.build_time_s = time.perf_counter() - t0
 
     def _build_fatrop(self, problem: Problem, print_level: int, tol: float, options: dict[str, Any] | None) -> None:
+        self._build_stagewise(problem, "fatrop", print_level, tol, options)
+
+    def _build_stagewise(self, problem: Problem, method: str, print_level: int, tol: float,
+                         options: dict[str, Any] | None) -> None:
+        """FATROP, or sqpmethod + qrqp, on the stage-wise form (:func:`_fatrop_nlp`)."""
         import casadi as ca
 
         assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
@@ -206,10 +218,18 @@ class IpoptPeer:
             lo[at:at + 4] = hi[at:at + 4] = state
         self.lbx, self.ubx = lo[self.order], hi[self.order]
         self.lbg = self.ubg = np.zeros(4 * N)
-        opts: dict[str, Any] = {"expand": True, "print_time": False, "structure_detection": "auto",
-                                "equality": [True] * (4 * N),
-                                "fatrop": {"print_level": print_level, "tol": tol, **(options or {})}}
-        self.solver = ca.nlpsol("fatrop", "fatrop", nlp, opts)
+        opts: dict[str, Any]
+        if method == "fatrop":
+            opts = {"expand": True, "print_time": False, "structure_detection": "auto",
+                    "equality": [True] * (4 * N),
+                    "fatrop": {"print_level": print_level, "tol": tol, **(options or {})}}
+            self.solver = ca.nlpsol("fatrop", "fatrop", nlp, opts)
+            return
+        opts = {"expand": True, "print_time": False, "print_header": False, "print_iteration": False,
+                "print_status": False, "qpsol": "qrqp", "tol_pr": tol, "tol_du": tol, "max_iter": 200,
+                "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                  "error_on_fail": False}, **(options or {})}
+        self.solver = ca.nlpsol("sqp", "sqpmethod", nlp, opts)
 
     def solve(self, x_guess: Array, u_guess: Array, T_guess: float | None = None) -> IpoptResult:
         """The peer from x ``(N+1, 4)``, u ``(N, 2)`` (and T for free final time)."""
