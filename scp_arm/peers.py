@@ -169,7 +169,7 @@ class IpoptPeer:
         self.problem, self.method = problem, method
         self.order: Array | None = None  # FATROP's variable order, when it differs from ours
         if method == "fatrop":
-            self._build_fatrop(problem, print_level, tol, options)
+            self._build_stagewise(problem, "fatrop", print_level, tol, options)
             self.build_time_s = time.perf_counter() - t0
             return
         c = problem.constraints
@@ -200,9 +200,6 @@ class IpoptPeer:
                                       "error_on_fail": False}, **(options or {})}
             self.solver = ca.nlpsol("sqp", "sqpmethod", nlp, opts)
         self.build_time_s = time.perf_counter() - t0
-
-    def _build_fatrop(self, problem: Problem, print_level: int, tol: float, options: dict[str, Any] | None) -> None:
-        self._build_stagewise(problem, "fatrop", print_level, tol, options)
 
     def _build_stagewise(self, problem: Problem, method: str, print_level: int, tol: float,
                          options: dict[str, Any] | None) -> None:

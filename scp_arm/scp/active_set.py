@@ -138,19 +138,47 @@ class _Sets:
         return np.packbits(np.concatenate([self.at_hi, self.at_lo, self.rows])).tobytes()
 
 
+@dataclass(frozen=True)
+class _Data:
+    """One QP's numbers in the search's terms: bounds (±inf where none), held variables, the
+    right-hand side with every row solved for, tolerances, the inequality rows."""
+
+    q: Array
+    ub: Array
+    lb: Array
+    fixed: Mask  # held by the boundary conditions
+    rhs0: Array
+    gen_b: Array
+    tol_hi: Array
+    tol_lo: Array
+    tol_g: Array
+    A_gen: sp.csc_matrix | None  # the inequality rows of A
+    const: Mask  # inequality rows on held variables only
+
+
+@dataclass(frozen=True)
+class _Round:
+    """A banded solve's answer: the KKT unknowns w, K w, the primal y, the multipliers z of the
+    rows in the KKT matrix, and r, the Lagrangian's gradient without the box and boundary rows."""
+
+    w: Array
+    kw: Array
+    y: Array
+    z: Array
+    r: Array
+
+
 class ActiveSetBackend:
     """Primal–dual active-set rounds on the banded KKT matrix; ``fallback`` when they do not
-    settle. ``rounds`` counts the banded solves, ``fallbacks`` the QPs handed over."""
+    settle. ``fallbacks`` counts the QPs handed over."""
 
     def __init__(self, layout: StageLayout, fallback: QPBackend, tol: float, max_rounds: int = 6) -> None:
         self.lay, self.fallback, self.tol, self.max_rounds = layout, fallback, tol, max_rounds
         self.maps: BandedKKT | None = None
         self.last: _Sets | None = None
-        self.rounds = 0
         self.fallbacks = 0
-        self.solved = 0
-        self._failed_last = False  # after a hand-over only a short search: is the warm start right?
-        self._strikes = 0  # hand-overs in a row; after two the search is not tried again
+        # hand-overs in a row: after one only a short search (is the warm start right?), after two none
+        self._strikes = 0
 
     def kkt(self, P: sp.csc_matrix, A: sp.csc_matrix) -> BandedKKT:
         """The banded KKT matrix with the current values of P and A."""
@@ -166,11 +194,10 @@ class ActiveSetBackend:
             with np.errstate(all="ignore"):
                 sol = self._active_set(mp, q, A, b)
         if sol is not None:
-            self.solved += 1
-            self._failed_last, self._strikes = False, 0
+            self._strikes = 0
             return sol
         self.fallbacks += 1
-        self._failed_last, self._strikes = True, self._strikes + 1
+        self._strikes += 1
         out = self.fallback.solve(P, q, A, b)
         if out.solved:  # the next search starts from Clarabel's active set
             self.last = self._sets_from_duals(out.z)
@@ -191,9 +218,31 @@ class ActiveSetBackend:
         return _Sets(at_hi, at_lo & ~at_hi, z[lay.gen_rows] > tol)
 
     def _active_set(self, mp: BandedKKT, q: Array, A: sp.csc_matrix, b: Array) -> QPSolution | None:
+        """Rounds from the warm start until no set changes (the optimum), or None."""
+        d = self._data(q, A, b)
+        if d is None:
+            return None
+        sets = self._start_sets(d)
+        seen: set[bytes] = set()
+        for _ in range(2 if self._strikes else self.max_rounds):
+            key = sets.key()
+            if key in seen:
+                return None  # cycling
+            seen.add(key)
+            rnd = self._round(mp, d, sets)
+            if rnd is None:
+                return None
+            nxt = self._corrections(d, sets, rnd)
+            if nxt is None:
+                return self._solution(mp, d, sets, rnd)
+            sets = nxt
+        return None
+
+    def _data(self, q: Array, A: sp.csc_matrix, b: Array) -> _Data | None:
+        """The QP's bounds, right-hand side and tolerances; None when a box is empty or a row on
+        held variables only is violated (infeasible as given: Clarabel says so)."""
         lay = self.lay
-        n, nk = lay.n, lay.n_kkt
-        vp, rp = lay.var_pos, lay.row_pos
+        n, vp, rp = lay.n, lay.var_pos, lay.row_pos
         ub, lb = np.full(n, np.inf), np.full(n, -np.inf)
         ub[lay.hi_vars] = b[lay.hi_rows]
         lb[lay.lo_vars] = -b[lay.lo_rows]
@@ -201,91 +250,95 @@ class ActiveSetBackend:
         fixed[lay.bc_vars] = True
         if np.any(lb[~fixed] > ub[~fixed]):
             return None
-        rhs0 = np.zeros(nk)
+        rhs0 = np.zeros(lay.n_kkt)
         rhs0[vp] = -q
         in_kkt = rp >= 0
         rhs0[rp[in_kkt]] = b[in_kkt]
         rhs0[vp[lay.bc_vars]] = b[lay.bc_rows]
         gen_b = b[lay.gen_rows]
-        tol_p = self.tol * (1.0 + np.abs(np.where(np.isfinite(ub), ub, 0.0)))
-        tol_pl = self.tol * (1.0 + np.abs(np.where(np.isfinite(lb), lb, 0.0)))
         tol_g = self.tol * (1.0 + np.abs(gen_b))
-        sets = self.last if self.last is not None else _Sets(np.zeros(n, bool), np.zeros(n, bool),
-                                                             np.zeros(lay.gen_rows.size, bool))
-        sets = _Sets(sets.at_hi & ~fixed & np.isfinite(ub), sets.at_lo & ~fixed & np.isfinite(lb) & ~sets.at_hi,
-                     sets.rows.copy())
-        seen: set[bytes] = set()
         A_gen = A[lay.gen_rows] if lay.gen_rows.size else None
+        const = np.zeros(lay.gen_rows.size, dtype=bool)
         if A_gen is not None:
             # rows on held variables only (an inequality at a node the boundary conditions fix)
             # have no multiplier of their own: never active, only checked
             const = (abs(A_gen) @ (~fixed).astype(float)) == 0.0
             if np.any(const & (A_gen @ np.where(fixed, rhs0[vp], 0.0) - gen_b > tol_g)):
                 return None
-            sets.rows &= ~const
-        for _ in range(2 if self._failed_last else self.max_rounds):
-            key = sets.key()
-            if key in seen:
-                return None  # cycling
-            seen.add(key)
-            self.rounds += 1
-            w = self._kkt_solve(mp, rhs0, fixed, sets, ub, lb)
-            if w is None:
-                return None
-            y = w[vp]
-            z = np.zeros(lay.m)
-            z[in_kkt] = w[rp[in_kkt]]
-            kw = mp.K @ w
-            r = kw[vp] + q  # the Lagrangian's gradient without the box and boundary rows
-            z_hi, z_lo = -r, r
-            wrong_hi = sets.at_hi & (z_hi < -self.tol * (1.0 + np.abs(r)))
-            wrong_lo = sets.at_lo & (z_lo < -self.tol * (1.0 + np.abs(r)))
-            free = ~(sets.at_hi | sets.at_lo | fixed)
-            over = _peaks(free & (y > ub + tol_p), y - ub, lay.var_run, lay.var_node)
-            under = _peaks(free & (y < lb - tol_pl), lb - y, lay.var_run, lay.var_node)
-            if A_gen is not None:
-                mu = z[lay.gen_rows]
-                gval = A_gen @ y - gen_b
-                wrong_r = sets.rows & (mu < -self.tol * (1.0 + np.abs(mu)))
-                viol_r = _peaks(~sets.rows & ~const & (gval > tol_g), gval, lay.gen_run, lay.gen_node)
-            else:
-                wrong_r = viol_r = np.zeros(0, dtype=bool)
-            if not (wrong_hi.any() or wrong_lo.any() or over.any() or under.any()
-                    or wrong_r.any() or viol_r.any()):
-                # a nearly singular system solves without an error but not accurately: the rows
-                # solved for (free variables' stationarity, equalities, active rows) must hold
-                held_rows = np.zeros(nk, dtype=bool)
-                held_rows[vp[~free]] = True
-                held_rows[lay.row_pos[lay.gen_rows[~sets.rows]]] = True
-                res = np.abs(kw - rhs0)[~held_rows]
-                if res.size and float(np.max(res)) > 1e-8 * (1.0 + float(np.max(np.abs(rhs0)))
-                                                           + float(np.max(np.abs(w)))):
-                    return None
-                z[lay.bc_rows] = -r[lay.bc_vars]
-                z[lay.hi_rows] = np.where(sets.at_hi[lay.hi_vars], np.maximum(z_hi[lay.hi_vars], 0.0), 0.0)
-                z[lay.lo_rows] = np.where(sets.at_lo[lay.lo_vars], np.maximum(z_lo[lay.lo_vars], 0.0), 0.0)
-                if lay.gen_rows.size:
-                    z[lay.gen_rows] = np.where(sets.rows, np.maximum(z[lay.gen_rows], 0.0), 0.0)
-                if not np.all(np.isfinite(y)) or not np.all(np.isfinite(z)):
-                    return None
-                self.last = sets
-                wy = np.zeros(nk)
-                wy[vp] = y
-                obj = float(0.5 * (mp.K @ wy)[vp] @ y + q @ y)
-                return QPSolution("Solved", y, z, obj)
-            sets = _Sets((sets.at_hi & ~wrong_hi) | over, (sets.at_lo & ~wrong_lo) | under,
-                         (sets.rows & ~wrong_r) | viol_r)
-        return None
+        return _Data(q, ub, lb, fixed, rhs0, gen_b, self.tol * (1.0 + np.abs(np.where(np.isfinite(ub), ub, 0.0))),
+                     self.tol * (1.0 + np.abs(np.where(np.isfinite(lb), lb, 0.0))), tol_g, A_gen, const)
 
-    def _kkt_solve(self, mp: BandedKKT, rhs0: Array, fixed: Mask, sets: _Sets,
-                   ub: Array, lb: Array) -> Array | None:
-        vp = self.lay.var_pos
-        rhs = rhs0.copy()
-        rhs[vp[sets.at_hi]] = ub[sets.at_hi]
-        rhs[vp[sets.at_lo]] = lb[sets.at_lo]
-        off_rows = self.lay.row_pos[self.lay.gen_rows[~sets.rows]]
+    def _start_sets(self, d: _Data) -> _Sets:
+        """The warm start, restricted to what can be active in this QP."""
+        lay, n = self.lay, self.lay.n
+        sets = self.last if self.last is not None else _Sets(np.zeros(n, bool), np.zeros(n, bool),
+                                                             np.zeros(lay.gen_rows.size, bool))
+        return _Sets(sets.at_hi & ~d.fixed & np.isfinite(d.ub),
+                     sets.at_lo & ~d.fixed & np.isfinite(d.lb) & ~sets.at_hi, sets.rows & ~d.const)
+
+    def _round(self, mp: BandedKKT, d: _Data, sets: _Sets) -> _Round | None:
+        """One banded solve with ``sets`` held; None when the matrix is singular."""
+        lay = self.lay
+        vp, rp = lay.var_pos, lay.row_pos
+        rhs = d.rhs0.copy()
+        rhs[vp[sets.at_hi]] = d.ub[sets.at_hi]
+        rhs[vp[sets.at_lo]] = d.lb[sets.at_lo]
+        off_rows = rp[lay.gen_rows[~sets.rows]]
         rhs[off_rows] = 0.0
-        return mp.solve(rhs, np.concatenate([vp[sets.at_hi | sets.at_lo | fixed], off_rows]))
+        w = mp.solve(rhs, np.concatenate([vp[sets.at_hi | sets.at_lo | d.fixed], off_rows]))
+        if w is None:
+            return None
+        in_kkt = rp >= 0
+        z = np.zeros(lay.m)
+        z[in_kkt] = w[rp[in_kkt]]
+        kw = mp.K @ w
+        return _Round(w, kw, w[vp], z, kw[vp] + d.q)
+
+    def _corrections(self, d: _Data, sets: _Sets, rnd: _Round) -> _Sets | None:
+        """The next sets (wrong-signed bounds and rows released, each run's peak violation
+        added), or None when nothing changes: the KKT conditions hold."""
+        lay, tol, y, r = self.lay, self.tol, rnd.y, rnd.r
+        wrong_hi = sets.at_hi & (-r < -tol * (1.0 + np.abs(r)))
+        wrong_lo = sets.at_lo & (r < -tol * (1.0 + np.abs(r)))
+        free = ~(sets.at_hi | sets.at_lo | d.fixed)
+        over = _peaks(free & (y > d.ub + d.tol_hi), y - d.ub, lay.var_run, lay.var_node)
+        under = _peaks(free & (y < d.lb - d.tol_lo), d.lb - y, lay.var_run, lay.var_node)
+        if d.A_gen is not None:
+            mu = rnd.z[lay.gen_rows]
+            gval = d.A_gen @ y - d.gen_b
+            wrong_r = sets.rows & (mu < -tol * (1.0 + np.abs(mu)))
+            viol_r = _peaks(~sets.rows & ~d.const & (gval > d.tol_g), gval, lay.gen_run, lay.gen_node)
+        else:
+            wrong_r = viol_r = np.zeros(0, dtype=bool)
+        if not (wrong_hi.any() or wrong_lo.any() or over.any() or under.any() or wrong_r.any() or viol_r.any()):
+            return None
+        return _Sets((sets.at_hi & ~wrong_hi) | over, (sets.at_lo & ~wrong_lo) | under,
+                     (sets.rows & ~wrong_r) | viol_r)
+
+    def _solution(self, mp: BandedKKT, d: _Data, sets: _Sets, rnd: _Round) -> QPSolution | None:
+        """The settled round as the QP's solution, every row's multiplier in the backend's
+        convention; None when the solve was not accurate."""
+        lay = self.lay
+        vp, y, z, r, w = lay.var_pos, rnd.y, rnd.z.copy(), rnd.r, rnd.w
+        # a nearly singular system solves without an error but not accurately: the rows
+        # solved for (free variables' stationarity, equalities, active rows) must hold
+        held_rows = np.zeros(lay.n_kkt, dtype=bool)
+        held_rows[vp[sets.at_hi | sets.at_lo | d.fixed]] = True
+        held_rows[lay.row_pos[lay.gen_rows[~sets.rows]]] = True
+        res = np.abs(rnd.kw - d.rhs0)[~held_rows]
+        if res.size and float(np.max(res)) > 1e-8 * (1.0 + float(np.max(np.abs(d.rhs0))) + float(np.max(np.abs(w)))):
+            return None
+        z[lay.bc_rows] = -r[lay.bc_vars]
+        z[lay.hi_rows] = np.where(sets.at_hi[lay.hi_vars], np.maximum(-r[lay.hi_vars], 0.0), 0.0)
+        z[lay.lo_rows] = np.where(sets.at_lo[lay.lo_vars], np.maximum(r[lay.lo_vars], 0.0), 0.0)
+        if lay.gen_rows.size:
+            z[lay.gen_rows] = np.where(sets.rows, np.maximum(z[lay.gen_rows], 0.0), 0.0)
+        if not np.all(np.isfinite(y)) or not np.all(np.isfinite(z)):
+            return None
+        self.last = sets
+        wy = np.zeros(lay.n_kkt)
+        wy[vp] = y
+        return QPSolution("Solved", y, z, float(0.5 * (mp.K @ wy)[vp] @ y + d.q @ y))
 
 
 def _peaks(mask: Mask, amount: Array, order: Ints, node: Ints) -> Mask:

@@ -147,12 +147,24 @@ class Step:
         return float(np.max(np.abs(self.flat) / scale))
 
 
+@dataclass(frozen=True)
+class _Structure:
+    """What a QP variant's construction computes apart from values: its attributes (index
+    arrays, slots, layout; shared read-only), the constant entries of A, the cost's Hessian
+    blocks, and its patterns A, P and H with zero values (each QP gets clones)."""
+
+    attributes: dict[str, object]
+    vals: Array
+    cost_hess: Array
+    patterns: tuple[Pattern, Pattern, Pattern]
+
+
 class SubQP:
     """One variant of the subproblem, in the backend's form (see the module docstring)."""
 
     #: the structure of recently built QPs (everything but the values), per process: every SCP run
     #: of a search, and every re-solve of one structure, builds its variants from it
-    _structures: ClassVar[OrderedDict[tuple[object, ...], tuple[dict[str, object], Array, Array]]] = OrderedDict()
+    _structures: ClassVar[OrderedDict[tuple[object, ...], _Structure]] = OrderedDict()
     _STRUCTURES_KEPT: ClassVar[int] = 16
     #: the attributes that carry values (each QP its own), not structure
     _VALUES: ClassVar[frozenset[str]] = frozenset({
@@ -166,12 +178,13 @@ class SubQP:
         hit = SubQP._structures.get(key) if backend is None else None
         if hit is not None:
             SubQP._structures.move_to_end(key)
-            self._from_structure(nlp, *hit)
+            self._from_structure(nlp, hit)
         else:
             self._build(nlp, virtual, trust, resolved)
             if backend is None:
-                struct = {k: v for k, v in self.__dict__.items() if k not in SubQP._VALUES}
-                SubQP._structures[key] = (struct, self.vals.copy(), self.cost_hess.copy())
+                SubQP._structures[key] = _Structure(
+                    {k: v for k, v in self.__dict__.items() if k not in SubQP._VALUES}, self.vals.copy(),
+                    self.cost_hess.copy(), (self._A.clone(), self._P.clone(), self._H.clone()))
                 while len(SubQP._structures) > SubQP._STRUCTURES_KEPT:
                     SubQP._structures.popitem(last=False)
         self.q = np.zeros(self.n)
@@ -197,15 +210,13 @@ class SubQP:
                 np.isfinite(nlp.z_lo).tobytes(), np.asarray(nlp.cost_hess_u, dtype=float).tobytes(),
                 resolved.hessian, virtual, trust)
 
-    def _from_structure(self, nlp: NLP, struct: dict[str, object], vals: Array, cost_hess: Array) -> None:
+    def _from_structure(self, nlp: NLP, st: _Structure) -> None:
         """This QP from a cached structure: shared (read-only) index arrays, its own values."""
-        self.__dict__.update(struct)
+        self.__dict__.update(st.attributes)
         self.nlp = nlp
-        self.vals = vals.copy()
-        self.cost_hess = cost_hess.copy()
-        protos = [struct[k] for k in ("_A_proto", "_P_proto", "_H_proto")]
-        assert all(isinstance(pat, Pattern) for pat in protos)
-        self._A, self._P, self._H = (pat.clone() for pat in protos if isinstance(pat, Pattern))
+        self.vals = st.vals.copy()
+        self.cost_hess = st.cost_hess.copy()
+        self._A, self._P, self._H = (pat.clone() for pat in st.patterns)
         self.A, self.P = self._A.matrix, self._P.matrix
         self.prox = np.zeros(self.n_box)
 
@@ -224,7 +235,6 @@ class SubQP:
         self.diagonal_p = resolved.hessian != "exact"
         self._hessian_pattern()
         self._stage_layout = self.stage_layout() if not virtual and not trust and nlp.n_p == 0 else None
-        self._A_proto, self._P_proto, self._H_proto = self._A.clone(), self._P.clone(), self._H.clone()
 
     # ------------------------------------------------------------------ structure
     def _layout(self) -> None:
@@ -251,14 +261,14 @@ class SubQP:
         if self.virtual or nlp.n_p:
             raise ValueError("the banded layout is for QPs without virtual controls and parameters")
         s = 2 * nx + nu + mg + mc
+        # (node, component) of every variable; a run is one component at consecutive nodes
+        kx, i = np.divmod(np.arange((N + 1) * nx), nx)
+        ku, j = np.divmod(np.arange(N * nu), nu)
         var_pos = np.empty(self.n, dtype=np.int64)
-        k, i = np.divmod(np.arange((N + 1) * nx), nx)
-        var_pos[self.o_x:self.o_u] = k * s + i
-        k, j = np.divmod(np.arange(N * nu), nu)
-        var_pos[self.o_u:self.o_p] = k * s + nx + j
+        var_pos[self.o_x:self.o_u] = kx * s + i
+        var_pos[self.o_u:self.o_p] = ku * s + nx + j
         row_pos = np.full(self.m, -1, dtype=np.int64)
-        k, i = np.divmod(np.arange(N * nx), nx)
-        row_pos[:N * nx] = k * s + nx + nu + mg + mc + i
+        row_pos[:N * nx] = kx[:N * nx] * s + nx + nu + mg + mc + i[:N * nx]  # λ_k after stage k's rows
         if mg:
             k, a = np.divmod(np.arange((N + 1) * mg), mg)
             row_pos[self.row_g:self.row_g + (N + 1) * mg] = k * s + nx + np.where(k < N, nu, 0) + a  # no u_N
@@ -268,12 +278,8 @@ class SubQP:
         n_bc = self.bc0.size + self.bcN.size
         nh, nl = self.box_hi.size, self.box_lo.size
         gen = np.arange(self.row_g, self.m)
-        # (component, node) of every variable and inequality row; components of one node share the
-        # node, and a run is one component at consecutive nodes (the order below puts them adjacent)
-        k, i = np.divmod(np.arange((N + 1) * nx), nx)
-        ku, j = np.divmod(np.arange(N * nu), nu)
-        var_comp, var_node = np.concatenate([i, nx + j]), np.concatenate([k, ku])
-        kg, ag = np.divmod(np.arange((N + 1) * mg), mg)
+        var_comp, var_node = np.concatenate([i, nx + j]), np.concatenate([kx, ku])
+        kg, ag = np.divmod(np.arange((N + 1) * mg), mg)  # and of every inequality row
         kc, ac = np.divmod(np.arange(N * mc), mc)
         gen_comp, gen_node = np.concatenate([ag, mg + ac]), np.concatenate([kg, kc])
         return StageLayout(
