@@ -25,6 +25,9 @@ __all__ = ["ATOL", "RTOL", "energy_objective", "finalize", "verify"]
 
 RTOL = 1e-10
 ATOL = 1e-12
+#: the open-loop simulation's accuracy (× (1 + the state's size)): the drift is a figure of 1e-3 and
+#: more, a warning above 1e-2; the sequential fallback's own error is up to 1e-6 (at 128 substeps)
+DRIFT_TOL = 1e-9
 
 
 #: substeps of the reference flow per sample point: first, and the most before it stops doubling
@@ -94,18 +97,25 @@ def _shooting(fine: RK4, coarse: RK4, x: Array, u: Array, first: Array | None = 
     fine(x_k, u_k), when known)."""
     n = u.shape[0]
     y = x.copy()
+    prev = math.inf
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging sweep falls back, below
         for sweep in range(30):
             r = (first if sweep == 0 and first is not None else fine(y[:-1], u)) - y[1:]
             if not np.all(np.isfinite(r)) or np.max(np.abs(y)) > 1e6:
                 break
-            if np.max(np.abs(r)) <= ATOL * (1.0 + np.max(np.abs(y))):
+            e, tol = float(np.max(np.abs(r))), DRIFT_TOL * (1.0 + float(np.max(np.abs(y))))
+            if e <= ATOL * (1.0 + np.max(np.abs(y))):
                 return y
             jac = coarse.jacobians(y[:-1], u)[1]
             d = np.zeros(4)
             for k in range(n):  # δ_{k+1} = J_k δ_k + r_k
                 d = jac[k] @ d + r[k]
                 y[k + 1] += d
+            # the next residual if the last contraction e/prev only holds (Newton's converges faster):
+            # below the tolerance, the correction just made is the answer (saves one sweep of 4–10)
+            if sweep and e * e / prev <= tol:
+                return y
+            prev = e
     # interval by interval, with at most 128 substeps (the drift of a diverging simulation is a
     # coarse figure; 128 against 512 substeps changed the heavy-forearm move's drift by < 1e-6)
     return _sequential(RK4(fine.model, fine.h, min(fine.substeps, 128)), x[0], u, n)

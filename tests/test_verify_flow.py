@@ -46,3 +46,31 @@ def test_the_flow_under_acceleration_control_is_the_closed_form():
     flows, substeps = _flow_from_nodes(problem, problem.h, r.x, r.u, 4)
     assert substeps == 0
     np.testing.assert_allclose(flows[-1], r.x[1:], atol=1e-12)  # the exact ZOH step
+
+
+def test_the_open_loop_stops_a_sweep_early_with_the_same_trajectory(monkeypatch):
+    # the seed's move (drift ≈ 0.29): the last correction's predicted residual is below DRIFT_TOL,
+    # so the sweep that would only confirm it is skipped; the answer is the one converged to ATOL
+    import scp_arm.verify as verify_mod
+
+    problem = preset("torque", N=100)
+    r = solve(problem, starts=1, verify_continuous=False)
+    h = problem.h
+    flows, substeps = _flow_from_nodes(problem, h, r.x, r.u, 8)
+    calls = []
+    real = RK4.__call__
+
+    def counted(self, x, u):
+        calls.append(self.substeps)
+        return real(self, x, u)
+
+    monkeypatch.setattr(RK4, "__call__", counted)
+    early = _open_loop(problem, h, r.x, r.u, substeps, flows[-1])
+    n_early = calls.count(substeps)
+    monkeypatch.setattr(verify_mod, "DRIFT_TOL", 0.0)  # converge to ATOL, as before the early stop
+    calls.clear()
+    full = _open_loop(problem, h, r.x, r.u, substeps, flows[-1])
+    assert calls.count(substeps) == n_early + 1
+    np.testing.assert_allclose(early, full, rtol=0, atol=1e-9 * (1 + np.abs(full).max()))  # DRIFT_TOL
+    seq = _sequential(RK4(problem.model, h, substeps), r.x[0], r.u, 100)
+    np.testing.assert_allclose(early, seq, rtol=0, atol=1e-9 * (1 + np.abs(seq).max()))
