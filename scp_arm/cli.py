@@ -12,14 +12,13 @@ import math
 import os
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
-from .bench import ROWS as BENCH_ROWS
 from .errors import InvalidParameterError, ScpArmError
 from .model import Arm
 from .presets import PRESETS, preset
@@ -106,6 +105,22 @@ def _progress_or_log() -> tuple[bool, Any]:
     return bar, (None if bar else (lambda line: print(line, file=sys.stderr)))
 
 
+class _BenchRows:
+    """The bench's row names for ``--presets``, read from :mod:`scp_arm.bench` only when argparse
+    checks or lists them (the bench module is not loaded by the other commands)."""
+
+    def _rows(self) -> list[str]:
+        from .bench import ROWS
+
+        return list(ROWS)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._rows()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._rows())
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -175,7 +190,7 @@ def _parser() -> argparse.ArgumentParser:
     bp.add_argument("--N", type=int, nargs="+", default=None,
                     help="grid sizes (default: 50 100 200 400 800; the torque-search row 60 100)")
     bp.add_argument("--reps", type=int, default=5, help="repetitions after a warm-up (median)")
-    bp.add_argument("--presets", nargs="+", default=list(BENCH_ROWS), choices=list(BENCH_ROWS),
+    bp.add_argument("--presets", nargs="+", default=None, choices=_BenchRows(), metavar="ROW",
                     help="rows: the four presets against IPOPT, torque-sqp and torque-fatrop (one local "
                          "solve against SQP + qrqp and FATROP), torque-search (our search against IPOPT x40), "
                          "time-scp (SCP without the relaxation shortcut), ee-pose-1 (one guess per IK branch; "
@@ -338,7 +353,6 @@ def _optimum_line(k: int, o: LocalOptimum, free_time: bool) -> str:
 
 def _solve(args: argparse.Namespace) -> int:
     from .scp import SCPSettings
-    from .search import SearchSettings
     from .solve import solve
 
     problem = build_problem(args)
@@ -347,12 +361,18 @@ def _solve(args: argparse.Namespace) -> int:
     check_output("--convergence-plot", args.convergence_plot, figure=True)
     _check_counts(args)
     guess = _read_guess(args.guess, problem) if args.guess else None
-    result = solve(problem, starts=1 if args.single_start else args.starts, jobs=args.jobs,
+    starts = 1 if args.single_start else args.starts
+    search_st = None
+    if starts != 1 and guess is None:  # (one local solve loads no search module)
+        from .search import SearchSettings
+
+        search_st = SearchSettings(progress=None if not args.verbose else False)
+    result = solve(problem, starts=starts, jobs=args.jobs,
                    relaxation_first=not args.no_shortcut,
                    solver=args.solver, verify_continuous=not args.no_continuous_check, guess=guess,
                    flow_tol=args.flow_tol,
                    scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr),
-                   search_settings=SearchSettings(progress=None if not args.verbose else False))
+                   search_settings=search_st)
     out = sys.stderr if args.json == "-" else sys.stdout
     print(result.summary(), file=out)
     v = result.verification
@@ -397,7 +417,8 @@ def _bench(args: argparse.Namespace) -> int:
         raise InvalidParameterError("bench", "casadi", "needs CasADi: pip install '.[bench]'") from None
     from .bench import run_bench, table, write
     bar, log = _progress_or_log()
-    rows = run_bench(tuple(args.N) if args.N else None, args.reps, tuple(args.presets), progress=bar, log=log)
+    presets = tuple(args.presets) if args.presets else tuple(_BenchRows())
+    rows = run_bench(tuple(args.N) if args.N else None, args.reps, presets, progress=bar, log=log)
     for path in write(rows, args.out):  # the files first: the table may go to a closed pipe
         print(f"wrote {path}", file=sys.stderr)
     print(table(rows))
@@ -584,5 +605,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     return EXIT_BAD_INPUT  # pragma: no cover - argparse requires a command
 
 
+def run() -> NoReturn:
+    """The console script: :func:`main` in a process that ends with it. Every object alive after
+    the imports, and again after the command, is moved to the collector's permanent generation
+    (``gc.freeze``): no collection passes over the modules during the run, and the interpreter's
+    last collections at exit skip them — measured on ``solve torque --starts 1``: the exit 61 →
+    15 ms, the process 577 → 523 ms (the bare numpy + scipy + clarabel import's own exit is 49 ms).
+    A one-shot process loses nothing by it: its memory goes back to the system at exit."""
+    import gc
+
+    gc.freeze()
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()

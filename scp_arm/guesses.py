@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .constraints import node_violations
-from .convex import AccelQP
 from .errors import InvalidParameterError, UnsupportedProblemError
 from .model import Array
 from .problem import Constraints, ControlMode, JointBC, Objective, Problem
@@ -105,6 +104,8 @@ def via_point_guess(problem: Problem, vias: list[tuple[float, tuple[float, float
 
 
 def _accel_qp(relaxed: Problem) -> tuple[Array, Array]:
+    from .convex import AccelQP  # (on demand: the convex module is not on every solve's path)
+
     res = AccelQP(relaxed).solve(verify_continuous=False)
     if res.status is not Status.OPTIMAL:  # without the acceleration and velocity limits
         relaxed = relaxed.replace(constraints=Constraints(theta2_margin=relaxed.constraints.theta2_margin))

@@ -24,7 +24,8 @@ from .problem import Problem
 from .status import IterationRecord, Status
 
 __all__ = ["DEFECT_TOL", "KKT_TOL", "SCHEMA_VERSION", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility",
-           "IterationRecord", "LocalOptimum", "Result", "StartRecord", "Status", "Verification", "jsonable"]
+           "IterationRecord", "LocalOptimum", "Result", "StartRecord", "Status", "Verification", "jsonable",
+           "start_record"]
 
 #: an ``optimal`` result has a discrete dynamics defect at most this [state units]
 DEFECT_TOL = 1e-8
@@ -274,6 +275,11 @@ class Result:
 
     def to_json(self, indent: int | None = 2) -> str:
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+
+def start_record(name: str, r: Result) -> StartRecord:
+    """The record of one local solve from the guess ``name`` that ended in ``r``."""
+    return StartRecord(name, r.status, r.objective if r.status is Status.OPTIMAL else None, r.iterations, r.N)
 
 
 def jsonable(obj: Any) -> Any:

@@ -42,7 +42,7 @@ from .guesses import Guess, starting_guesses
 from .model import Array
 from .problem import Objective, Problem
 from .progress import progress_bar
-from .result import LocalOptimum, Result, StartRecord, Status
+from .result import LocalOptimum, Result, StartRecord, Status, start_record
 from .screen import Screened, ScreenSettings, fine_guess, screen
 
 __all__ = ["SearchSettings", "SolveLocal", "best_screened", "distinct_optima", "path_description", "run_tasks",
@@ -70,10 +70,6 @@ class SearchSettings:
     same_path: float = 0.05  # ... and their angles to this [rad] at every node
     jobs: int | None = None  # worker processes; None: all cores; 1: in this process
     progress: bool | None = False  # a progress bar over the starts on stderr (None: when stderr is a terminal)
-
-
-def start_record(name: str, r: Result) -> StartRecord:
-    return StartRecord(name, r.status, r.objective if r.status is Status.OPTIMAL else None, r.iterations, r.N)
 
 
 def screen_record(s: Screened) -> StartRecord:

@@ -12,24 +12,25 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .convex import AccelQP, QPSettings
 from .errors import InvalidParameterError
 from .executors import workers
 from .guesses import Guess
 from .local import solve_local
 from .model import Arm, Array
-from .poses import solve_pose
 from .presets import PresetName, preset
 from .problem import Constraints, ControlMode, JointBC, PoseBC, Problem
-from .result import Result, Status
+from .result import Result, Status, start_record
 from .scp import SCPSettings
-from .search import SearchSettings, search, start_record
 from .time_optimal import certified_by_relaxation
 from .verify import verify
+
+if TYPE_CHECKING:
+    from .convex import QPSettings
+    from .search import SearchSettings
 
 __all__ = ["FREE_TIME_STARTS", "check_solver", "solve", "solve_accel", "solve_ee_pose", "solve_time", "solve_torque"]
 
@@ -66,9 +67,8 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise InvalidParameterError(name, value, "must be an integer >= 1")
     check_solver(problem, solver)
-    search_st = search_settings or SearchSettings()
     opts = _Options(starts, relaxation_first, solver, qp_settings, scp_settings or SCPSettings(),
-                    replace(search_st, jobs=jobs) if jobs else search_st, executor, log)
+                    search_settings, jobs, executor, log)
     if flow_tol is not None:
         if isinstance(flow_tol, bool) or not isinstance(flow_tol, (int, float)) or not 0 < flow_tol < 1:
             raise InvalidParameterError("flow_tol", flow_tol, "must be a number in (0, 1) [state units]")
@@ -80,10 +80,12 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
         return _refine_substeps(result, opts, flow_tol) if flow_tol is not None else result
     if guess is not None:
         raise InvalidParameterError("guess", "given", "applies to joint-space problems only")
+    from .poses import solve_pose
+
     # every branch × start verified on the nodes; the continuous figures only for the answer
     with workers(executor, opts.search_settings.jobs) as ex:  # one pool for every IK combination
         if opts.starts == 1 and log is None:  # one local solve each: the combinations side by side
-            one = replace(opts, executor=None, search_settings=replace(opts.search_settings, jobs=1))
+            one = replace(opts, executor=None, jobs=1)
             res = solve_pose(problem, partial(_solve_joint, o=one, guess=None, verify_continuous=False), ex,
                              opts.search_settings.jobs)
         else:  # each combination's search runs its starts on the pool
@@ -97,12 +99,14 @@ def check_solver(problem: Problem, solver: str) -> None:
     ``solver`` chooses the solver of the acceleration-control QP (for a pose problem, of its IK
     combinations' QPs); the SCP engine's subproblems are always Clarabel's. Raises
     :class:`~scp_arm.errors.InvalidParameterError`."""
+    if solver == "clarabel":  # the default: no look at the convex module needed
+        return
     from .convex import SOLVERS
 
     if solver not in SOLVERS:
         raise InvalidParameterError("solver", solver, f"must be one of {', '.join(SOLVERS)}")
     joint_parts = [p for p in problem.nonconvex_parts() if not p.startswith("end-effector pose")]
-    if solver != "clarabel" and joint_parts:
+    if joint_parts:
         raise InvalidParameterError("solver", solver, "applies to the convex QP only (acceleration control, energy "
                                     "objective, no torque limit, no ground); this problem is solved by SCP, whose "
                                     "subproblems use Clarabel")
@@ -133,9 +137,18 @@ class _Options:
     solver: str
     qp_settings: QPSettings | None
     scp_settings: SCPSettings
-    search_settings: SearchSettings
+    search_given: SearchSettings | None  # None: the defaults
+    jobs: int | None  # replaces the search settings' own
     executor: Any
     log: Callable[[str], None] | None
+
+    @property
+    def search_settings(self) -> SearchSettings:
+        """The search's settings (built on demand: one local solve needs no search module)."""
+        from .search import SearchSettings
+
+        st = self.search_given or SearchSettings()
+        return replace(st, jobs=self.jobs) if self.jobs else st
 
 
 def _verified(problem: Problem, res: Result, verify_continuous: bool) -> Result:
@@ -146,6 +159,8 @@ def _verified(problem: Problem, res: Result, verify_continuous: bool) -> Result:
 
 def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | None, verify_continuous: bool) -> Result:
     if not problem.nonconvex_parts():  # one QP: its optimum is global
+        from .convex import AccelQP
+
         r = AccelQP(problem, o.qp_settings).solve(solver=o.solver, verify_continuous=verify_continuous)
         return replace(r, starts=(start_record("qp", r),))
     if problem.free_time and o.relaxation_first:  # a certificate does not depend on a guess
@@ -157,6 +172,8 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Non
         g = _given(problem, guess) if guess is not None else None
         r = solve_local(problem, g, settings=o.scp_settings, verify_continuous=verify_continuous, log=o.log)
         return replace(r, starts=(start_record("given" if g is not None else "direct", r),))
+    from .search import search
+
     local = partial(solve_local, settings=o.scp_settings, verify_continuous=False)
     explore = partial(solve_local, verify_continuous=False,
                       settings=replace(o.scp_settings, max_iterations=o.search_settings.explore_iterations))

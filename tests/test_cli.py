@@ -232,3 +232,26 @@ def test_ctrl_c_during_the_search_exits_130_with_one_line(tmp_path):
     assert proc.returncode == 130
     assert err.strip() == "scp-arm: interrupted" and out == ""
     assert not js.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_the_console_script_exits_with_mains_status_after_freezing_the_heap(monkeypatch):
+    import gc
+
+    import scp_arm.cli as cli
+
+    frozen = []
+    monkeypatch.setattr(gc, "freeze", lambda: frozen.append(True))  # (not this test process's heap)
+    monkeypatch.setattr(cli, "main", lambda argv=None: 3)
+    with pytest.raises(SystemExit) as exc:
+        cli.run()
+    assert exc.value.code == 3 and len(frozen) == 2
+
+
+def test_the_console_script_process_writes_its_whole_json(tmp_path):
+    # the exit skips the last collections: everything printed and written is still complete
+    js = tmp_path / "r.json"
+    proc = subprocess.run([sys.executable, "-m", "scp_arm.cli", "solve", "torque", "--starts", "1", "--N", "20",
+                           "--json", str(js)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(js.read_text())["status"] == "optimal"
+    assert proc.stdout.startswith("torque: optimal")

@@ -18,6 +18,21 @@ def test_import_loads_no_heavy_module():
     assert _loaded("import scp_arm, scp_arm.cli") == []
 
 
+def test_one_local_solve_from_the_cli_loads_no_module_of_other_commands():
+    # the search, the accel QP's module, pose branches, bench, sweeps and Pareto fronts: each loads
+    # on first use (measured: `import scp_arm.cli` 99 → 61 ms, most of it their dataclasses)
+    code = ("import io, sys, contextlib\nimport scp_arm.cli\n"
+            "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
+            "    scp_arm.cli.main(['solve', 'torque', '--starts', '1', '--N', '20'])\n"
+            "print(','.join(sorted(m for m in sys.modules if m.startswith('scp_arm.'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    loaded = set(out.strip().split(","))
+    assert {"scp_arm.solve", "scp_arm.local", "scp_arm.verify", "scp_arm.scp.loop"} <= loaded
+    others = {"scp_arm.bench", "scp_arm.search", "scp_arm.screen", "scp_arm.convex", "scp_arm.poses",
+              "scp_arm.sweep", "scp_arm.pareto", "scp_arm.plotting", "scp_arm.peers"}
+    assert not others & loaded, others & loaded
+
+
 def test_a_qp_loads_cvxpy_and_no_plotting():
     loaded = _loaded("import scp_arm\nscp_arm.solve(scp_arm.preset('accel', N=10))")
     assert "cvxpy" in loaded and not {"matplotlib", "casadi", "dask", "pyarrow"} & set(loaded)
