@@ -145,6 +145,14 @@ def _fatrop_nlp(problem: Problem) -> tuple[dict[str, Any], Array]:
     return {"x": w, "f": ca.sumsqr(ca.vertcat(*us)) / N, "g": gaps}, _stage_order(N)
 
 
+def _sqp_options(tol: float, options: dict[str, Any] | None) -> dict[str, Any]:
+    """CasADi's SQP with its active-set QP solver qrqp and the exact Hessian (the fastest SQP route), quiet."""
+    return {"expand": True, "print_time": False, "print_header": False, "print_iteration": False,
+            "print_status": False, "qpsol": "qrqp", "tol_pr": tol, "tol_du": tol, "max_iter": 200,
+            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                              "error_on_fail": False}, **(options or {})}
+
+
 class IpoptPeer:
     """IPOPT (or, with ``method="sqpmethod"``, CasADi's SQP with the active-set QP solver qrqp and
     the exact Hessian) on one joint-space problem (energy or free final time), built once, solved
@@ -193,12 +201,8 @@ class IpoptPeer:
                                     "ipopt": {"print_level": print_level, "sb": "yes", "tol": tol,
                                               "linear_solver": "mumps", **(options or {})}}
             self.solver = ca.nlpsol("ipopt", "ipopt", nlp, opts)
-        else:  # CasADi's SQP with its active-set QP solver qrqp, exact Hessian (the fastest SQP route)
-            opts = {"expand": True, "print_time": False, "print_header": False, "print_iteration": False,
-                    "print_status": False, "qpsol": "qrqp", "tol_pr": tol, "tol_du": tol, "max_iter": 200,
-                    "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                                      "error_on_fail": False}, **(options or {})}
-            self.solver = ca.nlpsol("sqp", "sqpmethod", nlp, opts)
+        else:
+            self.solver = ca.nlpsol("sqp", "sqpmethod", nlp, _sqp_options(tol, options))
         self.build_time_s = time.perf_counter() - t0
 
     def _build_stagewise(self, problem: Problem, method: str, print_level: int, tol: float,
@@ -215,18 +219,13 @@ class IpoptPeer:
             lo[at:at + 4] = hi[at:at + 4] = state
         self.lbx, self.ubx = lo[self.order], hi[self.order]
         self.lbg = self.ubg = np.zeros(4 * N)
-        opts: dict[str, Any]
         if method == "fatrop":
-            opts = {"expand": True, "print_time": False, "structure_detection": "auto",
+            opts: dict[str, Any] = {"expand": True, "print_time": False, "structure_detection": "auto",
                     "equality": [True] * (4 * N),
                     "fatrop": {"print_level": print_level, "tol": tol, **(options or {})}}
             self.solver = ca.nlpsol("fatrop", "fatrop", nlp, opts)
-            return
-        opts = {"expand": True, "print_time": False, "print_header": False, "print_iteration": False,
-                "print_status": False, "qpsol": "qrqp", "tol_pr": tol, "tol_du": tol, "max_iter": 200,
-                "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                                  "error_on_fail": False}, **(options or {})}
-        self.solver = ca.nlpsol("sqp", "sqpmethod", nlp, opts)
+        else:
+            self.solver = ca.nlpsol("sqp", "sqpmethod", nlp, _sqp_options(tol, options))
 
     def solve(self, x_guess: Array, u_guess: Array, T_guess: float | None = None) -> IpoptResult:
         """The peer from x ``(N+1, 4)``, u ``(N, 2)`` (and T for free final time)."""

@@ -101,10 +101,11 @@ def _shooting(fine: RK4, coarse: RK4, x: Array, u: Array, first: Array | None = 
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging sweep falls back, below
         for sweep in range(30):
             r = (first if sweep == 0 and first is not None else fine(y[:-1], u)) - y[1:]
-            if not np.all(np.isfinite(r)) or np.max(np.abs(y)) > 1e6:
+            size = float(np.max(np.abs(y)))
+            if not np.all(np.isfinite(r)) or size > 1e6:
                 break
-            e, tol = float(np.max(np.abs(r))), DRIFT_TOL * (1.0 + float(np.max(np.abs(y))))
-            if e <= ATOL * (1.0 + np.max(np.abs(y))):
+            e = float(np.max(np.abs(r)))
+            if e <= ATOL * (1.0 + size):
                 return y
             jac = coarse.jacobians(y[:-1], u)[1]
             d = np.zeros(4)
@@ -113,7 +114,7 @@ def _shooting(fine: RK4, coarse: RK4, x: Array, u: Array, first: Array | None = 
                 y[k + 1] += d
             # the next residual if the last contraction e/prev only holds (Newton's converges faster):
             # below the tolerance, the correction just made is the answer (saves one sweep of 4–10)
-            if sweep and e * e / prev <= tol:
+            if sweep and e * e / prev <= DRIFT_TOL * (1.0 + size):
                 return y
             prev = e
     # interval by interval, with at most 128 substeps (the drift of a diverging simulation is a

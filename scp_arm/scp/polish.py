@@ -287,14 +287,14 @@ class _Polisher:
         grad = nlp.cost_gradient(uu)
         r = grad + band.A.T @ zfull
         blocks = self._blocks.copy()
-        rows = np.concatenate([np.abs(ev.A).ravel(), np.abs(ev.B).ravel(), [1.0]])
+        parts = [ev.A, ev.B]
         if ev.G is not None:
             G = ev.G[:N] * act.g[:N, :, None]
-            rows = np.concatenate([rows, np.abs(G).ravel()])
+            parts.append(G)
         if ev.Cx is not None and ev.Cu is not None:
             C = np.concatenate([ev.Cx, ev.Cu], axis=2) * act.c[:, :, None]
-            rows = np.concatenate([rows, np.abs(C).ravel()])
-        jmax = float(np.max(rows))
+            parts.append(C)
+        jmax = max(1.0, *(float(np.max(np.abs(a), initial=0.0)) for a in parts))
         rho = 1e4 * (1.0 + float(np.max(np.abs(blocks)))) / (jmax * jmax)
         if ev.G is not None:
             blocks[:, :nx, :nx] += rho * np.einsum("kia,kib->kab", G, G)
