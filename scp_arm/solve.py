@@ -174,9 +174,13 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Non
         return replace(r, starts=(start_record("given" if g is not None else "direct", r),))
     from .search import search
 
-    local = partial(solve_local, settings=o.scp_settings, verify_continuous=False)
+    # the search's local solves on Clarabel unless the caller names a backend: on 240 seeded moves
+    # PIQP's refinements reached a worse optimum on 5 (hard moves whose refinements end at the
+    # iteration limit, where round-off picks the basin) and a better one on none, for 7 % less time
+    sst = o.scp_settings if o.scp_settings.qp_backend != "auto" else replace(o.scp_settings, qp_backend="clarabel")
+    local = partial(solve_local, settings=sst, verify_continuous=False)
     explore = partial(solve_local, verify_continuous=False,
-                      settings=replace(o.scp_settings, max_iterations=o.search_settings.explore_iterations))
+                      settings=replace(sst, max_iterations=o.search_settings.explore_iterations))
     res = search(problem, local, explore, starts, o.search_settings, o.executor)
     return _verified(problem, res, verify_continuous)
 

@@ -212,10 +212,12 @@ def test_ctrl_c_during_the_search_exits_130_with_one_line(tmp_path):
     import time
 
     js = tmp_path / "r.json"
+    # a search of seconds (both IK branches; the torque move's search is over in 0.5 s after the fork)
     # a test run started in the background by a non-interactive shell inherits SIGINT ignored (POSIX),
     # and Python keeps an ignored SIGINT ignored: give the run the default disposition, as a terminal would
-    proc = subprocess.Popen([sys.executable, "-m", "scp_arm.cli", "solve", "torque", "--N", "60", "--jobs", "2",
-                             "--json", str(js)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    proc = subprocess.Popen([sys.executable, "-m", "scp_arm.cli", "solve", "ee-pose", "--posef", "0.4", "0.4",
+                             "--N", "100", "--jobs", "2", "--json", str(js)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     from pathlib import Path
 

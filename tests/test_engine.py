@@ -241,7 +241,7 @@ def test_a_backend_behind_the_qp_interface_is_used_for_every_solve():
             calls.append((P.nnz, A.nnz, A.shape))
             return self.inner.solve(P, q, A, b)
 
-    st = SCPSettings()
+    st = SCPSettings(qp_backend="clarabel")
     plain = SubQP(nlp, st)
     wrapped = SubQP(nlp, st, backend=Recording(ClarabelBackend(plain.m_eq, plain.m, st.qp_tol, False)))
     x = np.linspace(problem.start.state, problem.goal.state, 13)

@@ -22,7 +22,9 @@ the fallback backend (Clarabel) solves the QP instead.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -72,8 +74,35 @@ class BandedKKT:
     """The KKT matrix [P Aᵀ; A 0] of a stage-structured QP in LAPACK's banded storage: index maps
     from the (fixed) patterns of P (upper triangle) and A, the values loaded by :meth:`load`."""
 
+    #: index maps of recently seen (layout, P pattern, A pattern) triples, per process: every QP of
+    #: a structure (each SCP run of a search, each re-solve) reuses them (0.65 ms at N = 50)
+    _maps: ClassVar[OrderedDict[bytes, tuple[Any, ...]]] = OrderedDict()
+    _MAPS_KEPT: ClassVar[int] = 16
+
     def __init__(self, lay: StageLayout, P: sp.csc_matrix, A: sp.csc_matrix) -> None:
         self.lay = lay
+        key = b"|".join(a.tobytes() for a in (lay.var_pos, lay.row_pos, P.indptr, P.indices, A.indptr, A.indices))
+        maps = BandedKKT._maps.get(key)
+        if maps is None:
+            maps = self._index_maps(lay, P, A)
+            BandedKKT._maps[key] = maps
+            while len(BandedKKT._maps) > BandedKKT._MAPS_KEPT:
+                BandedKKT._maps.popitem(last=False)
+        else:
+            BandedKKT._maps.move_to_end(key)
+        self.p_off, self.a_in, bw, self.flat, self.diag_flat, self.k_order, k_indices, k_indptr = maps
+        self.kl = self.ku = bw
+        self.n_rows = 2 * bw + bw + 1
+        n = self.n = lay.n_kkt
+        # a whole KKT row i lives at band rows 2bw − o, columns i + o, o ∈ [−bw, bw]
+        self.offsets = np.arange(-bw, bw + 1)
+        # the KKT matrix itself (CSR, fixed pattern) for the residuals: K w = [P y + Aᵀz; A y]
+        self.K = sp.csr_matrix((np.zeros(k_indices.size), k_indices.copy(), k_indptr.copy()), shape=(n, n))
+        self.ab0 = np.zeros((self.n_rows, n), order="F")  # LAPACK's order: no copy in the call
+
+    @staticmethod
+    def _index_maps(lay: StageLayout, P: sp.csc_matrix, A: sp.csc_matrix) -> tuple[Any, ...]:
+        """Where each value of P and A goes in the banded storage and in K (read-only arrays)."""
         vp, rp = lay.var_pos, lay.row_pos
         pcol = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
         prow = P.indices
@@ -81,28 +110,23 @@ class BandedKKT:
         acol = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
         arow = A.indices
         ain = rp[arow] >= 0  # entries of the rows in the KKT matrix
-        self.p_off = np.flatnonzero(off)
-        self.a_in = np.flatnonzero(ain)
+        p_off = np.flatnonzero(off)
+        a_in = np.flatnonzero(ain)
         i = np.concatenate([vp[prow], vp[pcol[off]], rp[arow[ain]], vp[acol[ain]]])
         j = np.concatenate([vp[pcol], vp[prow[off]], vp[acol[ain]], rp[arow[ain]]])
         if np.unique(np.concatenate([vp, rp[rp >= 0]])).size != vp.size + int(np.sum(rp >= 0)) or (
                 max(int(vp.max(initial=0)), int(rp.max(initial=0))) >= lay.n_kkt):
             raise ValueError("the stage layout's positions are not distinct positions of the KKT unknowns")
         bw = int(np.max(np.abs(i - j), initial=0))
-        self.kl = self.ku = bw
-        self.n_rows = 2 * bw + bw + 1
         n = lay.n_kkt
-        self.flat = (bw + bw + i - j) * n + j
-        self.diag_flat = (bw + bw) * n + np.arange(n)
-        # a whole KKT row i lives at band rows 2bw − o, columns i + o, o ∈ [−bw, bw]
-        self.offsets = np.arange(-bw, bw + 1)
-        # the KKT matrix itself (CSR, fixed pattern) for the residuals: K w = [P y + Aᵀz; A y]
+        flat = (bw + bw + i - j) * n + j
+        diag_flat = (bw + bw) * n + np.arange(n)
         order = np.lexsort((j, i))
-        self.k_order = order
-        self.K = sp.csr_matrix((np.zeros(i.size), j[order], np.searchsorted(i[order], np.arange(n + 1))),
-                               shape=(n, n))
-        self.n = n
-        self.ab0 = np.zeros((self.n_rows, n), order="F")  # LAPACK's order: no copy in the call
+        maps = (p_off, a_in, bw, flat, diag_flat, order, j[order], np.searchsorted(i[order], np.arange(n + 1)))
+        for a in maps:
+            if isinstance(a, np.ndarray):
+                a.flags.writeable = False
+        return maps
 
     def load(self, P: sp.csc_matrix, A: sp.csc_matrix) -> None:
         """Take the current values of P and A (same patterns as at construction)."""

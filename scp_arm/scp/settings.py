@@ -12,9 +12,10 @@ from typing import Literal
 
 from ..errors import InvalidParameterError
 
-__all__ = ["HessianKind", "SCPSettings"]
+__all__ = ["HessianKind", "QPBackendKind", "SCPSettings"]
 
 HessianKind = Literal["cost", "exact"]
+QPBackendKind = Literal["auto", "clarabel", "piqp"]
 
 
 @dataclass(frozen=True)
@@ -53,13 +54,15 @@ class SCPSettings:
     qp_tol: float = 1e-10  # QP gap and feasibility tolerance; range (1e-12, 1e-7)
     lean_qp: bool | None = None  # smaller QP variants when they give the same step; None: unless flat with nonlinear F
     qp_refinement: bool | None = None  # Clarabel's iterative refinement; None: for flat costs of nonlinear dynamics
+    qp_backend: QPBackendKind = "auto"  # interior point: "clarabel", "piqp" (Clarabel behind it); "auto":
+    # PIQP by size (backend.make_backend) in a local solve, Clarabel in the global search's (scp_arm.solve)
     scale_floor: float = 1e-2  # smallest scale of a component (its own units)
     verbose: bool = False  # one line per iteration through ``log``
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None or f.name == "hessian":
+            if v is None or f.name in ("hessian", "qp_backend"):
                 continue
             if f.type in ("bool", "bool | None"):
                 if not isinstance(v, bool):
@@ -73,6 +76,8 @@ class SCPSettings:
                 raise InvalidParameterError(f.name, v, "must be >= 0" if f.name == "proximal" else "must be > 0")
         if self.hessian not in (None, "cost", "exact"):
             raise InvalidParameterError("hessian", self.hessian, "must be 'cost', 'exact' or None")
+        if self.qp_backend not in ("auto", "clarabel", "piqp"):
+            raise InvalidParameterError("qp_backend", self.qp_backend, "must be 'auto', 'clarabel' or 'piqp'")
 
     def for_problem(self, flat_cost: bool, linear_dynamics: bool = False) -> SCPSettings:
         """These settings with every ``None`` resolved for a cost with flat directions (free

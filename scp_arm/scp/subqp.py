@@ -27,7 +27,7 @@ import scipy.sparse as sp
 
 from ..model import Array
 from .active_set import ActiveSetBackend, StageLayout
-from .backend import ClarabelBackend, QPBackend, QPSolution
+from .backend import QPBackend, QPSolution, make_backend
 from .hessians import reduced_hessian_positive
 from .program import NLP, Evaluation
 from .settings import SCPSettings
@@ -192,13 +192,15 @@ class SubQP:
         self.aug_rho = 0.0
         self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
         self.set_hessian(self.cost_hess)
-        clarabel = ClarabelBackend(self.m_eq, self.m, settings.qp_tol, bool(resolved.qp_refinement))
+        interior = make_backend(self.m_eq, self.m, self.n, settings.qp_tol, bool(resolved.qp_refinement),
+                                settings.qp_backend, nlp.flat_cost, virtual,
+                                nlp.n_state_ineq + nlp.n_stage_ineq > 0)
         if backend is None and not virtual and not trust and nlp.n_p == 0:
             # a round is one banded solve, worth more against an interior-point solve as N grows
             # (measured: N = 50 a round 0.5 ms, Clarabel 2.4 ms; N = 800 8 ms against 70–140 ms)
             assert self._stage_layout is not None
-            backend = ActiveSetBackend(self._stage_layout, clarabel, settings.qp_tol, min(20, 6 + nlp.N // 50))
-        self.backend = backend or clarabel
+            backend = ActiveSetBackend(self._stage_layout, interior, settings.qp_tol, min(20, 6 + nlp.N // 50))
+        self.backend = backend or interior
 
     @staticmethod
     def _structure_key(nlp: NLP, resolved: SCPSettings, virtual: bool, trust: bool) -> tuple[object, ...]:
