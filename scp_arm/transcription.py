@@ -13,6 +13,7 @@ Shapes: ``x`` ``(K, nx)``, ``u`` ``(K, nu)``; Jacobians ``(K, nx, nx)`` and ``(K
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -33,6 +34,11 @@ def double_integrator_rollout(theta0: ArrayLike, v0: ArrayLike, u: Array, h: flo
 
 
 #: θ̈ = u as ẋ = Ax + Bu with x = (θ, θ̇)
+#: the stages of the last one-substep RK4 sweep with Jacobians, [key, inputs, (f, ∂f/∂x, ∂f/∂u) per stage,
+#: ∂k_j/∂x and ∂k_j/∂u of the first three stages]: RK4.hessian at the same point (the SCP's exact
+#: Hessian at the iterate whose Jacobians it has, the polish's at its Newton point) reuses them
+_SWEEP: list[Any] = []
+
 _DI_A = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
 _DI_B = np.vstack([np.zeros((2, 2)), np.eye(2)])
 
@@ -138,27 +144,40 @@ class RK4:
         u = np.asarray(u, dtype=float)
         lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1], np.shape(w)[:-1])
         x, u = np.broadcast_to(x, lead + (nx,)), np.broadcast_to(u, lead + (nu,))
-        g = np.zeros(lead + (nx, nx + nu))  # ∂x_j/∂(x, u) of the current stage input
-        g[..., :, :nx] = np.eye(nx)
         coef = (0.5, 0.5, 1.0)
         weights = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
-        inputs, grads, fjs = [], [], []  # per substep and stage: x_j, G_j's state rows, (f, ∂f/∂x, ∂f/∂u) at x_j
-        for _ in range(self.substeps):
-            x_sub, g_sub = x, g
-            k_sum, gk_sum = np.zeros_like(x), np.zeros_like(g)
-            xs, gs = x_sub, g_sub
-            for j in range(4):
-                fj = m.f_and_jacobians(xs, u)
-                k, a, b = fj
-                gk = a @ gs
-                gk[..., :, nx:] += b
-                inputs.append(xs)
+        swept = self._last_sweep(x, u)
+        if swept is not None:  # the forward sweep of the last jacobians_h at this (x, u): its stages
+            inputs, fjs, kxs, kus = swept
+            g0 = np.zeros(lead + (nx, nx + nu))
+            g0[..., :, :nx] = np.eye(nx)
+            grads = [g0]
+            for c, kx, ku in zip(coef, kxs, kus):
+                gs = np.empty(lead + (nx, nx + nu))
+                gs[..., :, :nx] = (c * dt) * kx
+                gs[..., :, :nx] += np.eye(nx)
+                gs[..., :, nx:] = (c * dt) * ku
                 grads.append(gs)
-                fjs.append(fj)
-                k_sum, gk_sum = k_sum + weights[j] * k, gk_sum + weights[j] * gk
-                if j < 3:
-                    xs, gs = x_sub + coef[j] * dt * k, g_sub + coef[j] * dt * gk
-            x, g = x_sub + dt * k_sum, g_sub + dt * gk_sum
+        else:
+            g = np.zeros(lead + (nx, nx + nu))  # ∂x_j/∂(x, u) of the current stage input
+            g[..., :, :nx] = np.eye(nx)
+            inputs, grads, fjs = [], [], []  # per substep and stage: x_j, G_j's state rows, (f, ∂f/∂x, ∂f/∂u) at x_j
+            for _ in range(self.substeps):
+                x_sub, g_sub = x, g
+                k_sum, gk_sum = np.zeros_like(x), np.zeros_like(g)
+                xs, gs = x_sub, g_sub
+                for j in range(4):
+                    fj = m.f_and_jacobians(xs, u)
+                    k, a, b = fj
+                    gk = a @ gs
+                    gk[..., :, nx:] += b
+                    inputs.append(xs)
+                    grads.append(gs)
+                    fjs.append(fj)
+                    k_sum, gk_sum = k_sum + weights[j] * k, gk_sum + weights[j] * gk
+                    if j < 3:
+                        xs, gs = x_sub + coef[j] * dt * k, g_sub + coef[j] * dt * gk
+                x, g = x_sub + dt * k_sum, g_sub + dt * gk_sum
         # reverse sweep: the adjoint of every stage value k_j
         lam = np.broadcast_to(np.asarray(w, dtype=float), lead + (nx,))
         kbar: list[Array] = [np.zeros(0)] * len(inputs)
@@ -199,15 +218,21 @@ class RK4:
         ju = np.zeros(lead + (m.nx, m.nu))  # ∂x_s/∂u
         jh = np.zeros(lead + (m.nx,))  # ∂x_s/∂h
         s = float(self.substeps)
+        key = self._sweep_key(x, u) if self.substeps == 1 else None
+        inputs, fjs = [], []
         for _ in range(self.substeps):
-            k, a, b = m.f_and_jacobians(x, u)
+            k, a, b = fj = m.f_and_jacobians(x, u)
+            inputs.append(x)
+            fjs.append(fj)
             kx, ku = a, b
             kh = np.einsum("...ij,...j->...i", a, jh)
             ks, kxs, kus, khs = [k], [kx], [ku], [kh]
             for c in (0.5, 0.5, 1.0):
                 xs = x + c * dt * k
                 xs_h = jh + (c / s) * k + c * dt * kh
-                k, a, b = m.f_and_jacobians(xs, u)
+                k, a, b = fj = m.f_and_jacobians(xs, u)
+                inputs.append(xs)
+                fjs.append(fj)
                 kx, ku = a @ (eye + c * dt * kx), a @ (c * dt * ku) + b
                 kh = np.einsum("...ij,...j->...i", a, xs_h)
                 ks.append(k)
@@ -219,7 +244,19 @@ class RK4:
             step_u = sum(wi * ku for wi, ku in zip(w, kus))
             incr = sum(wi * k for wi, k in zip(w, ks))
             jh = jh + incr / self.h + sum(wi * kh for wi, kh in zip(w, khs))
+            if key is not None:  # kept for hessian() at the same point (the stages ∂k_j/∂(x, u) before the last)
+                _SWEEP[:] = [key, inputs, fjs, kxs[:3], kus[:3]]
             x = x + incr
             ju = step_x @ ju + step_u
             jx = step_x @ jx
         return x, jx, ju, jh
+
+    def _sweep_key(self, x: Array, u: Array) -> tuple[Any, ...]:
+        return (self.model, self.h, x.shape, u.shape, x.tobytes(), u.tobytes())
+
+    def _last_sweep(self, x: Array, u: Array) -> tuple[list[Array], list[Any], list[Array], list[Array]] | None:
+        """The stages of the last :meth:`jacobians_h` (one substep) if it was at this (x, u), else None."""
+        if self.substeps != 1 or not _SWEEP or _SWEEP[0] != self._sweep_key(x, u):
+            return None
+        _, inputs, fjs, kxs, kus = _SWEEP
+        return inputs, fjs, kxs, kus

@@ -107,3 +107,26 @@ def test_rk4_local_error_falls_at_fifth_order():
 def test_rk4_rejects_bad_substeps(bad):
     with pytest.raises(InvalidParameterError, match="substeps"):
         RK4(TorqueModel(ARM), 0.1, bad)
+
+
+def test_rk4_hessian_after_jacobians_at_the_same_point_reuses_the_sweep_bit_for_bit():
+    # jacobians_h keeps its stages; hessian at that (x, u) takes them (the SCP's and the polish's
+    # order) and gives the same bits as a fresh sweep; at any other point it sweeps again
+    import scp_arm.transcription as tr
+
+    rng = np.random.default_rng(3)
+    arm = Arm(m1=1.7, m2=0.6, l1=0.45, l2=0.35)
+    x, u, w = rng.normal(size=(9, 4)), rng.normal(size=(9, 2)) * 5, rng.normal(size=(9, 4))
+    rk = RK4(TorqueModel(arm), 0.05)
+    tr._SWEEP.clear()
+    fresh = rk.hessian(x, u, w)
+    assert rk._last_sweep(x, u) is None  # hessian itself keeps nothing
+    rk.jacobians_h(x, u)
+    assert RK4(TorqueModel(arm), 0.05)._last_sweep(x, u) is not None  # an equal model and step: a hit
+    assert np.array_equal(RK4(TorqueModel(arm), 0.05).hessian(x, u, w), fresh)
+    for other in (RK4(TorqueModel(arm), 0.051), RK4(TorqueModel(Arm()), 0.05), RK4(TorqueModel(arm), 0.05, 2)):
+        assert other._last_sweep(x, u) is None  # another step, arm or substep count: no hit
+    x2 = x.copy()
+    x2[4, 1] += 1e-12
+    assert rk._last_sweep(x2, u) is None
+    np.testing.assert_allclose(rk.hessian(x2, u, w), fresh, rtol=1e-9, atol=1e-9)

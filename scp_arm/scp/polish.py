@@ -166,13 +166,12 @@ class _Polisher:
     def _hessian(self, z: Array, lam: Array, act: _ActiveSet, free: Ints) -> sp.csc_matrix:
         return self.qp.full_hessian(self._hessian_blocks(z, lam, act))[free][:, free]
 
-    def _banded_step(self, band: SubQP, z: Array, blocks: Array, act: _ActiveSet, held: Mask
+    def _banded_step(self, band: SubQP, z: Array, ev: Evaluation, blocks: Array, act: _ActiveSet, held: Mask
                      ) -> tuple[Array, Array, float]:
-        """The Newton step on the banded KKT matrix: (d on every variable, λ ordered as the
-        sparse path's, the largest dynamics defect)."""
+        """The Newton step on the banded KKT matrix at z (``ev``: the NLP evaluated there): (d on
+        every variable, λ ordered as the sparse path's, the largest dynamics defect)."""
         nlp = self.nlp
-        xx, uu, pp = self.unpack(z)
-        ev = evaluate(nlp, xx, uu, pp)
+        uu = self.unpack(z)[1]
         band.set_curvature(blocks)
         band.set_jacobians(ev)
         assert isinstance(band.backend, ActiveSetBackend)
@@ -212,9 +211,10 @@ class _Polisher:
         for _ in range(_NEWTON_STEPS):
             self.steps += 1
             if band is not None:  # the banded KKT matrix in stage order
-                if blocks is None or last_step > 1e-6:
+                ev = evaluate(self.nlp, *self.unpack(z))  # first: the Hessian's RK4 sweep reuses its stages
+                if blocks is None or last_step > 1e-3:  # the last Hessian once the steps are small
                     blocks = self._hessian_blocks(z, lam, act)
-                d_all, lam, c_norm = self._banded_step(band, z, blocks, act, held)
+                d_all, lam, c_norm = self._banded_step(band, z, ev, blocks, act, held)
                 d = d_all[free]
             else:
                 c, jac, grad = self._linearise(z, act)
