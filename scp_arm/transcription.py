@@ -34,9 +34,10 @@ def double_integrator_rollout(theta0: ArrayLike, v0: ArrayLike, u: Array, h: flo
 
 
 #: θ̈ = u as ẋ = Ax + Bu with x = (θ, θ̇)
-#: the stages of the last one-substep RK4 sweep with Jacobians, [key, inputs, (f, ∂f/∂x, ∂f/∂u) per stage,
-#: ∂k_j/∂x and ∂k_j/∂u of the first three stages]: RK4.hessian at the same point (the SCP's exact
-#: Hessian at the iterate whose Jacobians it has, the polish's at its Newton point) reuses them
+#: the last one-substep RK4 sweep with Jacobians, [key, inputs, (f, ∂f/∂x, ∂f/∂u) per stage, ∂k_j/∂x
+#: and ∂k_j/∂u of the first three stages, its result]: RK4.hessian at the same point (the SCP's exact
+#: Hessian at the iterate whose Jacobians it has, the polish's at its Newton point) reuses the
+#: stages, jacobians_h at the same point again (the KKT check of the returned point) the result
 _SWEEP: list[Any] = []
 
 _DI_A = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
@@ -127,7 +128,7 @@ class RK4:
         ∂k_j/∂x = A_j (I + c_j dt ∂k_{j−1}/∂x),  ∂k_j/∂u = A_j c_j dt ∂k_{j−1}/∂u + B_j;
         substeps compose by the chain rule.
         """
-        xn, jx, ju, _ = self.jacobians_h(x, u)
+        xn, jx, ju, _ = self.jacobians_h(x, u, with_h=False)
         return xn, jx, ju
 
     def hessian(self, x: ArrayLike, u: ArrayLike, w: ArrayLike) -> Array:
@@ -201,8 +202,9 @@ class RK4:
             hess += np.swapaxes(full, -1, -2) @ m.f_hessian(xs, u, kb, fj) @ full
         return hess
 
-    def jacobians_h(self, x: ArrayLike, u: ArrayLike) -> tuple[Array, Array, Array, Array]:
-        """As :meth:`jacobians`, plus ∂F/∂h ``(..., nx)`` (free final time: h is a variable).
+    def jacobians_h(self, x: ArrayLike, u: ArrayLike, with_h: bool = True) -> tuple[Array, Array, Array, Array]:
+        """As :meth:`jacobians`, plus ∂F/∂h ``(..., nx)`` (free final time: h is a variable; zero
+        without ``with_h``, which skips it).
 
         With dt = h/s and stage inputs x_s = x + c dt k_prev:
         ∂x_s/∂h = ∂x/∂h + (c/s) k_prev + c dt ∂k_prev/∂h,  ∂k/∂h = A(x_s) ∂x_s/∂h.
@@ -218,23 +220,26 @@ class RK4:
         ju = np.zeros(lead + (m.nx, m.nu))  # ∂x_s/∂u
         jh = np.zeros(lead + (m.nx,))  # ∂x_s/∂h
         s = float(self.substeps)
-        key = self._sweep_key(x, u) if self.substeps == 1 else None
+        key = (self._sweep_key(x, u), with_h) if self.substeps == 1 else None
+        # the same point again (a verification): copies of the last result (∂F/∂h if it has it)
+        if key is not None and _SWEEP and _SWEEP[0][1] >= with_h and _SWEEP[0][0] == key[0]:
+            return tuple(a.copy() for a in _SWEEP[5])  # type: ignore[return-value]
         inputs, fjs = [], []
         for _ in range(self.substeps):
             k, a, b = fj = m.f_and_jacobians(x, u)
             inputs.append(x)
             fjs.append(fj)
             kx, ku = a, b
-            kh = np.einsum("...ij,...j->...i", a, jh)
+            kh = np.einsum("...ij,...j->...i", a, jh) if with_h else jh
             ks, kxs, kus, khs = [k], [kx], [ku], [kh]
             for c in (0.5, 0.5, 1.0):
                 xs = x + c * dt * k
-                xs_h = jh + (c / s) * k + c * dt * kh
                 k, a, b = fj = m.f_and_jacobians(xs, u)
                 inputs.append(xs)
                 fjs.append(fj)
                 kx, ku = a @ (eye + c * dt * kx), a @ (c * dt * ku) + b
-                kh = np.einsum("...ij,...j->...i", a, xs_h)
+                if with_h:
+                    kh = np.einsum("...ij,...j->...i", a, jh + (c / s) * ks[-1] + c * dt * kh)
                 ks.append(k)
                 kxs.append(kx)
                 kus.append(ku)
@@ -243,12 +248,13 @@ class RK4:
             step_x = eye + sum(wi * kx for wi, kx in zip(w, kxs))
             step_u = sum(wi * ku for wi, ku in zip(w, kus))
             incr = sum(wi * k for wi, k in zip(w, ks))
-            jh = jh + incr / self.h + sum(wi * kh for wi, kh in zip(w, khs))
-            if key is not None:  # kept for hessian() at the same point (the stages ∂k_j/∂(x, u) before the last)
-                _SWEEP[:] = [key, inputs, fjs, kxs[:3], kus[:3]]
+            if with_h:
+                jh = jh + incr / self.h + sum(wi * kh for wi, kh in zip(w, khs))
             x = x + incr
             ju = step_x @ ju + step_u
             jx = step_x @ jx
+        if key is not None:  # kept for hessian() at the same point (the stages ∂k_j/∂(x, u) before the last)
+            _SWEEP[:] = [key, inputs, fjs, kxs[:3], kus[:3], (x.copy(), jx.copy(), ju.copy(), jh.copy())]
         return x, jx, ju, jh
 
     def _sweep_key(self, x: Array, u: Array) -> tuple[Any, ...]:
@@ -256,7 +262,7 @@ class RK4:
 
     def _last_sweep(self, x: Array, u: Array) -> tuple[list[Array], list[Any], list[Array], list[Array]] | None:
         """The stages of the last :meth:`jacobians_h` (one substep) if it was at this (x, u), else None."""
-        if self.substeps != 1 or not _SWEEP or _SWEEP[0] != self._sweep_key(x, u):
+        if self.substeps != 1 or not _SWEEP or _SWEEP[0][0] != self._sweep_key(x, u):
             return None
-        _, inputs, fjs, kxs, kus = _SWEEP
+        _, inputs, fjs, kxs, kus, _ = _SWEEP
         return inputs, fjs, kxs, kus

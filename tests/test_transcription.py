@@ -130,3 +130,34 @@ def test_rk4_hessian_after_jacobians_at_the_same_point_reuses_the_sweep_bit_for_
     x2[4, 1] += 1e-12
     assert rk._last_sweep(x2, u) is None
     np.testing.assert_allclose(rk.hessian(x2, u, w), fresh, rtol=1e-9, atol=1e-9)
+
+
+def test_rk4_jacobians_again_at_the_same_point_are_copies_of_the_same_numbers():
+    import scp_arm.transcription as tr
+
+    rng = np.random.default_rng(4)
+    x, u = rng.normal(size=(7, 4)), rng.normal(size=(7, 2)) * 5
+    rk = RK4(TorqueModel(Arm()), 0.04)
+    tr._SWEEP.clear()
+    first = rk.jacobians_h(x, u)
+    again = RK4(TorqueModel(Arm()), 0.04).jacobians_h(x, u)
+    for a, b in zip(first, again):
+        assert np.array_equal(a, b) and a is not b
+        b += 1.0  # a caller's change does not reach the next caller
+    for a, b in zip(first, rk.jacobians_h(x, u)):
+        assert np.array_equal(a, b)
+
+
+def test_rk4_jacobians_without_the_step_derivative_are_the_same_and_never_serve_it():
+    import scp_arm.transcription as tr
+
+    rng = np.random.default_rng(5)
+    x, u = rng.normal(size=(6, 4)), rng.normal(size=(6, 2)) * 5
+    rk = RK4(TorqueModel(Arm()), 0.03)
+    tr._SWEEP.clear()
+    full = rk.jacobians_h(x, u)
+    tr._SWEEP.clear()
+    plain = rk.jacobians_h(x, u, with_h=False)  # fixed final time: ∂F/∂h skipped, kept as zero
+    assert all(np.array_equal(a, b) for a, b in zip(full[:3], plain[:3])) and not np.any(plain[3])
+    again = rk.jacobians_h(x, u)  # the cached sweep has no ∂F/∂h: swept again
+    assert np.array_equal(again[3], full[3]) and np.any(full[3])
