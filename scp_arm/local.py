@@ -46,10 +46,17 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
     cert = certificate(problem, T, out.status) if problem.free_time else None
     proved = cert is not None and cert.globally_optimal
     return finalize(problem, status=out.status, message=out.message, x=x, u=u, T=T,
-                    solver="scp+clarabel", iterations=out.iterations, solve_time_s=time.perf_counter() - t0,
+                    solver=_solver_name(out.timings), iterations=out.iterations, solve_time_s=time.perf_counter() - t0,
                     history=tuple(out.history), method="scp in dilated time" if dilated else "scp",
                     optimality="global (certified: T attains the lower bound)" if proved else "local (one start)",
                     initial_guess=guess.how or guess.name,
                     timings={"nlp_build": t_nlp, "initial_guess": t_guess, **out.timings},
                     certificate=cert,
                     verify_continuous=verify_continuous)
+
+
+def _solver_name(timings: dict[str, float]) -> str:
+    """"scp+" and the QP backends that answered the run's QPs (counts ``qps_<name>`` in the timings)."""
+    used = [name for name in ("piqp", "active-set", "clarabel")
+            if timings.get(f"qps_{name.replace('-', '_')}", 0.0) > 0]
+    return "scp+" + "+".join(used or ["clarabel"])

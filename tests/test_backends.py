@@ -143,3 +143,16 @@ def test_both_backends_reach_the_same_local_optimum():
     assert a.status is Status.OPTIMAL and b.status is Status.OPTIMAL
     assert b.objective == pytest.approx(a.objective, rel=1e-9)
     assert np.max(np.abs(b.x - a.x)) <= 1e-6
+
+
+def test_the_result_names_the_backends_that_answered_its_qps():
+    p = preset("torque", N=40)
+    r = solve(p, starts=1, verify_continuous=False)
+    counts = {k: int(v) for k, v in r.timings.items() if k.startswith("qps_")}
+    assert set(counts) == {"qps_piqp", "qps_active_set", "qps_clarabel"}
+    assert sum(counts.values()) == r.iterations  # every convex solve answered by exactly one backend
+    assert counts["qps_piqp"] > 0 and r.solver.startswith("scp+piqp")
+    c = solve(p, starts=1, verify_continuous=False, scp_settings=SCPSettings(qp_backend="clarabel"))
+    assert "piqp" not in c.solver and c.timings["qps_piqp"] == 0 and c.timings["qps_clarabel"] > 0
+    g = solve(p.replace(constraints=Constraints(ground=True)), starts=1, verify_continuous=False)
+    assert g.timings["qps_piqp"] == 0  # the ground's general rows: Clarabel (make_backend)

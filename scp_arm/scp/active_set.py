@@ -201,6 +201,7 @@ class ActiveSetBackend:
         self.maps: BandedKKT | None = None
         self.last: _Sets | None = None
         self.fallbacks = 0
+        self.answered = 0  # QPs the active set settled
         # hand-overs in a row: after one only a short search (is the warm start right?), after two none
         self._strikes = 0
 
@@ -219,6 +220,7 @@ class ActiveSetBackend:
                 sol = self._active_set(mp, q, A, b)
         if sol is not None:
             self._strikes = 0
+            self.answered += 1
             return sol
         self.fallbacks += 1
         self._strikes += 1

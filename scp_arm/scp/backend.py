@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 from collections import OrderedDict
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
@@ -20,7 +21,8 @@ import scipy.sparse as sp
 
 from ..model import Array
 
-__all__ = ["PIQP_MAX_VARIABLES", "ClarabelBackend", "PiqpBackend", "QPBackend", "QPSolution", "make_backend"]
+__all__ = ["BACKEND_NAMES", "PIQP_MAX_VARIABLES", "ClarabelBackend", "PiqpBackend", "QPBackend", "QPSolution",
+           "answered_by", "make_backend"]
 
 #: PIQP for QPs with at most this many variables, Clarabel above. Measured on the torque move's
 #: trust-region QPs (steady state, per QP): N = 50 (304 variables) 1.1 against 1.9 ms, N = 100
@@ -72,8 +74,10 @@ class ClarabelBackend:
         st.iterative_refinement_enable = refinement
         self.settings = st
         self.solver: Any = None
+        self.answered = 0  # QPs this backend answered
 
     def solve(self, P: sp.csc_matrix, q: Array, A: sp.csc_matrix, b: Array) -> QPSolution:
+        self.answered += 1
         if self.solver is None:
             self.solver = clarabel.DefaultSolver(P, q, A, b, self.cones, self.settings)
         else:
@@ -101,6 +105,7 @@ class PiqpBackend:
         self.fallbacks = 0
         self._maps: tuple[Any, ...] | None = None
         self.solver: Any = None
+        self.answered = 0  # QPs PIQP answered (solutions and infeasibility certificates)
 
     def _attach(self, A: sp.csc_matrix) -> tuple[Any, ...]:
         key = b"|".join([np.int64(self.m_eq).tobytes(), A.indptr.tobytes(), A.indices.tobytes()])
@@ -171,11 +176,13 @@ class PiqpBackend:
                           h_u=hu if general else None, x_l=xl, x_u=xu)
         status = solver.solve().name
         if status in _PIQP_INFEASIBLE:
+            self.answered += 1
             nan = np.full(self.m, np.nan)
             return QPSolution(_PIQP_INFEASIBLE[status], np.full(n, np.nan), nan, np.nan)
         if status != "PIQP_SOLVED":
             return self._hand_over(P, q, A, b)
         res = solver.result
+        self.answered += 1
         z = np.zeros(self.m)
         z[: self.m_eq] = res.y
         if general:
@@ -193,6 +200,25 @@ class PiqpBackend:
     def _hand_over(self, P: sp.csc_matrix, q: Array, A: sp.csc_matrix, b: Array) -> QPSolution:
         self.fallbacks += 1
         return self.fallback.solve(P, q, A, b)
+
+
+#: the name of each backend in a result's ``solver`` ("scp+piqp+clarabel") and its timings' counts
+BACKEND_NAMES = {"PiqpBackend": "piqp", "ActiveSetBackend": "active-set", "ClarabelBackend": "clarabel"}
+
+
+def answered_by(backends: Iterable[Any]) -> dict[str, int]:
+    """QPs answered per backend name (:data:`BACKEND_NAMES`), each backend's chain of fallbacks
+    followed, every backend counted once."""
+    out = dict.fromkeys(BACKEND_NAMES.values(), 0)
+    seen: set[int] = set()
+    for b in backends:
+        while b is not None and id(b) not in seen:
+            seen.add(id(b))
+            name = BACKEND_NAMES.get(type(b).__name__)
+            if name is not None:
+                out[name] += int(getattr(b, "answered", 0))
+            b = getattr(b, "fallback", None)
+    return out
 
 
 def make_backend(m_eq: int, m: int, n: int, tol: float, refinement: bool, kind: str = "auto",

@@ -18,7 +18,7 @@ from ..model import Array
 from ..status import IterationRecord, Status
 from .acceptance import Prediction, Verdict, correction_shift, judge, update_filter, update_radius
 from .active_set import ActiveSetBackend
-from .backend import QPSolution
+from .backend import QPSolution, answered_by
 from .convexify import HessianChoice, active_inequalities, choose_hessian
 from .polish import newton_polish
 from .program import NLP, Evaluation, SCPOutcome, evaluate
@@ -49,7 +49,7 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         eta_used = run.eta
         cur, sol, qstatus = _solve_subproblem(run, hess)
         if sol is None:
-            status, message = Status.SOLVER_ERROR, f"convex subproblem {run.it}: Clarabel status {qstatus}"
+            status, message = Status.SOLVER_ERROR, f"convex subproblem {run.it}: QP status {qstatus}"
             break
         step = cur.split(sol.y)
         pred = _predict(run, step, hess)
@@ -308,5 +308,7 @@ def _outcome(run: Run, status: Status, message: str, t_start: float) -> SCPOutco
     run.timings["total"] = time.perf_counter() - t_start
     run.timings["newton_steps"] = float(run.newton_steps)
     run.timings["steps_from_smaller_qp"] = float(run.lean_used[1])
+    for name, count in answered_by(qp.backend for qp in run.qps.values()).items():
+        run.timings[f"qps_{name.replace('-', '_')}"] = float(count)  # QPs answered by each backend (a count)
     return SCPOutcome(status=status, message=message, x=run.x, u=run.u, p=run.p, cost=run.ev.cost,
                       iterations=run.solves, history=run.history, timings=run.timings, penalty=run.w.penalty)
