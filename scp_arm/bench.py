@@ -184,9 +184,15 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
                     float(np.median(walls)), float(np.median(owns)), its, res.objective, obj, res.iterations, row.peer)
 
 
+#: repetitions of a process row at least: a process's wall time varies by ±5 % from one start to the
+#: next (measured: medians of 3 pairs 1.45–1.51× apart on the same commit), a pair costs 0.6 s
+PROCESS_REPS = 15
+
+
 def _measure_process(name: str, row: Row, n: int, reps: int) -> BenchRow:
     """The CLI as a process (`scp-arm solve PRESET --starts K --N n` of the row, start-up included)
-    against the bare imports, interleaved; medians of wall times [s]; the objective read from the JSON.
+    against the bare imports, interleaved, at least :data:`PROCESS_REPS` pairs; medians of wall
+    times [s]; the objective read from the JSON.
     Both run with bytecode caching on, whatever ``PYTHONDONTWRITEBYTECODE`` says: the warm-up caches
     the package's bytecode as ``pip install`` does (numpy's and scipy's are cached by theirs); an
     editable install otherwise compiles every module of ours on every start (measured: +70 ms)."""
@@ -209,7 +215,7 @@ def _measure_process(name: str, row: Row, n: int, reps: int) -> BenchRow:
     wall(ours)
     wall(base)  # warm-up of both (the file cache)
     t_ours, t_base, out = [], [], ""
-    for _ in range(reps):
+    for _ in range(max(reps, PROCESS_REPS)):
         t, out = wall(ours)
         t_ours.append(t)
         t_base.append(wall(base)[0])

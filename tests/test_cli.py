@@ -75,9 +75,10 @@ def test_console_script_bad_input_has_no_traceback():
 
 
 @pytest.mark.peer
-def test_bench_runs_at_a_tiny_size(tmp_path, capsys):
+def test_bench_runs_at_a_tiny_size(tmp_path, capsys, monkeypatch):
     pytest.importorskip("casadi")
     # the benchmark command must not rot: one repetition at N = 10 (no timing is asserted)
+    monkeypatch.setattr("scp_arm.bench.PROCESS_REPS", 1)  # the cli row's floor of repetitions too
     assert main(["bench", "--N", "10", "--reps", "1", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     for row in ("accel", "torque", "torque-sqp", "torque-fatrop", "time", "time-scp", "ee-pose", "ee-pose-1",

@@ -26,7 +26,7 @@ __all__ = ["BACKEND_NAMES", "PIQP_MAX_VARIABLES", "ClarabelBackend", "PiqpBacken
 
 #: PIQP for QPs with at most this many variables, Clarabel above. Measured on the torque move's
 #: trust-region QPs (steady state, per QP): N = 50 (304 variables) 1.1 against 1.9 ms, N = 100
-#: (604) 1.9 against 4.1 ms, N = 200 (1204) 3.6–5.0 against 7.5–11 ms; at N = 400 (2404) the QPs
+#: (604) 1.9 against 4.1 ms, N = 200 (1204) 3.5–5.0 against 7.5–11 ms; at N = 400 (2404) the QPs
 #: with the exact Hessian take PIQP 43–62 iterations (38–56 ms against 15 ms) and at N = 800 one
 #: reaches its 250-iteration limit.
 PIQP_MAX_VARIABLES = 1500
