@@ -16,6 +16,7 @@ from .nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, undilat
 from .problem import Problem
 from .result import Result
 from .scp import SCPSettings, solve_scp
+from .scp.backend import BACKEND_NAMES, count_key
 from .time_optimal import certificate
 from .verify import finalize
 
@@ -57,6 +58,5 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
 
 def _solver_name(timings: dict[str, float]) -> str:
     """"scp+" and the QP backends that answered the run's QPs (counts ``qps_<name>`` in the timings)."""
-    used = [name for name in ("piqp", "active-set", "clarabel")
-            if timings.get(f"qps_{name.replace('-', '_')}", 0.0) > 0]
+    used = [name for name in BACKEND_NAMES.values() if timings.get(count_key(name), 0.0) > 0]
     return "scp+" + "+".join(used or ["clarabel"])

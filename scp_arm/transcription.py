@@ -33,13 +33,13 @@ def double_integrator_rollout(theta0: ArrayLike, v0: ArrayLike, u: Array, h: flo
     return np.concatenate([np.asarray(theta0, dtype=float) + th, v], axis=1)
 
 
-#: θ̈ = u as ẋ = Ax + Bu with x = (θ, θ̇)
 #: the last one-substep RK4 sweep with Jacobians, [key, inputs, (f, ∂f/∂x, ∂f/∂u) per stage, ∂k_j/∂x
 #: and ∂k_j/∂u of the first three stages, its result]: RK4.hessian at the same point (the SCP's exact
 #: Hessian at the iterate whose Jacobians it has, the polish's at its Newton point) reuses the
 #: stages, jacobians_h at the same point again (the KKT check of the returned point) the result
 _SWEEP: list[Any] = []
 
+#: θ̈ = u as ẋ = Ax + Bu with x = (θ, θ̇)
 _DI_A = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
 _DI_B = np.vstack([np.zeros((2, 2)), np.eye(2)])
 

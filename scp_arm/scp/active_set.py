@@ -31,7 +31,7 @@ import scipy.sparse as sp
 from scipy.linalg import lapack
 
 from ..model import Array
-from .backend import QPBackend, QPSolution
+from .backend import QPBackend, QPSolution, read_only, recent
 
 __all__ = ["ActiveSetBackend", "BandedKKT", "StageLayout"]
 
@@ -82,14 +82,7 @@ class BandedKKT:
     def __init__(self, lay: StageLayout, P: sp.csc_matrix, A: sp.csc_matrix) -> None:
         self.lay = lay
         key = b"|".join(a.tobytes() for a in (lay.var_pos, lay.row_pos, P.indptr, P.indices, A.indptr, A.indices))
-        maps = BandedKKT._maps.get(key)
-        if maps is None:
-            maps = self._index_maps(lay, P, A)
-            BandedKKT._maps[key] = maps
-            while len(BandedKKT._maps) > BandedKKT._MAPS_KEPT:
-                BandedKKT._maps.popitem(last=False)
-        else:
-            BandedKKT._maps.move_to_end(key)
+        maps = recent(BandedKKT._maps, key, BandedKKT._MAPS_KEPT, lambda: self._index_maps(lay, P, A))
         self.p_off, self.a_in, bw, self.flat, self.diag_flat, self.k_order, k_indices, k_indptr = maps
         self.kl = self.ku = bw
         self.n_rows = 2 * bw + bw + 1
@@ -122,11 +115,8 @@ class BandedKKT:
         flat = (bw + bw + i - j) * n + j
         diag_flat = (bw + bw) * n + np.arange(n)
         order = np.lexsort((j, i))
-        maps = (p_off, a_in, bw, flat, diag_flat, order, j[order], np.searchsorted(i[order], np.arange(n + 1)))
-        for a in maps:
-            if isinstance(a, np.ndarray):
-                a.flags.writeable = False
-        return maps
+        k_indptr = np.searchsorted(i[order], np.arange(n + 1))
+        return read_only((p_off, a_in, bw, flat, diag_flat, order, j[order], k_indptr))
 
     def load(self, P: sp.csc_matrix, A: sp.csc_matrix) -> None:
         """Take the current values of P and A (same patterns as at construction)."""

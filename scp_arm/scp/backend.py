@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import functools
 from collections import OrderedDict
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
@@ -22,7 +22,7 @@ import scipy.sparse as sp
 from ..model import Array
 
 __all__ = ["BACKEND_NAMES", "PIQP_MAX_VARIABLES", "ClarabelBackend", "PiqpBackend", "QPBackend", "QPSolution",
-           "answered_by", "make_backend"]
+           "answered_by", "count_key", "make_backend", "read_only", "recent"]
 
 #: PIQP for QPs with at most this many variables, Clarabel above. Measured on the torque move's
 #: trust-region QPs (steady state, per QP): N = 50 (304 variables) 1.1 against 1.9 ms, N = 100
@@ -34,6 +34,26 @@ PIQP_MAX_VARIABLES = 1500
 #: to Clarabel
 PIQP_MAX_ITER = 40
 _PIQP_INFEASIBLE = {"PIQP_PRIMAL_INFEASIBLE": "PrimalInfeasible", "PIQP_DUAL_INFEASIBLE": "DualInfeasible"}
+
+
+def recent(cache: OrderedDict[Any, Any], key: Any, kept: int, make: Callable[[], Any]) -> Any:
+    """``cache[key]``, made by ``make()`` when absent; the cache keeps the ``kept`` most recent keys."""
+    value = cache.get(key)
+    if value is None:
+        value = cache[key] = make()
+        while len(cache) > kept:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
+    return value
+
+
+def read_only(maps: tuple[Any, ...]) -> tuple[Any, ...]:
+    """``maps`` with every array in it made read-only (index maps shared between QPs)."""
+    for v in maps:
+        if isinstance(v, np.ndarray):
+            v.flags.writeable = False
+    return maps
 
 
 @dataclass(frozen=True)
@@ -109,14 +129,7 @@ class PiqpBackend:
 
     def _attach(self, A: sp.csc_matrix) -> tuple[Any, ...]:
         key = b"|".join([np.int64(self.m_eq).tobytes(), A.indptr.tobytes(), A.indices.tobytes()])
-        maps = PiqpBackend._shared.get(key)
-        if maps is None:
-            maps = PiqpBackend._shared[key] = self._index_maps(A)
-            while len(PiqpBackend._shared) > PiqpBackend._SHARED_KEPT:
-                PiqpBackend._shared.popitem(last=False)
-        else:
-            PiqpBackend._shared.move_to_end(key)
-        return maps
+        return recent(PiqpBackend._shared, key, PiqpBackend._SHARED_KEPT, lambda: self._index_maps(A))
 
     def _index_maps(self, A: sp.csc_matrix) -> tuple[Any, ...]:
         """Index maps from A's values to the equality block, the general rows and the bounds."""
@@ -132,11 +145,7 @@ class PiqpBackend:
         b_data = rows[bound_rows]
         b_idx = b_data.data.astype(np.int64) - 1
         b_col = b_data.indices.astype(np.int64)
-        maps = (Aeq, eq_idx, G, g_idx, gen_rows, bound_rows, b_idx, b_col)
-        for v in maps:
-            if isinstance(v, np.ndarray):
-                v.flags.writeable = False
-        return maps
+        return read_only((Aeq, eq_idx, G, g_idx, gen_rows, bound_rows, b_idx, b_col))
 
     def solve(self, P: sp.csc_matrix, q: Array, A: sp.csc_matrix, b: Array) -> QPSolution:
         if self._maps is None:
@@ -145,7 +154,7 @@ class PiqpBackend:
             self._maps = (Aeq, shared[1], G, *shared[3:])
         Aeq, eq_idx, G, g_idx, gen_rows, bound_rows, b_idx, b_col = self._maps
         a = A.data[b_idx]
-        if not np.all(a != 0.0):
+        if np.any(a == 0.0):
             return self._hand_over(P, q, A, b)
         n = P.shape[0]
         Aeq.data[:] = A.data[eq_idx]
@@ -204,6 +213,11 @@ class PiqpBackend:
 
 #: the name of each backend in a result's ``solver`` ("scp+piqp+clarabel") and its timings' counts
 BACKEND_NAMES = {"PiqpBackend": "piqp", "ActiveSetBackend": "active-set", "ClarabelBackend": "clarabel"}
+
+
+def count_key(name: str) -> str:
+    """The timings' key counting the QPs the backend ``name`` (:data:`BACKEND_NAMES`) answered."""
+    return f"qps_{name.replace('-', '_')}"
 
 
 def answered_by(backends: Iterable[Any]) -> dict[str, int]:

@@ -18,7 +18,7 @@ from ..model import Array
 from ..status import IterationRecord, Status
 from .acceptance import Prediction, Verdict, correction_shift, judge, update_filter, update_radius
 from .active_set import ActiveSetBackend
-from .backend import QPSolution, answered_by
+from .backend import QPSolution, answered_by, count_key
 from .convexify import HessianChoice, active_inequalities, choose_hessian
 from .polish import newton_polish
 from .program import NLP, Evaluation, SCPOutcome, evaluate
@@ -309,6 +309,6 @@ def _outcome(run: Run, status: Status, message: str, t_start: float) -> SCPOutco
     run.timings["newton_steps"] = float(run.newton_steps)
     run.timings["steps_from_smaller_qp"] = float(run.lean_used[1])
     for name, count in answered_by(qp.backend for qp in run.qps.values()).items():
-        run.timings[f"qps_{name.replace('-', '_')}"] = float(count)  # QPs answered by each backend (a count)
+        run.timings[count_key(name)] = float(count)  # QPs answered by each backend (a count)
     return SCPOutcome(status=status, message=message, x=run.x, u=run.u, p=run.p, cost=run.ev.cost,
                       iterations=run.solves, history=run.history, timings=run.timings, penalty=run.w.penalty)

@@ -193,8 +193,8 @@ class SubQP:
         self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
         self.set_hessian(self.cost_hess)
         interior = make_backend(self.m_eq, self.m, self.n, settings.qp_tol, bool(resolved.qp_refinement),
-                                settings.qp_backend, nlp.flat_cost, virtual,
-                                nlp.n_state_ineq + nlp.n_stage_ineq > 0)
+                                settings.qp_backend, flat_cost=nlp.flat_cost, virtual=virtual,
+                                general_rows=nlp.n_state_ineq + nlp.n_stage_ineq > 0)
         if backend is None and not virtual and not trust and nlp.n_p == 0:
             # a round is one banded solve, worth more against an interior-point solve as N grows
             # (measured: N = 50 a round 0.5 ms, Clarabel 2.4 ms; N = 800 8 ms against 70–140 ms)
