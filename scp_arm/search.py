@@ -17,7 +17,14 @@ the search:
    local solve from it) — distinct: a start the screen stopped near a cheaper one (it had joined
    that basin) is not a pick, nor a path within ``same_pick`` of an earlier grid's pick; a grid's
    refinements start as soon as its screen is done, while the other grid is still screened;
-4. merges the optima found into distinct ones (objective and trajectory distance) and returns
+4. when the best optimum found is not resolved by the transcription — its interval flow (RK4
+   with 8× the substeps) is more than ``unresolved_flow`` from its next node — the cheapest optima
+   may exploit the integrator (an elbow whipped through ±2 rad in a few intervals), which the
+   screen's smooth continuous-time paths rank poorly: the raw guesses of the ``unscreened``
+   best-screened starts are then solved by SCP as they are (measured on the study's 150 moves:
+   18 triggered, 2 better optima — one the best known, one better than any known —, none worse,
+   +22 % convex solves in all, 0.5 s of wall time on each triggered move);
+5. merges the optima found into distinct ones (objective and trajectory distance) and returns
    the best, with every start and every distinct optimum recorded, saying what it is:
    "local (best of K starts)".
 
@@ -40,13 +47,13 @@ import numpy as np
 from .executors import Dynamic, run_tasks, workers
 from .guesses import Guess, starting_guesses
 from .model import Array
-from .problem import Objective, Problem
+from .problem import ControlMode, Objective, Problem
 from .progress import progress_bar
 from .result import LocalOptimum, Result, StartRecord, Status, start_record
 from .screen import Screened, ScreenSettings, fine_guess, screen
 
-__all__ = ["SearchSettings", "SolveLocal", "best_screened", "distinct_optima", "path_description", "run_tasks",
-           "screen_record", "screenable", "search", "start_record"]
+__all__ = ["SearchSettings", "SolveLocal", "best_screened", "distinct_optima", "flow_gap", "path_description",
+           "run_tasks", "screen_record", "screenable", "search", "start_record", "unscreened_guesses"]
 
 #: one local solve of a joint-space problem from a guess (picklable for worker processes)
 SolveLocal = Callable[[Problem, Guess], Result]
@@ -68,6 +75,11 @@ class SearchSettings:
     explore_iterations: int = 100  # convex solves allowed per refined or exploring start
     same_objective: float = 1e-6  # two optima are one when their objectives agree to this (relative) ...
     same_path: float = 0.05  # ... and their angles to this [rad] at every node
+    unresolved_flow: float = 0.02  # [rad, rad/s] a best optimum whose interval flow (RK4 with 8× the
+    # substeps) is this far from its next node is not resolved by the transcription: its cheapest optima
+    # may exploit the integrator, which the screen's smooth paths do not see — the unscreened stage runs
+    unscreened: int = 6  # unscreened starts then (the raw guesses of the best-screened starts, every grid's
+    # ranks interleaved), each solved by SCP on the problem's grid from the guess itself
     jobs: int | None = None  # worker processes; None: all cores; 1: in this process
     progress: bool | None = False  # a progress bar over the starts on stderr (None: when stderr is a terminal)
 
@@ -230,6 +242,36 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
     return finals, screened, n_starts, t_screen
 
 
+def flow_gap(problem: Problem, r: Result, factor: int = 8) -> float:
+    """Largest gap [state units] between each node x_{k+1} of ``r`` and the flow from x_k under
+    u_k integrated by RK4 with ``factor`` times the problem's substeps: how far the transcription is
+    from resolving the motion (0 for acceleration control, whose steps are exact)."""
+    if problem.control is not ControlMode.TORQUE or r.x is None or r.u is None:
+        return 0.0
+    from .transcription import RK4
+
+    fine = RK4(problem.model, r.T / problem.N, factor * problem.substeps)(r.x[:-1], r.u)
+    gap = float(np.max(np.abs(fine - r.x[1:])))
+    return gap if math.isfinite(gap) else math.inf
+
+
+def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: int) -> list[Guess]:
+    """The raw guesses (on the problem's grid, not screened) of the ``count`` best-screened starts
+    other than the default guess: every grid's ranks interleaved (first of each grid, then second …),
+    each name once."""
+    by_name = {g.name: g for g in starting_guesses(problem)[1:]}
+    grids: dict[int, list[Screened]] = {}
+    for s in screened:
+        grids.setdefault(s.intervals, []).append(s)
+    ranked = [sorted(g, key=lambda s: s.cost) for _, g in sorted(grids.items())]
+    out: list[Guess] = []
+    for rank in range(max((len(g) for g in ranked), default=0)):
+        for g in ranked:
+            if rank < len(g) and g[rank].name in by_name and len(out) < count:
+                out.append(by_name.pop(g[rank].name))
+    return out
+
+
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
            settings: SearchSettings | None = None, executor: Any = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
@@ -252,6 +294,12 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
                 bar.close()
             finals = [(g.name, r) for g, r in zip(todo, fine)]
             n_starts, t_screen = len(todo), 0.0
+        best = min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))
+        if (screened and st.unscreened > 0 and best.status is Status.OPTIMAL
+                and flow_gap(problem, best) > st.unresolved_flow):
+            raw = unscreened_guesses(problem, screened, st.unscreened)
+            fine = run_tasks(_run, [_Task(explore_local, problem, g) for g in raw], ex, st.jobs)
+            finals += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
     optima = distinct_optima(finals, st)
     records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in finals)
     best = min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))

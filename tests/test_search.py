@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scp_arm import Constraints, InvalidParameterError, JointBC, Status, preset, solve
+from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Status, preset, solve
 from scp_arm.guesses import starting_guesses
 
 
@@ -147,7 +147,7 @@ def test_refined_paths_are_distinct_across_grids():
     from scp_arm.search import SearchSettings, search
 
     problem = preset("torque", N=40)
-    st = SearchSettings(jobs=1)
+    st = SearchSettings(jobs=1, unscreened=0)  # the screened picks only (N = 40 is not resolved: flow gap 0.06)
     rec = _Recorder()
     res = search(problem, rec, rec, None, st)
     refined = rec.guesses[1:]
@@ -158,3 +158,54 @@ def test_refined_paths_are_distinct_across_grids():
     for i, a in enumerate(refined):
         for b in refined[:i]:
             assert np.abs(a.x[:, :2] - b.x[:, :2]).max() > st.same_pick
+
+
+# a light arm at a coarse grid (seed 5's move 28 of the study): the cheapest optimum whips the elbow
+# through ±2 rad in a few intervals (|θ̇2| ≈ 20 rad/s at h = 0.049 s), which one RK4 step per interval
+# does not resolve (flow defect 0.68) and the screen's smooth paths rank poorly: the screened
+# refinements end at 0.68293 (flow defect 0.095), the unscreened stage finds 0.54528
+UNRESOLVED = preset("torque", Arm(m1=2.4957179446767146, m2=0.9320279525384421, l1=0.3233458076859624,
+                                  l2=0.2066707353082284), N=41,
+                    start=JointBC((0.5219290462363535, 2.0230701806015414), label="theta0"),
+                    goal=JointBC((0.17795453297755282, 1.061886561058769), label="thetaf"))
+
+
+@pytest.mark.slow
+def test_an_unresolved_move_gets_the_unscreened_stage():
+    from scp_arm.search import SearchSettings
+
+    found = solve(UNRESOLVED)
+    assert found.status is Status.OPTIMAL and found.verification.passed
+    assert found.objective == pytest.approx(0.5452794340, rel=1e-8)
+    unscreened = [s for s in found.starts if s.guess.endswith("(unscreened)")]
+    assert len(unscreened) == SearchSettings().unscreened and all(s.N == 41 for s in unscreened)
+    without = solve(UNRESOLVED, verify_continuous=False, search_settings=SearchSettings(unscreened=0))
+    assert without.objective == pytest.approx(0.6829309175, rel=1e-8)
+    assert not any(s.guess.endswith("(unscreened)") for s in without.starts)
+    # a resolved move (the seed's at N = 60: flow gap 0.009) does not pay for it
+    seed = solve(preset("torque", N=60), verify_continuous=False)
+    assert not any(s.guess.endswith("(unscreened)") for s in seed.starts)
+
+
+def test_the_flow_gap_is_the_verifications_flow_defect():
+    from scp_arm.search import flow_gap
+
+    r = solve(UNRESOLVED, guess=None, starts=1)
+    assert flow_gap(UNRESOLVED, r) == pytest.approx(r.verification.max_flow_defect, rel=1e-3)
+    accel = solve(preset("accel", N=20))
+    assert flow_gap(preset("accel", N=20), accel) == 0.0  # exact steps
+
+
+def test_unscreened_guesses_interleave_the_grids_ranks():
+    from scp_arm.screen import Screened
+    from scp_arm.search import unscreened_guesses
+
+    problem = preset("torque", N=30)
+    names = [g.name for g in starting_guesses(problem)]
+    cp = {M: np.zeros((M + 3, 2)) for M in (24, 32)}
+    screened = [Screened(names[i], cost, cp[24], 0.0, 1, True) for i, cost in ((0, 0.5), (5, 1.0), (7, 2.0), (9, 3.0))]
+    screened += [Screened(names[i], cost, cp[32], 0.0, 1, True) for i, cost in ((7, 0.1), (11, 0.2), (5, 0.3))]
+    got = [g.name for g in unscreened_guesses(problem, screened, 4)]
+    # grid 24 ranks: direct (the default guess, solved anyway), 5, 7, 9; grid 32: 7, 11, 5
+    assert got == [names[7], names[5], names[11], names[9]]
+    assert all(g.x.shape == (31, 4) for g in unscreened_guesses(problem, screened, 2))
