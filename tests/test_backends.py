@@ -149,7 +149,7 @@ def test_the_result_names_the_backends_that_answered_its_qps():
     p = preset("torque", N=40)
     r = solve(p, starts=1, verify_continuous=False)
     counts = {k: int(v) for k, v in r.timings.items() if k.startswith("qps_")}
-    assert set(counts) == {"qps_piqp", "qps_active_set", "qps_clarabel"}
+    assert set(counts) == {"qps_piqp", "qps_banded_ipm", "qps_active_set", "qps_clarabel"}
     assert sum(counts.values()) == r.iterations  # every convex solve answered by exactly one backend
     assert counts["qps_piqp"] > 0 and r.solver.startswith("scp+piqp")
     c = solve(p, starts=1, verify_continuous=False, scp_settings=SCPSettings(qp_backend="clarabel"))

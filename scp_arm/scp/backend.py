@@ -4,7 +4,9 @@ A backend solves min ½yᵀPy + qᵀy s.t. Ay + s = b, s ∈ {0}^m_eq × R+^(m �
 triangle) and A as CSC matrices whose sparsity never changes between calls: the first call sets
 the solver up, later calls only overwrite values. Clarabel is the reference; PIQP (a proximal
 interior point) takes the inequality rows with one entry as variable bounds, which halves the time
-per QP on the engine's small subproblems (:func:`make_backend` picks by size, measured).
+per QP on the engine's small subproblems (:func:`make_backend` picks by size, measured); above
+that size the banded interior point (:mod:`~scp_arm.scp.banded_ipm`, :func:`banded_ipm_applies`)
+takes the trust-region QPs with bounds only.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import scipy.sparse as sp
 from ..model import Array
 
 __all__ = ["BACKEND_NAMES", "PIQP_MAX_VARIABLES", "ClarabelBackend", "PiqpBackend", "QPBackend", "QPSolution",
-           "answered_by", "count_key", "make_backend", "read_only", "recent"]
+           "answered_by", "banded_ipm_applies", "count_key", "make_backend", "read_only", "recent"]
 
 #: PIQP for QPs with at most this many variables, Clarabel above. Measured on the torque move's
 #: trust-region QPs (steady state, per QP): N = 50 (304 variables) 1.1 against 1.9 ms, N = 100
@@ -212,7 +214,8 @@ class PiqpBackend:
 
 
 #: the name of each backend in a result's ``solver`` ("scp+piqp+clarabel") and its timings' counts
-BACKEND_NAMES = {"PiqpBackend": "piqp", "ActiveSetBackend": "active-set", "ClarabelBackend": "clarabel"}
+BACKEND_NAMES = {"PiqpBackend": "piqp", "BandedIPMBackend": "banded-ipm", "ActiveSetBackend": "active-set",
+                 "ClarabelBackend": "clarabel"}
 
 
 def count_key(name: str) -> str:
@@ -235,6 +238,15 @@ def answered_by(backends: Iterable[Any]) -> dict[str, int]:
     return out
 
 
+def banded_ipm_applies(kind: str, n: int, virtual: bool, parameters: bool, general_rows: bool) -> bool:
+    """Does the banded interior point (:mod:`~scp_arm.scp.banded_ipm`) take a trust-region QP of
+    ``n`` variables? For ``"banded"``, and for ``"auto"`` above :data:`PIQP_MAX_VARIABLES` (where
+    Clarabel would: at N = 400 and 800, 8–9 and 15–18 ms per QP against Clarabel's 15–22 and
+    34–45), when the QP has only variable bounds — no virtual controls, parameters or rows."""
+    return (kind == "banded" or (kind == "auto" and n > PIQP_MAX_VARIABLES)) and not (
+        virtual or parameters or general_rows)
+
+
 def make_backend(m_eq: int, m: int, n: int, tol: float, refinement: bool, kind: str = "auto",
                  flat_cost: bool = False, virtual: bool = False, general_rows: bool = False) -> QPBackend:
     """The backend for a QP of ``n`` variables and ``m`` rows (``m_eq`` equalities): ``"clarabel"``,
@@ -246,7 +258,7 @@ def make_backend(m_eq: int, m: int, n: int, tol: float, refinement: bool, kind: 
     problem's contact arcs PIQP's multipliers name other active rows than Clarabel's, and the
     polish took 59 Newton steps instead of 2 at N = 100), else Clarabel."""
     clarabel_backend = ClarabelBackend(m_eq, m, tol, refinement)
-    if kind == "clarabel" or (kind == "auto" and (refinement or flat_cost or virtual or general_rows
+    if kind in ("clarabel", "banded") or (kind == "auto" and (refinement or flat_cost or virtual or general_rows
                                                   or n > PIQP_MAX_VARIABLES or not _has_piqp())):
         return clarabel_backend
     return PiqpBackend(m_eq, m, tol, clarabel_backend)

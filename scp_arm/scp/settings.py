@@ -15,7 +15,7 @@ from ..errors import InvalidParameterError
 __all__ = ["HessianKind", "QPBackendKind", "SCPSettings"]
 
 HessianKind = Literal["cost", "exact"]
-QPBackendKind = Literal["auto", "clarabel", "piqp"]
+QPBackendKind = Literal["auto", "clarabel", "piqp", "banded"]
 
 
 @dataclass(frozen=True)
@@ -54,8 +54,9 @@ class SCPSettings:
     qp_tol: float = 1e-10  # QP gap and feasibility tolerance; range (1e-12, 1e-7)
     lean_qp: bool | None = None  # smaller QP variants when they give the same step; None: unless flat with nonlinear F
     qp_refinement: bool | None = None  # Clarabel's iterative refinement; None: for flat costs of nonlinear dynamics
-    qp_backend: QPBackendKind = "auto"  # interior point: "clarabel", "piqp" (Clarabel behind it); "auto":
-    # PIQP by size (backend.make_backend) in a local solve, Clarabel in the global search's (scp_arm.solve)
+    qp_backend: QPBackendKind = "auto"  # interior point: "clarabel", "piqp" (Clarabel behind it), "banded" (the
+    # banded IPM on the trust-region QPs it takes, Clarabel elsewhere); "auto": PIQP or the banded IPM by size
+    # (backend.make_backend, backend.banded_ipm_applies) in a local solve, Clarabel in the global search's
     scale_floor: float = 1e-2  # smallest scale of a component (its own units)
     verbose: bool = False  # one line per iteration through ``log``
 
@@ -76,8 +77,8 @@ class SCPSettings:
                 raise InvalidParameterError(f.name, v, "must be >= 0" if f.name == "proximal" else "must be > 0")
         if self.hessian not in (None, "cost", "exact"):
             raise InvalidParameterError("hessian", self.hessian, "must be 'cost', 'exact' or None")
-        if self.qp_backend not in ("auto", "clarabel", "piqp"):
-            raise InvalidParameterError("qp_backend", self.qp_backend, "must be 'auto', 'clarabel' or 'piqp'")
+        if self.qp_backend not in ("auto", "clarabel", "piqp", "banded"):
+            raise InvalidParameterError("qp_backend", self.qp_backend, "must be 'auto', 'clarabel', 'piqp' or 'banded'")
 
     def for_problem(self, flat_cost: bool, linear_dynamics: bool = False) -> SCPSettings:
         """These settings with every ``None`` resolved for a cost with flat directions (free

@@ -27,7 +27,7 @@ import scipy.sparse as sp
 
 from ..model import Array
 from .active_set import ActiveSetBackend, StageLayout
-from .backend import QPBackend, QPSolution, make_backend
+from .backend import QPBackend, QPSolution, banded_ipm_applies, make_backend
 from .hessians import reduced_hessian_positive
 from .program import NLP, Evaluation
 from .settings import SCPSettings
@@ -192,14 +192,19 @@ class SubQP:
         self.aug_rho = 0.0
         self.aug_ineq: tuple[Array, Array] | None = None  # active inequality rows augmented in P
         self.set_hessian(self.cost_hess)
+        rows = nlp.n_state_ineq + nlp.n_stage_ineq > 0
         interior = make_backend(self.m_eq, self.m, self.n, settings.qp_tol, bool(resolved.qp_refinement),
-                                settings.qp_backend, flat_cost=nlp.flat_cost, virtual=virtual,
-                                general_rows=nlp.n_state_ineq + nlp.n_stage_ineq > 0)
+                                settings.qp_backend, flat_cost=nlp.flat_cost, virtual=virtual, general_rows=rows)
         if backend is None and not virtual and not trust and nlp.n_p == 0:
             # a round is one banded solve, worth more against an interior-point solve as N grows
             # (measured: N = 50 a round 0.5 ms, Clarabel 2.4 ms; N = 800 8 ms against 70–140 ms)
             assert self._stage_layout is not None
             backend = ActiveSetBackend(self._stage_layout, interior, settings.qp_tol, min(20, 6 + nlp.N // 50))
+        if backend is None and trust and banded_ipm_applies(settings.qp_backend, self.n, virtual, nlp.n_p > 0, rows):
+            from .banded_ipm import BandedIPMBackend
+
+            assert self._stage_layout is not None
+            backend = BandedIPMBackend(self._stage_layout, interior, settings.qp_tol)
         self.backend = backend or interior
 
     @staticmethod
@@ -236,7 +241,7 @@ class SubQP:
         # the cost Hessian alone (no exact curvature, no augmentation) is diagonal: so is P then
         self.diagonal_p = resolved.hessian != "exact"
         self._hessian_pattern()
-        self._stage_layout = self.stage_layout() if not virtual and not trust and nlp.n_p == 0 else None
+        self._stage_layout = self.stage_layout() if not virtual and nlp.n_p == 0 else None
 
     # ------------------------------------------------------------------ structure
     def _layout(self) -> None:
