@@ -141,3 +141,17 @@ def test_an_inaccurate_banded_solve_is_never_returned(monkeypatch):
     assert handed and all(handed)
     assert r.status is Status.OPTIMAL
     assert r.objective == pytest.approx(ref.objective, rel=1e-9)
+
+
+def test_the_polish_stops_when_the_next_newton_step_would_be_below_rounding(monkeypatch):
+    # on the seed move the polish's steps are 1.5e-4, 3.6e-9 (quadratic: the next one ≈ 1e-13):
+    # it stops after two; a third (the old rule: a step must be ≤ 1e-12 or stop shrinking) changes
+    # the point by 7e-13 (scaled) — the same optimum, the same KKT residual
+    r = solve(preset("torque", N=50), starts=1, jobs=1)
+    assert r.status is Status.OPTIMAL and r.timings["newton_steps"] == 2
+    assert r.verification.passed and r.verification.kkt_residual <= 1e-10
+    monkeypatch.setattr(polish, "_STEP_FLOOR", 0.0)  # only the 1e-12 test: a third step
+    three = solve(preset("torque", N=50), starts=1, jobs=1)
+    assert three.timings["newton_steps"] == 3
+    assert r.objective == pytest.approx(three.objective, rel=1e-12)
+    np.testing.assert_allclose(r.x, three.x, rtol=0, atol=1e-10)

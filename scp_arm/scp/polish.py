@@ -240,8 +240,11 @@ class _Polisher:
             z[free] += d
             prev_step, last_step = last_step, float(np.max(np.abs(d) / scale))
             self.say(f"     newton {self.steps}: |c| {c_norm:.2e}  step {last_step:.2e}")
-            if last_step <= 1e-12 or (last_step <= _STEP_FLOOR and last_step > 0.25 * prev_step):
-                break  # converged, or at the rounding floor: a step that no longer shrinks
+            if last_step <= 1e-12 or (last_step <= _STEP_FLOOR and (last_step > 0.25 * prev_step
+                                                                   or last_step * last_step <= 1e-12 * prev_step)):
+                # converged; at the rounding floor (a step that no longer shrinks); or converging so fast
+                # that the next step, at most this one times the last ratio, would be below 1e-12
+                break
             if np.any(z[o_p:] < self.lo[o_p:]) or np.any(z[o_p:] > self.hi[o_p:]):
                 break  # a parameter left its bounds (h ≤ 0 has no dynamics): fix it and retry
         if band is not None:  # the check's curvature: the blocks of the last step
