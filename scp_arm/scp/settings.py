@@ -6,6 +6,7 @@ The measurements behind the defaults are in the closing notes of the issues that
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields, replace
 from typing import Literal
@@ -84,6 +85,9 @@ class SCPSettings:
         """These settings with every ``None`` resolved for a cost with flat directions (free
         final time) or without, and dynamics affine in (x, u) or not (``proximal`` is resolved
         by the loop, which knows J0)."""
+        return _resolved(self, bool(flat_cost), bool(linear_dynamics))
+
+    def _resolve(self, flat_cost: bool, linear_dynamics: bool) -> SCPSettings:
         return replace(
             self,
             trust_radius=self.trust_radius if self.trust_radius is not None else (1.0 if flat_cost else 4.0),
@@ -91,3 +95,10 @@ class SCPSettings:
             lean_qp=self.lean_qp if self.lean_qp is not None else not flat_cost or linear_dynamics,
             qp_refinement=(self.qp_refinement if self.qp_refinement is not None
                            else flat_cost and not linear_dynamics))
+
+
+@functools.lru_cache(maxsize=64)
+def _resolved(settings: SCPSettings, flat_cost: bool, linear_dynamics: bool) -> SCPSettings:
+    """:meth:`SCPSettings.for_problem`, once per (settings, kind): each QP variant asks, and a
+    ``replace`` validates every field again (0.1 ms)."""
+    return settings._resolve(flat_cost, linear_dynamics)
