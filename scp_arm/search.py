@@ -22,7 +22,7 @@ the search:
    may exploit the integrator (an elbow whipped through ±2 rad in a few intervals), which the
    screen's smooth continuous-time paths rank poorly: the raw guesses of the ``unscreened``
    best-screened starts are then solved by SCP as they are (measured on the study's 150 moves:
-   18 triggered, 2 better optima — one the best known, one better than any known —, none worse,
+   18 triggered, 2 better optima — seed 5 move 28 at IPOPT×40's best, seed 2 move 22 14 % lower —, none worse,
    +22 % convex solves in all, 0.5 s of wall time on each triggered move);
 5. merges the optima found into distinct ones (objective and trajectory distance) and returns
    the best, with every start and every distinct optimum recorded, saying what it is:

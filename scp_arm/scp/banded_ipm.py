@@ -10,11 +10,13 @@ z_u/(u − y)) are solved through the regularised Schur complement
 
     M = P + Σ + EᵀE/δ,    M Δy = r₁ + Eᵀr₂/δ,    Δλ = (E Δy − r₂)/δ,
 
-with iterative refinement on the exact system. In stage order (x_k, u_k, x_{k+1} …) M is a
-symmetric positive definite band matrix of half-bandwidth 2nx + nu − 1 — one LAPACK banded
-Cholesky (``dpbtrf``: O(N) work) per iteration, not a general sparse LDLᵀ of the KKT matrix.
-Anything but a solution — no convergence, a factorisation that fails, an inaccurate answer — is
-handed to ``fallback`` (Clarabel), so an infeasible QP gets its certificate there.
+the O(δ) error of each direction absorbed by the iteration, whose residuals and stopping test are
+on the exact system (refining each solve changed no iteration count and cost 30 % more time). In
+stage order (x_k, u_k, x_{k+1} …) M is a symmetric positive definite band matrix of half-bandwidth
+≈ 2nx + nu — one LAPACK banded Cholesky (``dpbtrf``: O(N) work; 0.36 ms at N = 800 against 1.6 ms
+for the banded LU of the KKT matrix) per iteration. Anything but a solution — no convergence, a
+factorisation that fails, a non-finite iterate — is handed to ``fallback`` (Clarabel), so an
+infeasible QP gets its certificate there.
 """
 
 from __future__ import annotations
