@@ -272,6 +272,11 @@ def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: in
     return out
 
 
+def _best(finals: Sequence[tuple[str, Result]]) -> Result:
+    """The best result: optimal before anything else, then the lowest objective."""
+    return min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))
+
+
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
            settings: SearchSettings | None = None, executor: Any = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
@@ -294,15 +299,14 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
                 bar.close()
             finals = [(g.name, r) for g, r in zip(todo, fine)]
             n_starts, t_screen = len(todo), 0.0
-        best = min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))
-        if (screened and st.unscreened > 0 and best.status is Status.OPTIMAL
+        if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
                 and flow_gap(problem, best) > st.unresolved_flow):
             raw = unscreened_guesses(problem, screened, st.unscreened)
             fine = run_tasks(_run, [_Task(explore_local, problem, g) for g in raw], ex, st.jobs)
             finals += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
     optima = distinct_optima(finals, st)
     records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in finals)
-    best = min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))
+    best = _best(finals)
     optimality = best.optimality
     if best.status is Status.OPTIMAL and not optimality.startswith("global"):
         optimality = f"local (best of {n_starts} starts)" if n_starts > 1 else "local (one start)"

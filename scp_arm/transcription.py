@@ -13,7 +13,7 @@ Shapes: ``x`` ``(K, nx)``, ``u`` ``(K, nu)``; Jacobians ``(K, nx, nx)`` and ``(K
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -33,11 +33,23 @@ def double_integrator_rollout(theta0: ArrayLike, v0: ArrayLike, u: Array, h: flo
     return np.concatenate([np.asarray(theta0, dtype=float) + th, v], axis=1)
 
 
-#: the last one-substep RK4 sweep with Jacobians, [key, inputs, (f, ∂f/∂x, ∂f/∂u) per stage, ∂k_j/∂x
-#: and ∂k_j/∂u of the first three stages, its result]: RK4.hessian at the same point (the SCP's exact
-#: Hessian at the iterate whose Jacobians it has, the polish's at its Newton point) reuses the
-#: stages, jacobians_h at the same point again (the KKT check of the returned point) the result
-_SWEEP: list[Any] = []
+class _Sweep(NamedTuple):
+    """One one-substep RK4 sweep with Jacobians: its point, whether it has ∂F/∂h, the stage inputs,
+    (f, ∂f/∂x, ∂f/∂u) per stage, ∂k_j/∂x and ∂k_j/∂u of the first three stages, its result."""
+
+    key: tuple[Any, ...]
+    with_h: bool
+    inputs: list[Array]
+    fjs: list[Any]
+    kxs: list[Array]
+    kus: list[Array]
+    result: tuple[Array, Array, Array, Array]
+
+
+#: the last sweep (at most one): RK4.hessian at the same point (the SCP's exact Hessian at the
+#: iterate whose Jacobians it has, the polish's at its Newton point) reuses its stages,
+#: jacobians_h at the same point again (the KKT check of the returned point) its result
+_SWEEP: list[_Sweep] = []
 
 #: θ̈ = u as ẋ = Ax + Bu with x = (θ, θ̇)
 _DI_A = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
@@ -220,10 +232,10 @@ class RK4:
         ju = np.zeros(lead + (m.nx, m.nu))  # ∂x_s/∂u
         jh = np.zeros(lead + (m.nx,))  # ∂x_s/∂h
         s = float(self.substeps)
-        key = (self._sweep_key(x, u), with_h) if self.substeps == 1 else None
+        key = self._sweep_key(x, u) if self.substeps == 1 else None
         # the same point again (a verification): copies of the last result (∂F/∂h if it has it)
-        if key is not None and _SWEEP and _SWEEP[0][1] >= with_h and _SWEEP[0][0] == key[0]:
-            return tuple(a.copy() for a in _SWEEP[5])  # type: ignore[return-value]
+        if key is not None and _SWEEP and _SWEEP[0].with_h >= with_h and _SWEEP[0].key == key:
+            return tuple(a.copy() for a in _SWEEP[0].result)  # type: ignore[return-value]
         inputs, fjs = [], []
         for _ in range(self.substeps):
             k, a, b = fj = m.f_and_jacobians(x, u)
@@ -254,7 +266,8 @@ class RK4:
             ju = step_x @ ju + step_u
             jx = step_x @ jx
         if key is not None:  # kept for hessian() at the same point (the stages ∂k_j/∂(x, u) before the last)
-            _SWEEP[:] = [key, inputs, fjs, kxs[:3], kus[:3], (x.copy(), jx.copy(), ju.copy(), jh.copy())]
+            result = (x.copy(), jx.copy(), ju.copy(), jh.copy())
+            _SWEEP[:] = [_Sweep(key, with_h, inputs, fjs, kxs[:3], kus[:3], result)]
         return x, jx, ju, jh
 
     def _sweep_key(self, x: Array, u: Array) -> tuple[Any, ...]:
@@ -262,7 +275,7 @@ class RK4:
 
     def _last_sweep(self, x: Array, u: Array) -> tuple[list[Array], list[Any], list[Array], list[Array]] | None:
         """The stages of the last :meth:`jacobians_h` (one substep) if it was at this (x, u), else None."""
-        if self.substeps != 1 or not _SWEEP or _SWEEP[0][0] != self._sweep_key(x, u):
+        if self.substeps != 1 or not _SWEEP or _SWEEP[0].key != self._sweep_key(x, u):
             return None
-        _, inputs, fjs, kxs, kus, _ = _SWEEP
-        return inputs, fjs, kxs, kus
+        sw = _SWEEP[0]
+        return sw.inputs, sw.fjs, sw.kxs, sw.kus

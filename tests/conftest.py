@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import scipy.sparse as sp
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
@@ -41,3 +42,13 @@ def fd_jacobian(fun, z: np.ndarray, eps: float = 1e-6) -> np.ndarray:
         dz[i] = eps
         cols.append((np.asarray(fun(z + dz)) - np.asarray(fun(z - dz))) / (2 * eps))
     return np.stack(cols, axis=-1)
+
+
+def qp_kkt(P, q, A, b, m_eq, y, z):
+    """Stationarity, equality and inequality feasibility, dual sign, complementarity of (y, z)
+    for min ½yᵀPy + qᵀy s.t. A y + s = b, s ∈ {0}^m_eq × R+ (P given as its upper triangle):
+    the QP backends' answers checked by the QP's own conditions."""
+    Pf = P + P.T - sp.diags(P.diagonal())
+    s = b - A @ y
+    return (np.max(np.abs(Pf @ y + q + A.T @ z)), np.max(np.abs(s[:m_eq])), -min(0.0, float(np.min(s[m_eq:]))),
+            -min(0.0, float(np.min(z[m_eq:]))), float(np.max(np.abs(z[m_eq:] * s[m_eq:]))))

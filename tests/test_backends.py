@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from conftest import qp_kkt
 
 from scp_arm import Constraints, InvalidParameterError, PoseBC, SCPSettings, Status, preset, solve
 from scp_arm.scp import backend as be
@@ -36,15 +37,6 @@ def _captured(problem, monkeypatch):
     return r, seen
 
 
-def _kkt(P, q, A, b, m_eq, y, z):
-    """Stationarity, equality and inequality feasibility, dual sign, complementarity of (y, z)
-    for min ½yᵀPy + qᵀy s.t. A y + s = b, s ∈ {0}^m_eq × R+ (P given as its upper triangle)."""
-    Pf = P + P.T - sp.diags(P.diagonal())
-    s = b - A @ y
-    return (np.max(np.abs(Pf @ y + q + A.T @ z)), np.max(np.abs(s[:m_eq])), -min(0.0, float(np.min(s[m_eq:]))),
-            -min(0.0, float(np.min(z[m_eq:]))), float(np.max(np.abs(z[m_eq:] * s[m_eq:]))))
-
-
 @pytest.mark.parametrize("name", PROBLEMS)
 def test_piqp_answers_the_engines_qps_as_clarabel_does(name, monkeypatch):
     r, seen = _captured(PROBLEMS[name], monkeypatch)
@@ -65,7 +57,7 @@ def test_piqp_answers_the_engines_qps_as_clarabel_does(name, monkeypatch):
         # the multipliers mapped back to A's rows: the QP's KKT conditions at PIQP's point
         zs = 1.0 + np.max(np.abs(out.z))
         bs = 1.0 + np.max(np.abs(b))
-        stat, eq, ineq, sign, comp = _kkt(P, q, A, b, m_eq, out.y, out.z)
+        stat, eq, ineq, sign, comp = qp_kkt(P, q, A, b, m_eq, out.y, out.z)
         assert stat <= 1e-7 * zs and eq <= 1e-8 * bs and ineq <= 1e-8 * bs
         assert sign == 0.0 and comp <= 1e-7 * zs * bs
         compared += 1

@@ -5,20 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from conftest import qp_kkt
 
 from scp_arm import Arm, Constraints, JointBC, SCPSettings, Status, preset, solve
 from scp_arm.scp import banded_ipm as bi
 from scp_arm.scp.backend import ClarabelBackend, banded_ipm_applies
-
-
-def _kkt(P, q, A, b, m_eq, y, z):
-    """Stationarity, equality and inequality feasibility, dual sign, complementarity of (y, z)
-    for min ½yᵀPy + qᵀy s.t. A y + s = b, s ∈ {0}^m_eq × R+ (P given as its upper triangle)."""
-    Pf = P + P.T - sp.diags(P.diagonal())
-    s = b - A @ y
-    return (np.max(np.abs(Pf @ y + q + A.T @ z)), np.max(np.abs(s[:m_eq])), -min(0.0, float(np.min(s[m_eq:]))),
-            -min(0.0, float(np.min(z[m_eq:]))), float(np.max(np.abs(z[m_eq:] * s[m_eq:]))))
 
 
 def _captured(problem, monkeypatch):
@@ -62,7 +53,7 @@ def test_the_banded_ipm_answers_the_engines_qps_as_clarabel_does(name, monkeypat
         scale = 1.0 + abs(ref.objective)
         assert abs(out.objective - ref.objective) <= 1e-8 * scale
         zs, bs = 1.0 + np.max(np.abs(out.z)), 1.0 + np.max(np.abs(b))
-        stat, eq, ineq, sign, comp = _kkt(P, q, A, b, m_eq, out.y, out.z)
+        stat, eq, ineq, sign, comp = qp_kkt(P, q, A, b, m_eq, out.y, out.z)
         assert stat <= 1e-8 * zs and eq <= 1e-8 * bs and ineq == 0.0  # strictly inside the box
         assert sign == 0.0 and comp <= 1e-8 * zs * bs
         answered += 1

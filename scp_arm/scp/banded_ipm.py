@@ -135,35 +135,39 @@ class BandedIPMBackend:
         self.fallbacks += 1
         return self.fallback.solve(P, q, A, b)
 
-    def _solve(self, P: sp.csc_matrix, q: Array, A: sp.csc_matrix, b: Array) -> QPSolution | None:
-        lay, tol = self.lay, self.tol
-        mp = self._maps
+    def _free_qp(self, P: sp.csc_matrix, q: Array, A: sp.csc_matrix, b: Array) -> _FreeQP | None:
+        """The QP in the free variables (stage order), the held ones' terms moved to q and e, and
+        M's band without Σ; None when a held value or the box is inconsistent (Clarabel says why)."""
+        lay, mp = self.lay, self._maps
         assert mp is not None
         n, nf, kd, free = lay.n, mp.nf, mp.kd, mp.free
-        Pff, Pfh, Ef, Eft, Eh = (mp.load(m, P.data if m is mp.p_ff or m is mp.p_fh else A.data)
-                                 for m in (mp.p_ff, mp.p_fh, mp.e_f, mp.e_ft, mp.e_h))
         ub_all, lb_all = np.full(n, np.inf), np.full(n, -np.inf)
         ub_all[lay.hi_vars] = b[lay.hi_rows]
         lb_all[lay.lo_vars] = -b[lay.lo_rows]
         y_all = np.zeros(n)
         y_all[lay.bc_vars] = fv = b[lay.bc_rows]
-        slack = tol * (1.0 + np.abs(fv))
+        slack = self.tol * (1.0 + np.abs(fv))
         if np.any(fv > ub_all[lay.bc_vars] + slack) or np.any(fv < lb_all[lay.bc_vars] - slack):
             return None
-        # the QP in the free variables (stage order): the held ones' terms moved to q and e
-        qf = q[free] + Pfh @ y_all
-        e = b[lay.dyn_rows] - Eh @ y_all
         ub, lb = ub_all[free], lb_all[free]
         if np.any(lb >= ub):
             return None
-        iu_idx, il_idx = np.flatnonzero(np.isfinite(ub)), np.flatnonzero(np.isfinite(lb))
-        # every free variable boxed (the trust region's QPs): slices, not index arrays
-        iu: Any = slice(None) if iu_idx.size == nf else iu_idx
-        il: Any = slice(None) if il_idx.size == nf else il_idx
-        n_c = max(iu_idx.size + il_idx.size, 1)
         ab0 = np.bincount(mp.band_e, weights=A.data[mp.e_a] * A.data[mp.e_b] / DELTA, minlength=(kd + 1) * nf)
         ab0 += np.bincount(mp.band_p, weights=P.data[mp.p_up], minlength=(kd + 1) * nf)
-        ab0 = ab0.reshape(kd + 1, nf)
+        iu_idx, il_idx = np.flatnonzero(np.isfinite(ub)), np.flatnonzero(np.isfinite(lb))
+        return _FreeQP(mp.load(mp.p_ff, P.data), mp.load(mp.e_f, A.data), mp.load(mp.e_ft, A.data),
+                       q[free] + mp.load(mp.p_fh, P.data) @ y_all, b[lay.dyn_rows] - mp.load(mp.e_h, A.data) @ y_all,
+                       ub, lb, ab0.reshape(kd + 1, nf).astype(float, copy=False), y_all, iu_idx, il_idx)
+
+    def _solve(self, P: sp.csc_matrix, q: Array, A: sp.csc_matrix, b: Array) -> QPSolution | None:
+        qp = self._free_qp(P, q, A, b)
+        if qp is None:
+            return None
+        mp = self._maps
+        assert mp is not None
+        tol, nf, free = self.tol, mp.nf, mp.free
+        Pff, Ef, Eft, qf, e, ub, lb = qp.P, qp.E, qp.Et, qp.q, qp.e, qp.ub, qp.lb
+        iu_idx, il_idx, iu, il, n_c = qp.iu_idx, qp.il_idx, qp.iu, qp.il, qp.n_c
         scale_q = 1.0 + float(np.max(np.abs(qf), initial=0.0))
         scale_e = 1.0 + float(np.max(np.abs(e), initial=0.0))
         both = np.isfinite(ub) & np.isfinite(lb)
@@ -171,16 +175,6 @@ class BandedIPMBackend:
         y = np.clip(np.zeros(nf), lb + margin, ub - margin)
         lam = np.zeros(e.size)
         zu, zl = np.ones(iu_idx.size), np.ones(il_idx.size)
-        sig = np.zeros(nf)
-
-        def newton(r1: Array, r2: Array, chol: Array) -> tuple[Array, Array] | None:
-            """Δy, Δλ of [P + Σ, Eᵀ; −δ... ] — the regularised system's solution (its error O(δ) is
-            the interior point's to absorb: its residuals are measured exactly)."""
-            x, info = lapack.dpbtrs(chol, r1 + Eft @ (r2 / DELTA))
-            if info != 0:
-                return None
-            return x, (Ef @ x - r2) / DELTA
-
         for it in range(MAX_ITER):
             su, sl = ub[iu] - y[iu], y[il] - lb[il]
             py = Pff @ y
@@ -196,36 +190,12 @@ class BandedIPMBackend:
                     and float(np.max(np.abs(r_p), initial=0.0)) <= tol * scale_e
                     and gap <= tol * (1.0 + abs(obj))):
                 self.iterations = it
-                y_all[free] = y
-                return self._solution(P, q, A, y_all, lam, zu, zl, free[iu_idx], free[il_idx])
-            sig[:] = 0.0
-            sig[iu] += zu / su
-            sig[il] += zl / sl
-            ab = np.asfortranarray(ab0)
-            ab[kd] += sig
-            chol, info = lapack.dpbtrf(ab, overwrite_ab=1)
-            if info != 0:
+                qp.y_all[free] = y
+                return self._solution(P, q, A, qp.y_all, lam, zu, zl, free[iu_idx], free[il_idx])
+            d = qp.direction(grad, r_p, su, sl, zu, zl, mu)
+            if d is None:
                 return None
-            out = newton(-grad, -r_p, chol)  # predictor (σ = 0)
-            if out is None:
-                return None
-            dy = out[0]
-            dzu = -zu + zu / su * dy[iu]
-            dzl = -zl - zl / sl * dy[il]
-            a = _step(su, -dy[iu], sl, dy[il], zu, dzu, zl, dzl)
-            mu_aff = ((su - a * dy[iu]) @ (zu + a * dzu) + (sl + a * dy[il]) @ (zl + a * dzl)) / n_c
-            sigma = min((mu_aff / mu) ** 3, 1.0) if mu > 0 else 0.0
-            tu = sigma * mu + dy[iu] * dzu  # targets of s·z: σμ − Δs_aff Δz_aff (Δs_u = −Δy)
-            tl = sigma * mu - dy[il] * dzl
-            rhs = -grad
-            rhs[iu] -= tu / su
-            rhs[il] += tl / sl
-            out = newton(rhs, -r_p, chol)  # corrector
-            if out is None:
-                return None
-            dy, dlam = out
-            dzu = (tu - su * zu + zu * dy[iu]) / su
-            dzl = (tl - sl * zl - zl * dy[il]) / sl
+            dy, dlam, dzu, dzl = d
             a = STEP_FRACTION * _step(su, -dy[iu], sl, dy[il], zu, dzu, zl, dzl)
             y = y + a * dy
             lam = lam + a * dlam
@@ -252,6 +222,81 @@ class BandedIPMBackend:
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(z))):
             return None
         return QPSolution("Solved", y, z, 0.5 * float(py @ y) + float(q @ y))
+
+
+@dataclass(frozen=True)
+class _FreeQP:
+    """One QP in the free variables: P_ff, E_f, E_fᵀ (CSR), q and the dynamics' right-hand side
+    with the held values' terms moved over, the box, M's band without Σ ``(kd+1, nf)``, every
+    variable's value so far (the held ones' set), the boxed variables' indices; Mehrotra's
+    direction from its iterate."""
+
+    P: sp.csr_matrix
+    E: sp.csr_matrix
+    Et: sp.csr_matrix
+    q: Array
+    e: Array
+    ub: Array
+    lb: Array
+    band: Array
+    y_all: Array
+    iu_idx: Ints
+    il_idx: Ints
+
+    @property
+    def iu(self) -> Any:
+        """The variables with an upper bound: a slice when all are (the trust region's QPs)."""
+        return slice(None) if self.iu_idx.size == self.q.size else self.iu_idx
+
+    @property
+    def il(self) -> Any:
+        return slice(None) if self.il_idx.size == self.q.size else self.il_idx
+
+    @property
+    def n_c(self) -> int:
+        """Complementarity pairs (at least 1)."""
+        return max(self.iu_idx.size + self.il_idx.size, 1)
+
+    def newton(self, r1: Array, r2: Array, chol: Array) -> tuple[Array, Array] | None:
+        """Δy, Δλ of [P + Σ, Eᵀ; E, −δI] [Δy; Δλ] = [r1; r2] through M's factor (the O(δ) error
+        is the interior point's to absorb: its residuals are measured on the exact system)."""
+        x, info = lapack.dpbtrs(chol, r1 + self.Et @ (r2 / DELTA))
+        if info != 0:
+            return None
+        return x, (self.E @ x - r2) / DELTA
+
+    def direction(self, grad: Array, r_p: Array, su: Array, sl: Array, zu: Array, zl: Array, mu: float
+                  ) -> tuple[Array, Array, Array, Array] | None:
+        """Mehrotra's (Δy, Δλ, Δz_u, Δz_l): one factorisation of M, the predictor (σ = 0),
+        then the corrector with σ = (μ_aff/μ)³ and the second-order term."""
+        iu, il = self.iu, self.il
+        sig = np.zeros(self.q.size)  # Σ = z_u/s_u + z_l/s_l
+        sig[iu] += zu / su
+        sig[il] += zl / sl
+        ab = np.array(self.band, order="F")  # a copy: M without Σ is kept for the next iteration
+        ab[-1] += sig
+        chol, info = lapack.dpbtrf(ab, overwrite_ab=1)
+        if info != 0:
+            return None
+        out = self.newton(-grad, -r_p, chol)
+        if out is None:
+            return None
+        dy = out[0]
+        dzu = -zu + zu / su * dy[iu]
+        dzl = -zl - zl / sl * dy[il]
+        a = _step(su, -dy[iu], sl, dy[il], zu, dzu, zl, dzl)
+        mu_aff = ((su - a * dy[iu]) @ (zu + a * dzu) + (sl + a * dy[il]) @ (zl + a * dzl)) / self.n_c
+        sigma = min((mu_aff / mu) ** 3, 1.0) if mu > 0 else 0.0
+        tu = sigma * mu + dy[iu] * dzu  # targets of s·z: σμ − Δs_aff Δz_aff (Δs_u = −Δy)
+        tl = sigma * mu - dy[il] * dzl
+        rhs = -grad
+        rhs[iu] -= tu / su
+        rhs[il] += tl / sl
+        out = self.newton(rhs, -r_p, chol)
+        if out is None:
+            return None
+        dy, dlam = out
+        return dy, dlam, (tu - su * zu + zu * dy[iu]) / su, (tl - sl * zl - zl * dy[il]) / sl
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Literal
+from typing import Literal, get_args
 
 from ..errors import InvalidParameterError
 
@@ -78,8 +78,10 @@ class SCPSettings:
                 raise InvalidParameterError(f.name, v, "must be >= 0" if f.name == "proximal" else "must be > 0")
         if self.hessian not in (None, "cost", "exact"):
             raise InvalidParameterError("hessian", self.hessian, "must be 'cost', 'exact' or None")
-        if self.qp_backend not in ("auto", "clarabel", "piqp", "banded"):
-            raise InvalidParameterError("qp_backend", self.qp_backend, "must be 'auto', 'clarabel', 'piqp' or 'banded'")
+        kinds = get_args(QPBackendKind)
+        if self.qp_backend not in kinds:
+            raise InvalidParameterError("qp_backend", self.qp_backend,
+                                        "must be " + ", ".join(f"'{k}'" for k in kinds[:-1]) + f" or '{kinds[-1]}'")
 
     def for_problem(self, flat_cost: bool, linear_dynamics: bool = False) -> SCPSettings:
         """These settings with every ``None`` resolved for a cost with flat directions (free
