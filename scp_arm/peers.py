@@ -128,7 +128,7 @@ def _stage_order(N: int) -> Array:
     return np.concatenate(order)
 
 
-def _fatrop_nlp(problem: Problem) -> tuple[dict[str, Any], Array]:
+def _fatrop_nlp(problem: Problem) -> tuple[dict[str, Any], np.ndarray]:
     """FATROP's form of a fixed-time problem without path constraints: stage-wise variables, the
     gap-closing constraints x_{k+1} − F(x_k, u_k) in stage order, the boundary conditions as bounds;
     (the NLP, the permutation from our variable order)."""
@@ -175,7 +175,7 @@ class IpoptPeer:
             raise ValueError("the IPOPT peer handles joint-space problems (compile poses by IK first)")
         t0 = time.perf_counter()
         self.problem, self.method = problem, method
-        self.order: Array | None = None  # FATROP's variable order, when it differs from ours
+        self.order: np.ndarray | None = None  # FATROP's variable order, when it differs from ours
         if method == "fatrop":
             self._build_stagewise(problem, "fatrop", print_level, tol, options)
             self.build_time_s = time.perf_counter() - t0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scp_arm import Arm, Constraints, ControlMode, PoseBC, Status, preset, solve, solve_ee_pose
+from scp_arm import Arm, Constraints, ControlMode, JointBC, PoseBC, Status, preset, solve, solve_ee_pose
 from scp_arm.poses import compile_pose
 
 ARM = Arm()
@@ -117,3 +117,23 @@ def test_branch_violating_a_bound_is_reported_not_solved():
     statuses = {b.goal_branch: b.status for b in r.branches}
     assert Status.INFEASIBLE in statuses.values() and r.status is Status.OPTIMAL
     assert any("violates a constraint" in b.reason for b in r.branches)
+
+
+def test_up_branch_on_a_long_grid_converges_in_few_convex_solves():
+    # The up branch's optimum rides the θ2 limit over an arc, touching it at some nodes and staying
+    # 1e-5…1e-4 below at others; the set of touching nodes changes from one QP to the next. With the
+    # held bounds augmented in the convexified Hessian (or the cost Hessian) the SCP took 46 convex
+    # solves at N = 800, converging linearly (ratio ≈ 0.7); with only the active ground rows
+    # augmented at a larger ρ (Finsler's threshold grows with N), 8.
+    problem = preset("ee-pose", N=800, goal=PoseBC(0.4, 0.4, None, label="posef"))
+    start, goal = compile_pose(ARM, problem.start, "start"), compile_pose(ARM, problem.goal, "goal")
+    (s,) = start.solutions
+    up = next(g for g in goal.solutions if g.elbow == "up")
+    sub = problem.replace(start=JointBC(s.theta, label="theta0"), goal=JointBC(up.theta, label="thetaf"))
+    r = solve(sub, starts=1, verify_continuous=False)
+    assert r.status is Status.OPTIMAL
+    assert r.iterations <= 10
+    assert r.objective == pytest.approx(249.2286517, rel=1e-8)
+    # the forearm against its limit (π − 0.1) over an arc, the elbow touching the ground
+    assert np.max(r.x[:, 1]) == pytest.approx(np.pi - 0.1, abs=1e-9)
+    assert np.sum(np.pi - 0.1 - r.x[:, 1] < 1e-3) > 200

@@ -274,3 +274,21 @@ def test_settings_are_validated_when_built(bad):
     with pytest.raises(InvalidParameterError, match=next(iter(bad))):
         SCPSettings(**bad)
     SCPSettings(proximal=0.0, lean_qp=False, verbose=True)  # valid ones pass
+
+
+def test_hessian_tries_hold_bounds_late_while_they_change_and_skip_repeats():
+    # ρ, 100ρ, then the active inequalities' faces up to 10⁴ρ before any bound is held while the
+    # held bounds change from QP to QP; once settled, the bounds before 10⁴ρ; an augmentation
+    # with nothing to augment is not tried
+    from scp_arm.scp.convexify import hessian_tries
+
+    plain = [(1.0, False, False), (1e2, False, False)]
+    for settled in (False, True):
+        assert hessian_tries(False, False, settled) == plain
+        # bounds alone: the same as before the inequalities' tries existed, no 10⁴ρ
+        assert hessian_tries(False, True, settled) == plain + [(1.0, False, True), (1e2, False, True)]
+    assert hessian_tries(True, True, False) == [(1.0, False, False), (1.0, True, False), (1e2, False, False),
+                                                (1e2, True, False), (1e4, True, False), (1.0, True, True),
+                                                (1e2, True, True)]
+    assert hessian_tries(True, True, True) == plain + [(1.0, True, True), (1e2, True, True), (1e4, True, False)]
+    assert hessian_tries(True, False, True) == plain + [(1.0, True, False), (1e2, True, False), (1e4, True, False)]

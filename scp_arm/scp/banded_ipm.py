@@ -205,7 +205,7 @@ class BandedIPMBackend:
         return None
 
     def _solution(self, P: sp.csc_matrix, q: Array, A: sp.csc_matrix, y: Array, lam: Array,
-                  zu: Array, zl: Array, iu: Array, il: Array) -> QPSolution | None:
+                  zu: Array, zl: Array, iu: Ints, il: Ints) -> QPSolution | None:
         """The answer in the backend's terms: y, every row's multiplier (a held variable's from
         its stationarity), the objective."""
         lay = self.lay

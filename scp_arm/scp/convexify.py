@@ -3,9 +3,18 @@
 Near a solution (defect below ``exact_below``, multipliers known) the Hessian is
 H = ∇²J + ∇²(μᵀF) + Σ λ∇²(inequalities), augmented by ρ(CᵀC + EᵀE): zero on every step that
 satisfies the linearised dynamics and boundary conditions, and positive definite (Finsler) when
-H is positive on their null space. Tried with ρ and 100ρ; then with the active bounds and
-inequalities augmented too (that holds them on their face, so only when needed). When no try is
-positive definite the cost Hessian is used.
+H is positive on their null space. Finsler's threshold on ρ grows with the grid (the dynamics
+Jacobian's smallest singular values fall like 1/N), and where the Lagrangian is negative on that
+null space only the active constraints' faces make it positive. The tries (:func:`hessian_tries`):
+ρ and 100ρ; with the active nonconvex inequalities augmented too (ρGᵀG: steps that leave such a
+face pay for it, so only when needed), up to 10⁴ρ; with the bounds the last QP held augmented as
+well — early when the last two QPs held the same bounds, last while they change. A held bound
+can move only by a sliver per iteration, and on a contact arc the held bounds can change at
+every QP: the pose problem's up branch rides the θ2 limit, touching it at some nodes and 1e-4
+below at others, and at N = 800 its SCP took 46 convex solves with those bounds held (or the
+cost Hessian), converging linearly, against 8 with the ground rows' faces alone at 10⁴ρ.
+When no try is positive definite
+the cost Hessian is used.
 """
 
 from __future__ import annotations
@@ -21,7 +30,17 @@ from .program import Evaluation
 from .state import Run
 from .subqp import SubQP
 
-__all__ = ["HessianChoice", "active_inequalities", "choose_hessian"]
+__all__ = ["HessianChoice", "active_inequalities", "choose_hessian", "hessian_tries"]
+
+
+#: the convexification's tries in order, (factor of ρ, active inequalities augmented, held bounds too):
+#: while the held bounds change from QP to QP, the inequalities' faces alone up to 10⁴ρ before any bound
+#: is held; once the last two QPs held the same bounds, the bounds (with the faces) before 10⁴ρ
+_TRIES_UNSETTLED: tuple[tuple[float, bool, bool], ...] = (
+    (1.0, False, False), (1.0, True, False), (1e2, False, False), (1e2, True, False), (1e4, True, False),
+    (1.0, True, True), (1e2, True, True))
+_TRIES_SETTLED: tuple[tuple[float, bool, bool], ...] = (
+    (1.0, False, False), (1e2, False, False), (1.0, True, True), (1e2, True, True), (1e4, True, False))
 
 
 @dataclass(frozen=True)
@@ -39,6 +58,23 @@ class HessianChoice:
     def apply(self, qp: SubQP) -> None:
         qp.set_hessian(self.blocks, self.ev, self.rho, self.active)
         qp.aug_ineq = self.aug_rows
+
+
+def hessian_tries(has_ineq: bool, has_bounds: bool, settled: bool) -> list[tuple[float, bool, bool]]:
+    """The convexification's tries (factor of ρ, augment the active inequalities, augment the held
+    bounds) in order, each a different P; ``settled``: the last two QPs held the same bounds. A try
+    whose augmentation has nothing to augment is left out: without active inequalities 10⁴ρ is
+    not tried, and the tries are ρ, 100ρ, then the held bounds with ρ and 100ρ (measured: 10⁴ρ on
+    the torque move at N = 800 replaced the cost Hessian at an early iterate and cost a convex
+    solve)."""
+    out: list[tuple[float, bool, bool]] = []
+    for factor, ineq, bounds in (_TRIES_SETTLED if settled else _TRIES_UNSETTLED):
+        if ineq and not has_ineq and not (bounds and has_bounds):
+            continue
+        t = (factor, ineq and has_ineq, bounds and has_bounds)
+        if t not in out:
+            out.append(t)
+    return out
 
 
 def active_inequalities(run: Run, ev: Evaluation) -> tuple[Array, Array]:
@@ -88,10 +124,11 @@ def choose_hessian(run: Run) -> HessianChoice:
         on_bound &= np.logical_or(*run.bound_hint)
     act_g, act_c = active_inequalities(run, run.ev)
     choice = cost
-    for rho_t, with_active in ((rho, False), (100.0 * rho, False), (rho, True), (100.0 * rho, True)):
-        blocks = hl + _inequality_augmentation(run, act_g, act_c, rho_t) if with_active else hl
-        trial = HessianChoice(hl, blocks, run.ev, rho_t, on_bound.astype(float) if with_active else None,
-                              (act_g, act_c) if with_active else None, exact=True)
+    for factor, ineq, bounds in hessian_tries(bool(act_g.any() or act_c.any()), bool(on_bound.any()), run.settled):
+        rho_t = factor * rho
+        blocks = hl + _inequality_augmentation(run, act_g, act_c, rho_t) if ineq else hl
+        trial = HessianChoice(hl, blocks, run.ev, rho_t, on_bound.astype(float) if bounds else None,
+                              (act_g, act_c) if ineq else None, exact=True)
         trial.apply(qp)
         if qp.box_hessian_positive():  # P on (dx, du, dp) is the same in every variant
             choice = trial

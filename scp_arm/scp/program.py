@@ -62,7 +62,7 @@ class NLP:
     #: F is affine in (x, u) and independent of p: a flat cost then needs no proximal term
     linear_dynamics: bool = False
 
-    def jacobian_masks(self) -> dict[str, Array]:
+    def jacobian_masks(self) -> dict[str, np.ndarray]:
         """The sparsity masks of every Jacobian block (see ``sparsity``)."""
         shapes = {"A": (self.nx, self.nx), "B": (self.nx, self.nu), "P": (self.nx, self.n_p),
                   "G": (self.n_state_ineq, self.nx), "Cx": (self.n_stage_ineq, self.nx),

@@ -90,7 +90,7 @@ class _Triplets:
         self.slots: dict[str, slice] = {}
         self.nnz = 0
 
-    def add(self, name: str, r: Ints, c: Ints, const: float | None = None, mask: Array | None = None) -> None:
+    def add(self, name: str, r: Ints, c: Ints, const: float | None = None, mask: np.ndarray | None = None) -> None:
         """Entries (r, c) broadcast together; ``mask`` keeps only those of a per-stage Jacobian
         block (shape: the trailing dimensions) that can be nonzero."""
         r, c = np.broadcast_arrays(np.asarray(r, dtype=np.int64), np.asarray(c, dtype=np.int64))
@@ -487,7 +487,7 @@ class SubQP:
             if idx.size:
                 self.q[:nb] -= self.aug_rho * (self.A[idx, :nb].T @ self.b[idx])
 
-    def _augmented_rows(self) -> Array:
+    def _augmented_rows(self) -> Ints:
         if self.aug_ineq is None:
             return np.zeros(0, dtype=np.int64)
         act_g, act_c = self.aug_ineq
