@@ -24,7 +24,12 @@ the search:
    best-screened starts are then solved by SCP as they are (measured on the study's 150 moves:
    18 triggered, 2 better optima — seed 5 move 28 at IPOPT×40's best, seed 2 move 22 14 % lower —, none worse,
    +22 % convex solves in all, 0.5 s of wall time on each triggered move);
-5. merges the optima found into distinct ones (objective and trajectory distance) and returns
+5. resumes, from its last iterate, each of the ``resume`` cheapest runs that ran out of convex
+   solves while cheaper than the best optimum found and nearly feasible (defect at most
+   ``resume_defect``): it was converging into a cheaper basin when its budget ended (measured on
+   the study's 210 moves: 2 triggered, one better optimum — seed 2 move 26 24.37 → 5.714, where a
+   refinement stopped at J 5.704 with defect 0.03 and its resumption converged in 4 solves);
+6. merges the optima found into distinct ones (objective and trajectory distance) and returns
    the best, with every start and every distinct optimum recorded, saying what it is:
    "local (best of K starts)".
 
@@ -53,7 +58,8 @@ from .result import LocalOptimum, Result, StartRecord, Status, start_record
 from .screen import Screened, ScreenSettings, fine_guess, screen
 
 __all__ = ["SearchSettings", "SolveLocal", "best_screened", "distinct_optima", "flow_gap", "path_description",
-           "run_tasks", "screen_record", "screenable", "search", "start_record", "unscreened_guesses"]
+           "resumable", "run_tasks", "screen_record", "screenable", "search", "start_record",
+           "unscreened_guesses"]
 
 #: one local solve of a joint-space problem from a guess (picklable for worker processes)
 SolveLocal = Callable[[Problem, Guess], Result]
@@ -80,6 +86,9 @@ class SearchSettings:
     # may exploit the integrator, which the screen's smooth paths do not see — the unscreened stage runs
     unscreened: int = 6  # unscreened starts then (the raw guesses of the best-screened starts, every grid's
     # ranks interleaved), each solved by SCP on the problem's grid from the guess itself
+    resume: int = 2  # runs out of convex solves that are cheaper than the best optimum and nearly feasible
+    # (dynamics defect <= resume_defect) are resumed from their last iterate, the cheapest this many
+    resume_defect: float = 0.1  # [state units]
     jobs: int | None = None  # worker processes; None: all cores; 1: in this process
     progress: bool | None = False  # a progress bar over the starts on stderr (None: when stderr is a terminal)
 
@@ -272,6 +281,22 @@ def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: in
     return out
 
 
+def resumable(problem: Problem, finals: Sequence[tuple[str, Result]], st: SearchSettings) -> list[Guess]:
+    """The last iterates of the runs that ran out of convex solves while cheaper than the best
+    optimum found (by more than ``same_objective``) and nearly feasible (dynamics defect at most
+    ``resume_defect``), the cheapest ``resume`` of them, as guesses to resume from: such a run was
+    converging into a cheaper basin when its budget ended."""
+    opt = [r.objective for _, r in finals if r.status is Status.OPTIMAL]
+    incumbent = min(opt) if opt else math.inf
+    cut = incumbent - st.same_objective * (1.0 + abs(incumbent)) if opt else math.inf
+    todo = [(r.objective, name, r) for name, r in finals
+            if r.status is Status.MAX_ITERATIONS and r.history and r.history[-1].defect <= st.resume_defect
+            and r.objective < cut and np.all(np.isfinite(r.x)) and np.all(np.isfinite(r.u))]
+    todo.sort(key=lambda t: t[0])
+    return [Guess(f"{name} (resumed)", r.x, r.u, r.T, how="the last iterate of a run out of convex solves")
+            for _, name, r in todo[:st.resume]]
+
+
 def _best(finals: Sequence[tuple[str, Result]]) -> Result:
     """The best result: optimal before anything else, then the lowest objective."""
     return min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))
@@ -304,6 +329,9 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             raw = unscreened_guesses(problem, screened, st.unscreened)
             fine = run_tasks(_run, [_Task(explore_local, problem, g) for g in raw], ex, st.jobs)
             finals += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
+        if len(finals) > 1 and st.resume > 0 and (again := resumable(problem, finals, st)):
+            fine = run_tasks(_run, [_Task(explore_local, problem, g) for g in again], ex, st.jobs)
+            finals += [(g.name, r) for g, r in zip(again, fine)]
     optima = distinct_optima(finals, st)
     records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in finals)
     best = _best(finals)

@@ -209,3 +209,46 @@ def test_unscreened_guesses_interleave_the_grids_ranks():
     # grid 24 ranks: direct (the default guess, solved anyway), 5, 7, 9; grid 32: 7, 11, 5
     assert got == [names[7], names[5], names[11], names[9]]
     assert all(g.x.shape == (31, 4) for g in unscreened_guesses(problem, screened, 2))
+
+
+def test_a_run_out_of_convex_solves_resumes_from_its_last_iterate():
+    # the seed's move, cut after 3 convex solves: MAX_ITERATIONS, its last iterate kept; solved
+    # again from that iterate it reaches the optimum of the uninterrupted run
+    from scp_arm.scp.settings import SCPSettings
+
+    problem = preset("torque", N=50)
+    full = solve(problem, starts=1, verify_continuous=False)
+    cut = solve(problem, starts=1, verify_continuous=False, scp_settings=SCPSettings(max_iterations=3))
+    assert cut.status is Status.MAX_ITERATIONS and cut.history[-1].cost == pytest.approx(cut.objective, rel=1e-12)
+    again = solve(problem, guess=(cut.x, cut.u), verify_continuous=False)
+    assert again.status is Status.OPTIMAL
+    assert again.objective == pytest.approx(full.objective, rel=1e-9)  # 147.2104506
+    assert again.iterations < full.iterations  # it went on from where it stopped (3 more solves, not 6)
+
+
+def test_resumable_runs_are_cheaper_than_the_best_optimum_and_nearly_feasible():
+    from dataclasses import replace
+
+    from scp_arm.search import SearchSettings, resumable
+    from scp_arm.status import IterationRecord
+
+    problem = preset("torque", N=20)
+    r = solve(problem, starts=1, verify_continuous=False)  # optimal, J ≈ 150
+
+    def run_out(objective: float, defect: float):
+        rec = IterationRecord(100, objective, 0.0, defect, 1e-2, 0.5, True, 0.0, 100)
+        return replace(r, status=Status.MAX_ITERATIONS, objective=objective, history=(rec,))
+
+    finals = [("best", r), ("cheap, nearly feasible", run_out(0.5 * r.objective, 0.05)),
+              ("cheaper, nearly feasible", run_out(0.4 * r.objective, 0.09)),
+              ("cheapest, far from feasible", run_out(0.1 * r.objective, 2.0)),
+              ("nearly feasible, dearer", run_out(1.1 * r.objective, 1e-3)),
+              ("cheap too", run_out(0.6 * r.objective, 1e-3))]
+    st = SearchSettings()
+    got = resumable(problem, finals, st)
+    assert [g.name for g in got] == ["cheaper, nearly feasible (resumed)", "cheap, nearly feasible (resumed)"]
+    assert len(got) == st.resume and got[0].x is finals[2][1].x
+    assert [g.name for g in resumable(problem, finals, replace(st, resume_defect=0.06, resume=5))] == [
+        "cheap, nearly feasible (resumed)", "cheap too (resumed)"]
+    # no optimum at all: every nearly feasible run out of solves is a candidate
+    assert len(resumable(problem, finals[1:], replace(st, resume=5))) == 4
