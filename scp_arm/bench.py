@@ -52,7 +52,8 @@ ROWS: dict[str, Row] = {
     # SCP even where the relaxation certifies T*, from the default guess (one start, as IPOPT gets)
     "time-scp": Row("time", {"relaxation_first": False, "starts": 1}),
     "ee-pose": Row("ee-pose", {}),  # the default search per IK branch
-    "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets (branches side by side)
+    "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets (solve's default:
+    # branches side by side from N = POSE_SIDE_BY_SIDE_MIN_N)
     "ee-pose-1-serial": Row("ee-pose", {"starts": 1, "jobs": 1}),  # ... one branch after the other, one core
     # the process `scp-arm solve torque --starts 1 --N n` against `python -c "import numpy, scipy.sparse,
     # scipy.linalg, clarabel"` (what any such tool must load): start-up included
@@ -323,6 +324,7 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
 
     from ._io import atomic_write_text
     from .plotting import plot_bench, save_figure
+    from .solve import POSE_SIDE_BY_SIDE_MIN_N
 
     out = Path(out)
     fig = plot_bench(rows)
@@ -347,7 +349,8 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
             "`torque-search` is our default global search (screen + SCP refinements, 2 worker processes) "
             "against IPOPT from 40 starts of its own (its own time summed over the starts), at N = 60 and "
             "100; `ee-pose` is our default search per IK branch; `ee-pose-1` one guess per branch, the work "
-            "IPOPT gets, the branches side by side on 2 worker processes as `solve` runs them by default, "
+            "IPOPT gets, as `solve` runs it by default (the branches side by side on 2 worker processes from N = "
+            f"{POSE_SIDE_BY_SIDE_MIN_N}, one after the other below it), "
             "and `ee-pose-1-serial` the same one branch after the other in this process (IPOPT's own time "
             "is summed over the branches, one core). `own / ours` > 1 means we are faster than the peer's "
             "own solver time.\n\n"

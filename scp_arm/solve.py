@@ -32,10 +32,19 @@ if TYPE_CHECKING:
     from .convex import QPSettings
     from .search import SearchSettings
 
-__all__ = ["FREE_TIME_STARTS", "check_solver", "solve", "solve_accel", "solve_ee_pose", "solve_time", "solve_torque"]
+__all__ = ["FREE_TIME_STARTS", "POSE_SIDE_BY_SIDE_MIN_N", "check_solver", "solve", "solve_accel", "solve_ee_pose",
+           "solve_time", "solve_torque"]
 
 #: starts of the default search for free final time (each a long SCP run)
 FREE_TIME_STARTS = 3
+
+
+#: below this grid the IK combinations of a one-start pose problem run one after the other unless
+#: ``jobs`` or ``executor`` is given: forking workers costs more than it saves there (measured, the
+#: relaxed ee-pose problem, two combinations: serial against side by side on 2 workers 105 / 170 ms
+#: and 148 / 188 ms at N = 50, 211 / 261 and 282 / 294 ms at N = 100, 519 / 454 and 678 / 571 ms at
+#: N = 200 — two bench runs; the processes run 1.5–1.7× slower side by side on this machine's 2 cores)
+POSE_SIDE_BY_SIDE_MIN_N = 150
 
 
 def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = None, executor: Any = None,
@@ -50,7 +59,9 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     starts)").
 
     ``starts``: initial guesses per nonconvex joint problem (IK combinations of a pose problem
-    each get their own); None runs the default search (:mod:`scp_arm.search`: every path-class
+    each get their own; with one start they run side by side on the workers from N =
+    :data:`POSE_SIDE_BY_SIDE_MIN_N`, below it one after the other unless ``jobs`` or ``executor``
+    is given); None runs the default search (:mod:`scp_arm.search`: every path-class
     start, free final time: three), 1 is one local solve from the default guess. ``jobs``
     worker processes for the starts (None: all cores) or ``executor`` (a concurrent.futures
     Executor or a dask.distributed Client); the answer does not depend on either.
@@ -83,6 +94,11 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     from .poses import solve_pose
 
     # every branch × start verified on the nodes; the continuous figures only for the answer
+    if (opts.starts == 1 and log is None and executor is None and opts.search_settings.jobs is None
+            and problem.N < POSE_SIDE_BY_SIDE_MIN_N):  # one local solve each, too short to pay for workers
+        one = replace(opts, executor=None, jobs=1)
+        res = solve_pose(problem, partial(_solve_joint, o=one, guess=None, verify_continuous=False))
+        return _verified(problem, res, verify_continuous)
     with workers(executor, opts.search_settings.jobs) as ex:  # one pool for every IK combination
         if opts.starts == 1 and log is None:  # one local solve each: the combinations side by side
             one = replace(opts, executor=None, jobs=1)

@@ -137,3 +137,21 @@ def test_up_branch_on_a_long_grid_converges_in_few_convex_solves():
     # the forearm against its limit (π − 0.1) over an arc, the elbow touching the ground
     assert np.max(r.x[:, 1]) == pytest.approx(np.pi - 0.1, abs=1e-9)
     assert np.sum(np.pi - 0.1 - r.x[:, 1] < 1e-3) > 200
+
+
+def test_single_start_branches_run_serially_on_short_grids_unless_jobs_are_given(monkeypatch):
+    # below POSE_SIDE_BY_SIDE_MIN_N forking workers costs more than it saves: no pool is made by
+    # default; jobs = 2 still runs the combinations side by side, with the same answer
+    import scp_arm.executors as ex
+    from scp_arm.solve import POSE_SIDE_BY_SIDE_MIN_N
+
+    problem = preset("ee-pose", N=30, goal=PoseBC(0.4, 0.4, None, label="posef"))
+    assert problem.N < POSE_SIDE_BY_SIDE_MIN_N
+    made = []
+    real_pool = ex._pool
+    monkeypatch.setattr(ex, "_pool", lambda *a: made.append(a) or real_pool(*a))
+    default = solve(problem, starts=1, verify_continuous=False)
+    assert made == [] and default.status is Status.OPTIMAL
+    side = solve(problem, starts=1, jobs=2, verify_continuous=False)
+    assert len(made) == 1
+    np.testing.assert_array_equal(side.x, default.x)
