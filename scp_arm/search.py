@@ -23,7 +23,10 @@ the search:
    screen's smooth continuous-time paths rank poorly: the raw guesses of the ``unscreened``
    best-screened starts are then solved by SCP as they are (measured on the study's 150 moves:
    18 triggered, 2 better optima — seed 5 move 28 at IPOPT×40's best, seed 2 move 22 14 % lower —, none worse,
-   +22 % convex solves in all, 0.5 s of wall time on each triggered move);
+   +22 % convex solves in all, 0.5 s of wall time on each triggered move), and the next
+   ``unscreened`` of them while a batch lowered the best optimum by ``unscreened_gain`` (1 %), at
+   most ``unscreened_batches`` batches (measured on 240 moves: seed 8 move 26 1.0264 → 1.0191,
+   IPOPT×40's best, found by the second batch; nothing else changed; +1.1 % convex solves);
 5. resumes, from its last iterate, each of the ``resume`` cheapest runs that ran out of convex
    solves while cheaper than the best optimum found and nearly feasible (defect at most
    ``resume_defect``): it was converging into a cheaper basin when its budget ended (measured on
@@ -86,6 +89,8 @@ class SearchSettings:
     # may exploit the integrator, which the screen's smooth paths do not see — the unscreened stage runs
     unscreened: int = 6  # unscreened starts then (the raw guesses of the best-screened starts, every grid's
     # ranks interleaved), each solved by SCP on the problem's grid from the guess itself
+    unscreened_batches: int = 3  # at most this many batches of ``unscreened`` starts, the next one only
+    unscreened_gain: float = 0.01  # ... while the last lowered the best optimum by this much (relative)
     resume: int = 2  # runs out of convex solves that are cheaper than the best optimum and nearly feasible
     # (dynamics defect <= resume_defect) are resumed from their last iterate, the cheapest this many
     resume_defect: float = 0.1  # [state units]
@@ -281,6 +286,26 @@ def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: in
     return out
 
 
+def _unscreened_stage(problem: Problem, screened: Sequence[Screened], explore_local: SolveLocal, incumbent: float,
+                      executor: Any, st: SearchSettings) -> list[tuple[str, Result]]:
+    """SCP from the raw guesses of the best-screened starts, ``unscreened`` at a time; a further
+    batch (up to ``unscreened_batches``) while the last one lowered the best optimum by at least
+    ``unscreened_gain`` (relative): the raw guesses hold basins the screen cannot rank."""
+    out: list[tuple[str, Result]] = []
+    ranked = unscreened_guesses(problem, screened, st.unscreened * st.unscreened_batches)
+    for b in range(st.unscreened_batches):
+        raw = ranked[b * st.unscreened:(b + 1) * st.unscreened]
+        if not raw:
+            break
+        fine = run_tasks(_run, [_Task(explore_local, problem, g) for g in raw], executor, st.jobs)
+        out += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
+        found = min((r.objective for r in fine if r.status is Status.OPTIMAL), default=math.inf)
+        if not found < incumbent * (1.0 - st.unscreened_gain):
+            break
+        incumbent = found
+    return out
+
+
 def resumable(problem: Problem, finals: Sequence[tuple[str, Result]], st: SearchSettings) -> list[Guess]:
     """The last iterates of the runs that ran out of convex solves while cheaper than the best
     optimum found (by more than ``same_objective``) and nearly feasible (dynamics defect at most
@@ -326,9 +351,7 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             n_starts, t_screen = len(todo), 0.0
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
                 and flow_gap(problem, best) > st.unresolved_flow):
-            raw = unscreened_guesses(problem, screened, st.unscreened)
-            fine = run_tasks(_run, [_Task(explore_local, problem, g) for g in raw], ex, st.jobs)
-            finals += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
+            finals += _unscreened_stage(problem, screened, explore_local, best.objective, ex, st)
         if len(finals) > 1 and st.resume > 0 and (again := resumable(problem, finals, st)):
             fine = run_tasks(_run, [_Task(explore_local, problem, g) for g in again], ex, st.jobs)
             finals += [(g.name, r) for g, r in zip(again, fine)]

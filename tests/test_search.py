@@ -178,7 +178,8 @@ def test_an_unresolved_move_gets_the_unscreened_stage():
     assert found.status is Status.OPTIMAL and found.verification.passed
     assert found.objective == pytest.approx(0.5452794340, rel=1e-8)
     unscreened = [s for s in found.starts if s.guess.endswith("(unscreened)")]
-    assert len(unscreened) == SearchSettings().unscreened and all(s.N == 41 for s in unscreened)
+    # the first batch lowered the best by 20 %, so a second ran (and found nothing lower): two batches
+    assert len(unscreened) == 2 * SearchSettings().unscreened and all(s.N == 41 for s in unscreened)
     without = solve(UNRESOLVED, verify_continuous=False, search_settings=SearchSettings(unscreened=0))
     assert without.objective == pytest.approx(0.6829309175, rel=1e-8)
     assert not any(s.guess.endswith("(unscreened)") for s in without.starts)
@@ -252,3 +253,35 @@ def test_resumable_runs_are_cheaper_than_the_best_optimum_and_nearly_feasible():
         "cheap, nearly feasible (resumed)", "cheap too (resumed)"]
     # no optimum at all: every nearly feasible run out of solves is a candidate
     assert len(resumable(problem, finals[1:], replace(st, resume=5))) == 4
+
+
+def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
+    from dataclasses import replace
+
+    from scp_arm.screen import Screened
+    from scp_arm.search import SearchSettings, _unscreened_stage, unscreened_guesses
+
+    problem = preset("torque", N=30)
+    base = solve(problem, starts=1, verify_continuous=False)
+    names = [g.name for g in starting_guesses(problem)]
+    cp = np.zeros((27, 2))
+    screened = [Screened(n, float(k), cp, 0.0, 1, True) for k, n in enumerate(names[:20])]
+    order = [g.name for g in unscreened_guesses(problem, screened, 19)]
+
+    def stage(objectives: dict[int, float], st: SearchSettings) -> list[str]:
+        calls: list[str] = []
+
+        def explore(p, g):  # the k-th raw guess gets objectives.get(k, 100)
+            calls.append(g.name)
+            return replace(base, objective=objectives.get(order.index(g.name), 100.0))
+
+        out = _unscreened_stage(problem, screened, explore, 100.0, None, replace(st, jobs=1))
+        assert [n for n, _ in out] == [f"{c} (unscreened)" for c in calls]
+        return calls
+
+    st = SearchSettings(unscreened=2, unscreened_batches=3)
+    assert len(stage({}, st)) == 2  # the first batch found nothing better: no second
+    assert len(stage({1: 50.0}, st)) == 4  # better by half: one more batch, which found nothing
+    assert len(stage({1: 50.0, 2: 49.8}, st)) == 4  # 0.4 % lower is not enough for a third
+    assert len(stage({1: 50.0, 2: 49.0, 5: 10.0}, st)) == 6  # at most three batches
+    assert stage({1: 50.0}, st) == order[:4]  # in the interleaved rank order
