@@ -90,7 +90,7 @@ def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
 #: the search study's outputs (the main one, then those of other seeds)
 _STUDIES = ("global_search_study", "global_search_study_seed1", "global_search_study_seed2",
             "global_search_study_seed3", "global_search_study_seed5", "global_search_study_seed6",
-            "global_search_study_seed7")
+            "global_search_study_seed7", "global_search_study_seed8")
 #: outputs of the slow commands (``scp-arm bench``, ``analysis/global_search_study.py``) that a
 #: report run carries over from the previous report instead of recomputing
 CARRIED = ("bench.md", "bench_scaling.png", "bench.json") + tuple(f"{s}.{ext}" for s in _STUDIES
