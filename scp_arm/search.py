@@ -297,7 +297,7 @@ def _unscreened_stage(problem: Problem, screened: Sequence[Screened], explore_lo
         raw = ranked[b * st.unscreened:(b + 1) * st.unscreened]
         if not raw:
             break
-        fine = run_tasks(_run, [_Task(explore_local, problem, g) for g in raw], executor, st.jobs)
+        fine = _explore(problem, explore_local, raw, executor, st)
         out += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
         found = min((r.objective for r in fine if r.status is Status.OPTIMAL), default=math.inf)
         if not found < incumbent * (1.0 - st.unscreened_gain):
@@ -306,14 +306,19 @@ def _unscreened_stage(problem: Problem, screened: Sequence[Screened], explore_lo
     return out
 
 
-def resumable(problem: Problem, finals: Sequence[tuple[str, Result]], st: SearchSettings) -> list[Guess]:
+def _explore(problem: Problem, explore_local: SolveLocal, guesses: Sequence[Guess], executor: Any,
+             st: SearchSettings) -> list[Result]:
+    """``explore_local`` from each guess, in order, on the executor."""
+    return run_tasks(_run, [_Task(explore_local, problem, g) for g in guesses], executor, st.jobs)
+
+
+def resumable(finals: Sequence[tuple[str, Result]], st: SearchSettings) -> list[Guess]:
     """The last iterates of the runs that ran out of convex solves while cheaper than the best
     optimum found (by more than ``same_objective``) and nearly feasible (dynamics defect at most
     ``resume_defect``), the cheapest ``resume`` of them, as guesses to resume from: such a run was
     converging into a cheaper basin when its budget ended."""
-    opt = [r.objective for _, r in finals if r.status is Status.OPTIMAL]
-    incumbent = min(opt) if opt else math.inf
-    cut = incumbent - st.same_objective * (1.0 + abs(incumbent)) if opt else math.inf
+    incumbent = min((r.objective for _, r in finals if r.status is Status.OPTIMAL), default=math.inf)
+    cut = incumbent - st.same_objective * (1.0 + abs(incumbent)) if math.isfinite(incumbent) else math.inf
     todo = [(r.objective, name, r) for name, r in finals
             if r.status is Status.MAX_ITERATIONS and r.history and r.history[-1].defect <= st.resume_defect
             and r.objective < cut and np.all(np.isfinite(r.x)) and np.all(np.isfinite(r.u))]
@@ -352,9 +357,8 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
                 and flow_gap(problem, best) > st.unresolved_flow):
             finals += _unscreened_stage(problem, screened, explore_local, best.objective, ex, st)
-        if len(finals) > 1 and st.resume > 0 and (again := resumable(problem, finals, st)):
-            fine = run_tasks(_run, [_Task(explore_local, problem, g) for g in again], ex, st.jobs)
-            finals += [(g.name, r) for g, r in zip(again, fine)]
+        if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
+            finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
     optima = distinct_optima(finals, st)
     records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in finals)
     best = _best(finals)

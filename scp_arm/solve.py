@@ -94,16 +94,14 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     from .poses import solve_pose
 
     # every branch × start verified on the nodes; the continuous figures only for the answer
-    if (opts.starts == 1 and log is None and executor is None and opts.search_settings.jobs is None
-            and problem.N < POSE_SIDE_BY_SIDE_MIN_N):  # one local solve each, too short to pay for workers
-        one = replace(opts, executor=None, jobs=1)
-        res = solve_pose(problem, partial(_solve_joint, o=one, guess=None, verify_continuous=False))
-        return _verified(problem, res, verify_continuous)
-    with workers(executor, opts.search_settings.jobs) as ex:  # one pool for every IK combination
-        if opts.starts == 1 and log is None:  # one local solve each: the combinations side by side
+    one_each = opts.starts == 1 and log is None
+    jobs = opts.search_settings.jobs
+    if one_each and executor is None and jobs is None and problem.N < POSE_SIDE_BY_SIDE_MIN_N:
+        jobs = 1  # one local solve per combination is too short to pay for workers
+    with workers(executor, jobs) as ex:  # one pool for every IK combination
+        if one_each:  # one local solve each: the combinations side by side
             one = replace(opts, executor=None, jobs=1)
-            res = solve_pose(problem, partial(_solve_joint, o=one, guess=None, verify_continuous=False), ex,
-                             opts.search_settings.jobs)
+            res = solve_pose(problem, partial(_solve_joint, o=one, guess=None, verify_continuous=False), ex, jobs)
         else:  # each combination's search runs its starts on the pool
             res = solve_pose(problem, partial(_solve_joint, o=replace(opts, executor=ex), guess=None,
                                               verify_continuous=False))

@@ -246,13 +246,13 @@ def test_resumable_runs_are_cheaper_than_the_best_optimum_and_nearly_feasible():
               ("nearly feasible, dearer", run_out(1.1 * r.objective, 1e-3)),
               ("cheap too", run_out(0.6 * r.objective, 1e-3))]
     st = SearchSettings()
-    got = resumable(problem, finals, st)
+    got = resumable(finals, st)
     assert [g.name for g in got] == ["cheaper, nearly feasible (resumed)", "cheap, nearly feasible (resumed)"]
     assert len(got) == st.resume and got[0].x is finals[2][1].x
-    assert [g.name for g in resumable(problem, finals, replace(st, resume_defect=0.06, resume=5))] == [
+    assert [g.name for g in resumable(finals, replace(st, resume_defect=0.06, resume=5))] == [
         "cheap, nearly feasible (resumed)", "cheap too (resumed)"]
     # no optimum at all: every nearly feasible run out of solves is a candidate
-    assert len(resumable(problem, finals[1:], replace(st, resume=5))) == 4
+    assert len(resumable(finals[1:], replace(st, resume=5))) == 4
 
 
 def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():

@@ -12,9 +12,8 @@ well — early when the last two QPs held the same bounds, last while they chang
 can move only by a sliver per iteration, and on a contact arc the held bounds can change at
 every QP: the pose problem's up branch rides the θ2 limit, touching it at some nodes and 1e-4
 below at others, and at N = 800 its SCP took 46 convex solves with those bounds held (or the
-cost Hessian), converging linearly, against 8 with the ground rows' faces alone at 10⁴ρ.
-When no try is positive definite
-the cost Hessian is used.
+cost Hessian), converging linearly, against 8 with the ground rows' faces alone at 10⁴ρ. When no
+try is positive definite the cost Hessian is used.
 """
 
 from __future__ import annotations
