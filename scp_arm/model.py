@@ -343,7 +343,7 @@ class Arm:
     def forward_dynamics(self, x: ArrayLike, tau: ArrayLike) -> Array:
         """ẋ = f(x, τ) = [θ̇; M(θ)⁻¹(τ − c − g)], ``(..., 4)``."""
         x, tau = np.asarray(x, dtype=float), np.asarray(tau, dtype=float)
-        out = np.empty(np.broadcast_shapes(x.shape[:-1], tau.shape[:-1]) + (4,))
+        out = np.empty(_lead_shape(x, tau) + (4,))
         out[..., :2] = x[..., 2:]
         out[..., 2], out[..., 3] = self._accelerations(x, tau)
         return out
@@ -407,8 +407,7 @@ class Arm:
         − M θ̈ held at the solution (the −(∂M/∂θ2) θ̈ term)."""
         x = np.asarray(x, dtype=float)
         tau = np.asarray(tau, dtype=float)
-        shape = x.shape[:-1] if x.shape[:-1] == tau.shape[:-1] else np.broadcast_shapes(x.shape[:-1],
-                                                                                         tau.shape[:-1])
+        shape = _lead_shape(x, tau)
         t = self._terms(x, tau)
         m1, m2, l1, g = self.m1, self.m2, self.l1, self.g
         th1, d1, d2, kc2, ks2 = t.th1, t.d1, t.d2, t.kc2, t.ks2
@@ -458,6 +457,13 @@ class _Terms(NamedTuple):
         """(θ̈1, θ̈2) = M⁻¹r by Cramer's rule."""
         a1 = (self.m22 * self.r1 - self.m12 * self.r2) / self.det
         return a1, (self.m11 * self.r2 - self.m12 * self.r1) / self.det
+
+
+def _lead_shape(x: Array, u: Array) -> tuple[int, ...]:
+    """The broadcast leading dimensions of x and u (their own when equal: the verification's RK4
+    sweeps call the dynamics thousands of times, and ``np.broadcast_shapes`` costs ~5 µs a call)."""
+    a, b = x.shape[:-1], u.shape[:-1]
+    return a if a == b else np.broadcast_shapes(a, b)
 
 
 def _broadcast_control(x: ArrayLike, u: ArrayLike) -> Array:

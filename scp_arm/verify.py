@@ -31,7 +31,9 @@ DRIFT_TOL = 1e-9
 
 
 #: substeps of the reference flow per sample point: first, and the most before it stops doubling
-_FLOW_SUBSTEPS, _FLOW_MAX_SUBSTEPS = 4, 1024
+#: (from 1, the torque preset's flow stops at 4 for N = 50 and 100, at 2 from N = 200; from 4 it
+#: always ran 4 and 8: the verification at N = 100 took 42 ms, now 25)
+_FLOW_SUBSTEPS, _FLOW_MAX_SUBSTEPS = 1, 1024
 
 
 def _rk4_samples(problem: Problem, x0: Array, u: Array, h: float, refine: int, per: int) -> Array:

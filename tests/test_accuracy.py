@@ -74,3 +74,32 @@ def test_the_closed_form_continuous_check_under_acceleration_control_equals_an_o
     e = expm(np.block([[fx, fu], [np.zeros((2, 6))]]) * h)  # the ZOH by the matrix exponential
     ad, bd = e[:4, :4], e[:4, 4:]
     assert np.max(np.abs(step.ad - ad)) < 1e-15 and np.max(np.abs(step.bd - bd)) < 1e-15
+
+
+@pytest.mark.parametrize("n", [40, 100, 400])
+def test_the_torque_reference_flow_equals_an_ode_solve(n: int) -> None:
+    """The torque verification's flow (RK4, substeps doubled from 1 per sample until two agree
+    to 1e-10) against DOP853 at rtol 1e-12 from every node, and the open-loop drift against one
+    DOP853 run from x0: the arm is open-loop unstable and amplifies the flow's 1e-10 relative error
+    (measured ×1e4 at N = 400), so the drift is a figure of four digits."""
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from scp_arm.verify import verify
+
+    problem = preset("torque", N=n)
+    r = solve(problem, starts=1, verify_continuous=False)
+    arm, h = problem.arm, problem.h
+
+    def flow(x0: np.ndarray, uk: np.ndarray, t: float) -> np.ndarray:
+        s = solve_ivp(lambda _t, y: arm.forward_dynamics(y, uk), (0.0, t), x0, method="DOP853", rtol=1e-12,
+                      atol=1e-13)
+        return s.y[:, -1]
+
+    flows = np.array([flow(r.x[k], r.u[k], h) for k in range(n)])
+    chain = [r.x[0]]
+    for k in range(n):
+        chain.append(flow(chain[-1], r.u[k], h))
+    v = verify(problem, r.x, r.u, kkt=False)
+    assert abs(v.max_flow_defect - float(np.max(np.abs(flows - r.x[1:])))) <= 1e-9
+    assert v.open_loop_drift == pytest.approx(float(np.max(np.abs(np.array(chain) - r.x))), rel=1e-4)
