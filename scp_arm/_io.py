@@ -46,12 +46,17 @@ def linux_libc() -> Any | None:
     if not sys.platform.startswith("linux"):
         return None
     import ctypes
-    import ctypes.util
 
-    try:
-        return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-    except OSError:  # pragma: no cover
-        return None
+    try:  # glibc's soname first: ctypes.util.find_library runs ldconfig as a process (~3 ms)
+        return ctypes.CDLL("libc.so.6", use_errno=True)
+    except OSError:  # pragma: no cover - musl and others
+        import ctypes.util
+
+        try:
+            name = ctypes.util.find_library("c")
+            return ctypes.CDLL(name, use_errno=True) if name else None
+        except OSError:
+            return None
 
 
 def _c_flush() -> None:

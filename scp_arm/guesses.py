@@ -25,7 +25,7 @@ __all__ = ["Guess", "guess_horizon", "initial_guess", "min_energy_closed_form", 
            "starting_guesses", "via_point_guess"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Guess:
     """An initial trajectory: x ``(N+1, 4)``, u ``(N, 2)``, and where it comes from."""
 

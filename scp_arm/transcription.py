@@ -77,7 +77,7 @@ def zoh(a: ArrayLike, b: ArrayLike, h: float) -> tuple[Array, Array]:
     return e[:nx, :nx], e[:nx, nx:]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LinearStep:
     """x_{k+1} = Ad x_k + Bd u_k (exact for a linear model under ZOH)."""
 

@@ -152,7 +152,7 @@ class _Sets:
         return np.packbits(np.concatenate([self.at_hi, self.at_lo, self.rows])).tobytes()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Data:
     """One QP's numbers in the search's terms: bounds (±inf where none), held variables, the
     right-hand side with every row solved for, tolerances, the inequality rows."""
@@ -170,7 +170,7 @@ class _Data:
     const: Mask  # inequality rows on held variables only
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Round:
     """A banded solve's answer: the KKT unknowns w, K w, the primal y, the multipliers z of the
     rows in the KKT matrix, and r, the Lagrangian's gradient without the box and boundary rows."""

@@ -58,7 +58,7 @@ def read_only(maps: tuple[Any, ...]) -> tuple[Any, ...]:
     return maps
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class QPSolution:
     """status (the backend's word), primal y, dual z (one per row of A), objective."""
 

@@ -42,7 +42,7 @@ _TRIES_SETTLED: tuple[tuple[float, bool, bool], ...] = (
     (1.0, False, False), (1e2, False, False), (1.0, True, True), (1e2, True, True), (1e4, True, False))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class HessianChoice:
     """The model's curvature ``model`` (for the predicted decrease) and what P is built from."""
 

@@ -39,7 +39,7 @@ _NEWTON_STEPS = 8
 _STEP_FLOOR = 1e-8
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PolishOutcome:
     ok: bool
     x: Array

@@ -17,7 +17,7 @@ from ..status import IterationRecord, Status
 __all__ = ["NLP", "Evaluation", "SCPOutcome", "evaluate"]
 
 
-@dataclass
+@dataclass(eq=False)
 class NLP:
     """minimise Σ ½ w_u u² + c_pᵀ p + Σ c_xᵀ x  s.t.  x_{k+1} = F(x_k, u_k, p), boundary values, bounds,
     g(x_k) ≤ 0 (nodes 0..N) and c(x_k, u_k) ≤ 0 (intervals 0..N−1).
@@ -110,7 +110,7 @@ class NLP:
         return np.concatenate([self.x_hi.ravel(), self.u_hi.ravel(), self.p_hi])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Evaluation:
     """The NLP's functions and Jacobians at one point (x, u, p)."""
 
@@ -154,7 +154,7 @@ def evaluate(nlp: NLP, x: Array, u: Array, p: Array) -> Evaluation:
     return Evaluation(F - x[1:], A, B, P, nlp.cost(x, u, p), g, G, c, Cx, Cu)
 
 
-@dataclass
+@dataclass(eq=False)
 class SCPOutcome:
     """What the engine returns; the caller wraps it into a :class:`~scp_arm.result.Result`."""
 

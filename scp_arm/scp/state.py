@@ -22,7 +22,7 @@ __all__ = ["Run", "Variant"]
 Variant = Literal["full", "no_virtual", "lean"]
 
 
-@dataclass
+@dataclass(eq=False)
 class Run:
     """The state of one SCP run: the reference point z̄ = (x, u, p) and its evaluation, the trust
     radius, the filter, the last QP's multipliers, the QP variants and the bookkeeping."""

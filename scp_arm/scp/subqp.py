@@ -110,7 +110,7 @@ class _Triplets:
         return vals
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Weights:
     """What stays fixed over a run: scale of z ``(n_box,)``, ν weights ``(N·nx,)``, penalty λ."""
 
@@ -119,7 +119,7 @@ class Weights:
     penalty: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Shift:
     """Right-hand sides replacing the linearisation's (second-order correction)."""
 
@@ -128,7 +128,7 @@ class Shift:
     c: Array | None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Step:
     """A QP solution split into its parts."""
 
@@ -147,7 +147,7 @@ class Step:
         return float(np.max(np.abs(self.flat) / scale))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Structure:
     """What a QP variant's construction computes apart from values: its attributes (index
     arrays, slots, layout; shared read-only), the constant entries of A, the cost's Hessian
