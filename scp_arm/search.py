@@ -26,7 +26,12 @@ the search:
    +22 % convex solves in all, 0.5 s of wall time on each triggered move), and the next
    ``unscreened`` of them while a batch lowered the best optimum by ``unscreened_gain`` (1 %), at
    most ``unscreened_batches`` batches (measured on 240 moves: seed 8 move 26 1.0264 → 1.0191,
-   IPOPT×40's best, found by the second batch; nothing else changed; +1.1 % convex solves);
+   IPOPT×40's best, found by the second batch; nothing else changed; +1.1 % convex solves).
+   These runs take the exact (convexified) Lagrangian Hessian from their first iterate, not only
+   once the defect is small (``unscreened_local``; measured on the 34 of 240 moves that trigger
+   the stage: 18 % fewer convex solves, 9 % less wall time, seed 5 move 26 6.216 → 5.664 and seed 8
+   move 20 4.793 → 4.683, both below IPOPT×40's best, nothing worse): the raw guesses are far from
+   feasible, and there the cost Hessian alone lets the runs wander;
 5. resumes, from its last iterate, each of the ``resume`` cheapest runs that ran out of convex
    solves while cheaper than the best optimum found and nearly feasible (defect at most
    ``resume_defect``): it was converging into a cheaper basin when its budget ended (measured on
@@ -91,6 +96,8 @@ class SearchSettings:
     # ranks interleaved), each solved by SCP on the problem's grid from the guess itself
     unscreened_batches: int = 3  # at most this many batches of ``unscreened`` starts, the next one only
     unscreened_gain: float = 0.01  # ... while the last lowered the best optimum by this much (relative)
+    unscreened_exact: bool = True  # those runs on the exact Hessian from their first iterate (``solve``'s
+    # unscreened_local; False: as the other explored starts, exact once the defect is below 0.1)
     resume: int = 2  # runs out of convex solves that are cheaper than the best optimum and nearly feasible
     # (dynamics defect <= resume_defect) are resumed from their last iterate, the cheapest this many
     resume_defect: float = 0.1  # [state units]
@@ -333,10 +340,12 @@ def _best(finals: Sequence[tuple[str, Result]]) -> Result:
 
 
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
-           settings: SearchSettings | None = None, executor: Any = None) -> Result:
+           settings: SearchSettings | None = None, executor: Any = None,
+           unscreened_local: SolveLocal | None = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
     solves the default start; ``explore_local`` the refined and other starts (with
-    ``explore_iterations`` convex solves at most)."""
+    ``explore_iterations`` convex solves at most); ``unscreened_local`` the unscreened stage's
+    (None: ``explore_local``)."""
     st = settings or SearchSettings()
     t0 = time.perf_counter()
     screened: list[Screened] = []
@@ -356,7 +365,8 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             n_starts, t_screen = len(todo), 0.0
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
                 and flow_gap(problem, best) > st.unresolved_flow):
-            finals += _unscreened_stage(problem, screened, explore_local, best.objective, ex, st)
+            finals += _unscreened_stage(problem, screened, unscreened_local or explore_local, best.objective,
+                                        ex, st)
         if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
             finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
     optima = distinct_optima(finals, st)

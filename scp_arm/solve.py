@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import partial
@@ -193,9 +194,12 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Non
     # iteration limit, where round-off picks the basin) and a better one on none, for 7 % less time
     sst = o.scp_settings if o.scp_settings.qp_backend != "auto" else replace(o.scp_settings, qp_backend="clarabel")
     local = partial(solve_local, settings=sst, verify_continuous=False)
-    explore = partial(solve_local, verify_continuous=False,
-                      settings=replace(sst, max_iterations=o.search_settings.explore_iterations))
-    res = search(problem, local, explore, starts, o.search_settings, o.executor)
+    est = replace(sst, max_iterations=o.search_settings.explore_iterations)
+    explore = partial(solve_local, verify_continuous=False, settings=est)
+    # the unscreened stage's raw guesses on the exact Hessian from the start (see scp_arm.search)
+    raw = (partial(solve_local, verify_continuous=False, settings=replace(est, exact_below=math.inf))
+           if o.search_settings.unscreened_exact else None)
+    res = search(problem, local, explore, starts, o.search_settings, o.executor, unscreened_local=raw)
     return _verified(problem, res, verify_continuous)
 
 

@@ -267,13 +267,13 @@ def test_engine_status_is_the_enum_and_the_history_records_every_iteration(torqu
 
 @pytest.mark.parametrize("bad", [dict(max_iterations=-3), dict(max_iterations=2.5), dict(penalty=float("nan")),
                                  dict(trust_radius=0.0), dict(polish="no"), dict(hessian="lagrangian"),
-                                 dict(proximal=-1.0)])
+                                 dict(proximal=-1.0), dict(exact_below=float("nan")), dict(penalty=float("inf"))])
 def test_settings_are_validated_when_built(bad):
     from scp_arm import InvalidParameterError
 
     with pytest.raises(InvalidParameterError, match=next(iter(bad))):
         SCPSettings(**bad)
-    SCPSettings(proximal=0.0, lean_qp=False, verbose=True)  # valid ones pass
+    SCPSettings(proximal=0.0, lean_qp=False, verbose=True, exact_below=float("inf"))  # valid ones pass
 
 
 def test_hessian_tries_hold_bounds_late_while_they_change_and_skip_repeats():

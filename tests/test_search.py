@@ -188,6 +188,28 @@ def test_an_unresolved_move_gets_the_unscreened_stage():
     assert not any(s.guess.endswith("(unscreened)") for s in seed.starts)
 
 
+# a heavy forearm at a coarse grid (seed 5's move 26 of the study, flow defect of the best 0.4): the
+# unscreened stage's runs start far from feasible; on the cost Hessian until their defect is small
+# they wander and its best is 6.21595 (IPOPT×40's best too); on the exact Hessian from the start
+# "random single 5" converges in 44 convex solves to 5.66374
+HEAVY_FOREARM = preset("torque", Arm(m1=0.5905517806065239, m2=1.7592746699553408, l1=0.5453185521742412,
+                                     l2=0.439198855020263), N=42,
+                       start=JointBC((2.5216174699035334, 0.13854740929846), label="theta0"),
+                       goal=JointBC((1.8318749571182202, -0.0460102741925863), label="thetaf"))
+
+
+@pytest.mark.slow
+def test_the_unscreened_runs_take_the_exact_hessian_from_the_start():
+    from scp_arm.search import SearchSettings
+
+    found = solve(HEAVY_FOREARM, verify_continuous=False)
+    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(5.663741800, rel=1e-8)
+    best = min((s for s in found.starts if s.stage == "scp" and s.objective is not None), key=lambda s: s.objective)
+    assert best.guess == "random single 5 (unscreened)" and best.iterations == 44
+    old = solve(HEAVY_FOREARM, verify_continuous=False, search_settings=SearchSettings(unscreened_exact=False))
+    assert old.objective == pytest.approx(6.215950, rel=1e-6)
+
+
 def test_the_flow_gap_is_the_verifications_flow_defect():
     from scp_arm.search import flow_gap
 

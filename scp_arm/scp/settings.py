@@ -41,7 +41,7 @@ class SCPSettings:
     second_order_correction: bool = True  # re-solve with the measured defect when a step is rejected
     hessian: HessianKind | None = None  # QP Hessian: cost only, or exact Lagrangian; None: exact, cost if flat
     proximal: float | None = None  # weight of ½w‖d/scale‖²; None: 1e-6(1 + |J0|) if flat with nonlinear F, else 0
-    exact_below: float = 1e-1  # use the exact Hessian once the defect is below this [state units]
+    exact_below: float = 1e-1  # use the exact Hessian once the defect is below this [state units]; inf: always
     aug_factor: float = 1e2  # ρ = factor·(1 + max|H|) in the convexification ρCᵀC; range (10, 1e6)
     polish: bool = True  # Newton–Lagrange steps on the identified active set near the solution
     polish_defect: float = 1e-4  # try the polish below this defect [state units]; range (1e-6, 1e-2)
@@ -72,8 +72,10 @@ class SCPSettings:
             elif f.type in ("int",):
                 if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                     raise InvalidParameterError(f.name, v, "must be an integer >= 1")
-            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise InvalidParameterError(f.name, v, "must be a finite number")
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                    math.isfinite(v) or (f.name == "exact_below" and v == math.inf)):
+                what = "must be a finite number" + (" or inf" if f.name == "exact_below" else "")
+                raise InvalidParameterError(f.name, v, what)
             elif v < 0 or (v == 0 and f.name != "proximal"):
                 raise InvalidParameterError(f.name, v, "must be >= 0" if f.name == "proximal" else "must be > 0")
         if self.hessian not in (None, "cost", "exact"):
