@@ -16,7 +16,12 @@ the search:
    the SCP engine, together with the default guess (so the answer is never worse than the single
    local solve from it) — distinct: a start the screen stopped near a cheaper one (it had joined
    that basin) is not a pick, nor a path within ``same_pick`` of an earlier grid's pick; a grid's
-   refinements start as soon as its screen is done, while the other grid is still screened;
+   refinements start as soon as its screen is done, while the other grid is still screened. Each
+   pick is refined twice (``refine_exact``): as the engine runs by default (the cost Hessian until
+   the dynamics defect is below 0.1) and on the exact Lagrangian Hessian from the first iterate —
+   on a rugged landscape the two walk into different basins (measured on 240 moves: five better
+   optima, 8–53 % lower, none worse, four of them below IPOPT×40's best, e.g. seed 5 move 20
+   22.04 → 12.91, 12.92 against 22.04 in continuous time too; +35 % wall time);
 4. when the best optimum found is not resolved by the transcription — its interval flow (RK4
    with 8× the substeps) is more than ``unresolved_flow`` from its next node — the cheapest optima
    may exploit the integrator (an elbow whipped through ±2 rad in a few intervals), which the
@@ -28,7 +33,7 @@ the search:
    most ``unscreened_batches`` batches (measured on 240 moves: seed 8 move 26 1.0264 → 1.0191,
    IPOPT×40's best, found by the second batch; nothing else changed; +1.1 % convex solves).
    These runs take the exact (convexified) Lagrangian Hessian from their first iterate, not only
-   once the defect is small (``unscreened_local``; measured on the 34 of 240 moves that trigger
+   once the defect is small (``exact_local``; measured on the 34 of 240 moves that trigger
    the stage: 18 % fewer convex solves, 9 % less wall time, seed 5 move 26 6.216 → 5.664 and seed 8
    move 20 4.793 → 4.683, both below IPOPT×40's best, nothing worse): the raw guesses are far from
    feasible, and there the cost Hessian alone lets the runs wander;
@@ -96,8 +101,9 @@ class SearchSettings:
     # ranks interleaved), each solved by SCP on the problem's grid from the guess itself
     unscreened_batches: int = 3  # at most this many batches of ``unscreened`` starts, the next one only
     unscreened_gain: float = 0.01  # ... while the last lowered the best optimum by this much (relative)
-    unscreened_exact: bool = True  # those runs on the exact Hessian from their first iterate (``solve``'s
-    # unscreened_local; False: as the other explored starts, exact once the defect is below 0.1)
+    unscreened_exact: bool = True  # those runs on the exact Hessian from their first iterate (``search``'s
+    # exact_local; False: as the other explored starts, exact once the defect is below 0.1)
+    refine_exact: bool = True  # each pick refined a second time, on the exact Hessian from its first iterate
     resume: int = 2  # runs out of convex solves that are cheaper than the best optimum and nearly feasible
     # (dynamics defect <= resume_defect) are resumed from their last iterate, the cheapest this many
     resume_defect: float = 0.1  # [state units]
@@ -219,13 +225,14 @@ def _new_picks(problem: Problem, grid: list[Screened], picked_paths: list[Array]
     return out
 
 
-def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None,
-                       executor: Any, st: SearchSettings) -> tuple[list[tuple[str, Result]], list[Screened], int,
-                                                                   float]:
+def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
+                       exact_local: SolveLocal | None, starts: int | None, executor: Any,
+                       st: SearchSettings) -> tuple[list[tuple[str, Result]], list[Screened], int, float]:
     """Every start screened on every grid, the default guess solved, and each grid's best
-    ``st.refine`` paths refined as soon as that grid's chunks are in — one set of tasks, so no
-    worker waits for a stage to end; (finals: the default guess's first, then the refinements in
-    grid and rank order; screened; starts; seconds until the screen was done)."""
+    ``st.refine`` paths refined as soon as that grid's chunks are in (by ``explore_local``, and by
+    ``exact_local`` too unless None) — one set of tasks, so no worker waits for a stage to end;
+    (finals: the default guess's first, then the refinements in grid, rank and variant order;
+    screened; starts; seconds until the screen was done)."""
     t0 = time.perf_counter()
     grids, n_starts = _screen_tasks(problem, starts, st)
     run = Dynamic(executor)
@@ -233,12 +240,14 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
     default = starting_guesses(problem, limit=1)[0]
     default_key = run.submit(_run, _Task(solve_local, problem, default))
     chunks: list[list[list[Screened] | None]] = [[None] * len(tasks) for tasks in grids]
-    refined: dict[int, tuple[int, int, Guess]] = {}  # key: (grid, rank, guess)
+    refined: dict[int, tuple[int, int, int, Guess]] = {}  # key: (grid, rank, variant, guess)
+    variants = [(explore_local, "")] + ([(exact_local, " (exact Hessian)")] if exact_local is not None else [])
     results: dict[int, Result] = {}
     t_screen = 0.0
     next_grid = 0  # the grids' picks are made in grid order, so that they do not depend on the workers
     picked_paths: list[Array] = []
-    bar = progress_bar(len(chunk_of) + 1 + st.refine * len(grids), "searching", "task", enabled=st.progress)
+    bar = progress_bar(len(chunk_of) + 1 + st.refine * len(grids) * len(variants), "searching", "task",
+                       enabled=st.progress)
     try:
         while run.busy:
             for key, out in run.finished():
@@ -253,12 +262,14 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
                 while next_grid < len(grids) and all(c is not None for c in chunks[next_grid]):
                     grid = [s for c in chunks[next_grid] if c is not None for s in c]
                     for rank, g in _new_picks(problem, grid, picked_paths, st):
-                        refined[run.submit(_run, _Task(explore_local, problem, g))] = (next_grid, rank, g)
+                        for v, (local, suffix) in enumerate(variants):
+                            gv = replace(g, name=g.name + suffix) if suffix else g
+                            refined[run.submit(_run, _Task(local, problem, gv))] = (next_grid, rank, v, gv)
                     next_grid += 1
     finally:
         bar.close()
     finals = [(default.name, results[default_key])]
-    finals += [(g.name, results[key]) for key, (_, _, g) in sorted(refined.items(), key=lambda kv: kv[1][:2])]
+    finals += [(g.name, results[key]) for key, (_, _, _, g) in sorted(refined.items(), key=lambda kv: kv[1][:3])]
     screened = [s for grid_chunks in chunks for c in grid_chunks if c is not None for s in c]
     return finals, screened, n_starts, t_screen
 
@@ -341,18 +352,20 @@ def _best(finals: Sequence[tuple[str, Result]]) -> Result:
 
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
            settings: SearchSettings | None = None, executor: Any = None,
-           unscreened_local: SolveLocal | None = None) -> Result:
+           exact_local: SolveLocal | None = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
     solves the default start; ``explore_local`` the refined and other starts (with
-    ``explore_iterations`` convex solves at most); ``unscreened_local`` the unscreened stage's
-    (None: ``explore_local``)."""
+    ``explore_iterations`` convex solves at most); ``exact_local`` the same on the exact Hessian
+    from the first iterate, for the unscreened stage and each pick's second refinement (None:
+    neither)."""
     st = settings or SearchSettings()
     t0 = time.perf_counter()
     screened: list[Screened] = []
     with workers(executor, st.jobs) as ex:  # one set of worker processes for every task
         if screenable(problem) and st.screen_intervals and starts != 1:
-            finals, screened, n_starts, t_screen = _screen_and_refine(problem, solve_local, explore_local, starts,
-                                                                      ex, st)
+            twice = exact_local if st.refine_exact else None
+            finals, screened, n_starts, t_screen = _screen_and_refine(problem, solve_local, explore_local, twice,
+                                                                      starts, ex, st)
         else:
             todo = starting_guesses(problem, limit=starts)
             tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
@@ -365,7 +378,8 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             n_starts, t_screen = len(todo), 0.0
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
                 and flow_gap(problem, best) > st.unresolved_flow):
-            finals += _unscreened_stage(problem, screened, unscreened_local or explore_local, best.objective,
+            raw_local = exact_local if exact_local is not None and st.unscreened_exact else explore_local
+            finals += _unscreened_stage(problem, screened, raw_local, best.objective,
                                         ex, st)
         if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
             finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]

@@ -196,10 +196,10 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Non
     local = partial(solve_local, settings=sst, verify_continuous=False)
     est = replace(sst, max_iterations=o.search_settings.explore_iterations)
     explore = partial(solve_local, verify_continuous=False, settings=est)
-    # the unscreened stage's raw guesses on the exact Hessian from the start (see scp_arm.search)
-    raw = (partial(solve_local, verify_continuous=False, settings=replace(est, exact_below=math.inf))
-           if o.search_settings.unscreened_exact else None)
-    res = search(problem, local, explore, starts, o.search_settings, o.executor, unscreened_local=raw)
+    # on the exact Hessian from the start: the unscreened stage's raw guesses and each pick's second
+    # refinement (see scp_arm.search)
+    exact = partial(solve_local, verify_continuous=False, settings=replace(est, exact_below=math.inf))
+    res = search(problem, local, explore, starts, o.search_settings, o.executor, exact_local=exact)
     return _verified(problem, res, verify_continuous)
 
 

@@ -31,8 +31,12 @@ def test_best_of_starts_keeps_the_best_and_records_every_start():
     screened = [s for s in three.starts if s.stage == "screen"]
     solved = [s for s in three.starts if s.stage == "scp"]
     assert [(s.guess, s.N) for s in screened] == [(g, M) for M in (24, 32) for g in ("direct", "folded", "raised")]
-    assert solved[0].guess == "direct" and 2 <= len(solved) <= 7  # the default guess and the refined paths
-    assert all(s.N == 30 for s in solved) and all("spline M = " in s.guess for s in solved[1:])
+    # the default guess, the refined paths, each of them twice (the second on the exact Hessian), and
+    # (the best optimum's flow gap is 0.27 here) the unscreened stage's runs
+    refined = [s for s in solved[1:] if "spline M = " in s.guess]
+    assert solved[0].guess == "direct" and 2 <= len(refined) <= 12 and len(refined) % 2 == 0
+    assert [s.guess + " (exact Hessian)" for s in refined[0::2]] == [s.guess for s in refined[1::2]]
+    assert all(s.N == 30 for s in solved) and all(s in refined or s.guess.endswith("(unscreened)") for s in solved[1:])
     assert three.optimality == "local (best of 3 starts)"
     found = [s.objective for s in solved if s.status is Status.OPTIMAL]
     assert three.objective == pytest.approx(min(found), rel=1e-14)
@@ -188,14 +192,18 @@ def test_an_unresolved_move_gets_the_unscreened_stage():
     assert not any(s.guess.endswith("(unscreened)") for s in seed.starts)
 
 
-# a heavy forearm at a coarse grid (seed 5's move 26 of the study, flow defect of the best 0.4): the
-# unscreened stage's runs start far from feasible; on the cost Hessian until their defect is small
-# they wander and its best is 6.21595 (IPOPT×40's best too); on the exact Hessian from the start
-# "random single 5" converges in 44 convex solves to 5.66374
+# a heavy forearm at a coarse grid (seed 5's move 26 of the study, flow defect 0.4): on the cost Hessian
+# until their defect is small, the refinements and the unscreened runs end at 6.21595 at best (IPOPT×40's
+# best is 11.73); the unscreened stage's runs on the exact Hessian from the start find 5.66374 ("random
+# single 5", 44 convex solves), and a pick refined on the exact Hessian 2.64952
 HEAVY_FOREARM = preset("torque", Arm(m1=0.5905517806065239, m2=1.7592746699553408, l1=0.5453185521742412,
                                      l2=0.439198855020263), N=42,
                        start=JointBC((2.5216174699035334, 0.13854740929846), label="theta0"),
                        goal=JointBC((1.8318749571182202, -0.0460102741925863), label="thetaf"))
+
+
+def _best_run(r):
+    return min((s for s in r.starts if s.stage == "scp" and s.objective is not None), key=lambda s: s.objective)
 
 
 @pytest.mark.slow
@@ -203,11 +211,40 @@ def test_the_unscreened_runs_take_the_exact_hessian_from_the_start():
     from scp_arm.search import SearchSettings
 
     found = solve(HEAVY_FOREARM, verify_continuous=False)
-    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(5.663741800, rel=1e-8)
-    best = min((s for s in found.starts if s.stage == "scp" and s.objective is not None), key=lambda s: s.objective)
-    assert best.guess == "random single 5 (unscreened)" and best.iterations == 44
-    old = solve(HEAVY_FOREARM, verify_continuous=False, search_settings=SearchSettings(unscreened_exact=False))
+    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(2.649523397, rel=1e-8)
+    assert _best_run(found).guess == "θ1 via +4.53, elbow flips − to + (spline M = 32) (exact Hessian)"
+    raw = solve(HEAVY_FOREARM, verify_continuous=False, search_settings=SearchSettings(refine_exact=False))
+    assert raw.objective == pytest.approx(5.663741800, rel=1e-8)
+    assert _best_run(raw).guess == "random single 5 (unscreened)" and _best_run(raw).iterations == 44
+    old = solve(HEAVY_FOREARM, verify_continuous=False,
+                search_settings=SearchSettings(refine_exact=False, unscreened_exact=False))
     assert old.objective == pytest.approx(6.215950, rel=1e-6)
+
+
+# a light arm at N = 99 (seed 5's move 20 of the study): the refinements on the cost Hessian until the
+# defect is small all end at 22.0417 or above (IPOPT×40's best too); "random pair 12" refined on the
+# exact Hessian from its first iterate reaches 12.9066 in 45 convex solves (re-solved with 4 RK4
+# substeps the two cost 12.918 and 22.043: the better motion in continuous time as well)
+LIGHT_ARM = preset("torque", Arm(m1=1.754133435654404, m2=1.451945300408245, l1=0.32862929835787436,
+                                 l2=0.20109808256329514), N=99,
+                   start=JointBC((0.3082712409241768, -0.8866189689372923), label="theta0"),
+                   goal=JointBC((3.343867726172049, 2.182478415653465), label="thetaf"))
+
+
+@pytest.mark.slow
+def test_each_pick_is_refined_on_both_hessians():
+    from scp_arm.search import SearchSettings
+
+    found = solve(LIGHT_ARM, verify_continuous=False)
+    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(12.906602951, rel=1e-8)
+    scp = [s for s in found.starts if s.stage == "scp"]
+    exact = [s for s in scp if s.guess.endswith("(exact Hessian)")]
+    assert len(exact) >= 1 and {s.guess.removesuffix(" (exact Hessian)") for s in exact} <= {s.guess for s in scp}
+    best = _best_run(found)
+    assert best.guess == "random pair 12 (spline M = 24) (exact Hessian)" and best.iterations == 45
+    once = solve(LIGHT_ARM, verify_continuous=False, search_settings=SearchSettings(refine_exact=False))
+    assert once.objective == pytest.approx(22.041680845, rel=1e-8)
+    assert not any(s.guess.endswith("(exact Hessian)") for s in once.starts)
 
 
 def test_the_flow_gap_is_the_verifications_flow_defect():
