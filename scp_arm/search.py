@@ -304,7 +304,7 @@ def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: in
     return out
 
 
-def _unscreened_stage(problem: Problem, screened: Sequence[Screened], explore_local: SolveLocal, incumbent: float,
+def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local: SolveLocal, incumbent: float,
                       executor: Any, st: SearchSettings) -> list[tuple[str, Result]]:
     """SCP from the raw guesses of the best-screened starts, ``unscreened`` at a time; a further
     batch (up to ``unscreened_batches``) while the last one lowered the best optimum by at least
@@ -315,7 +315,7 @@ def _unscreened_stage(problem: Problem, screened: Sequence[Screened], explore_lo
         raw = ranked[b * st.unscreened:(b + 1) * st.unscreened]
         if not raw:
             break
-        fine = _explore(problem, explore_local, raw, executor, st)
+        fine = _explore(problem, raw_local, raw, executor, st)
         out += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
         found = min((r.objective for r in fine if r.status is Status.OPTIMAL), default=math.inf)
         if not found < incumbent * (1.0 - st.unscreened_gain):
@@ -379,8 +379,7 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
                 and flow_gap(problem, best) > st.unresolved_flow):
             raw_local = exact_local if exact_local is not None and st.unscreened_exact else explore_local
-            finals += _unscreened_stage(problem, screened, raw_local, best.objective,
-                                        ex, st)
+            finals += _unscreened_stage(problem, screened, raw_local, best.objective, ex, st)
         if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
             finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
     optima = distinct_optima(finals, st)

@@ -18,6 +18,9 @@ __all__ = ["HessianKind", "QPBackendKind", "SCPSettings"]
 HessianKind = Literal["cost", "exact"]
 QPBackendKind = Literal["auto", "clarabel", "piqp", "banded"]
 
+#: the number fields that may also be inf (exact_below: the exact Hessian from the first iterate)
+_MAY_BE_INF = frozenset({"exact_below"})
+
 
 @dataclass(frozen=True)
 class SCPSettings:
@@ -73,8 +76,8 @@ class SCPSettings:
                 if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                     raise InvalidParameterError(f.name, v, "must be an integer >= 1")
             elif isinstance(v, bool) or not isinstance(v, (int, float)) or not (
-                    math.isfinite(v) or (f.name == "exact_below" and v == math.inf)):
-                what = "must be a finite number" + (" or inf" if f.name == "exact_below" else "")
+                    math.isfinite(v) or (f.name in _MAY_BE_INF and v == math.inf)):
+                what = "must be a finite number or inf" if f.name in _MAY_BE_INF else "must be a finite number"
                 raise InvalidParameterError(f.name, v, what)
             elif v < 0 or (v == 0 and f.name != "proximal"):
                 raise InvalidParameterError(f.name, v, "must be >= 0" if f.name == "proximal" else "must be > 0")
