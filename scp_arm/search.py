@@ -36,7 +36,17 @@ the search:
    once the defect is small (``exact_local``; measured on the 34 of 240 moves that trigger
    the stage: 18 % fewer convex solves, 9 % less wall time, seed 5 move 26 6.216 → 5.664 and seed 8
    move 20 4.793 → 4.683, both below IPOPT×40's best, nothing worse): the raw guesses are far from
-   feasible, and there the cost Hessian alone lets the runs wander;
+   feasible, and there the cost Hessian alone lets the runs wander. Then every other raw guess is
+   probed when the flow gap is above ``probe_flow`` (1) too — ``probe_solves`` (10) convex solves
+   of the same run — and the ``probe_keep`` (12) probes still running at the lowest cost are
+   solved in full from their guess. The transcription's motion then is not the continuous one at
+   all, its optima are the integrator's, and the screen ranks their basins anywhere (the best raw
+   guesses of three study moves ranked 48th, 63rd and 87th of about 120); a short probe's cost
+   ranks them much better. Measured on the 34 of 240 study moves that trigger the stage, probing
+   all 34: seed 0 move 20 12.61 → 5.35, seed 2 move 26 4.99 → 4.87, seed 7 move 26 16.55 → 14.53
+   — every better optimum that solving every raw guess in full finds, at 0.39 of its convex
+   solves —, nothing worse; all three on the five moves whose gap is above 1 (15–31), none on the
+   29 below (0.02–0.8); about 1800 more convex solves, 5–10 s more wall time on a probed move;
 5. resumes, from its last iterate, each of the ``resume`` cheapest runs that ran out of convex
    solves while cheaper than the best optimum found and nearly feasible (defect at most
    ``resume_defect``): it was converging into a cheaper basin when its budget ended (measured on
@@ -104,6 +114,11 @@ class SearchSettings:
     unscreened_exact: bool = True  # those runs on the exact Hessian from their first iterate (``search``'s
     # exact_local; False: as the other explored starts, exact once the defect is below 0.1)
     refine_exact: bool = True  # each pick refined a second time, on the exact Hessian from its first iterate
+    probe_flow: float = 1.0  # [rad, rad/s] when the best optimum's flow gap is above this too, every other raw
+    # guess is then probed ...
+    probe_solves: int = 10  # ... by that many convex solves of its exact-Hessian run (0: no probes) ...
+    probe_keep: int = 12  # ... and the runs of the cheapest probes still running (cost at their last iterate)
+    # are solved in full (see the module docstring, step 4)
     resume: int = 2  # runs out of convex solves that are cheaper than the best optimum and nearly feasible
     # (dynamics defect <= resume_defect) are resumed from their last iterate, the cheapest this many
     resume_defect: float = 0.1  # [state units]
@@ -304,24 +319,46 @@ def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: in
     return out
 
 
-def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local: SolveLocal, incumbent: float,
-                      executor: Any, st: SearchSettings) -> list[tuple[str, Result]]:
+def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local: SolveLocal,
+                      probe_local: SolveLocal | None, incumbent: float, executor: Any,
+                      st: SearchSettings) -> tuple[list[tuple[str, Result]], list[tuple[str, Result]]]:
     """SCP from the raw guesses of the best-screened starts, ``unscreened`` at a time; a further
     batch (up to ``unscreened_batches``) while the last one lowered the best optimum by at least
-    ``unscreened_gain`` (relative): the raw guesses hold basins the screen cannot rank."""
+    ``unscreened_gain`` (relative): the raw guesses hold basins the screen cannot rank. Then every
+    other raw guess probed by ``probe_local`` (``probe_solves`` convex solves), and the
+    ``probe_keep`` cheapest probes still running solved by ``raw_local`` from their guess. (finals:
+    the runs solved in full and the probes that converged; the other probes, for the records.)"""
     out: list[tuple[str, Result]] = []
-    ranked = unscreened_guesses(problem, screened, st.unscreened * st.unscreened_batches)
+    ranked = unscreened_guesses(problem, screened, 10**6)
+    done = 0
     for b in range(st.unscreened_batches):
         raw = ranked[b * st.unscreened:(b + 1) * st.unscreened]
         if not raw:
             break
+        done += len(raw)
         fine = _explore(problem, raw_local, raw, executor, st)
         out += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
         found = min((r.objective for r in fine if r.status is Status.OPTIMAL), default=math.inf)
         if not found < incumbent * (1.0 - st.unscreened_gain):
             break
         incumbent = found
-    return out
+    rest = ranked[done:]
+    if probe_local is None or st.probe_solves <= 0 or not rest:
+        return out, []
+    probes = _explore(problem, probe_local, rest, executor, st)
+    out += [(f"{g.name} (probe)", r) for g, r in zip(rest, probes) if r.status is Status.OPTIMAL]
+    running = [(_probe_cost(r), k) for k, r in enumerate(probes) if r.status is Status.MAX_ITERATIONS]
+    keep = [k for _, k in sorted(running)[:st.probe_keep]]
+    full = _explore(problem, raw_local, [rest[k] for k in keep], executor, st)
+    out += [(f"{rest[k].name} (unscreened)", r) for k, r in zip(keep, full)]
+    return out, [(f"{g.name} (probe)", r) for g, r in zip(rest, probes) if r.status is not Status.OPTIMAL]
+
+
+def _probe_cost(r: Result) -> float:
+    """A probe's cost at its last iterate (inf when not finite): the cheaper, the likelier its run
+    ends in a cheap basin."""
+    c = r.history[-1].cost if r.history else math.inf
+    return c if math.isfinite(c) else math.inf
 
 
 def _explore(problem: Problem, explore_local: SolveLocal, guesses: Sequence[Guess], executor: Any,
@@ -352,12 +389,13 @@ def _best(finals: Sequence[tuple[str, Result]]) -> Result:
 
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
            settings: SearchSettings | None = None, executor: Any = None,
-           exact_local: SolveLocal | None = None) -> Result:
+           exact_local: SolveLocal | None = None, probe_local: SolveLocal | None = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
     solves the default start; ``explore_local`` the refined and other starts (with
     ``explore_iterations`` convex solves at most); ``exact_local`` the same on the exact Hessian
     from the first iterate, for the unscreened stage and each pick's second refinement (None:
-    neither)."""
+    neither); ``probe_local`` the same with ``probe_solves`` convex solves at most, the unscreened
+    stage's probes (None: no probes)."""
     st = settings or SearchSettings()
     t0 = time.perf_counter()
     screened: list[Screened] = []
@@ -376,19 +414,22 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
                 bar.close()
             finals = [(g.name, r) for g, r in zip(todo, fine)]
             n_starts, t_screen = len(todo), 0.0
+        probed: list[tuple[str, Result]] = []  # probes that did not converge: records only
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
-                and flow_gap(problem, best) > st.unresolved_flow):
+                and (gap := flow_gap(problem, best)) > st.unresolved_flow):
             raw_local = exact_local if exact_local is not None and st.unscreened_exact else explore_local
-            finals += _unscreened_stage(problem, screened, raw_local, best.objective, ex, st)
+            probe = probe_local if gap > st.probe_flow else None
+            more, probed = _unscreened_stage(problem, screened, raw_local, probe, best.objective, ex, st)
+            finals += more
         if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
             finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
     optima = distinct_optima(finals, st)
-    records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in finals)
+    records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in finals + probed)
     best = _best(finals)
     optimality = best.optimality
     if best.status is Status.OPTIMAL and not optimality.startswith("global"):
         optimality = f"local (best of {n_starts} starts)" if n_starts > 1 else "local (one start)"
     elapsed = time.perf_counter() - t0
     return replace(best, starts=records, local_optima=tuple(optima), optimality=optimality,
-                   iterations=sum(r.iterations for _, r in finals), solve_time_s=elapsed,
+                   iterations=sum(r.iterations for _, r in finals + probed), solve_time_s=elapsed,
                    timings={**best.timings, "screen": t_screen, "search": elapsed})

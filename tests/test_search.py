@@ -334,8 +334,8 @@ def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
             calls.append(g.name)
             return replace(base, objective=objectives.get(order.index(g.name), 100.0))
 
-        out = _unscreened_stage(problem, screened, explore, 100.0, None, replace(st, jobs=1))
-        assert [n for n, _ in out] == [f"{c} (unscreened)" for c in calls]
+        out, probed = _unscreened_stage(problem, screened, explore, None, 100.0, None, replace(st, jobs=1))
+        assert [n for n, _ in out] == [f"{c} (unscreened)" for c in calls] and probed == []
         return calls
 
     st = SearchSettings(unscreened=2, unscreened_batches=3)
@@ -344,3 +344,62 @@ def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
     assert len(stage({1: 50.0, 2: 49.8}, st)) == 4  # 0.4 % lower is not enough for a third
     assert len(stage({1: 50.0, 2: 49.0, 5: 10.0}, st)) == 6  # at most three batches
     assert stage({1: 50.0}, st) == order[:4]  # in the interleaved rank order
+
+
+def test_the_other_raw_guesses_are_probed_and_the_cheapest_probes_solved_in_full():
+    from dataclasses import replace
+
+    from scp_arm.screen import Screened
+    from scp_arm.search import SearchSettings, _unscreened_stage, unscreened_guesses
+    from scp_arm.status import IterationRecord
+
+    problem = preset("torque", N=30)
+    base = solve(problem, starts=1, verify_continuous=False)
+    names = [g.name for g in starting_guesses(problem)]
+    screened = [Screened(n, float(k), np.zeros((27, 2)), 0.0, 1, True) for k, n in enumerate(names[:12])]
+    order = [g.name for g in unscreened_guesses(problem, screened, 11)]
+    full: list[str] = []
+
+    def explore(p, g):
+        full.append(g.name)
+        return replace(base, objective=50.0 + order.index(g.name))
+
+    def probe(p, g):  # raw guess k: converged when k is 4, failed when 5, else running at cost 100 - k
+        k = order.index(g.name)
+        status = {4: Status.OPTIMAL, 5: Status.SOLVER_ERROR}.get(k, Status.MAX_ITERATIONS)
+        rec = IterationRecord(10, 100.0 - k, 1.0, 0.5, 1.0, 0.5, True, 0.0, 10)
+        return replace(base, status=status, objective=7.0 if k == 4 else 1e3, history=(rec,))
+
+    st = SearchSettings(unscreened=2, unscreened_batches=1, probe_keep=3, jobs=1)
+    out, probed = _unscreened_stage(problem, screened, explore, probe, 100.0, None, st)
+    # the first batch in full; of the 9 probes, the converged one is a final, the three cheapest
+    # still running (guesses 10, 9, 8) are solved in full, the failed one is only recorded
+    assert full == order[:2] + [order[10], order[9], order[8]]
+    assert [n for n, _ in out] == [f"{n} (unscreened)" for n in order[:2]] + [f"{order[4]} (probe)"] + [
+        f"{order[k]} (unscreened)" for k in (10, 9, 8)]
+    assert [n for n, _ in probed] == [f"{order[k]} (probe)" for k in range(2, 11) if k != 4]
+    assert out[2][1].objective == 7.0
+    none, none_probed = _unscreened_stage(problem, screened, explore, probe, 100.0, None, replace(st, probe_solves=0))
+    assert len(none) == 2 and none_probed == []
+
+
+# a heavy forearm at N = 42 (seed 0's move 20 of the study), unresolved by one RK4 step: every pick,
+# the first batch of raw guesses and its resumptions end at 12.606 or above; probing the other raw
+# guesses finds "random pair 0" (rank 48 of the screen), solved in full: 5.3502
+PROBED = preset("torque", Arm(m1=0.5719627828560738, m2=2.322262806597999, l1=0.5563793616310391,
+                              l2=0.5716416883188025), N=42,
+                start=JointBC((-0.2263132170367005, 1.9113767658293463), label="theta0"),
+                goal=JointBC((-0.22379714962233394, -0.871864118696899), label="thetaf"))
+
+
+@pytest.mark.slow
+def test_probing_the_raw_guesses_finds_what_the_screen_ranks_last():
+    from scp_arm.search import SearchSettings
+
+    found = solve(PROBED, verify_continuous=False)
+    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(5.350194641, rel=1e-8)
+    assert _best_run(found).guess == "random pair 0 (unscreened)"
+    assert sum(s.guess.endswith("(probe)") for s in found.starts) >= 90
+    assert found.iterations == sum(s.iterations for s in found.starts if s.stage == "scp")
+    before = solve(PROBED, verify_continuous=False, search_settings=SearchSettings(probe_solves=0))
+    assert before.objective == pytest.approx(12.606215229, rel=1e-8)
