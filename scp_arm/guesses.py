@@ -22,7 +22,7 @@ from .time_optimal import time_lower_bound
 from .transcription import double_integrator_rollout
 
 __all__ = ["Guess", "guess_horizon", "initial_guess", "min_energy_closed_form", "path_class_guesses",
-           "starting_guesses", "via_point_guess"]
+           "probe_guesses", "starting_guesses", "via_point_guess"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,19 +198,23 @@ def path_class_guesses(problem: Problem) -> list[Guess]:
 _RANDOM_SEED, _RANDOM_STARTS = 20261214, 20
 #: where the random via points fall: one at 0.3T..0.7T with θ1 within ±3π/2 of the mean, or two
 #: (0.2T..0.4T and 0.6T..0.8T) with θ1 within ±π of it
-_RANDOM_KINDS = {"random single": (((0.3, 0.7),), 1.5 * math.pi), "random pair": (((0.2, 0.4), (0.6, 0.8)), math.pi)}
+_Kind = tuple[tuple[tuple[float, float], ...], float]  # (the via points' time ranges [fraction of T], θ1 reach)
+_RANDOM_KINDS: dict[str, _Kind] = {"random single": (((0.3, 0.7),), 1.5 * math.pi),
+                                   "random pair": (((0.2, 0.4), (0.6, 0.8)), math.pi)}
 
 
-def random_via_guesses(problem: Problem, count: int = _RANDOM_STARTS) -> list[Guess]:
-    """Seeded pseudo-random guesses through one via point or two, ``count`` of each kind, θ2
-    anywhere within its bounds: the via times and angles between the structured classes, and the
-    multi-swing and pumping motions they miss. Inadmissible via points are drawn again."""
+def random_via_guesses(problem: Problem, count: int = _RANDOM_STARTS, kinds: dict[str, _Kind] | None = None,
+                       seed: int = _RANDOM_SEED) -> list[Guess]:
+    """Seeded pseudo-random guesses through one via point or two (``kinds``: None for
+    ``_RANDOM_KINDS``), ``count`` of each kind, θ2 anywhere within its bounds: the via times and
+    angles between the structured classes, and the multi-swing and pumping motions they miss.
+    Inadmissible via points are drawn again."""
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
     mean1 = 0.5 * (problem.start.theta[0] + problem.goal.theta[0])
     lo, hi = problem.constraints.theta2_bounds or (-math.pi, math.pi)
     out: list[Guess] = []
-    for k, (kind, (fracs, reach)) in enumerate(_RANDOM_KINDS.items()):
-        rng = np.random.default_rng(_RANDOM_SEED + k)
+    for k, (kind, (fracs, reach)) in enumerate((kinds or _RANDOM_KINDS).items()):
+        rng = np.random.default_rng(seed + k)
         made = 0
         for _ in range(20 * count):
             if made >= count:
@@ -221,6 +225,21 @@ def random_via_guesses(problem: Problem, count: int = _RANDOM_STARTS) -> list[Gu
                 out.append(via_point_guess(problem, vias, f"{kind} {made}"))
                 made += 1
     return out
+
+
+#: the further random guesses of the search's probes (scp_arm.search, the unscreened stage): one,
+#: two or three via points, another seed
+_PROBE_KINDS: dict[str, _Kind] = {"probe single": (((0.3, 0.7),), 1.5 * math.pi),
+                                  "probe pair": (((0.2, 0.4), (0.6, 0.8)), math.pi),
+                                  "probe triple": (((0.15, 0.35), (0.4, 0.6), (0.65, 0.85)), math.pi)}
+_PROBE_SEED = 777
+
+
+def probe_guesses(problem: Problem, count: int) -> list[Guess]:
+    """``count`` seeded random via-point guesses of each of three kinds (through one, two or three
+    via points), other than :func:`starting_guesses`' own: more draws of the lottery that an
+    unresolved transcription's landscape is."""
+    return random_via_guesses(problem, count, _PROBE_KINDS, _PROBE_SEED) if count > 0 else []
 
 
 def starting_guesses(problem: Problem, limit: int | None = None, random: bool = True) -> list[Guess]:

@@ -36,17 +36,20 @@ the search:
    once the defect is small (``exact_local``; measured on the 34 of 240 moves that trigger
    the stage: 18 % fewer convex solves, 9 % less wall time, seed 5 move 26 6.216 → 5.664 and seed 8
    move 20 4.793 → 4.683, both below IPOPT×40's best, nothing worse): the raw guesses are far from
-   feasible, and there the cost Hessian alone lets the runs wander. Then every other raw guess is
-   probed when the flow gap is above ``probe_flow`` (1) too — ``probe_solves`` (10) convex solves
-   of the same run — and the ``probe_keep`` (12) probes still running at the lowest cost are
-   solved in full from their guess. The transcription's motion then is not the continuous one at
-   all, its optima are the integrator's, and the screen ranks their basins anywhere (the best raw
-   guesses of three study moves ranked 48th, 63rd and 87th of about 120); a short probe's cost
-   ranks them much better. Measured on the 34 of 240 study moves that trigger the stage, probing
-   all 34: seed 0 move 20 12.61 → 5.35, seed 2 move 26 4.99 → 4.87, seed 7 move 26 16.55 → 14.53
-   — every better optimum that solving every raw guess in full finds, at 0.39 of its convex
-   solves —, nothing worse; all three on the five moves whose gap is above 1 (15–31), none on the
-   29 below (0.02–0.8); about 1800 more convex solves, 5–10 s more wall time on a probed move;
+   feasible, and there the cost Hessian alone lets the runs wander. When the flow gap is above
+   ``probe_flow`` (1) too, the transcription's motion is not the continuous one at all and its
+   optima are the integrator's: a lottery that the screen ranks anywhere (the best raw guesses
+   of three study moves ranked 48th, 63rd and 87th of about 120). Then every other raw guess and
+   ``probe_random`` (30) more seeded random via-point guesses of each of three kinds
+   (:func:`~scp_arm.guesses.probe_guesses`) are probed in ``probe_stages``: all by 10 convex
+   solves of their run, the 60 cheapest still running (cost at the last iterate) by 40, and the
+   6 cheapest of those solved in full — after some 40 solves the cost ranks the basins well (the
+   run that reached the best optimum was at rank 0–2 of the runs still going on the five such
+   study moves), after 10 only roughly (ranks 0–51). Measured on the five of 240 study moves whose
+   gap is above 1 (3.4–31; none of the 29 between 0.02 and 0.8 gained from probing all their raw
+   guesses): seed 0 move 20 12.61 → 2.34 (IPOPT×40's best 4.67), seed 2 move 26 4.99 → 4.87,
+   seed 7 move 26 16.55 → 14.53, nothing worse; about 4400 more convex solves, 10–15 s more wall
+   time on such a move;
 5. resumes, from its last iterate, each of the ``resume`` cheapest runs that ran out of convex
    solves while cheaper than the best optimum found and nearly feasible (defect at most
    ``resume_defect``): it was converging into a cheaper basin when its budget ended (measured on
@@ -73,7 +76,7 @@ from typing import Any
 import numpy as np
 
 from .executors import Dynamic, run_tasks, workers
-from .guesses import Guess, starting_guesses
+from .guesses import Guess, probe_guesses, starting_guesses
 from .model import Array
 from .problem import ControlMode, Objective, Problem
 from .progress import progress_bar
@@ -115,10 +118,11 @@ class SearchSettings:
     # exact_local; False: as the other explored starts, exact once the defect is below 0.1)
     refine_exact: bool = True  # each pick refined a second time, on the exact Hessian from its first iterate
     probe_flow: float = 1.0  # [rad, rad/s] when the best optimum's flow gap is above this too, every other raw
-    # guess is then probed ...
-    probe_solves: int = 10  # ... by that many convex solves of its exact-Hessian run (0: no probes) ...
-    probe_keep: int = 12  # ... and the runs of the cheapest probes still running (cost at their last iterate)
-    # are solved in full (see the module docstring, step 4)
+    # guess and ``probe_random`` more random ones of each of three kinds are then probed ...
+    probe_random: int = 30
+    probe_stages: tuple[tuple[int, int], ...] = ((10, 60), (40, 6))  # ... by their exact-Hessian runs: each
+    # (convex solves, keep) runs the guesses left for that many solves and keeps the ``keep`` cheapest still
+    # running (cost at the last iterate) for the next; those left after the last are solved in full (): none)
     resume: int = 2  # runs out of convex solves that are cheaper than the best optimum and nearly feasible
     # (dynamics defect <= resume_defect) are resumed from their last iterate, the cheapest this many
     resume_defect: float = 0.1  # [state units]
@@ -320,14 +324,15 @@ def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: in
 
 
 def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local: SolveLocal,
-                      probe_local: SolveLocal | None, incumbent: float, executor: Any,
+                      probe_local: Callable[[int], SolveLocal] | None, incumbent: float, executor: Any,
                       st: SearchSettings) -> tuple[list[tuple[str, Result]], list[tuple[str, Result]]]:
     """SCP from the raw guesses of the best-screened starts, ``unscreened`` at a time; a further
     batch (up to ``unscreened_batches``) while the last one lowered the best optimum by at least
-    ``unscreened_gain`` (relative): the raw guesses hold basins the screen cannot rank. Then every
-    other raw guess probed by ``probe_local`` (``probe_solves`` convex solves), and the
-    ``probe_keep`` cheapest probes still running solved by ``raw_local`` from their guess. (finals:
-    the runs solved in full and the probes that converged; the other probes, for the records.)"""
+    ``unscreened_gain`` (relative): the raw guesses hold basins the screen cannot rank. Then, unless
+    ``probe_local`` (convex solves → the capped local solve) is None, the other raw guesses and
+    :func:`~scp_arm.guesses.probe_guesses` are probed in ``probe_stages`` and the last stage's
+    survivors solved by ``raw_local``. (finals: the runs solved in full and the probes that
+    converged; the last probe of every other guess probed, for the records.)"""
     out: list[tuple[str, Result]] = []
     ranked = unscreened_guesses(problem, screened, 10**6)
     done = 0
@@ -342,21 +347,25 @@ def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local:
         if not found < incumbent * (1.0 - st.unscreened_gain):
             break
         incumbent = found
-    rest = ranked[done:]
-    if probe_local is None or st.probe_solves <= 0 or not rest:
+    if probe_local is None or not st.probe_stages:
         return out, []
-    probes = _explore(problem, probe_local, rest, executor, st)
-    out += [(f"{g.name} (probe)", r) for g, r in zip(rest, probes) if r.status is Status.OPTIMAL]
-    running = [(_probe_cost(r), k) for k, r in enumerate(probes) if r.status is Status.MAX_ITERATIONS]
-    keep = [k for _, k in sorted(running)[:st.probe_keep]]
-    full = _explore(problem, raw_local, [rest[k] for k in keep], executor, st)
-    out += [(f"{rest[k].name} (unscreened)", r) for k, r in zip(keep, full)]
-    return out, [(f"{g.name} (probe)", r) for g, r in zip(rest, probes) if r.status is not Status.OPTIMAL]
+    pool = ranked[done:] + probe_guesses(problem, st.probe_random)
+    alive = list(range(len(pool)))
+    last: dict[int, Result] = {}  # each guess's last probe
+    for cap, keep in st.probe_stages:
+        probes = _explore(problem, probe_local(cap), [pool[k] for k in alive], executor, st)
+        last.update(zip(alive, probes))
+        out += [(f"{pool[k].name} (probe)", r) for k, r in zip(alive, probes) if r.status is Status.OPTIMAL]
+        running = sorted((_probe_cost(r), k) for k, r in zip(alive, probes) if r.status is Status.MAX_ITERATIONS)
+        alive = [k for _, k in running[:keep]]
+    full = _explore(problem, raw_local, [pool[k] for k in alive], executor, st)
+    out += [(f"{pool[k].name} (unscreened)", r) for k, r in zip(alive, full)]
+    return out, [(f"{pool[k].name} (probe)", r) for k, r in sorted(last.items()) if r.status is not Status.OPTIMAL]
 
 
 def _probe_cost(r: Result) -> float:
-    """A probe's cost at its last iterate (inf when not finite): the cheaper, the likelier its run
-    ends in a cheap basin."""
+    """A probe's cost at its last iterate (inf when not finite): after some tens of convex solves
+    the cheaper probes are the likelier to end in cheap basins."""
     c = r.history[-1].cost if r.history else math.inf
     return c if math.isfinite(c) else math.inf
 
@@ -389,13 +398,13 @@ def _best(finals: Sequence[tuple[str, Result]]) -> Result:
 
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
            settings: SearchSettings | None = None, executor: Any = None,
-           exact_local: SolveLocal | None = None, probe_local: SolveLocal | None = None) -> Result:
+           exact_local: SolveLocal | None = None, probe_local: Callable[[int], SolveLocal] | None = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
     solves the default start; ``explore_local`` the refined and other starts (with
     ``explore_iterations`` convex solves at most); ``exact_local`` the same on the exact Hessian
     from the first iterate, for the unscreened stage and each pick's second refinement (None:
-    neither); ``probe_local`` the same with ``probe_solves`` convex solves at most, the unscreened
-    stage's probes (None: no probes)."""
+    neither); ``probe_local`` maps a number of convex solves to the same solve capped there, for
+    the unscreened stage's probes (None: no probes)."""
     st = settings or SearchSettings()
     t0 = time.perf_counter()
     screened: list[Screened] = []

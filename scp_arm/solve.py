@@ -199,12 +199,14 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Non
     # on the exact Hessian from the start: the unscreened stage's raw guesses and each pick's second
     # refinement (see scp_arm.search)
     exact = partial(solve_local, verify_continuous=False, settings=replace(est, exact_below=math.inf))
-    n_probe = o.search_settings.probe_solves
-    probe = partial(solve_local, verify_continuous=False,
-                    settings=replace(est, exact_below=math.inf, max_iterations=n_probe)) if n_probe > 0 else None
     res = search(problem, local, explore, starts, o.search_settings, o.executor, exact_local=exact,
-                 probe_local=probe)
+                 probe_local=partial(_capped, replace(est, exact_below=math.inf)))
     return _verified(problem, res, verify_continuous)
+
+
+def _capped(settings: SCPSettings, solves: int) -> Callable[[Problem, Guess], Result]:
+    """The search's local solve with ``settings`` and at most ``solves`` convex solves."""
+    return partial(solve_local, verify_continuous=False, settings=replace(settings, max_iterations=solves))
 
 
 def _given(problem: Problem, guess: tuple[Array, Array]) -> Guess:

@@ -346,7 +346,7 @@ def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
     assert stage({1: 50.0}, st) == order[:4]  # in the interleaved rank order
 
 
-def test_the_other_raw_guesses_are_probed_and_the_cheapest_probes_solved_in_full():
+def test_the_other_raw_guesses_are_probed_in_stages_and_the_survivors_solved_in_full():
     from dataclasses import replace
 
     from scp_arm.screen import Screened
@@ -359,33 +359,56 @@ def test_the_other_raw_guesses_are_probed_and_the_cheapest_probes_solved_in_full
     screened = [Screened(n, float(k), np.zeros((27, 2)), 0.0, 1, True) for k, n in enumerate(names[:12])]
     order = [g.name for g in unscreened_guesses(problem, screened, 11)]
     full: list[str] = []
+    caps: list[tuple[int, str]] = []
 
     def explore(p, g):
         full.append(g.name)
         return replace(base, objective=50.0 + order.index(g.name))
 
-    def probe(p, g):  # raw guess k: converged when k is 4, failed when 5, else running at cost 100 - k
-        k = order.index(g.name)
-        status = {4: Status.OPTIMAL, 5: Status.SOLVER_ERROR}.get(k, Status.MAX_ITERATIONS)
-        rec = IterationRecord(10, 100.0 - k, 1.0, 0.5, 1.0, 0.5, True, 0.0, 10)
-        return replace(base, status=status, objective=7.0 if k == 4 else 1e3, history=(rec,))
+    def probe_local(cap):
+        def probe(p, g):  # raw guess k: converged when k is 4, failed when 5, else running at a cost
+            k = order.index(g.name)  # that falls with k after 10 solves and rises with k after 40
+            caps.append((cap, g.name))
+            status = {4: Status.OPTIMAL, 5: Status.SOLVER_ERROR}.get(k, Status.MAX_ITERATIONS)
+            rec = IterationRecord(cap, 100.0 - k if cap == 10 else 100.0 + k, 1.0, 0.5, 1.0, 0.5, True, 0.0, cap)
+            return replace(base, status=status, objective=7.0 if k == 4 else 1e3, history=(rec,))
+        return probe
 
-    st = SearchSettings(unscreened=2, unscreened_batches=1, probe_keep=3, jobs=1)
-    out, probed = _unscreened_stage(problem, screened, explore, probe, 100.0, None, st)
-    # the first batch in full; of the 9 probes, the converged one is a final, the three cheapest
-    # still running (guesses 10, 9, 8) are solved in full, the failed one is only recorded
-    assert full == order[:2] + [order[10], order[9], order[8]]
+    st = SearchSettings(unscreened=2, unscreened_batches=1, probe_random=0, probe_stages=((10, 4), (40, 2)), jobs=1)
+    out, probed = _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, st)
+    # the first batch in full; all 9 others probed by 10 solves; the converged one is a final, the
+    # failed one only recorded; the 4 cheapest still running (guesses 10, 9, 8, 7) probed by 40
+    # solves, where 7 and 8 are the cheapest: those two solved in full
+    assert caps == [(10, order[k]) for k in range(2, 11)] + [(40, order[k]) for k in (10, 9, 8, 7)]
+    assert full == order[:2] + [order[7], order[8]]
     assert [n for n, _ in out] == [f"{n} (unscreened)" for n in order[:2]] + [f"{order[4]} (probe)"] + [
-        f"{order[k]} (unscreened)" for k in (10, 9, 8)]
+        f"{order[k]} (unscreened)" for k in (7, 8)]
     assert [n for n, _ in probed] == [f"{order[k]} (probe)" for k in range(2, 11) if k != 4]
+    assert [r.history[-1].solves for _, r in probed] == [10, 10, 10, 10, 40, 40, 40, 40]
     assert out[2][1].objective == 7.0
-    none, none_probed = _unscreened_stage(problem, screened, explore, probe, 100.0, None, replace(st, probe_solves=0))
+    none, none_probed = _unscreened_stage(problem, screened, explore, None, 100.0, None, st)
     assert len(none) == 2 and none_probed == []
 
 
-# a heavy forearm at N = 42 (seed 0's move 20 of the study), unresolved by one RK4 step: every pick,
-# the first batch of raw guesses and its resumptions end at 12.606 or above; probing the other raw
-# guesses finds "random pair 0" (rank 48 of the screen), solved in full: 5.3502
+def test_probe_guesses_are_seeded_admissible_and_new():
+    from scp_arm.guesses import probe_guesses
+
+    problem = preset("torque", N=30)
+    a, b = probe_guesses(problem, 5), probe_guesses(problem, 5)
+    assert [g.name for g in a] == [f"probe {kind} {k}" for kind in ("single", "pair", "triple") for k in range(5)]
+    own = starting_guesses(problem)
+    for g, h in zip(a, b):
+        np.testing.assert_array_equal(g.x, h.x)
+        np.testing.assert_allclose(g.x[0], problem.start.state, atol=1e-12)
+        np.testing.assert_allclose(g.x[-1], problem.goal.state, atol=1e-9)
+        assert min(float(np.max(np.abs(g.x - o.x))) for o in own) > 0.1
+    assert probe_guesses(problem, 0) == []
+
+
+# a heavy forearm at N = 42 (seed 0's move 20 of the study), unresolved by one RK4 step (flow gap 16):
+# every pick, the first batch of raw guesses and its resumptions end at 12.606 or above (IPOPT×40's best
+# is 4.666); the probes find 5.3502 from "random pair 0" (rank 48 of the screen) and 2.3412 from one of
+# their own random guesses, "probe single 3"
 PROBED = preset("torque", Arm(m1=0.5719627828560738, m2=2.322262806597999, l1=0.5563793616310391,
                               l2=0.5716416883188025), N=42,
                 start=JointBC((-0.2263132170367005, 1.9113767658293463), label="theta0"),
@@ -397,9 +420,12 @@ def test_probing_the_raw_guesses_finds_what_the_screen_ranks_last():
     from scp_arm.search import SearchSettings
 
     found = solve(PROBED, verify_continuous=False)
-    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(5.350194641, rel=1e-8)
-    assert _best_run(found).guess == "random pair 0 (unscreened)"
-    assert sum(s.guess.endswith("(probe)") for s in found.starts) >= 90
+    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(2.341185504, rel=1e-8)
+    assert _best_run(found).guess == "probe single 3 (unscreened)"
+    assert any(o.objective == pytest.approx(5.350194641, rel=1e-8) and o.starts == ("random pair 0 (unscreened)",)
+               for o in found.local_optima)
+    probes = [s for s in found.starts if s.guess.endswith("(probe)")]
+    assert len(probes) >= 150 and {s.iterations for s in probes if s.status is Status.MAX_ITERATIONS} <= {10, 40}
     assert found.iterations == sum(s.iterations for s in found.starts if s.stage == "scp")
-    before = solve(PROBED, verify_continuous=False, search_settings=SearchSettings(probe_solves=0))
+    before = solve(PROBED, verify_continuous=False, search_settings=SearchSettings(probe_stages=()))
     assert before.objective == pytest.approx(12.606215229, rel=1e-8)
