@@ -29,6 +29,8 @@ from .subqp import Step, SubQP, Weights
 __all__ = ["solve_scp"]
 
 _SOLVED = ("Solved", "AlmostSolved")
+#: the status of an iteration whose QP variants handed over until the convex solves ran out
+_OUT_OF_SOLVES = "out of convex solves"
 
 
 def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SCPSettings | None = None,
@@ -49,7 +51,9 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         eta_used = run.eta
         cur, sol, qstatus = _solve_subproblem(run, hess)
         if sol is None:
-            status, message = Status.SOLVER_ERROR, f"convex subproblem {run.it}: QP status {qstatus}"
+            status, message = ((Status.MAX_ITERATIONS, f"no convergence within {run.st.max_iterations} convex solves "
+                                f"(the last QP variant handed over)") if qstatus == _OUT_OF_SOLVES else
+                               (Status.SOLVER_ERROR, f"convex subproblem {run.it}: QP status {qstatus}"))
             break
         step = cur.split(sol.y)
         pred = _predict(run, step, hess)
@@ -157,7 +161,8 @@ def _solve_subproblem(run: Run, hess: HessianChoice) -> tuple[SubQP, QPSolution 
         elif kind == "lean":
             run.lean_failed = True  # numerically hard without the trust-region rows: not tried again
         run.say(f"     {kind} QP: {qstatus}, next")
-        if run.solves >= run.st.max_iterations:
+        if run.solves >= run.st.max_iterations and kind != kinds[-1]:
+            qstatus = _OUT_OF_SOLVES  # not a failure: the budget ended before the next variant
             break
     run.lean_used[cur is not run.qp] += 1
     return cur, (sol if qstatus in _SOLVED else None), qstatus
