@@ -325,14 +325,15 @@ def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: in
 
 def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local: SolveLocal,
                       probe_local: Callable[[int], SolveLocal] | None, incumbent: float, executor: Any,
-                      st: SearchSettings) -> tuple[list[tuple[str, Result]], list[tuple[str, Result]]]:
+                      st: SearchSettings) -> tuple[list[tuple[str, Result]], list[tuple[str, Result]], int]:
     """SCP from the raw guesses of the best-screened starts, ``unscreened`` at a time; a further
     batch (up to ``unscreened_batches``) while the last one lowered the best optimum by at least
     ``unscreened_gain`` (relative): the raw guesses hold basins the screen cannot rank. Then, unless
     ``probe_local`` (convex solves → the capped local solve) is None, the other raw guesses and
     :func:`~scp_arm.guesses.probe_guesses` are probed in ``probe_stages`` and the last stage's
     survivors solved by ``raw_local``. (finals: the runs solved in full and the probes that
-    converged; the last probe of every other guess probed, for the records.)"""
+    converged; the last probe of every other guess probed, for the records; the number of
+    further random guesses.)"""
     out: list[tuple[str, Result]] = []
     ranked = unscreened_guesses(problem, screened, 10**6)
     done = 0
@@ -348,8 +349,9 @@ def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local:
             break
         incumbent = found
     if probe_local is None or not st.probe_stages:
-        return out, []
-    pool = ranked[done:] + probe_guesses(problem, st.probe_random)
+        return out, [], 0
+    extra = probe_guesses(problem, st.probe_random)
+    pool = ranked[done:] + extra
     alive = list(range(len(pool)))
     last: dict[int, Result] = {}  # each guess's last probe
     for cap, keep in st.probe_stages:
@@ -360,7 +362,8 @@ def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local:
         alive = [k for _, k in running[:keep]]
     full = _explore(problem, raw_local, [pool[k] for k in alive], executor, st)
     out += [(f"{pool[k].name} (unscreened)", r) for k, r in zip(alive, full)]
-    return out, [(f"{pool[k].name} (probe)", r) for k, r in sorted(last.items()) if r.status is not Status.OPTIMAL]
+    return (out, [(f"{pool[k].name} (probe)", r) for k, r in sorted(last.items()) if r.status is not Status.OPTIMAL],
+            len(extra))
 
 
 def _probe_cost(r: Result) -> float:
@@ -428,8 +431,11 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
                 and (gap := flow_gap(problem, best)) > st.unresolved_flow):
             raw_local = exact_local if exact_local is not None and st.unscreened_exact else explore_local
             probe = probe_local if gap > st.probe_flow else None
-            more, probed = _unscreened_stage(problem, screened, raw_local, probe, best.objective, ex, st)
+            # a caller's cap on the starts holds for the probes too: no random guesses of their own
+            pst = st if starts is None else replace(st, probe_random=0)
+            more, probed, n_extra = _unscreened_stage(problem, screened, raw_local, probe, best.objective, ex, pst)
             finals += more
+            n_starts += n_extra
         if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
             finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
     optima = distinct_optima(finals, st)

@@ -334,7 +334,7 @@ def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
             calls.append(g.name)
             return replace(base, objective=objectives.get(order.index(g.name), 100.0))
 
-        out, probed = _unscreened_stage(problem, screened, explore, None, 100.0, None, replace(st, jobs=1))
+        out, probed, _ = _unscreened_stage(problem, screened, explore, None, 100.0, None, replace(st, jobs=1))
         assert [n for n, _ in out] == [f"{c} (unscreened)" for c in calls] and probed == []
         return calls
 
@@ -361,13 +361,16 @@ def test_the_other_raw_guesses_are_probed_in_stages_and_the_survivors_solved_in_
     full: list[str] = []
     caps: list[tuple[int, str]] = []
 
+    def index(name):  # the k-th raw guess; the random probe guesses count as the 11th
+        return order.index(name) if name in order else 11
+
     def explore(p, g):
         full.append(g.name)
-        return replace(base, objective=50.0 + order.index(g.name))
+        return replace(base, objective=50.0 + index(g.name))
 
     def probe_local(cap):
         def probe(p, g):  # raw guess k: converged when k is 4, failed when 5, else running at a cost
-            k = order.index(g.name)  # that falls with k after 10 solves and rises with k after 40
+            k = index(g.name)  # that falls with k after 10 solves and rises with k after 40
             caps.append((cap, g.name))
             status = {4: Status.OPTIMAL, 5: Status.SOLVER_ERROR}.get(k, Status.MAX_ITERATIONS)
             rec = IterationRecord(cap, 100.0 - k if cap == 10 else 100.0 + k, 1.0, 0.5, 1.0, 0.5, True, 0.0, cap)
@@ -375,7 +378,7 @@ def test_the_other_raw_guesses_are_probed_in_stages_and_the_survivors_solved_in_
         return probe
 
     st = SearchSettings(unscreened=2, unscreened_batches=1, probe_random=0, probe_stages=((10, 4), (40, 2)), jobs=1)
-    out, probed = _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, st)
+    out, probed, extra = _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, st)
     # the first batch in full; all 9 others probed by 10 solves; the converged one is a final, the
     # failed one only recorded; the 4 cheapest still running (guesses 10, 9, 8, 7) probed by 40
     # solves, where 7 and 8 are the cheapest: those two solved in full
@@ -385,9 +388,13 @@ def test_the_other_raw_guesses_are_probed_in_stages_and_the_survivors_solved_in_
         f"{order[k]} (unscreened)" for k in (7, 8)]
     assert [n for n, _ in probed] == [f"{order[k]} (probe)" for k in range(2, 11) if k != 4]
     assert [r.history[-1].solves for _, r in probed] == [10, 10, 10, 10, 40, 40, 40, 40]
-    assert out[2][1].objective == 7.0
-    none, none_probed = _unscreened_stage(problem, screened, explore, None, 100.0, None, st)
-    assert len(none) == 2 and none_probed == []
+    assert out[2][1].objective == 7.0 and extra == 0
+    none, none_probed, none_extra = _unscreened_stage(problem, screened, explore, None, 100.0, None, st)
+    assert len(none) == 2 and none_probed == [] and none_extra == 0
+    caps.clear()
+    _, _, extra = _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, replace(st, probe_random=2))
+    assert extra == 6 and [n for c, n in caps if c == 10][-6:] == [
+        f"probe {kind} {k}" for kind in ("single", "pair", "triple") for k in range(2)]
 
 
 def test_probe_guesses_are_seeded_admissible_and_new():
@@ -427,5 +434,6 @@ def test_probing_the_raw_guesses_finds_what_the_screen_ranks_last():
     probes = [s for s in found.starts if s.guess.endswith("(probe)")]
     assert len(probes) >= 150 and {s.iterations for s in probes if s.status is Status.MAX_ITERATIONS} <= {10, 40}
     assert found.iterations == sum(s.iterations for s in found.starts if s.stage == "scp")
+    assert found.optimality == "local (best of 211 starts)"  # 121 screened, 90 more random ones probed
     before = solve(PROBED, verify_continuous=False, search_settings=SearchSettings(probe_stages=()))
     assert before.objective == pytest.approx(12.606215229, rel=1e-8)
