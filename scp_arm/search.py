@@ -36,20 +36,19 @@ the search:
    once the defect is small (``exact_local``; measured on the 34 of 240 moves that trigger
    the stage: 18 % fewer convex solves, 9 % less wall time, seed 5 move 26 6.216 → 5.664 and seed 8
    move 20 4.793 → 4.683, both below IPOPT×40's best, nothing worse): the raw guesses are far from
-   feasible, and there the cost Hessian alone lets the runs wander. When the flow gap is above
-   ``probe_flow`` (1) too, the transcription's motion is not the continuous one at all and its
-   optima are the integrator's: a lottery that the screen ranks anywhere (the best raw guesses
-   of three study moves ranked 48th, 63rd and 87th of about 120). Then every other raw guess and
+   feasible, and there the cost Hessian alone lets the runs wander. Then (``probe_flow``, by
+   default the same trigger) the other raw guesses are probed: on such a transcription which
+   basin is cheapest is much of a lottery, which the screen ranks poorly (the best raw guesses of
+   three study moves ranked 48th, 63rd and 87th of about 120). Every raw guess not yet run and
    ``probe_random`` (30) more seeded random via-point guesses of each of three kinds
    (:func:`~scp_arm.guesses.probe_guesses`) are probed in ``probe_stages``: all by 10 convex
    solves of their run, the 60 cheapest still running (cost at the last iterate) by 40, and the
    6 cheapest of those solved in full — after some 40 solves the cost ranks the basins well (the
-   run that reached the best optimum was at rank 0–2 of the runs still going on the five such
-   study moves), after 10 only roughly (ranks 0–51). Measured on the five of 240 study moves whose
-   gap is above 1 (3.4–31; none of the 29 between 0.02 and 0.8 gained from probing all their raw
-   guesses): seed 0 move 20 12.61 → 2.34 (IPOPT×40's best 4.67), seed 2 move 26 4.99 → 4.87,
-   seed 7 move 26 16.55 → 14.53, nothing worse; about 4400 more convex solves, 10–15 s more wall
-   time on such a move;
+   run that reached the best optimum was at rank 0–2 of the runs still going on five study
+   moves), after 10 only roughly (ranks 0–51). Measured on the 240 study moves: seed 0 move 20
+   12.61 → 2.34 (IPOPT×40's best 4.67), seed 2 move 26 4.99 → 4.87, seed 7 move 26 16.55 →
+   14.53, seed 5 move 20 12.91 → 12.17 (flow gap 0.12: a threshold of 1, tried first, missed
+   it), nothing worse; 10–20 s more wall time on a probed move;
 5. resumes, from its last iterate, each of the ``resume`` cheapest runs that ran out of convex
    solves while cheaper than the best optimum found and nearly feasible (defect at most
    ``resume_defect``): it was converging into a cheaper basin when its budget ended (measured on
@@ -117,8 +116,9 @@ class SearchSettings:
     unscreened_exact: bool = True  # those runs on the exact Hessian from their first iterate (``search``'s
     # exact_local; False: as the other explored starts, exact once the defect is below 0.1)
     refine_exact: bool = True  # each pick refined a second time, on the exact Hessian from its first iterate
-    probe_flow: float = 1.0  # [rad, rad/s] when the best optimum's flow gap is above this too, every other raw
-    # guess and ``probe_random`` more random ones of each of three kinds are then probed ...
+    probe_flow: float = 0.02  # [rad, rad/s] when the best optimum's flow gap is above this too (by default the
+    # unscreened stage's own trigger), every other raw guess and ``probe_random`` more random ones of each
+    # of three kinds are then probed ...
     probe_random: int = 30
     probe_stages: tuple[tuple[int, int], ...] = ((10, 60), (40, 6))  # ... by their exact-Hessian runs: each
     # (convex solves, keep) runs the guesses left for that many solves and keeps the ``keep`` cheapest still

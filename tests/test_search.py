@@ -213,18 +213,24 @@ def test_the_unscreened_runs_take_the_exact_hessian_from_the_start():
     found = solve(HEAVY_FOREARM, verify_continuous=False)
     assert found.status is Status.OPTIMAL and found.objective == pytest.approx(2.649523397, rel=1e-8)
     assert _best_run(found).guess == "θ1 via +4.53, elbow flips − to + (spline M = 32) (exact Hessian)"
-    raw = solve(HEAVY_FOREARM, verify_continuous=False, search_settings=SearchSettings(refine_exact=False))
+    # the unscreened batches alone (no twin refinements, no probes): exact Hessian against the cost one
+    raw = solve(HEAVY_FOREARM, verify_continuous=False,
+                search_settings=SearchSettings(refine_exact=False, probe_stages=()))
     assert raw.objective == pytest.approx(5.663741800, rel=1e-8)
     assert _best_run(raw).guess == "random single 5 (unscreened)" and _best_run(raw).iterations == 44
     old = solve(HEAVY_FOREARM, verify_continuous=False,
-                search_settings=SearchSettings(refine_exact=False, unscreened_exact=False))
+                search_settings=SearchSettings(refine_exact=False, unscreened_exact=False, probe_stages=()))
     assert old.objective == pytest.approx(6.215950, rel=1e-6)
+    # the probes instead of the twins: the raw path-class guess of the twins' best basin, 2.7059
+    probed = solve(HEAVY_FOREARM, verify_continuous=False, search_settings=SearchSettings(refine_exact=False))
+    assert probed.objective == pytest.approx(2.705857594, rel=1e-8)
 
 
 # a light arm at N = 99 (seed 5's move 20 of the study): the refinements on the cost Hessian until the
 # defect is small all end at 22.0417 or above (IPOPT×40's best too); "random pair 12" refined on the
 # exact Hessian from its first iterate reaches 12.9066 in 45 convex solves (re-solved with 4 RK4
-# substeps the two cost 12.918 and 22.043: the better motion in continuous time as well)
+# substeps the two cost 12.918 and 22.043: the better motion in continuous time as well); its flow gap
+# is 0.12, and the probes then find 12.1651 from one of their own random guesses
 LIGHT_ARM = preset("torque", Arm(m1=1.754133435654404, m2=1.451945300408245, l1=0.32862929835787436,
                                  l2=0.20109808256329514), N=99,
                    start=JointBC((0.3082712409241768, -0.8866189689372923), label="theta0"),
@@ -233,18 +239,24 @@ LIGHT_ARM = preset("torque", Arm(m1=1.754133435654404, m2=1.451945300408245, l1=
 
 @pytest.mark.slow
 def test_each_pick_is_refined_on_both_hessians():
+    from dataclasses import replace
+
     from scp_arm.search import SearchSettings
 
-    found = solve(LIGHT_ARM, verify_continuous=False)
+    no_probes = SearchSettings(probe_stages=())
+    found = solve(LIGHT_ARM, verify_continuous=False, search_settings=no_probes)
     assert found.status is Status.OPTIMAL and found.objective == pytest.approx(12.906602951, rel=1e-8)
     scp = [s for s in found.starts if s.stage == "scp"]
     exact = [s for s in scp if s.guess.endswith("(exact Hessian)")]
     assert len(exact) >= 1 and {s.guess.removesuffix(" (exact Hessian)") for s in exact} <= {s.guess for s in scp}
     best = _best_run(found)
     assert best.guess == "random pair 12 (spline M = 24) (exact Hessian)" and best.iterations == 45
-    once = solve(LIGHT_ARM, verify_continuous=False, search_settings=SearchSettings(refine_exact=False))
+    once = solve(LIGHT_ARM, verify_continuous=False, search_settings=replace(no_probes, refine_exact=False))
     assert once.objective == pytest.approx(22.041680845, rel=1e-8)
     assert not any(s.guess.endswith("(exact Hessian)") for s in once.starts)
+    probed = solve(LIGHT_ARM, verify_continuous=False)  # the default: probed, the flow gap being 0.12
+    assert probed.objective == pytest.approx(12.165060981, rel=1e-8)
+    assert _best_run(probed).guess == "probe triple 23 (unscreened)"
 
 
 def test_the_flow_gap_is_the_verifications_flow_defect():
