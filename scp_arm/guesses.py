@@ -239,7 +239,7 @@ def probe_guesses(problem: Problem, count: int) -> list[Guess]:
     """``count`` seeded random via-point guesses of each of three kinds (through one, two or three
     via points), other than :func:`starting_guesses`' own: more draws of the lottery that an
     unresolved transcription's landscape is."""
-    return random_via_guesses(problem, count, _PROBE_KINDS, _PROBE_SEED) if count > 0 else []
+    return random_via_guesses(problem, count, _PROBE_KINDS, _PROBE_SEED)
 
 
 def starting_guesses(problem: Problem, limit: int | None = None, random: bool = True) -> list[Guess]:

@@ -198,9 +198,9 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Non
     explore = partial(solve_local, verify_continuous=False, settings=est)
     # on the exact Hessian from the start: the unscreened stage's raw guesses and each pick's second
     # refinement (see scp_arm.search)
-    exact = partial(solve_local, verify_continuous=False, settings=replace(est, exact_below=math.inf))
-    res = search(problem, local, explore, starts, o.search_settings, o.executor, exact_local=exact,
-                 probe_local=partial(_capped, replace(est, exact_below=math.inf)))
+    exact = replace(est, exact_below=math.inf)
+    res = search(problem, local, explore, starts, o.search_settings, o.executor,
+                 exact_local=_capped(exact, est.max_iterations), probe_local=partial(_capped, exact))
     return _verified(problem, res, verify_continuous)
 
 
