@@ -146,9 +146,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="time-optimal: run SCP even when the relaxation's optimum is feasible")
     g.add_argument("--no-continuous-check", action="store_true",
                    help="skip the continuous-time part of the verification")
-    g.add_argument("--flow-tol", type=float, metavar="TOL",
-                   help="torque control: double the RK4 substeps (warm-started) until the continuous-time flow "
-                        "defect is <= TOL")
+    g.add_argument("--flow-tol", type=_flow_tol, metavar="TOL|none", default=_NOT_GIVEN,
+                   help="torque control: integrate each interval by the RK4 substeps its error estimate asks for, "
+                        "so that the exact flow from each node lands within TOL of the next (default 1e-6); "
+                        "'none': the raw grid of --substeps RK4 steps per interval")
     g.add_argument("--guess", metavar="RESULT.json",
                    help="start one local solve from a previous result's trajectory (its --json output)")
     rp = sub.add_parser("report", help="regenerate the report folder: every figure, table and number")
@@ -199,6 +200,24 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+class _NotGiven:
+    def __repr__(self) -> str:
+        return "the problem's own"
+
+
+_NOT_GIVEN = _NotGiven()
+
+
+def _flow_tol(text: str) -> float | None:
+    """--flow-tol: a number, or 'none' for the raw grid."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number or 'none'") from None
+
+
 def build_problem(args: argparse.Namespace) -> Problem:
     """The problem named by the CLI flags: the preset with overrides. Contradictory flags (a joint
     and a pose goal for the same end, a ground margin without the ground) are refused."""
@@ -212,6 +231,8 @@ def build_problem(args: argparse.Namespace) -> Problem:
     for key in ("N", "T", "substeps"):
         if getattr(args, key) is not None:
             changes[key] = getattr(args, key)
+    if getattr(args, "flow_tol", _NOT_GIVEN) is not _NOT_GIVEN:
+        changes["flow_tol"] = args.flow_tol
     if args.control is not None:
         changes["control"] = ControlMode(args.control)
     if args.objective is not None:
@@ -370,18 +391,18 @@ def _solve(args: argparse.Namespace) -> int:
     result = solve(problem, starts=starts, jobs=args.jobs,
                    relaxation_first=not args.no_shortcut,
                    solver=args.solver, verify_continuous=not args.no_continuous_check, guess=guess,
-                   flow_tol=args.flow_tol,
                    scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr),
                    search_settings=search_st)
     out = sys.stderr if args.json == "-" else sys.stdout
     print(result.summary(), file=out)
     v = result.verification
-    if (result.status is Status.OPTIMAL and v is not None and args.flow_tol is None
-            and not math.isnan(v.max_flow_defect)
+    if (result.status is Status.OPTIMAL and v is not None and not result.problem.resolved
+            and result.problem.control is ControlMode.TORQUE and not math.isnan(v.max_flow_defect)
             and (v.max_flow_defect > FLOW_WARNING or v.open_loop_drift > DRIFT_WARNING)):
         print(f"scp-arm: warning: the flow defect {v.max_flow_defect:.1e} (the exact flow against the RK4 step "
               f"over one interval) and the open-loop drift {v.open_loop_drift:.2g} are large at N = {result.N}, "
-              f"{result.problem.substeps} RK4 step(s) per interval; --flow-tol 1e-6 refines the substeps",
+              f"{result.problem.substeps} RK4 step(s) per interval (the raw grid); without --flow-tol none the "
+              f"transcription is resolved to 1e-6",
               file=sys.stderr)
     if result.status is not Status.OPTIMAL:
         print(f"scp-arm: {result.status.value}: {result.message}", file=sys.stderr)

@@ -8,19 +8,29 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
 from .guesses import Guess, initial_guess
+from .model import Array
 from .nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, undilate
-from .problem import Problem
-from .result import Result
+from .problem import RANGES, Problem
+from .result import Result, Status
 from .scp import SCPSettings, solve_scp
 from .scp.backend import BACKEND_NAMES, count_key
 from .time_optimal import certificate
-from .verify import finalize
+from .transcription import choose_substeps
+from .verify import finalize, flow_gate, verify
 
-__all__ = ["solve_local"]
+__all__ = ["FLOW_SAFETY", "RESOLVE_ROUNDS", "regrid", "solve_local"]
+
+
+#: the error control aims at this fraction of ``flow_tol`` (the step-doubling estimate is good to a
+#: few tens of per cent on fast intervals; the gate checks the exact flow against ``flow_tol`` itself)
+FLOW_SAFETY = 0.5
+#: re-solves on a finer grid at most, after the first solve of a resolved problem
+RESOLVE_ROUNDS = 4
 
 
 def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSettings | None = None,
@@ -29,7 +39,53 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
     """SCP from ``guess`` (None: :func:`~scp_arm.guesses.initial_guess`); ``solve_time_s``
     includes making the default guess. The status is the engine's, demoted by the verification.
     ``dilated``: free final time in dilated time (:func:`~scp_arm.nlp.build_dilated_nlp`; None:
-    wherever it applies), else on (h, x, u)."""
+    wherever it applies), else on (h, x, u).
+
+    On a resolved problem (:attr:`~scp_arm.problem.Problem.resolved`) the substeps per interval
+    are chosen from the guess by the error estimate (:func:`~scp_arm.transcription.choose_substeps`,
+    at ``FLOW_SAFETY × flow_tol``), and after each solve from its answer: where an interval needs
+    more, the problem is solved again on the finer grid from the last answer (counts only grow,
+    at most ``RESOLVE_ROUNDS`` times). The result's problem carries the grid it was solved on."""
+    if not problem.resolved:
+        return _solve_once(problem, guess, settings, verify_continuous, log, dilated)
+    t0 = time.perf_counter()
+    guess = initial_guess(problem) if guess is None else guess
+    grid = problem if isinstance(problem.substeps, tuple) else regrid(problem, guess.x, guess.u, guess.T)
+    r = _solve_once(grid, guess, settings, False, log, dilated)
+    iterations, history = r.iterations, list(r.history)
+    for _ in range(RESOLVE_ROUNDS):
+        if r.status is not Status.OPTIMAL:  # (a capped or failed run is returned as it ended)
+            break
+        finer = regrid(grid, r.x, r.u, r.T)
+        if finer is grid:
+            break
+        grid = finer
+        r = _solve_once(grid, Guess(f"{guess.name} (resolved)", r.x, r.u, r.T, guess.how), settings, False, log,
+                        dilated)
+        iterations += r.iterations
+        history += r.history
+    if verify_continuous:
+        r = replace(r, verification=verify(grid, r.x, r.u, r.T, continuous=True, kkt=r.status is Status.OPTIMAL))
+        r = flow_gate(r)
+    return replace(r, iterations=iterations, history=tuple(history), solve_time_s=time.perf_counter() - t0,
+                   initial_guess=guess.how or guess.name)
+
+
+def regrid(problem: Problem, x: Array, u: Array, T: float) -> Problem:
+    """``problem`` on the substeps its error control asks for at the trajectory (x, u) over T [s]
+    (never fewer than it has); the same object when no interval needs more."""
+    assert problem.flow_tol is not None
+    have = np.broadcast_to(np.asarray(problem.substeps), (problem.N,))
+    need = choose_substeps(problem.model, T / problem.N, x[:-1], u, FLOW_SAFETY * problem.flow_tol, minimum=have,
+                           maximum=RANGES["substeps"][1])
+    if np.all(need <= have):
+        return problem
+    return problem.replace(substeps=tuple(int(c) for c in np.maximum(need, have)))
+
+
+def _solve_once(problem: Problem, guess: Guess | None, settings: SCPSettings | None, verify_continuous: bool,
+                log: Callable[[str], None] | None, dilated: bool | None) -> Result:
+    """One SCP run on the problem's grid as it is (see :func:`solve_local`)."""
     t0 = time.perf_counter()
     dilated = dilation_applies(problem) if dilated is None else dilated
     nlp = build_dilated_nlp(problem) if dilated else build_nlp(problem)

@@ -20,6 +20,7 @@ from .model import _as_float as _finite
 from .transcription import RK4, LinearStep
 
 __all__ = [
+    "DEFAULT_FLOW_TOL",
     "BoundaryCondition",
     "Constraints",
     "ControlMode",
@@ -30,6 +31,9 @@ __all__ = [
     "bang_bang_time",
 ]
 
+#: the default accuracy of the transcription under torque control: the exact flow from each node
+#: under its held torque lands within this of the next node [max-norm of the state]
+DEFAULT_FLOW_TOL = 1e-6
 #: numerical slack for checks of boundary conditions against bounds [rad or m]
 BC_TOL = 1e-12
 #: the ranges the solvers are built for; outside them numbers overflow, or a solve cannot finish
@@ -196,7 +200,14 @@ class Problem:
     """One optimal-control problem on a uniform grid of N intervals over T seconds.
 
     For ``objective = TIME`` the final time is free and ``T`` is its initial guess.
-    ``substeps`` is the number of RK4 steps per interval for nonlinear dynamics.
+
+    Under torque control the problem is N held torques under the arm's exact flow. With
+    ``flow_tol`` (default 1e-6, max-norm of the state) each interval is integrated by as many RK4
+    substeps as its error estimate asks for, so that the exact flow from every node lands within
+    ``flow_tol`` of the next node; ``substeps`` is then where the error control starts (one count,
+    or one per interval: the grid a solve chose, in ``result.problem``). With ``flow_tol=None``
+    the transcription is the raw grid of ``substeps`` RK4 steps per interval (what Rockit's
+    ``MultipleShooting(N, M=substeps, intg='rk')`` solves). Acceleration control is exact either way.
     """
 
     name: str = "accel"
@@ -208,7 +219,8 @@ class Problem:
     T: float = 2.0
     N: int = 100
     constraints: Constraints = field(default_factory=Constraints)
-    substeps: int = 1
+    substeps: int | tuple[int, ...] = 1
+    flow_tol: float | None = DEFAULT_FLOW_TOL
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "control", _enum(ControlMode, "control", self.control))
@@ -220,10 +232,13 @@ class Problem:
         if t <= 0.0:
             raise InvalidParameterError("T", self.T, "must be a finite number > 0 [s]")
         object.__setattr__(self, "T", _in_range("T", t, "T"))
-        if (isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer))
-                or self.substeps < 1):
-            raise InvalidParameterError("substeps", self.substeps, "must be an integer >= 1")
-        object.__setattr__(self, "substeps", int(_in_range("substeps", int(self.substeps), "substeps")))
+        object.__setattr__(self, "substeps", _substeps(self.substeps, self.N))
+        if self.flow_tol is not None:
+            tol = _finite("flow_tol", self.flow_tol)
+            if not 0.0 < tol < 1.0:
+                raise InvalidParameterError("flow_tol", self.flow_tol, "must be a number in (0, 1) [state units] "
+                                            "or None (the raw grid of substeps RK4 steps)")
+            object.__setattr__(self, "flow_tol", tol)
         for bc, which in ((self.start, "start"), (self.goal, "goal")):
             if not isinstance(bc, (JointBC, PoseBC)):
                 raise InvalidParameterError(which, bc, "must be a JointBC or a PoseBC")
@@ -292,8 +307,22 @@ class Problem:
             parts.append("end-effector pose boundary conditions (nonlinear equalities)")
         return parts
 
+    @property
+    def resolved(self) -> bool:
+        """Is the transcription accuracy-controlled (torque control with a ``flow_tol``)? Then the
+        substeps per interval follow the error estimate and the gate checks the exact flow."""
+        return self.control is ControlMode.TORQUE and self.flow_tol is not None
+
+    @property
+    def max_substeps(self) -> int:
+        """The largest substep count of any interval."""
+        return max(self.substeps) if isinstance(self.substeps, tuple) else self.substeps
+
     def replace(self, **changes: Any) -> Problem:
-        """A copy with fields changed (validated again)."""
+        """A copy with fields changed (validated again). A per-interval ``substeps`` does not
+        survive a change of N: unless given, the new grid takes its largest count everywhere."""
+        if "N" in changes and "substeps" not in changes and isinstance(self.substeps, tuple):
+            changes["substeps"] = self.max_substeps
         return replace(self, **changes)
 
     # ----------------------------------------------------------------- validation
@@ -341,6 +370,19 @@ class Problem:
                 "T", self.T,
                 f"rest to rest over Δθ = [{delta[0]:.6g}, {delta[1]:.6g}] rad with |θ̈| <= amax "
                 f"needs T >= {t_min:.9g} s")
+
+
+def _substeps(value: Any, n: int) -> int | tuple[int, ...]:
+    """``substeps`` validated: one integer in RANGES, or N of them (one per interval; all equal: one)."""
+    if isinstance(value, (tuple, list, np.ndarray)):
+        counts = list(value)
+        if len(counts) != n:
+            raise InvalidParameterError("substeps", f"{len(counts)} counts", f"must be one integer or N = {n} of them")
+        out = tuple(_substeps(c, n) for c in counts)
+        return out[0] if len(set(out)) == 1 else out  # type: ignore[return-value]
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InvalidParameterError("substeps", value, "must be an integer >= 1 (or one per interval)")
+    return int(_in_range("substeps", int(value), "substeps"))
 
 
 def bang_bang_time(start: JointBC, goal: JointBC, amax: tuple[float, float]) -> float:

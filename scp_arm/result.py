@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .model import Array
-from .problem import Problem
+from .problem import ControlMode, Problem
 from .status import IterationRecord, Status
 
 __all__ = ["DEFECT_TOL", "KKT_TOL", "SCHEMA_VERSION", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility",
@@ -105,7 +105,8 @@ class StartRecord:
     objective: float | None  # None unless optimal
     iterations: int  # convex solves (stage "scp") or Newton iterations of the screen (stage "screen")
     N: int = 0  # the grid it was solved on (the screen's: its spline intervals)
-    stage: str = "scp"  # "screen": a screened start, objective the surrogate cost (see scp_arm.screen)
+    stage: str = "scp"  # "screen": a screened start, objective the surrogate cost (see scp_arm.screen);
+    # "resolve": a search's candidate solved again on the resolved problem from its explored answer
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,8 @@ class LocalOptimum:
     starts: tuple[str, ...]
     iterations: int  # convex solves of those starts
     status: Status
+    resolved: bool = True  # False: found by a search's exploration at a looser flow_tol, not resolved; its
+    # objective is of that accuracy
 
 
 @dataclass(frozen=True)
@@ -227,8 +230,13 @@ class Result:
         head = ([f"T = {self.T:.10g} s"] if self.problem.free_time
                 else [f"J = {self.objective:.10g}", f"T = {self.T:.9g} s"])
         parts = [f"{self.name}: {self.status.value}", *head, f"N = {self.N}"]
-        if self.problem.substeps > 1:
-            parts.append(f"substeps {self.problem.substeps}")
+        p = self.problem
+        if isinstance(p.substeps, tuple):
+            parts.append(f"substeps {min(p.substeps)}–{max(p.substeps)} ({sum(p.substeps)} in all)")
+        elif p.substeps > 1 and p.control is ControlMode.TORQUE:
+            parts.append(f"substeps {p.substeps}")
+        if p.control is ControlMode.TORQUE and p.flow_tol is None:
+            parts.append("raw grid")
         parts += [f"iterations {self.iterations}", f"solve {1e3 * self.solve_time_s:.1f} ms"]
         if v is not None:
             parts += [f"defect {v.max_dynamics_defect:.2e}", f"violation {v.max_constraint_violation:.2e}"]
@@ -277,9 +285,11 @@ class Result:
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
 
 
-def start_record(name: str, r: Result) -> StartRecord:
-    """The record of one local solve from the guess ``name`` that ended in ``r``."""
-    return StartRecord(name, r.status, r.objective if r.status is Status.OPTIMAL else None, r.iterations, r.N)
+def start_record(name: str, r: Result, stage: str = "scp") -> StartRecord:
+    """The record of one local solve from the guess ``name`` that ended in ``r`` (``stage`` "scp",
+    or "resolve": a search's candidate solved again to the problem's own accuracy)."""
+    return StartRecord(name, r.status, r.objective if r.status is Status.OPTIMAL else None, r.iterations, r.N,
+                       stage=stage)
 
 
 def jsonable(obj: Any) -> Any:

@@ -83,7 +83,7 @@ from .result import LocalOptimum, Result, StartRecord, Status, start_record
 from .screen import Screened, ScreenSettings, fine_guess, screen
 
 __all__ = ["SearchSettings", "SolveLocal", "best_screened", "distinct_optima", "flow_gap", "path_description",
-           "resumable", "run_tasks", "screen_record", "screenable", "search", "start_record",
+           "resolve_candidates", "resumable", "run_tasks", "screen_record", "screenable", "search", "start_record",
            "unscreened_guesses"]
 
 #: one local solve of a joint-space problem from a guess (picklable for worker processes)
@@ -126,6 +126,12 @@ class SearchSettings:
     resume: int = 2  # runs out of convex solves that are cheaper than the best optimum and nearly feasible
     # (dynamics defect <= resume_defect) are resumed from their last iterate, the cheapest this many
     resume_defect: float = 0.1  # [state units]
+    explore_flow_tol: float = 1e-3  # [state units] on a resolved problem the starts are explored on this looser
+    # accuracy (the substeps from the error estimate at it: a few per interval), where the integrator's
+    # artifacts of the raw grid (flow defects up to rad) cannot arise, then ...
+    resolve: int = 4  # ... the cheapest this many distinct optima are resolved to the problem's flow_tol from
+    # their explored answers, and the search ranks them by their resolved cost
+    resolve_within: float = 1.0  # ... those at most this much (relative) above the cheapest explored one
     jobs: int | None = None  # worker processes; None: all cores; 1: in this process
     progress: bool | None = False  # a progress bar over the starts on stderr (None: when stderr is a terminal)
 
@@ -301,7 +307,8 @@ def flow_gap(problem: Problem, r: Result, factor: int = 8) -> float:
         return 0.0
     from .transcription import RK4
 
-    fine = RK4(problem.model, r.T / problem.N, factor * problem.substeps)(r.x[:-1], r.u)
+    grid = r.problem.substeps if r.problem.N == problem.N else problem.substeps  # (the grid r was solved on)
+    fine = RK4(problem.model, r.T / problem.N, tuple(factor * np.broadcast_to(grid, (problem.N,))))(r.x[:-1], r.u)
     gap = float(np.max(np.abs(fine - r.x[1:])))
     return gap if math.isfinite(gap) else math.inf
 
@@ -399,15 +406,34 @@ def _best(finals: Sequence[tuple[str, Result]]) -> Result:
     return min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))
 
 
+def resolve_candidates(finals: Sequence[tuple[str, Result]], st: SearchSettings) -> list[tuple[str, Result]]:
+    """The explored optima worth resolving: one run per distinct optimum (the cheapest of its
+    cluster), the ``st.resolve`` cheapest of those within ``st.resolve_within`` (relative) of the
+    cheapest, best first."""
+    ranked = sorted(((r.objective, name, r) for name, r in finals if r.status is Status.OPTIMAL), key=lambda t: t[0])
+    reps: list[tuple[str, Result]] = []
+    for j, name, r in ranked:
+        if len(reps) >= st.resolve or j > ranked[0][0] * (1.0 + st.resolve_within) + 1e-12:
+            break
+        if not any(abs(j - o.objective) <= st.same_objective * (1.0 + abs(o.objective))
+                   and float(np.max(np.abs(r.x[:, :2] - o.x[:, :2]))) <= st.same_path for _, o in reps):
+            reps.append((name, r))
+    return reps
+
+
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
            settings: SearchSettings | None = None, executor: Any = None,
-           exact_local: SolveLocal | None = None, probe_local: Callable[[int], SolveLocal] | None = None) -> Result:
+           exact_local: SolveLocal | None = None, probe_local: Callable[[int], SolveLocal] | None = None,
+           resolve: tuple[Problem, SolveLocal] | None = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
     solves the default start; ``explore_local`` the refined and other starts (with
     ``explore_iterations`` convex solves at most); ``exact_local`` the same on the exact Hessian
     from the first iterate, for the unscreened stage and each pick's second refinement (None:
     neither); ``probe_local`` maps a number of convex solves to the same solve capped there, for
-    the unscreened stage's probes (None: no probes)."""
+    the unscreened stage's probes (None: no probes). ``resolve`` (the problem at its own accuracy,
+    its local solve): ``problem`` is then the exploring one (a looser ``flow_tol``), and the
+    candidates of :func:`resolve_candidates` are solved again on the resolved problem from their
+    explored answers; the best resolved one is returned and the local optima are the resolved ones."""
     st = settings or SearchSettings()
     t0 = time.perf_counter()
     screened: list[Screened] = []
@@ -438,13 +464,29 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             n_starts += n_extra
         if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
             finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
+        explored = finals
+        if resolve is not None:  # the candidates that can win, resolved to the problem's own accuracy
+            todo = resolve_candidates(finals, st)
+            guesses = [Guess(f"{name} (resolved)", r.x, r.u, r.T, how=f"the explored optimum from {name}")
+                       for name, r in todo]
+            final_problem, resolve_local = resolve
+            finals = [(g.name, r) for g, r in zip(guesses, _explore(final_problem, resolve_local, guesses, ex, st))]
+            if not any(r.status is Status.OPTIMAL for _, r in finals):  # nothing resolved: say so, keep the rest
+                finals = finals or explored
     optima = distinct_optima(finals, st)
-    records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in finals + probed)
+    records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in explored + probed)
+    if resolve is not None:
+        records += tuple(start_record(n, r, stage="resolve") for n, r in finals)
+        # the explored optima not resolved, said so: their costs are of the looser accuracy
+        optima += [replace(o, resolved=False) for o in distinct_optima(explored, st)
+                   if not any(n.startswith(f"{s} (resolved)") or n == s for n, _ in finals for s in o.starts)]
     best = _best(finals)
     optimality = best.optimality
     if best.status is Status.OPTIMAL and not optimality.startswith("global"):
         optimality = f"local (best of {n_starts} starts)" if n_starts > 1 else "local (one start)"
     elapsed = time.perf_counter() - t0
     return replace(best, starts=records, local_optima=tuple(optima), optimality=optimality,
-                   iterations=sum(r.iterations for _, r in finals + probed), solve_time_s=elapsed,
+                   iterations=sum(r.iterations for _, r in (finals + probed if resolve is None
+                                                             else finals + explored + probed)),
+                   solve_time_s=elapsed,
                    timings={**best.timings, "screen": t_screen, "search": elapsed})

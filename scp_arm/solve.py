@@ -27,7 +27,7 @@ from .problem import Constraints, ControlMode, JointBC, PoseBC, Problem
 from .result import Result, Status, start_record
 from .scp import SCPSettings
 from .time_optimal import certified_by_relaxation
-from .verify import verify
+from .verify import flow_gate, verify
 
 if TYPE_CHECKING:
     from .convex import QPSettings
@@ -35,6 +35,15 @@ if TYPE_CHECKING:
 
 __all__ = ["FREE_TIME_STARTS", "POSE_SIDE_BY_SIDE_MIN_N", "check_solver", "solve", "solve_accel", "solve_ee_pose",
            "solve_time", "solve_torque"]
+
+class _ProblemFlowTol:
+    """The default of :func:`solve`'s ``flow_tol``: the problem's own."""
+
+    def __repr__(self) -> str:
+        return "the problem's flow_tol"
+
+
+PROBLEM_FLOW_TOL = _ProblemFlowTol()
 
 #: starts of the default search for free final time (each a long SCP run)
 FREE_TIME_STARTS = 3
@@ -52,7 +61,8 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
           relaxation_first: bool = True, solver: str = "clarabel", verify_continuous: bool = True,
           qp_settings: QPSettings | None = None, scp_settings: SCPSettings | None = None,
           search_settings: SearchSettings | None = None, guess: tuple[Array, Array] | None = None,
-          flow_tol: float | None = None, log: Callable[[str], None] | None = None) -> Result:
+          flow_tol: float | None | _ProblemFlowTol = PROBLEM_FLOW_TOL,
+          log: Callable[[str], None] | None = None) -> Result:
     """Solve any supported problem; returns a :class:`~scp_arm.result.Result` whose ``status`` is
     OPTIMAL (verified: defect and node violation ≤ 1e-8), INFEASIBLE (with a proof: the QP's
     infeasibility or the IK compilation), MAX_ITERATIONS or SOLVER_ERROR (reason in ``message``),
@@ -68,10 +78,11 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     Executor or a dask.distributed Client); the answer does not depend on either.
     ``relaxation_first``: for free final time, return the relaxation's optimum when it is
     feasible. ``guess`` (x ``(N+1, 4)``, u ``(N, 2)``) replaces the search by one local solve from
-    it (joint-space problems). ``flow_tol`` (torque control, joint space): after the solve, double
-    the RK4 substeps, each re-solve warm-started from the last answer, until the continuous-time
-    flow defect is at most ``flow_tol`` [state units] (the substeps used are in
-    ``result.problem.substeps``; at most 1000). ``log`` receives one line per SCP iteration when
+    it (joint-space problems). ``flow_tol`` replaces the problem's own (default 1e-6 [state units]):
+    under torque control every returned motion is resolved — each interval integrated by the RK4
+    substeps its error estimate asks for, the grid in ``result.problem.substeps`` — and ``optimal``
+    only when the exact flow from each node lands within ``flow_tol`` of the next; None solves the
+    raw grid of ``problem.substeps`` RK4 steps per interval. ``log`` receives one line per SCP iteration when
     ``scp_settings.verbose`` is set (serial solves only). Raises
     :class:`~scp_arm.errors.InvalidParameterError` for bad arguments.
     """
@@ -79,17 +90,12 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise InvalidParameterError(name, value, "must be an integer >= 1")
     check_solver(problem, solver)
+    if flow_tol is not PROBLEM_FLOW_TOL:
+        problem = problem.replace(flow_tol=flow_tol)
     opts = _Options(starts, relaxation_first, solver, qp_settings, scp_settings or SCPSettings(),
                     search_settings, jobs, executor, log)
-    if flow_tol is not None:
-        if isinstance(flow_tol, bool) or not isinstance(flow_tol, (int, float)) or not 0 < flow_tol < 1:
-            raise InvalidParameterError("flow_tol", flow_tol, "must be a number in (0, 1) [state units]")
-        if not problem.joint_space or problem.control is not ControlMode.TORQUE or not verify_continuous:
-            raise InvalidParameterError("flow_tol", flow_tol, "applies to torque-controlled joint-space problems "
-                                        "with the continuous-time verification on (acceleration control is exact)")
     if problem.joint_space:
-        result = _solve_joint(problem, opts, guess, verify_continuous)
-        return _refine_substeps(result, opts, flow_tol) if flow_tol is not None else result
+        return _solve_joint(problem, opts, guess, verify_continuous)
     if guess is not None:
         raise InvalidParameterError("guess", "given", "applies to joint-space problems only")
     from .poses import solve_pose
@@ -127,24 +133,6 @@ def check_solver(problem: Problem, solver: str) -> None:
                                     "subproblems use Clarabel")
 
 
-def _refine_substeps(result: Result, o: _Options, flow_tol: float) -> Result:
-    """Double the substeps until the flow defect is at most ``flow_tol`` (see :func:`solve`)."""
-    best = result
-    while (best.status is Status.OPTIMAL and best.verification is not None
-           and best.verification.max_flow_defect > flow_tol and best.problem.substeps < 1000):
-        finer = best.problem.replace(substeps=min(2 * best.problem.substeps, 1000))
-        nxt = _solve_joint(finer, replace(o, starts=1), (best.x, best.u), True)
-        if nxt.status is not Status.OPTIMAL:
-            return replace(best, message=best.message + f"; refining to {finer.substeps} substeps failed "
-                           f"({nxt.status.value}: {nxt.message})")
-        best = replace(nxt, optimality=result.optimality, local_optima=result.local_optima,
-                       starts=best.starts + nxt.starts, iterations=best.iterations + nxt.iterations,
-                       solve_time_s=best.solve_time_s + nxt.solve_time_s)
-    if best is not result:
-        best = replace(best, optimality=f"{result.optimality}, refined to {best.problem.substeps} RK4 substeps")
-    return best
-
-
 @dataclass(frozen=True)
 class _Options:
     starts: int | None
@@ -167,8 +155,10 @@ class _Options:
 
 
 def _verified(problem: Problem, res: Result, verify_continuous: bool) -> Result:
+    """The continuous verification of an optimal answer (on the grid it was solved on) and the
+    accuracy gate of a resolved problem."""
     if verify_continuous and res.status is Status.OPTIMAL:
-        return replace(res, verification=verify(problem, res.x, res.u, res.T, continuous=True))
+        return flow_gate(replace(res, verification=verify(res.problem, res.x, res.u, res.T, continuous=True)))
     return res
 
 
@@ -199,8 +189,14 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Non
     # on the exact Hessian from the start: the unscreened stage's raw guesses and each pick's second
     # refinement (see scp_arm.search)
     exact = replace(est, exact_below=math.inf)
-    res = search(problem, local, explore, starts, o.search_settings, o.executor,
-                 exact_local=_capped(exact, est.max_iterations), probe_local=partial(_capped, exact))
+    st = o.search_settings
+    explored, resolve = problem, None
+    if problem.resolved and problem.flow_tol is not None and st.explore_flow_tol > problem.flow_tol:
+        # explore on a looser accuracy, resolve the candidates that can win (see scp_arm.search)
+        explored = problem.replace(flow_tol=st.explore_flow_tol)
+        resolve = (problem, local)
+    res = search(explored, local, explore, starts, st, o.executor,
+                 exact_local=_capped(exact, est.max_iterations), probe_local=partial(_capped, exact), resolve=resolve)
     return _verified(problem, res, verify_continuous)
 
 
@@ -262,7 +258,7 @@ def solve_torque(arm: Arm | None = None, *, N: int | None = None, T: float | Non
                  start: JointBC | None = None, goal: JointBC | None = None, constraints: Constraints | None = None,
                  substeps: int | None = None, starts: int | None = None, jobs: int | None = None,
                  scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | None = None,
-                 flow_tol: float | None = None) -> Result:
+                 flow_tol: float | None | _ProblemFlowTol = PROBLEM_FLOW_TOL) -> Result:
     """The torque-controlled minimum-energy move (preset ``torque``): the global search (``starts``
     None), ``starts`` local SCP solves on RK4 multiple shooting (``substeps`` RK4 steps per
     interval), or one from ``guess``; ``flow_tol`` as in :func:`solve`. Statuses and exceptions as

@@ -107,20 +107,37 @@ class LinearStep:
 
 @dataclass(frozen=True)
 class RK4:
-    """``substeps`` classic RK4 steps of length h/substeps over one interval of length h [s]."""
+    """``substeps`` classic RK4 steps of length h/substeps over one interval of length h [s].
+
+    ``substeps`` is one count for every interval, or one count per interval (a sequence of K
+    integers; x and u then have the leading dimension K): interval k takes s_k steps of h/s_k.
+    """
 
     model: StateSpaceModel
     h: float
-    substeps: int = 1
+    substeps: int | tuple[int, ...] = 1
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.h) and self.h > 0):
             raise InvalidParameterError("h", self.h, "must be a finite number > 0")
-        if int(self.substeps) != self.substeps or self.substeps < 1:
+        if isinstance(self.substeps, (tuple, list, np.ndarray)):
+            counts = tuple(int(c) for c in self.substeps)
+            if not counts or any(c < 1 or c != s for c, s in zip(counts, self.substeps)):
+                raise InvalidParameterError("substeps", self.substeps, "must be integers >= 1")
+            # one count for all: the uniform code path (bit for bit the same as an integer)
+            object.__setattr__(self, "substeps", counts[0] if len(set(counts)) == 1 else counts)
+        elif int(self.substeps) != self.substeps or self.substeps < 1:
             raise InvalidParameterError("substeps", self.substeps, "must be an integer >= 1")
+
+    @property
+    def per_interval(self) -> bool:
+        """Do the intervals take different substep counts?"""
+        return isinstance(self.substeps, tuple)
 
     def __call__(self, x: ArrayLike, u: ArrayLike) -> Array:
         """F(x, u): the state after one interval, ``(..., nx)``."""
+        if isinstance(self.substeps, tuple):
+            return _grid_flow(self.model, self.h, self.substeps, x, u)
         f = self.model.f
         dt = self.h / self.substeps
         x = np.asarray(x, dtype=float)
@@ -150,6 +167,8 @@ class RK4:
         over the 4·substeps evaluations of f of G_jᵀ ∇²(k̄_jᵀ f)(x_j, u) G_j: G_j = ∂(x_j, u)/∂(x, u)
         from the forward sweep, k̄_j = ∂(wᵀF)/∂k_j from a reverse sweep through the stages.
         """
+        if isinstance(self.substeps, tuple):
+            return _grid_hessian(self.model, self.h, self.substeps, x, u, w)
         m = self.model
         nx, nu = m.nx, m.nu
         dt = self.h / self.substeps
@@ -221,6 +240,8 @@ class RK4:
         With dt = h/s and stage inputs x_s = x + c dt k_prev:
         ∂x_s/∂h = ∂x/∂h + (c/s) k_prev + c dt ∂k_prev/∂h,  ∂k/∂h = A(x_s) ∂x_s/∂h.
         """
+        if isinstance(self.substeps, tuple):
+            return _grid_jacobians_h(self.model, self.h, self.substeps, x, u, with_h)
         m = self.model
         dt = self.h / self.substeps
         x = np.asarray(x, dtype=float)
@@ -270,7 +291,7 @@ class RK4:
             _SWEEP[:] = [_Sweep(key, with_h, inputs, fjs, kxs[:3], kus[:3], result)]
         return x, jx, ju, jh
 
-    def _sweep_key(self, x: Array, u: Array) -> tuple[Any, ...]:
+    def _sweep_key(self, x: Array, u: Array) -> tuple[Any, ...]:  # (one uniform substep only)
         return (self.model, self.h, x.shape, u.shape, x.tobytes(), u.tobytes())
 
     def _last_sweep(self, x: Array, u: Array) -> tuple[list[Array], list[Any], list[Array], list[Array]] | None:
@@ -279,3 +300,184 @@ class RK4:
             return None
         sw = _SWEEP[0]
         return sw.inputs, sw.fjs, sw.kxs, sw.kus
+
+
+# ---------------------------------------------------------------- per-interval substeps
+_RK4_C = (0.5, 0.5, 1.0)  # stage offsets c_2..c_4
+_RK4_W = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # weights b_1..b_4
+
+
+def _grid_inputs(model: StateSpaceModel, counts: tuple[int, ...], x: ArrayLike,
+                 u: ArrayLike) -> tuple[Array, Array, Array]:
+    """x ``(K, nx)``, u ``(K, nu)`` (copies, broadcast to the K intervals) and the counts ``(K,)``."""
+    s = np.asarray(counts, dtype=np.int64)
+    k = s.shape[0]
+    x = np.array(np.broadcast_to(np.asarray(x, dtype=float), (k, model.nx)))
+    u = np.array(np.broadcast_to(np.asarray(u, dtype=float), (k, model.nu)))
+    return x, u, s
+
+
+def _active(s: Array, i: int) -> Array | None:
+    """Rows that take a substep i (None: all of them)."""
+    return None if s.min() > i else np.nonzero(s > i)[0]
+
+
+def _grid_flow(model: StateSpaceModel, h: float, counts: tuple[int, ...], x: ArrayLike, u: ArrayLike) -> Array:
+    """F(x, u) with s_k RK4 steps of h/s_k on row k: the substeps of all rows side by side, each
+    substep on the rows that still take one."""
+    x, u, s = _grid_inputs(model, counts, x, u)
+    dt_all = h / s
+    f = model.f
+    for i in range(int(s.max())):
+        idx = _active(s, i)
+        xi, ui, dt = (x, u, dt_all[:, None]) if idx is None else (x[idx], u[idx], dt_all[idx, None])
+        k1 = f(xi, ui)
+        k2 = f(xi + 0.5 * dt * k1, ui)
+        k3 = f(xi + 0.5 * dt * k2, ui)
+        k4 = f(xi + dt * k3, ui)
+        xn = xi + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if idx is None:
+            x = xn
+        else:
+            x[idx] = xn
+    return x
+
+
+def _grid_jacobians_h(model: StateSpaceModel, h: float, counts: tuple[int, ...], x: ArrayLike, u: ArrayLike,
+                      with_h: bool) -> tuple[Array, Array, Array, Array]:
+    """:meth:`RK4.jacobians_h` with s_k substeps on row k (the same chain rule, row by row)."""
+    x, u, s = _grid_inputs(model, counts, x, u)
+    k_rows, nx, nu = x.shape[0], model.nx, model.nu
+    dt_all = h / s
+    eye = np.eye(nx)
+    jx = np.broadcast_to(eye, (k_rows, nx, nx)).copy()
+    ju = np.zeros((k_rows, nx, nu))
+    jh = np.zeros((k_rows, nx))
+    for i in range(int(s.max())):
+        idx = _active(s, i)
+        sel = slice(None) if idx is None else idx
+        xi, ui, jhi = x[sel], u[sel], jh[sel]
+        dt = dt_all[sel][:, None]
+        dtm = dt[:, :, None]
+        inv_s = (1.0 / s[sel])[:, None]
+        k, a, b = model.f_and_jacobians(xi, ui)
+        kx, ku = a, b
+        kh = np.einsum("...ij,...j->...i", a, jhi) if with_h else jhi
+        ks, kxs, kus, khs = [k], [kx], [ku], [kh]
+        for c in _RK4_C:
+            k, a, b = model.f_and_jacobians(xi + c * dt * k, ui)
+            kx, ku = a @ (eye + c * dtm * kx), a @ (c * dtm * ku) + b
+            if with_h:
+                kh = np.einsum("...ij,...j->...i", a, jhi + (c * inv_s) * ks[-1] + c * dt * kh)
+            ks.append(k)
+            kxs.append(kx)
+            kus.append(ku)
+            khs.append(kh)
+        step_x = eye + sum(w * dtm * kx for w, kx in zip(_RK4_W, kxs))
+        step_u = sum(w * dtm * ku for w, ku in zip(_RK4_W, kus))
+        incr = sum(w * dt * k for w, k in zip(_RK4_W, ks))
+        if with_h:
+            jh[sel] = jhi + incr / h + sum(w * dt * kh for w, kh in zip(_RK4_W, khs))
+        x[sel] = xi + incr
+        ju[sel] = step_x @ ju[sel] + step_u
+        jx[sel] = step_x @ jx[sel]
+    return x, jx, ju, jh
+
+
+def _grid_hessian(model: StateSpaceModel, h: float, counts: tuple[int, ...], x: ArrayLike, u: ArrayLike,
+                  w: ArrayLike) -> Array:
+    """:meth:`RK4.hessian` with s_k substeps on row k: the forward sweep row by row as far as each
+    row goes, the reverse sweep of the stage adjoints over the same rows."""
+    x, u, s = _grid_inputs(model, counts, x, u)
+    k_rows, nx, nu = x.shape[0], model.nx, model.nu
+    dt_all = h / s
+    g = np.zeros((k_rows, nx, nx + nu))  # ∂x/∂(x0, u) of each row's current substep start
+    g[:, :, :nx] = np.eye(nx)
+    sweeps = []  # per substep: (rows, dt, [(x_j, G_j, (f, ∂f/∂x, ∂f/∂u)) per stage])
+    for i in range(int(s.max())):
+        idx = _active(s, i)
+        sel = slice(None) if idx is None else idx
+        x_sub, g_sub, ui = x[sel].copy(), g[sel].copy(), u[sel]  # copies: the stages keep them
+        dt = dt_all[sel][:, None]
+        dtm = dt[:, :, None]
+        k_sum, gk_sum = np.zeros_like(x_sub), np.zeros_like(g_sub)
+        xs, gs = x_sub, g_sub
+        stages = []
+        for j in range(4):
+            fj = model.f_and_jacobians(xs, ui)
+            k, a, b = fj
+            gk = a @ gs
+            gk[..., :, nx:] += b
+            stages.append((xs, gs, fj))
+            k_sum, gk_sum = k_sum + _RK4_W[j] * k, gk_sum + _RK4_W[j] * gk
+            if j < 3:
+                xs, gs = x_sub + _RK4_C[j] * dt * k, g_sub + _RK4_C[j] * dtm * gk
+        x[sel], g[sel] = x_sub + dt * k_sum, g_sub + dtm * gk_sum
+        sweeps.append((sel, dt, stages))
+    lam = np.array(np.broadcast_to(np.asarray(w, dtype=float), (k_rows, nx)))
+    hess = np.zeros((k_rows, nx + nu, nx + nu))
+    eye_u = np.zeros((nu, nx + nu))
+    eye_u[:, nx:] = np.eye(nu)
+    for sel, dt, stages in reversed(sweeps):
+        lam_i = lam[sel]
+        lam_x = lam_i.copy()
+        carry = np.zeros_like(lam_i)
+        ui = u[sel]
+        kbars: list[Array] = [np.zeros(0)] * 4
+        for j in reversed(range(4)):
+            kb = dt * _RK4_W[j] * lam_i + carry
+            kbars[j] = kb
+            xb = np.einsum("...ji,...j->...i", stages[j][2][1], kb)
+            lam_x = lam_x + xb
+            if j:
+                carry = _RK4_C[j - 1] * dt * xb
+        lam[sel] = lam_x
+        part = np.zeros((lam_i.shape[0], nx + nu, nx + nu))
+        for (xs, gs, fj), kb in zip(stages, kbars):
+            full = np.concatenate([gs, np.broadcast_to(eye_u, (gs.shape[0], nu, nx + nu))], axis=-2)
+            part += np.swapaxes(full, -1, -2) @ model.f_hessian(xs, ui, kb, fj) @ full
+        hess[sel] += part
+    return hess
+
+
+#: the substep counts the error control chooses from (closed under doubling, ratio at most 2)
+SUBSTEP_LADDER = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1000)
+
+
+def choose_substeps(model: StateSpaceModel, h: float, x: ArrayLike, u: ArrayLike, tol: float,
+                    minimum: ArrayLike | int = 1, maximum: int = SUBSTEP_LADDER[-1]) -> Array:
+    """Per-interval RK4 substeps ``(K,)`` for intervals from x ``(K, nx)`` under u ``(K, nu)`` held
+    over h [s]: on each interval the smallest count of :data:`SUBSTEP_LADDER` (at least ``minimum``)
+    whose estimated error against the exact flow is at most ``tol`` in the max-norm of the state.
+
+    The estimate is step doubling (Richardson): the error of s steps is (F_s − F_2s)·16/15, RK4
+    being of order 4. A rung is first predicted from the error at the last rung tried (error ∝ s⁻⁴)
+    and then checked; counts that would pass ``maximum`` are capped there (the caller's gate then
+    sees the flow defect).
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    k_rows = x.shape[0]
+    ladder = np.array([c for c in SUBSTEP_LADDER if c <= maximum] or [maximum])
+    lo = np.broadcast_to(np.asarray(minimum), (k_rows,))
+    rung = np.searchsorted(ladder, lo)  # the first rung at or above the minimum
+    rung = np.minimum(rung, len(ladder) - 1)
+    out = np.zeros(k_rows, dtype=np.int64)
+    todo = np.arange(k_rows)
+    while todo.size:
+        s = ladder[rung[todo]]
+        coarse = _grid_flow(model, h, tuple(int(c) for c in s), x[todo], u[todo])
+        fine = _grid_flow(model, h, tuple(int(c) for c in 2 * s), x[todo], u[todo])
+        err = np.max(np.abs(coarse - fine), axis=-1) * (16.0 / 15.0)
+        err = np.where(np.isfinite(err), err, np.inf)
+        ok = (err <= tol) | (rung[todo] >= len(ladder) - 1)
+        out[todo[ok]] = s[ok]
+        left = todo[~ok]
+        if not left.size:
+            break
+        # predicted count from the measured error (order 4), at least one rung up
+        pred = s[~ok] * np.power(np.minimum(err[~ok] / tol, 1e16), 0.25)
+        nxt = np.maximum(np.searchsorted(ladder, pred), rung[left] + 1)
+        rung[left] = np.minimum(nxt, len(ladder) - 1)
+        todo = left
+    return out

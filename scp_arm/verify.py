@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from .problem import ControlMode, Problem
 from .result import DEFECT_TOL, KKT_TOL, VIOLATION_TOL, Certificate, IterationRecord, Result, Status, Verification
 from .transcription import RK4, double_integrator_rollout
 
-__all__ = ["ATOL", "RTOL", "energy_objective", "finalize", "verify"]
+__all__ = ["ATOL", "RTOL", "energy_objective", "finalize", "flow_gate", "verify"]
 
 RTOL = 1e-10
 ATOL = 1e-12
@@ -224,3 +225,17 @@ def finalize(problem: Problem, *, status: Status, message: str, x: Array, u: Arr
                   optimality=optimality if status is Status.OPTIMAL else "", initial_guess=initial_guess,
                   timings=dict(timings or {}), nonconvex_parts=tuple(problem.nonconvex_parts()),
                   certificate=certificate)
+
+
+def flow_gate(result: Result) -> Result:
+    """The accuracy gate of a resolved problem: an ``optimal`` result whose exact-flow defect
+    (measured by the continuous verification) exceeds the problem's ``flow_tol`` is not the arm's
+    motion — it becomes ``solver_error`` with the numbers in the message. Results of other problems,
+    and results without the continuous figures, pass unchanged."""
+    p, v = result.problem, result.verification
+    if (result.status is not Status.OPTIMAL or not p.resolved or v is None or p.flow_tol is None
+            or math.isnan(v.max_flow_defect) or v.max_flow_defect <= p.flow_tol):
+        return result
+    return replace(result, status=Status.SOLVER_ERROR, optimality="",
+                   message=(f"not resolved: the exact flow misses a node by {v.max_flow_defect:.3g} > flow_tol = "
+                            f"{p.flow_tol:g} on up to {p.max_substeps} RK4 substeps per interval"))

@@ -1,0 +1,187 @@
+"""The default solve on the resolved problem against an IPOPT multistart on a resolved grid.
+
+Seeded random rest-to-rest torque moves like the ones users bring (T ∈ [1.9, 3] s, N ∈ 40..100):
+the default arm without ground, the default arm with the ground constraints, and random arms
+(m1 ∈ [0.5, 5] kg, m2 ∈ [0.2, 3] kg, l1 ∈ [0.3, 0.8] m, l2 ∈ [0.2, 0.6] m) without ground. The
+problem is N held torques under the arm's exact flow: our default ``solve`` (``flow_tol`` 1e-6,
+per-interval RK4 substeps from the error estimate) against IPOPT from 40 starts of its own
+(``peer_guesses``) on RK4 with ``--peer-substeps`` (16) uniform substeps, every IPOPT answer's
+exact-flow defect measured. "Best" is the lowest J among the answers whose flow defect is at most
+1e-6 (ours, IPOPT's, and ours warm-started from IPOPT's best when it is not resolved); a result is
+"at the best" within 1e-5 relative.
+
+Run:  python analysis/resolved_study.py --out report [--per-group 12] [--seed 11] [--peer-cache FILE]
+Writes DIR/resolved_study.md and DIR/resolved_study.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Problem, Status, preset, solve
+from scp_arm.verify import verify
+
+FLOW_TOL = 1e-6
+AT_BEST = 1e-5
+
+
+def moves(seed: int = 11, per_group: int = 12) -> list[tuple[str, Problem]]:
+    """Seeded random torque moves of the three groups (module docstring), on the default (resolved)
+    transcription."""
+    rng = np.random.default_rng(seed)
+    out: list[tuple[str, Problem]] = []
+    for group in ("default arm", "ground", "other arm"):
+        count = 0
+        while count < per_group:
+            n = int(rng.integers(40, 101))
+            T = float(rng.uniform(1.9, 3.0))
+            arm = Arm()
+            if group == "other arm":
+                arm = Arm(m1=float(rng.uniform(0.5, 5)), m2=float(rng.uniform(0.2, 3)),
+                          l1=float(rng.uniform(0.3, 0.8)), l2=float(rng.uniform(0.2, 0.6)))
+            hi = math.pi if group == "ground" else math.pi + 0.5
+            lo = 0.0 if group == "ground" else -0.5
+            a = (float(rng.uniform(lo, hi)), float(rng.uniform(-2.8, 2.8)))
+            b = (float(rng.uniform(lo, hi)), float(rng.uniform(-2.8, 2.8)))
+            try:
+                p = preset("torque", arm, N=n, T=T, start=JointBC(a, label="theta0"),
+                           goal=JointBC(b, label="thetaf"), constraints=Constraints(ground=group == "ground"))
+            except InvalidParameterError:  # an end below the ground: draw again
+                continue
+            out.append((group, p))
+            count += 1
+    return out
+
+
+def _key(i: int, p: Problem, peer_starts: int, substeps: int) -> str:
+    return (f"{i}:{p.N}:{p.T!r}:{peer_starts}:{substeps}:{p.start.theta}:{p.goal.theta}:{p.arm}:"  # type: ignore[union-attr]
+            f"{p.constraints.ground}")
+
+
+def peer(p: Problem, i: int, peer_starts: int, substeps: int, cache: dict, cache_file: Path | None = None) -> dict:
+    """IPOPT×K on the uniform grid of ``substeps`` RK4 steps (flow_tol None there): best J, its flow
+    defect, IPOPT's own time, and its trajectory, from ``cache`` when it has the move."""
+    from scp_arm.peers import ipopt_multistart
+
+    key = _key(i, p, peer_starts, substeps)
+    if key not in cache:
+        grid = p.replace(substeps=substeps, **({"flow_tol": None} if hasattr(p, "flow_tol") else {}))
+        m = ipopt_multistart(grid, peer_starts, seed=i)
+        b = m.best
+        row: dict = {"J": math.inf, "flow_defect": math.inf, "own_s": m.ipopt_time_s, "build_s": m.build_time_s,
+                     "x": None, "u": None}
+        if b is not None:
+            v = verify(grid, b.x, b.u, continuous=True, kkt=False)
+            row.update(J=b.objective, flow_defect=v.max_flow_defect, x=b.x.tolist(), u=b.u.tolist())
+        cache[key] = row
+        if cache_file is not None:  # after every move: a long run can be stopped and resumed
+            cache_file.write_text(json.dumps(cache, default=float), encoding="utf-8")
+    return cache[key]
+
+
+def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: dict,
+        with_ours: bool = True, cache_file: Path | None = None) -> list[dict]:
+    rows = []
+    for i, (group, p) in enumerate(moves(seed, per_group)):
+        ip = peer(p, i, peer_starts, peer_substeps, cache, cache_file)
+        row = dict(move=i, group=group, N=p.N, T=p.T, theta0=p.start.theta, thetaf=p.goal.theta,  # type: ignore[union-attr]
+                   arm=[p.arm.m1, p.arm.m2, p.arm.l1, p.arm.l2], ipopt=ip["J"], ipopt_flow=ip["flow_defect"],
+                   ipopt_own_s=ip["own_s"])
+        if with_ours:
+            t0 = time.perf_counter()
+            ours = solve(p)
+            t_ours = time.perf_counter() - t0
+            v = ours.verification
+            fd = v.max_flow_defect if v is not None else math.nan
+            j_ours = ours.objective if ours.status is Status.OPTIMAL else math.inf
+            j_warm = math.inf  # ours from IPOPT's best, resolved: a second resolved value of its basin
+            if ip["x"] is not None:
+                w = solve(p, guess=(np.asarray(ip["x"]), np.asarray(ip["u"])))
+                j_warm = w.objective if w.status is Status.OPTIMAL else math.inf
+            ipopt_resolved = ip["J"] if ip["flow_defect"] <= FLOW_TOL else math.inf
+            best = min(j_ours, j_warm, ipopt_resolved)
+            row.update(ours=j_ours, ours_status=ours.status.value, ours_flow=fd, ours_s=t_ours,
+                       ours_warm_from_ipopt=j_warm, ipopt_resolved=ipopt_resolved, best=best,
+                       substeps=list(ours.problem.substeps) if isinstance(ours.problem.substeps, tuple)
+                       else ours.problem.substeps,
+                       optima=len(ours.local_optima), optimality=ours.optimality)
+            print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  ours {j_ours:.8g} ({t_ours:.1f} s, flow {fd:.1e})  "
+                  f"IPOPT×{peer_starts} {ip['J']:.8g} (flow {ip['flow_defect']:.1e}, {ip['own_s']:.1f} s)  "
+                  f"from IPOPT {j_warm:.8g}", flush=True)
+        else:
+            print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  IPOPT×{peer_starts} {ip['J']:.8g} "
+                  f"(flow {ip['flow_defect']:.1e}, {ip['own_s']:.1f} s)", flush=True)
+        rows.append(row)
+    return rows
+
+
+def _rel(a: float, best: float) -> float:
+    return (a - best) / abs(best) if math.isfinite(a) else math.inf
+
+
+def summary(rows: list[dict], peer_starts: int, peer_substeps: int) -> str:
+    ex = np.array([_rel(r["ours"], r["best"]) for r in rows])
+    exi = np.array([_rel(r["ipopt_resolved"], r["best"]) for r in rows])
+    opt = sum(r["ours_status"] == "optimal" and r["ours_flow"] <= FLOW_TOL for r in rows)
+    walls = np.array([r["ours_s"] for r in rows])
+    own = np.array([r["ipopt_own_s"] for r in rows])
+    lines = [
+        f"* moves: {len(rows)}; ours optimal with flow defect <= {FLOW_TOL:g}: {opt} of {len(rows)}",
+        f"* ours within {AT_BEST:g} relative of the best resolved J: {int(np.sum(ex <= AT_BEST))} of {len(rows)}; "
+        f"more than 1 % above it: {int(np.sum(ex > 1e-2))}; max excess {np.max(ex):.3g}",
+        f"* IPOPT×{peer_starts} ({peer_substeps} uniform RK4 substeps): resolved (flow defect <= {FLOW_TOL:g}) on "
+        f"{int(np.sum([r['ipopt_flow'] <= FLOW_TOL for r in rows]))}, at the best {int(np.sum(exi <= AT_BEST))}",
+        f"* wall per move, ours: median {np.median(walls):.2f} s, max {np.max(walls):.2f} s (sum {np.sum(walls):.0f} s);"
+        f" IPOPT×{peer_starts}'s own: median {np.median(own):.2f} s, max {np.max(own):.2f} s (sum {np.sum(own):.0f} s)",
+    ]
+    detail = ["| move | group | N | T [s] | θ0 | θf | J ours | flow defect ours | J IPOPT | flow defect IPOPT | "
+              "J ours from IPOPT's | best | ours [s] | IPOPT own [s] |", "|---" * 14 + "|"]
+    for r in rows:
+        detail.append(f"| {r['move']} | {r['group']} | {r['N']} | {r['T']:.3f} | "
+                      f"({r['theta0'][0]:.3f}, {r['theta0'][1]:.3f}) | ({r['thetaf'][0]:.3f}, {r['thetaf'][1]:.3f}) | "
+                      f"{r['ours']:.8g} | {r['ours_flow']:.1e} | {r['ipopt']:.8g} | {r['ipopt_flow']:.1e} | "
+                      f"{r['ours_warm_from_ipopt']:.8g} | {r['best']:.8g} | {r['ours_s']:.2f} | {r['ipopt_own_s']:.2f} |")
+    return "\n".join(lines) + "\n\n" + "\n".join(detail)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--out", help="folder for resolved_study.md and .json")
+    ap.add_argument("--per-group", type=int, default=12, help="moves per group")
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--peer-starts", type=int, default=40, help="IPOPT starts per move")
+    ap.add_argument("--peer-substeps", type=int, default=16, help="IPOPT's uniform RK4 substeps per interval")
+    ap.add_argument("--peer-cache", help="JSON file keeping the peer's results between runs (read and updated)")
+    ap.add_argument("--peer-only", action="store_true", help="fill the peer cache only")
+    args = ap.parse_args(argv)
+    cache_path = Path(args.peer_cache) if args.peer_cache else None
+    cache = json.loads(cache_path.read_text()) if cache_path is not None and cache_path.exists() else {}
+    try:
+        rows = run(args.per_group, args.seed, args.peer_starts, args.peer_substeps, cache, not args.peer_only, cache_path)
+    finally:
+        if cache_path is not None:
+            cache_path.write_text(json.dumps(cache, default=float), encoding="utf-8")
+    if args.peer_only or not args.out:
+        return 0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    slim = [{k: v for k, v in r.items()} for r in rows]
+    (out / "resolved_study.json").write_text(json.dumps(slim, indent=1, default=float), encoding="utf-8")
+    text = ("# The default solve on the resolved problem against IPOPT from "
+            f"{args.peer_starts} starts on {args.peer_substeps} RK4 substeps\n\n"
+            + (__doc__ or "").split("\n\nRun:")[0].split("\n", 2)[2] + "\n\n"
+            + summary(rows, args.peer_starts, args.peer_substeps) + "\n")
+    (out / "resolved_study.md").write_text(text, encoding="utf-8")
+    print(f"wrote {out / 'resolved_study.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
