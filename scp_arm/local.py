@@ -28,7 +28,7 @@ __all__ = ["FLOW_SAFETY", "RESOLVE_ROUNDS", "regrid", "solve_local"]
 
 #: the error control aims at this fraction of ``flow_tol`` (the step-doubling estimate is good to a
 #: few tens of per cent on fast intervals; the gate checks the exact flow against ``flow_tol`` itself)
-FLOW_SAFETY = 0.5
+FLOW_SAFETY = 0.1
 #: re-solves on a finer grid at most, after the first solve of a resolved problem
 RESOLVE_ROUNDS = 4
 
