@@ -138,7 +138,8 @@ def summary(rows: list[dict], peer_starts: int, peer_substeps: int) -> str:
         f"more than 1 % above it: {int(np.sum(ex > 1e-2))}; max excess {np.max(ex):.3g}",
         f"* IPOPT×{peer_starts} ({peer_substeps} uniform RK4 substeps): resolved (flow defect <= {FLOW_TOL:g}) on "
         f"{int(np.sum([r['ipopt_flow'] <= FLOW_TOL for r in rows]))}, at the best {int(np.sum(exi <= AT_BEST))}",
-        f"* wall per move, ours: median {np.median(walls):.2f} s, max {np.max(walls):.2f} s (sum {np.sum(walls):.0f} s);"
+        f"* wall per move, ours: median {np.median(walls):.2f} s, max {np.max(walls):.2f} s "
+        f"(sum {np.sum(walls):.0f} s);"
         f" IPOPT×{peer_starts}'s own: median {np.median(own):.2f} s, max {np.max(own):.2f} s (sum {np.sum(own):.0f} s)",
     ]
     detail = ["| move | group | N | T [s] | θ0 | θf | J ours | flow defect ours | J IPOPT | flow defect IPOPT | "
@@ -147,7 +148,8 @@ def summary(rows: list[dict], peer_starts: int, peer_substeps: int) -> str:
         detail.append(f"| {r['move']} | {r['group']} | {r['N']} | {r['T']:.3f} | "
                       f"({r['theta0'][0]:.3f}, {r['theta0'][1]:.3f}) | ({r['thetaf'][0]:.3f}, {r['thetaf'][1]:.3f}) | "
                       f"{r['ours']:.8g} | {r['ours_flow']:.1e} | {r['ipopt']:.8g} | {r['ipopt_flow']:.1e} | "
-                      f"{r['ours_warm_from_ipopt']:.8g} | {r['best']:.8g} | {r['ours_s']:.2f} | {r['ipopt_own_s']:.2f} |")
+                      f"{r['ours_warm_from_ipopt']:.8g} | {r['best']:.8g} | {r['ours_s']:.2f} | "
+                      f"{r['ipopt_own_s']:.2f} |")
     return "\n".join(lines) + "\n\n" + "\n".join(detail)
 
 
@@ -164,7 +166,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     cache_path = Path(args.peer_cache) if args.peer_cache else None
     cache = json.loads(cache_path.read_text()) if cache_path is not None and cache_path.exists() else {}
     try:
-        rows = run(args.per_group, args.seed, args.peer_starts, args.peer_substeps, cache, not args.peer_only, cache_path)
+        rows = run(args.per_group, args.seed, args.peer_starts, args.peer_substeps, cache, not args.peer_only,
+                   cache_path)
     finally:
         if cache_path is not None:
             cache_path.write_text(json.dumps(cache, default=float), encoding="utf-8")

@@ -26,7 +26,7 @@ def main(reps: int = 5, sizes: tuple[int, ...] = (50, 100, 200, 400)) -> None:
           + " | " + " | ".join(f"{m}/ours" for m in PEER_METHODS) + " |")
     print("|---" * (4 + 3 * len(PEER_METHODS) + len(PEER_METHODS)) + "|")
     for n in sizes:
-        problem = preset("torque", N=n)
+        problem = preset("torque", N=n).replace(flow_tol=None)  # the peers' transcription
         g = initial_guess(problem)
         peers = {m: IpoptPeer(problem, method=m) for m in PEER_METHODS}
         ours_t, peer_t = [], {m: [] for m in PEER_METHODS}

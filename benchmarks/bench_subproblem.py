@@ -42,7 +42,7 @@ def cvxpy_subproblem(n: int):
 
 
 def main(n: int = 100) -> None:
-    problem = preset("torque", N=n)
+    problem = preset("torque", N=n).replace(flow_tol=None)  # one fixed grid
     nlp = build_nlp(problem)
     g = initial_guess(problem)
     x, u = g.x, g.u

@@ -22,7 +22,7 @@ def main(reps: int = 5, sizes: tuple[int, ...] = (50, 100, 200)) -> None:
           "IPOPT wall [ms] | IPOPT own [ms] | IPOPT it | guess | Jacobians | Hessian | QP build | QP solve | polish |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
-        problem = preset("torque", N=n)
+        problem = preset("torque", N=n).replace(flow_tol=None)  # the peer's transcription
         solve(problem, starts=1, verify_continuous=False)  # warm-up (imports, caches)
         runs = []
         for _ in range(reps):

@@ -90,7 +90,7 @@ class BenchRow:
 def _problem(name: str, n: int) -> Problem:
     if name == "ee-pose":
         return preset("ee-pose", N=n, goal=PoseBC(0.4, 0.4, None, label="posef"))
-    return preset(cast(PresetName, name), N=n)
+    return preset(cast(PresetName, name), N=n).replace(flow_tol=None)  # the peers' (raw) transcription
 
 
 def _moved(problem: Problem) -> Problem:

@@ -17,6 +17,7 @@ from .model import Array
 from .nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, undilate
 from .problem import RANGES, Problem
 from .result import Result, Status
+from .status import IterationRecord
 from .scp import SCPSettings, solve_scp
 from .scp.backend import BACKEND_NAMES, count_key
 from .time_optimal import certificate
@@ -51,19 +52,31 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
     t0 = time.perf_counter()
     guess = initial_guess(problem) if guess is None else guess
     grid = problem if isinstance(problem.substeps, tuple) else regrid(problem, guess.x, guess.u, guess.T)
-    r = _solve_once(grid, guess, settings, False, log, dilated)
-    iterations, history = r.iterations, list(r.history)
+    iterations, history = 0, list[IterationRecord]()
+
+    def attempt(grid: Problem, warm: Guess) -> tuple[Problem, Result]:
+        # a solve that does not converge (SCP can cycle near a degenerate optimum, free final time
+        # most) is tried once more on twice the counts
+        nonlocal iterations
+        for tried in (grid, _doubled(grid)):
+            out = _solve_once(tried, warm, settings, False, log, dilated)
+            history.extend(replace(h, solves=h.solves + iterations) for h in out.history)  # counted on
+            iterations += out.iterations
+            if out.status is Status.OPTIMAL:
+                break
+        return tried, out
+
+    grid, r = attempt(grid, guess)
     for _ in range(RESOLVE_ROUNDS):
         if r.status is not Status.OPTIMAL:  # (a capped or failed run is returned as it ended)
             break
         finer = regrid(grid, r.x, r.u, r.T)
         if finer is grid:
             break
-        grid = finer
-        r = _solve_once(grid, Guess(f"{guess.name} (resolved)", r.x, r.u, r.T, guess.how), settings, False, log,
-                        dilated)
-        iterations += r.iterations
-        history += r.history
+        tried, again = attempt(finer, Guess(f"{guess.name} (resolved)", r.x, r.u, r.T, guess.how))
+        if again.status is not Status.OPTIMAL:  # given up: the last optimal answer stands, and the
+            break  # gate judges its flow (the grids aim at a margin below flow_tol)
+        grid, r = tried, again
     if verify_continuous:
         r = replace(r, verification=verify(grid, r.x, r.u, r.T, continuous=True, kkt=r.status is Status.OPTIMAL))
         r = flow_gate(r)
@@ -77,10 +90,17 @@ def regrid(problem: Problem, x: Array, u: Array, T: float) -> Problem:
     assert problem.flow_tol is not None
     have = np.broadcast_to(np.asarray(problem.substeps), (problem.N,))
     need = choose_substeps(problem.model, T / problem.N, x[:-1], u, FLOW_SAFETY * problem.flow_tol, minimum=have,
-                           maximum=RANGES["substeps"][1])
+                           maximum=int(RANGES["substeps"][1]))
     if np.all(need <= have):
         return problem
     return problem.replace(substeps=tuple(int(c) for c in np.maximum(need, have)))
+
+
+def _doubled(problem: Problem) -> Problem:
+    """``problem`` on twice its substeps per interval (capped at the range's maximum)."""
+    cap = int(RANGES["substeps"][1])
+    return problem.replace(substeps=tuple(min(2 * int(c), cap) for c in np.broadcast_to(
+        np.asarray(problem.substeps), (problem.N,))))
 
 
 def _solve_once(problem: Problem, guess: Guess | None, settings: SCPSettings | None, verify_continuous: bool,

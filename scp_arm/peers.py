@@ -75,6 +75,9 @@ def _step_sx(problem: Problem) -> Any:
     """F(x, u, h): ``substeps`` classic RK4 steps of the model over h (CasADi SX)."""
     import casadi as ca
 
+    if not isinstance(problem.substeps, int):
+        raise ValueError("the peers take one substep count for every interval (a uniform grid), "
+                         f"not {len(problem.substeps)} per-interval counts")
     f = _dynamics_sx(problem)
     xs, us, hs = ca.SX.sym("xs", 4), ca.SX.sym("us", 2), ca.SX.sym("hs")
     xk, dt = xs, hs / problem.substeps

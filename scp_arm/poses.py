@@ -164,6 +164,7 @@ def solve_pose(problem: Problem, solve_joint: Callable[[Problem], Result], execu
                   if all_global
                   else f"local (best over {len(branches)} IK combinations; per combination {best.optimality})")
     # the pose problem on the grid its best joint problem was solved on (per-interval substeps)
-    return replace(best, problem=problem.replace(substeps=best.problem.substeps), message=f"best of {len(branches)} IK combinations ({best.message})",
+    return replace(best, problem=problem.replace(substeps=best.problem.substeps),
+                   message=f"best of {len(branches)} IK combinations ({best.message})",
                    iterations=iterations, solve_time_s=time.perf_counter() - t0, method="ik+scp",
                    branches=tuple(branches), optimality=optimality, starts=())

@@ -466,9 +466,9 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
         explored = finals
         if resolve is not None:  # the candidates that can win, resolved to the problem's own accuracy
-            todo = resolve_candidates(finals, st)
+            candidates = resolve_candidates(finals, st)
             guesses = [Guess(f"{name} (resolved)", r.x, r.u, r.T, how=f"the explored optimum from {name}")
-                       for name, r in todo]
+                       for name, r in candidates]
             final_problem, resolve_local = resolve
             finals = [(g.name, r) for g, r in zip(guesses, _explore(final_problem, resolve_local, guesses, ex, st))]
             if not any(r.status is Status.OPTIMAL for _, r in finals):  # nothing resolved: say so, keep the rest

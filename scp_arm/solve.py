@@ -60,8 +60,8 @@ POSE_SIDE_BY_SIDE_MIN_N = 150
 def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = None, executor: Any = None,
           relaxation_first: bool = True, solver: str = "clarabel", verify_continuous: bool = True,
           qp_settings: QPSettings | None = None, scp_settings: SCPSettings | None = None,
-          search_settings: SearchSettings | None = None, guess: tuple[Array, Array] | None = None,
-          flow_tol: float | None | _ProblemFlowTol = PROBLEM_FLOW_TOL,
+          search_settings: SearchSettings | None = None, guess: tuple[Array, Array] | Result | None = None,
+          flow_tol: float | _ProblemFlowTol | None = PROBLEM_FLOW_TOL,
           log: Callable[[str], None] | None = None) -> Result:
     """Solve any supported problem; returns a :class:`~scp_arm.result.Result` whose ``status`` is
     OPTIMAL (verified: defect and node violation ≤ 1e-8), INFEASIBLE (with a proof: the QP's
@@ -77,7 +77,8 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     worker processes for the starts (None: all cores) or ``executor`` (a concurrent.futures
     Executor or a dask.distributed Client); the answer does not depend on either.
     ``relaxation_first``: for free final time, return the relaxation's optimum when it is
-    feasible. ``guess`` (x ``(N+1, 4)``, u ``(N, 2)``) replaces the search by one local solve from
+    feasible. ``guess`` (x ``(N+1, 4)``, u ``(N, 2)``, or a previous Result: its x, u and T)
+    replaces the search by one local solve from
     it (joint-space problems). ``flow_tol`` replaces the problem's own (default 1e-6 [state units]):
     under torque control every returned motion is resolved — each interval integrated by the RK4
     substeps its error estimate asks for, the grid in ``result.problem.substeps`` — and ``optimal``
@@ -91,6 +92,9 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
             raise InvalidParameterError(name, value, "must be an integer >= 1")
     check_solver(problem, solver)
     if flow_tol is not PROBLEM_FLOW_TOL:
+        if flow_tol is not None and problem.control is ControlMode.ACCEL:
+            raise InvalidParameterError("flow_tol", flow_tol, "applies to torque control only (acceleration "
+                                        "control's ZOH flow is exact); leave it out or give None")
         problem = problem.replace(flow_tol=flow_tol)
     opts = _Options(starts, relaxation_first, solver, qp_settings, scp_settings or SCPSettings(),
                     search_settings, jobs, executor, log)
@@ -162,7 +166,8 @@ def _verified(problem: Problem, res: Result, verify_continuous: bool) -> Result:
     return res
 
 
-def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | None, verify_continuous: bool) -> Result:
+def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Result | None,
+                 verify_continuous: bool) -> Result:
     if not problem.nonconvex_parts():  # one QP: its optimum is global
         from .convex import AccelQP
 
@@ -205,7 +210,11 @@ def _capped(settings: SCPSettings, solves: int) -> Callable[[Problem, Guess], Re
     return partial(solve_local, verify_continuous=False, settings=replace(settings, max_iterations=solves))
 
 
-def _given(problem: Problem, guess: tuple[Array, Array]) -> Guess:
+def _given(problem: Problem, guess: tuple[Array, Array] | Result) -> Guess:
+    if isinstance(guess, Result):  # a previous answer: its motion and its horizon
+        return replace(_given(problem, (guess.x, guess.u)), T=guess.T if problem.free_time else problem.T,
+                       how=f"warm from a result (J = {guess.objective})" if guess.objective is not None
+                       else "warm from a result")
     x, u = (np.asarray(a, dtype=float) for a in guess)
     if x.shape != (problem.N + 1, 4) or u.shape != (problem.N, 2):
         raise InvalidParameterError("guess", f"shapes {x.shape}, {u.shape}",
@@ -221,7 +230,7 @@ def _shortcut(name: PresetName, arm: Arm | None, fields: dict[str, Any], **optio
 
 def solve_accel(arm: Arm | None = None, *, N: int | None = None, T: float | None = None,
                 start: JointBC | None = None, goal: JointBC | None = None, constraints: Constraints | None = None,
-                solver: str = "clarabel", guess: tuple[Array, Array] | None = None) -> Result:
+                solver: str = "clarabel", guess: tuple[Array, Array] | Result | None = None) -> Result:
     """The acceleration-controlled minimum-energy move (preset ``accel``): one convex QP, its optimum
     global (with a torque limit in ``constraints`` the problem is nonconvex and goes to SCP, which
     starts from ``guess`` when given). The fields given replace the preset's (N intervals, T [s],
@@ -233,7 +242,7 @@ def solve_accel(arm: Arm | None = None, *, N: int | None = None, T: float | None
 def solve_time(arm: Arm | None = None, *, N: int | None = None, T: float | None = None,
                start: JointBC | None = None, goal: JointBC | None = None, constraints: Constraints | None = None,
                control: ControlMode | str | None = None, starts: int | None = None, jobs: int | None = None,
-               scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | None = None) -> Result:
+               scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | Result | None = None) -> Result:
     """The time-optimal move (preset ``time``; ``T`` [s] is the initial guess of the free final
     time): the relaxation's certified optimum when feasible, else SCP (in dilated time when it
     applies, :func:`~scp_arm.nlp.build_dilated_nlp`; else on (h, x, u)); the result
@@ -257,8 +266,8 @@ def solve_ee_pose(arm: Arm | None = None, *, N: int | None = None, T: float | No
 def solve_torque(arm: Arm | None = None, *, N: int | None = None, T: float | None = None,
                  start: JointBC | None = None, goal: JointBC | None = None, constraints: Constraints | None = None,
                  substeps: int | None = None, starts: int | None = None, jobs: int | None = None,
-                 scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | None = None,
-                 flow_tol: float | None | _ProblemFlowTol = PROBLEM_FLOW_TOL) -> Result:
+                 scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | Result | None = None,
+                 flow_tol: float | _ProblemFlowTol | None = PROBLEM_FLOW_TOL) -> Result:
     """The torque-controlled minimum-energy move (preset ``torque``): the global search (``starts``
     None), ``starts`` local SCP solves on RK4 multiple shooting (``substeps`` RK4 steps per
     interval), or one from ``guess``; ``flow_tol`` as in :func:`solve`. Statuses and exceptions as

@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidParameterError
 from .model import Array, StateSpaceModel
@@ -308,7 +308,7 @@ _RK4_W = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # weights b_1..b_4
 
 
 def _grid_inputs(model: StateSpaceModel, counts: tuple[int, ...], x: ArrayLike,
-                 u: ArrayLike) -> tuple[Array, Array, Array]:
+                 u: ArrayLike) -> tuple[Array, Array, NDArray[np.int64]]:
     """x ``(K, nx)``, u ``(K, nu)`` (copies, broadcast to the K intervals) and the counts ``(K,)``."""
     s = np.asarray(counts, dtype=np.int64)
     k = s.shape[0]
@@ -317,7 +317,7 @@ def _grid_inputs(model: StateSpaceModel, counts: tuple[int, ...], x: ArrayLike,
     return x, u, s
 
 
-def _active(s: Array, i: int) -> Array | None:
+def _active(s: NDArray[np.int64], i: int) -> NDArray[np.intp] | None:
     """Rows that take a substep i (None: all of them)."""
     return None if s.min() > i else np.nonzero(s > i)[0]
 
@@ -451,33 +451,35 @@ def choose_substeps(model: StateSpaceModel, h: float, x: ArrayLike, u: ArrayLike
     whose estimated error against the exact flow is at most ``tol`` in the max-norm of the state.
 
     The estimate is step doubling (Richardson): the error of s steps is (F_s − F_2s)·16/15, RK4
-    being of order 4. A rung is first predicted from the error at the last rung tried (error ∝ s⁻⁴)
-    and then checked; counts that would pass ``maximum`` are capped there (the caller's gate then
-    sees the flow defect).
+    being of order 4. Each interval's next rung is predicted from the error at the last rung tried
+    (error ∝ s⁻⁴) and then checked, from above as from below, until the chosen rung passes and the
+    rung below it was tried and failed (or is below ``minimum``): the count is the smallest of the
+    ladder the estimate accepts. Counts that would pass ``maximum`` are capped there (the caller's
+    gate then sees the flow defect).
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     k_rows = x.shape[0]
     ladder = np.array([c for c in SUBSTEP_LADDER if c <= maximum] or [maximum])
+    top = len(ladder) - 1
     lo = np.broadcast_to(np.asarray(minimum), (k_rows,))
-    rung = np.searchsorted(ladder, lo)  # the first rung at or above the minimum
-    rung = np.minimum(rung, len(ladder) - 1)
-    out = np.zeros(k_rows, dtype=np.int64)
+    cand = np.minimum(np.searchsorted(ladder, lo), top)  # the first rung at or above the minimum
+    fail = cand - 1  # the highest rung known to fail (or below the minimum)
+    best = np.full(k_rows, top + 1)  # the lowest rung known to pass
     todo = np.arange(k_rows)
     while todo.size:
-        s = ladder[rung[todo]]
-        coarse = _grid_flow(model, h, tuple(int(c) for c in s), x[todo], u[todo])
-        fine = _grid_flow(model, h, tuple(int(c) for c in 2 * s), x[todo], u[todo])
+        c = cand[todo]
+        s = ladder[c]
+        coarse = _grid_flow(model, h, tuple(int(v) for v in s), x[todo], u[todo])
+        fine = _grid_flow(model, h, tuple(int(v) for v in 2 * s), x[todo], u[todo])
         err = np.max(np.abs(coarse - fine), axis=-1) * (16.0 / 15.0)
         err = np.where(np.isfinite(err), err, np.inf)
-        ok = (err <= tol) | (rung[todo] >= len(ladder) - 1)
-        out[todo[ok]] = s[ok]
-        left = todo[~ok]
-        if not left.size:
-            break
-        # predicted count from the measured error (order 4), at least one rung up
-        pred = s[~ok] * np.power(np.minimum(err[~ok] / tol, 1e16), 0.25)
-        nxt = np.maximum(np.searchsorted(ladder, pred), rung[left] + 1)
-        rung[left] = np.minimum(nxt, len(ladder) - 1)
-        todo = left
-    return out
+        ok = (err <= tol) | (c >= top)
+        best[todo] = np.where(ok, c, best[todo])
+        fail[todo] = np.where(ok, fail[todo], c)
+        left = best[todo] - 1 > fail[todo]
+        todo, s, err = todo[left], s[left], err[left]
+        # the rung predicted from the measured error (order 4), strictly between fail and best
+        pred = s * np.power(np.clip(err / tol, 1e-16, 1e16), 0.25)
+        cand[todo] = np.clip(np.searchsorted(ladder, pred), fail[todo] + 1, best[todo] - 1)
+    return ladder[np.minimum(best, top)].astype(np.int64)

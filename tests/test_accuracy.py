@@ -10,12 +10,15 @@ from scp_arm import InvalidParameterError, preset, solve
 from scp_arm.cli import main
 
 
-def test_flow_tol_refines_the_substeps_until_the_flow_defect_is_below_it() -> None:
-    coarse = solve(preset("torque", N=40), starts=1)
+def test_flow_tol_sets_how_closely_the_motion_follows_the_exact_flow() -> None:
+    coarse = solve(preset("torque", N=40), starts=1, flow_tol=None)
     assert coarse.verification.max_flow_defect > 1e-3  # one RK4 step per interval: coarse here
-    fine = solve(preset("torque", N=40), starts=1, flow_tol=1e-6)
+    fine = solve(preset("torque", N=40), starts=1)  # the default: flow_tol 1e-6
     assert fine.verification.max_flow_defect <= 1e-6 and fine.verification.passed
-    assert fine.problem.substeps == 16 and "refined to 16 RK4 substeps" in fine.optimality
+    assert isinstance(fine.problem.substeps, tuple) and "substeps" in fine.summary()
+    loose = solve(preset("torque", N=40), starts=1, flow_tol=1e-4)
+    assert 1e-6 < loose.verification.max_flow_defect <= 1e-4 or loose.verification.max_flow_defect <= 1e-6
+    assert sum(loose.problem.substeps) < sum(fine.problem.substeps)  # looser: fewer steps
     assert fine.verification.open_loop_drift < 1e-3 < coarse.verification.open_loop_drift
     assert fine.objective == pytest.approx(coarse.objective, rel=1e-2)  # the same motion, better integrated
     with pytest.raises(InvalidParameterError):
@@ -26,11 +29,12 @@ def test_flow_tol_refines_the_substeps_until_the_flow_defect_is_below_it() -> No
 
 def test_guess_from_a_previous_result(tmp_path, capsys) -> None:
     first = tmp_path / "a.json"
-    assert main(["solve", "torque", "--N", "40", "--starts", "1", "--json", str(first)]) == 0
-    assert "--flow-tol" in capsys.readouterr().err  # the warning names the flag
+    assert main(["solve", "torque", "--N", "40", "--starts", "1", "--flow-tol", "none", "--json", str(first)]) == 0
+    assert "--flow-tol" in capsys.readouterr().err  # the raw grid's warning names the flag
     d = json.loads(first.read_text())
     again = tmp_path / "b.json"
-    assert main(["solve", "torque", "--N", "40", "--guess", str(first), "--json", str(again)]) == 0
+    assert main(["solve", "torque", "--N", "40", "--flow-tol", "none", "--guess", str(first), "--json",
+                 str(again)]) == 0
     e = json.loads(again.read_text())
     assert e["objective"] == pytest.approx(d["objective"], rel=1e-12) and e["iterations"] <= 2  # already there
     finer = tmp_path / "c.json"
@@ -87,7 +91,7 @@ def test_the_torque_reference_flow_equals_an_ode_solve(n: int) -> None:
 
     from scp_arm.verify import verify
 
-    problem = preset("torque", N=n)
+    problem = preset("torque", N=n).replace(flow_tol=None)  # the raw grid: a flow defect to measure
     r = solve(problem, starts=1, verify_continuous=False)
     arm, h = problem.arm, problem.h
 

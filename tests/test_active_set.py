@@ -15,12 +15,12 @@ from scp_arm.scp.subqp import SubQP
 
 PROBLEMS = {
     # the θ2 limit touched at one node on the way (the straight-line optimum)
-    "torque": preset("torque", N=40),
+    "torque": preset("torque", N=40).replace(flow_tol=None),
     # the elbow and the end effector kept above the ground: inequality rows in the KKT matrix, and
     # the end effector starts on the ground (a row on the fixed start state only: never active)
     "ground": preset("ee-pose", N=30, goal=PoseBC(0.4, 0.4, None, label="posef")),
     # acceleration limits under torque control: stage rows on (x_k, u_k), dozens of them active
-    "stage rows": preset("torque", N=30, constraints=Constraints(amax=(8.0, 8.0), ground=True)),
+    "stage rows": preset("torque", N=30, constraints=Constraints(amax=(8.0, 8.0), ground=True)).replace(flow_tol=None),
 }
 
 
@@ -75,7 +75,8 @@ def test_the_active_set_optimum_is_clarabels(name, monkeypatch):
 
 
 def test_the_layout_is_banded_and_one_to_one():
-    for problem in (preset("torque", N=20, constraints=Constraints(ground=True)), PROBLEMS["stage rows"]):
+    ground = preset("torque", N=20, constraints=Constraints(ground=True)).replace(flow_tol=None)
+    for problem in (ground, PROBLEMS["stage rows"]):
         nlp = build_nlp(problem)
         qp = SubQP(nlp, SCPSettings(), virtual=False, trust=False)
         lay = qp.stage_layout()
@@ -147,11 +148,11 @@ def test_the_polish_stops_when_the_next_newton_step_would_be_below_rounding(monk
     # on the seed move the polish's steps are 1.5e-4, 3.6e-9 (quadratic: the next one ≈ 1e-13):
     # it stops after two; a third (the old rule: a step must be ≤ 1e-12 or stop shrinking) changes
     # the point by 7e-13 (scaled) — the same optimum, the same KKT residual
-    r = solve(preset("torque", N=50), starts=1, jobs=1)
+    r = solve(preset("torque", N=50).replace(flow_tol=None), starts=1, jobs=1)
     assert r.status is Status.OPTIMAL and r.timings["newton_steps"] == 2
     assert r.verification.passed and r.verification.kkt_residual <= 1e-10
     monkeypatch.setattr(polish, "_STEP_FLOOR", 0.0)  # only the 1e-12 test: a third step
-    three = solve(preset("torque", N=50), starts=1, jobs=1)
+    three = solve(preset("torque", N=50).replace(flow_tol=None), starts=1, jobs=1)
     assert three.timings["newton_steps"] == 3
     assert r.objective == pytest.approx(three.objective, rel=1e-12)
     np.testing.assert_allclose(r.x, three.x, rtol=0, atol=1e-10)

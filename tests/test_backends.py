@@ -15,9 +15,9 @@ from scp_arm.scp.backend import ClarabelBackend, PiqpBackend, make_backend
 pytest.importorskip("piqp")
 
 PROBLEMS = {
-    "torque": preset("torque", N=40),  # bounds only: trust box, θ2 limits
+    "torque": preset("torque", N=40).replace(flow_tol=None),  # bounds only: trust box, θ2 limits
     "ground": preset("ee-pose", N=30, goal=PoseBC(0.4, 0.4, None, label="posef")),  # general rows (ground)
-    "stage rows": preset("torque", N=30, constraints=Constraints(amax=(8.0, 8.0), ground=True)),
+    "stage rows": preset("torque", N=30, constraints=Constraints(amax=(8.0, 8.0), ground=True)).replace(flow_tol=None),
 }
 
 
@@ -129,7 +129,7 @@ def test_the_backend_is_chosen_by_size_and_cost():
 
 
 def test_both_backends_reach_the_same_local_optimum():
-    p = preset("torque", N=60)
+    p = preset("torque", N=60).replace(flow_tol=None)
     a = solve(p, starts=1, verify_continuous=False, scp_settings=SCPSettings(qp_backend="clarabel"))
     b = solve(p, starts=1, verify_continuous=False, scp_settings=SCPSettings(qp_backend="piqp"))
     assert a.status is Status.OPTIMAL and b.status is Status.OPTIMAL
@@ -138,7 +138,7 @@ def test_both_backends_reach_the_same_local_optimum():
 
 
 def test_the_result_names_the_backends_that_answered_its_qps():
-    p = preset("torque", N=40)
+    p = preset("torque", N=40).replace(flow_tol=None)
     r = solve(p, starts=1, verify_continuous=False)
     counts = {k: int(v) for k, v in r.timings.items() if k.startswith("qps_")}
     assert set(counts) == {"qps_piqp", "qps_banded_ipm", "qps_active_set", "qps_clarabel"}

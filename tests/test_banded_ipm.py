@@ -31,10 +31,11 @@ def _captured(problem, monkeypatch):
 
 
 MOVES = {
-    "seed move": preset("torque", N=40),
+    "seed move": preset("torque", N=40).replace(flow_tol=None),
     "other arm, swing": preset("torque", Arm(m1=2.0, m2=0.7, l1=0.5, l2=0.35), N=50,
-                               start=JointBC((0.3, 1.2), label="theta0"), goal=JointBC((2.4, -1.5), label="thetaf")),
-    "torque limits": preset("torque", N=40, constraints=Constraints(tau_max=(40.0, 15.0))),
+                               start=JointBC((0.3, 1.2), label="theta0"),
+                               goal=JointBC((2.4, -1.5), label="thetaf")).replace(flow_tol=None),
+    "torque limits": preset("torque", N=40, constraints=Constraints(tau_max=(40.0, 15.0))).replace(flow_tol=None),
 }
 
 
@@ -61,7 +62,7 @@ def test_the_banded_ipm_answers_the_engines_qps_as_clarabel_does(name, monkeypat
 
 
 def test_the_same_optimum_as_clarabel_and_a_result_that_names_it():
-    p = preset("torque", N=60)
+    p = preset("torque", N=60).replace(flow_tol=None)
     a = solve(p, starts=1, verify_continuous=False, scp_settings=SCPSettings(qp_backend="clarabel"))
     b = solve(p, starts=1, verify_continuous=True, scp_settings=SCPSettings(qp_backend="banded"))
     assert a.status is Status.OPTIMAL and b.status is Status.OPTIMAL and b.verification.passed
@@ -73,9 +74,10 @@ def test_the_same_optimum_as_clarabel_and_a_result_that_names_it():
 
 def test_a_qp_it_cannot_solve_goes_to_clarabel(monkeypatch):
     monkeypatch.setattr(bi, "MAX_ITER", 2)  # no convergence in two iterations: every QP handed over
-    r = solve(preset("torque", N=30), starts=1, verify_continuous=False, scp_settings=SCPSettings(qp_backend="banded"))
+    r = solve(preset("torque", N=30).replace(flow_tol=None), starts=1, verify_continuous=False,
+              scp_settings=SCPSettings(qp_backend="banded"))
     assert r.status is Status.OPTIMAL and r.timings["qps_banded_ipm"] == 0 and r.timings["qps_clarabel"] > 0
-    ref = solve(preset("torque", N=30), starts=1, verify_continuous=False,
+    ref = solve(preset("torque", N=30).replace(flow_tol=None), starts=1, verify_continuous=False,
                 scp_settings=SCPSettings(qp_backend="clarabel"))
     assert r.objective == pytest.approx(ref.objective, rel=1e-10)
 
@@ -91,8 +93,9 @@ def test_where_the_banded_ipm_is_used():
 
 
 def test_the_auto_choice_at_large_n_is_the_banded_ipm():
-    r = solve(preset("torque", N=260), starts=1, verify_continuous=False)  # 1564 variables > PIQP's 1500
+    # 1564 variables > PIQP's 1500
+    r = solve(preset("torque", N=260).replace(flow_tol=None), starts=1, verify_continuous=False)
     assert r.status is Status.OPTIMAL and r.timings["qps_banded_ipm"] > 0 and r.timings["qps_piqp"] == 0
-    ref = solve(preset("torque", N=260), starts=1, verify_continuous=False,
+    ref = solve(preset("torque", N=260).replace(flow_tol=None), starts=1, verify_continuous=False,
                 scp_settings=SCPSettings(qp_backend="clarabel"))
     assert r.objective == pytest.approx(ref.objective, rel=1e-9)

@@ -22,8 +22,8 @@ def solve(problem):
 def test_torque_energy_with_ground_pushes_the_path_up():
     # swinging down through θ1 < 0 would put the elbow below the ground
     base = dict(N=30, start=JointBC((0.4, -0.3), label="theta0"), goal=JointBC((0.05, 0.6), label="thetaf"))
-    free = solve(preset("torque", **base))
-    grounded = solve(preset("torque", **base, constraints=Constraints(ground=True)))
+    free = solve(preset("torque", **base).replace(flow_tol=None))
+    grounded = solve(preset("torque", **base, constraints=Constraints(ground=True)).replace(flow_tol=None))
     y_free = min(ARM.elbow_position(free.x[:, :2])[:, 1].min(), ARM.ee_position(free.x[:, :2])[:, 1].min())
     y_gr = min(ARM.elbow_position(grounded.x[:, :2])[:, 1].min(), ARM.ee_position(grounded.x[:, :2])[:, 1].min())
     assert y_gr >= -1e-9
@@ -32,14 +32,14 @@ def test_torque_energy_with_ground_pushes_the_path_up():
 
 
 def test_torque_energy_with_acceleration_limits():
-    r = solve(preset("torque", N=30, constraints=Constraints(amax=12.0)))
+    r = solve(preset("torque", N=30, constraints=Constraints(amax=12.0)).replace(flow_tol=None))
     acc = ARM.joint_acceleration(r.x[:-1], r.u)
     assert np.abs(acc).max() <= 12.0 + 1e-7
     assert r.verification.violations["amax"] <= 1e-8
 
 
 def test_torque_energy_with_velocity_limits():
-    r = solve(preset("torque", N=30, constraints=Constraints(vmax=4.0)))
+    r = solve(preset("torque", N=30, constraints=Constraints(vmax=4.0)).replace(flow_tol=None))
     assert np.abs(r.x[:, 2:]).max() <= 4.0 + 1e-9
 
 
@@ -51,7 +51,7 @@ def test_accel_energy_with_torque_limits_and_ground():
 
 def test_time_optimal_accel_between_two_poses():
     r = solve(preset("time", N=30, start=PoseBC(0.6, 0.3, None, label="pose0"),
-                     goal=PoseBC(0.1, 0.5, None, label="posef")))
+                     goal=PoseBC(0.1, 0.5, None, label="posef")).replace(flow_tol=None))
     assert r.objective == r.T and r.T > 0
     assert len(r.branches) == 4
     np.testing.assert_allclose(ARM.ee_position(r.x[-1, :2]), [0.1, 0.5], atol=1e-9)
@@ -59,8 +59,8 @@ def test_time_optimal_accel_between_two_poses():
 
 
 def test_torque_energy_with_substeps_and_torque_limits():
-    r = solve(preset("torque", N=30, substeps=2, constraints=Constraints(tau_max=35.0)))
-    one = solve(preset("torque", N=30, substeps=1, constraints=Constraints(tau_max=35.0)))
+    r = solve(preset("torque", N=30, substeps=2, constraints=Constraints(tau_max=35.0)).replace(flow_tol=None))
+    one = solve(preset("torque", N=30, substeps=1, constraints=Constraints(tau_max=35.0)).replace(flow_tol=None))
     assert np.abs(r.u).max() <= 35.0 + 1e-9
     assert r.verification.max_flow_defect < one.verification.max_flow_defect / 8.0
 

@@ -51,8 +51,11 @@ def test_relaxed_problem_solves_every_branch_and_returns_the_best(relaxed):
     assert r.objective == pytest.approx(min(objs), rel=1e-12)
     for b in branches:  # each combination screens its 3 starts on both grids, then solves the best and the direct
         assert {s.guess for s in b.starts if s.stage == "screen"} == {"direct", "folded", "raised"}
-        solved = [s for s in b.starts if s.stage == "scp"]
-        assert solved[0].guess == "direct" and b.objective == min(s.objective for s in solved if s.objective)
+        solved = [s for s in b.starts if s.stage == "scp"]  # explored at the search's looser flow_tol ...
+        resolved = [s for s in b.starts if s.stage == "resolve"]  # ... and its best resolved to 1e-6
+        assert solved[0].guess == "direct" and resolved
+        assert b.objective == min(s.objective for s in resolved if s.objective)
+        assert b.objective == pytest.approx(min(s.objective for s in solved if s.objective), rel=1e-3)
     assert r.optimality.startswith("local") and r.problem.name == "ee-pose" and not r.problem.joint_space
     # the end effector reaches (0.4, 0.4) and the start is the stretched arm on the ground
     np.testing.assert_allclose(ARM.ee_position(r.x[-1, :2]), [0.4, 0.4], atol=1e-9)
@@ -74,7 +77,7 @@ def test_single_start_tries_one_guess_per_branch_and_finds_the_same_optimum(rela
     one = solve(preset("ee-pose", N=40, goal=PoseBC(0.4, 0.4, None, label="posef")), starts=1)
     assert one.status is Status.OPTIMAL
     assert all([s.guess for s in b.starts] == ["direct"] for b in one.branches)
-    assert one.objective == pytest.approx(relaxed.objective, rel=1e-9)
+    assert one.objective == pytest.approx(relaxed.objective, rel=1e-7)  # each resolved on a grid of its own
 
 
 def test_single_start_branches_side_by_side_give_the_serial_answer():

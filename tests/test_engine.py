@@ -18,7 +18,7 @@ from scp_arm.scp.subqp import Pattern, SubQP
 
 @pytest.fixture(scope="module")
 def torque100():
-    return solve_torque(starts=1, N=100)
+    return solve_torque(flow_tol=None, starts=1, N=100)
 
 
 def test_engine_on_the_linear_model_converges_at_once_to_the_qp_optimum():
@@ -37,7 +37,7 @@ def test_engine_on_the_linear_model_converges_at_once_to_the_qp_optimum():
 def test_dynamics_hessian_against_second_differences():
     # the NLP's exact curvature (the RK4 map's second derivatives) and the fallback by forward
     # differences of the Jacobians, both against central differences of the Jacobians
-    problem = preset("torque", N=4)
+    problem = preset("torque", N=4).replace(flow_tol=None)
     nlp = build_nlp(problem)
     assert nlp.dynamics_hessian is not None
     by_differences = replace(nlp, dynamics_hessian=None)
@@ -65,7 +65,8 @@ def test_dynamics_hessian_against_second_differences():
 
 def test_dynamics_hessian_of_free_final_time_under_torque_control():
     # exact in (x, u), differences in the h column; the (x, u) block against central differences
-    problem = preset("time", N=5, control="torque", constraints=Constraints(tau_max=(20.0, 10.0)), substeps=2)
+    problem = preset("time", N=5, control="torque", constraints=Constraints(tau_max=(20.0, 10.0)),
+                     substeps=2).replace(flow_tol=None)
     nlp = build_nlp(problem)
     rng = np.random.default_rng(6)
     x, u, w = rng.normal(size=(5, 4)), rng.normal(size=(5, 2)) * 3, rng.normal(size=(5, 4))
@@ -118,7 +119,7 @@ def test_a_qp_from_the_cached_structure_is_the_freshly_built_one_with_its_own_va
     from scp_arm.scp import evaluate
     from scp_arm.scp.subqp import Weights
 
-    problem = preset("torque", N=14, constraints=Constraints(ground=True))
+    problem = preset("torque", N=14, constraints=Constraints(ground=True)).replace(flow_tol=None)
     nlp, st = build_nlp(problem), SCPSettings()
     x = np.linspace(problem.start.state, problem.goal.state, 15)
     u = np.tile(problem.arm.gravity(problem.start.theta), (14, 1))
@@ -143,12 +144,12 @@ def test_a_qp_from_the_cached_structure_is_the_freshly_built_one_with_its_own_va
         cached.A.data[:] = 0.0  # a QP's values are its own
         assert fresh.A.data.any()
     # another structure (other finite bounds) is a miss, not a confusion
-    other = build_nlp(preset("torque", N=14))
+    other = build_nlp(preset("torque", N=14).replace(flow_tol=None))
     assert SubQP(other, st, False, False).m != SubQP(nlp, st, False, False).m
 
 
 def test_settings_reach_the_engine():
-    r = solve_torque(starts=1, N=30, scp_settings=SCPSettings(max_iterations=2, polish=False))
+    r = solve_torque(flow_tol=None, starts=1, N=30, scp_settings=SCPSettings(max_iterations=2, polish=False))
     assert r.status is Status.MAX_ITERATIONS
     assert r.iterations <= 2
     assert "no convergence" in r.message or "stalled" in r.message
@@ -165,7 +166,7 @@ def test_reduced_hessian_check_is_finsler():
 
 @pytest.mark.parametrize("hessian", ["cost", "exact"])
 def test_both_qp_hessians_reach_the_same_optimum(hessian, torque100):
-    r = solve_torque(starts=1, N=100, scp_settings=SCPSettings(hessian=hessian))
+    r = solve_torque(flow_tol=None, starts=1, N=100, scp_settings=SCPSettings(hessian=hessian))
     assert r.status is Status.OPTIMAL
     assert r.objective == pytest.approx(torque100.objective, rel=1e-10)
 
@@ -173,7 +174,7 @@ def test_both_qp_hessians_reach_the_same_optimum(hessian, torque100):
 def test_inequality_hessian_of_the_ground_constraints_in_closed_form():
     # g = (−l1 sin θ1, −l1 sin θ1 − l2 sin(θ1 + θ2)) ≤ 0: ∇²g1 = l1 sin θ1 e1e1ᵀ,
     # ∇²g2 = l1 sin θ1 e1e1ᵀ + l2 sin(θ1 + θ2) 11ᵀ (in θ; zero in θ̇ and u)
-    problem = preset("torque", N=5, constraints=Constraints(theta2_margin=0.1, ground=True))
+    problem = preset("torque", N=5, constraints=Constraints(theta2_margin=0.1, ground=True)).replace(flow_tol=None)
     nlp = build_nlp(problem)
     rng = np.random.default_rng(3)
     x = rng.uniform(-1.0, 2.0, size=(6, 4))
@@ -191,7 +192,7 @@ def test_inequality_hessian_of_the_ground_constraints_in_closed_form():
 def test_smaller_qp_variants_give_the_scvx_iterates():
     # the QPs without virtual controls / trust-region rows are used only where they give the
     # SCvx QP's step: the same optimum, with and without them
-    problem = preset("torque", N=40)
+    problem = preset("torque", N=40).replace(flow_tol=None)
     lean = solve(problem, starts=1, verify_continuous=False, scp_settings=SCPSettings(lean_qp=True))
     full = solve(problem, starts=1, verify_continuous=False, scp_settings=SCPSettings(lean_qp=False))
     assert lean.status is Status.OPTIMAL and full.status is Status.OPTIMAL
@@ -229,7 +230,7 @@ def test_a_backend_behind_the_qp_interface_is_used_for_every_solve():
     from scp_arm.scp.backend import ClarabelBackend
     from scp_arm.scp.subqp import SubQP, Weights
 
-    problem = preset("torque", N=12)
+    problem = preset("torque", N=12).replace(flow_tol=None)
     nlp = build_nlp(problem)
     calls = []
 
@@ -304,7 +305,7 @@ def test_running_out_of_solves_while_a_qp_variant_hands_over_is_max_iterations_n
     problem = preset("torque", Arm(m1=1.4580868773890263, m2=2.763300311946943, l1=0.7200844085791949,
                                    l2=0.24496229659703161), N=50,
                      start=JointBC((2.000606775643935, -0.11649962861810126), label="theta0"),
-                     goal=JointBC((1.962942490815252, 0.891940037010754), label="thetaf"))
+                     goal=JointBC((1.962942490815252, 0.891940037010754), label="thetaf")).replace(flow_tol=None)
     guess = next(g for g in starting_guesses(problem) if g.name == "random single 5")
     st = SCPSettings(exact_below=float("inf"), qp_backend="clarabel")
     capped = solve_local(problem, guess, settings=replace(st, max_iterations=40), verify_continuous=False)

@@ -311,8 +311,9 @@ def test_result_json_describes_itself_and_repr_is_short() -> None:
     r = solve(preset("torque", N=20, T=1.7), starts=1)
     d = json.loads(r.to_json())
     assert d["schema_version"] == SCHEMA_VERSION == 1
-    rebuilt = preset("torque", N=d["problem_definition"]["N"], T=d["problem_definition"]["T"])
-    assert rebuilt == r.problem  # the definition is enough to rebuild the problem
+    pd = d["problem_definition"]
+    rebuilt = preset("torque", N=pd["N"], T=pd["T"]).replace(substeps=tuple(pd["substeps"]), flow_tol=pd["flow_tol"])
+    assert rebuilt == r.problem  # the definition is enough to rebuild the problem, its grid included
     assert d["verification"]["kkt_residual"] <= KKT_TOL and set(d["verification"]["kkt"]) >= {"stationarity"}
     assert len(repr(r)) < 200 and "optimal" in repr(r)
     assert r.summary().startswith("torque: optimal  J = ")

@@ -1,5 +1,6 @@
 """SCP against CasADi/IPOPT on the same transcription (multiple shooting, one RK4 step per
-interval, ZOH torques, same objective and bounds). CasADi is a test peer only."""
+interval, ZOH torques, same objective and bounds: the raw grid, ``flow_tol=None``). CasADi is a
+test peer only."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ def assert_same_optimum(ours, x, u, objective):
 
 
 def test_default_problem_n100_same_optimum_from_the_same_guess():
-    problem = preset("torque", N=100)
+    problem = preset("torque", N=100).replace(flow_tol=None)
     g = initial_guess(problem)
     x0, u0 = g.x, g.u
     ours = solve(problem, starts=1)
@@ -44,7 +45,7 @@ def test_default_problem_n100_same_optimum_from_the_same_guess():
 def test_default_problem_each_solver_confirms_the_other(n):
     """IPOPT started at our optimum stays there; SCP started at IPOPT's optimum stays there.
     (At N = 50 the two, started cold from the same guess, find different local optima.)"""
-    problem = preset("torque", N=n)
+    problem = preset("torque", N=n).replace(flow_tol=None)
     ours = solve(problem, starts=1)
     assert ours.status is Status.OPTIMAL
     peer_at_ours = solve_ipopt(problem, ours.x, ours.u)
@@ -61,7 +62,7 @@ def test_default_problem_each_solver_confirms_the_other(n):
 @pytest.mark.parametrize("a,b,margin", MOVES)
 def test_other_moves_agree_with_ipopt(a, b, margin):
     problem = preset("torque", N=50, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf"),
-                     constraints=Constraints(theta2_margin=margin))
+                     constraints=Constraints(theta2_margin=margin)).replace(flow_tol=None)
     ours = solve(problem, starts=1)
     assert ours.status is Status.OPTIMAL, ours.message
     peer = solve_ipopt(problem, ours.x, ours.u)
@@ -71,7 +72,8 @@ def test_other_moves_agree_with_ipopt(a, b, margin):
 
 def test_a_move_with_the_theta2_bound_active():
     problem = preset("torque", N=50, start=JointBC((0.2, 2.5), label="theta0"),
-                     goal=JointBC((1.0, 2.7), label="thetaf"), constraints=Constraints(theta2_margin=0.3))
+                     goal=JointBC((1.0, 2.7), label="thetaf"),
+                     constraints=Constraints(theta2_margin=0.3)).replace(flow_tol=None)
     ours = solve(problem, starts=1)
     hi = np.pi - 0.3
     assert ours.x[:, 1].max() == pytest.approx(hi, abs=1e-10)
@@ -80,7 +82,7 @@ def test_a_move_with_the_theta2_bound_active():
 
 def test_time_optimal_with_torque_limits_against_ipopt():
     problem = preset("time", N=50, control=ControlMode.TORQUE,
-                     constraints=Constraints(theta2_margin=0.01, ground=True, tau_max=30.0))
+                     constraints=Constraints(theta2_margin=0.01, ground=True, tau_max=30.0)).replace(flow_tol=None)
     r = solve(problem, starts=1)
     assert r.status is Status.OPTIMAL, r.message
     assert np.abs(r.u).max() <= 30.0 + 1e-9
@@ -107,7 +109,7 @@ def test_the_sqp_peer_reaches_our_optimum_from_the_same_guess():
     default guess ends where our local solve ends (IPOPT, from the same guess, goes elsewhere)."""
     from scp_arm.peers import IpoptPeer
 
-    problem = preset("torque", N=50)
+    problem = preset("torque", N=50).replace(flow_tol=None)
     g = initial_guess(problem)
     ours = solve(problem, starts=1)
     sqp = IpoptPeer(problem, method="sqpmethod").solve(g.x, g.u)
@@ -126,7 +128,7 @@ def test_the_fatrop_peer_reaches_our_optimum_from_the_same_guess(n):
     from scp_arm.peers import IpoptPeer
     from scp_arm.transcription import RK4
 
-    problem = preset("torque", N=n)
+    problem = preset("torque", N=n).replace(flow_tol=None)
     g = initial_guess(problem)
     ours = solve(problem, starts=1, verify_continuous=False)
     fat = IpoptPeer(problem, method="fatrop").solve(g.x, g.u)

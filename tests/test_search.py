@@ -38,10 +38,12 @@ def test_best_of_starts_keeps_the_best_and_records_every_start():
     assert [s.guess + " (exact Hessian)" for s in refined[0::2]] == [s.guess for s in refined[1::2]]
     assert all(s.N == 30 for s in solved) and all(s in refined or s.guess.endswith("(unscreened)") for s in solved[1:])
     assert three.optimality == "local (best of 3 starts)"
-    found = [s.objective for s in solved if s.status is Status.OPTIMAL]
+    resolved = [s for s in three.starts if s.stage == "resolve"]  # explored at flow_tol 1e-3, then resolved
+    found = [s.objective for s in resolved if s.status is Status.OPTIMAL]
     assert three.objective == pytest.approx(min(found), rel=1e-14)
-    assert three.objective <= one.objective * (1 + 1e-12)
-    assert three.iterations == sum(s.iterations for s in solved)  # convex solves; the screen's are Newton steps
+    assert three.objective <= one.objective * (1 + 1e-9)
+    # convex solves; the screen's are Newton steps
+    assert three.iterations == sum(s.iterations for s in solved + resolved)
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True])
@@ -92,13 +94,14 @@ def test_the_answer_does_not_depend_on_the_workers():
 
 def test_search_finds_the_swing_under_a_torque_limit_the_straight_line_cannot_meet():
     # |τ| ≤ 5 N·m cannot even hold the arm at the start, so the straight line stalls; the swing past
-    # hanging needs at most 1.82 N·m and stays the optimum (J = 1.37809 at N = 40, as without the
-    # limit). The screen's torque penalty carries its second-order term, or its Newton steps stall.
+    # hanging needs at most 1.82 N·m and stays the optimum (resolved J = 1.374990 at N = 40, as
+    # without the limit; 1.37809 on one RK4 step per interval). The screen's torque penalty carries
+    # its second-order term, or its Newton steps stall.
     problem = preset("torque", N=40, constraints=Constraints(tau_max=5.0))
     assert solve(problem, starts=1, verify_continuous=False).status is not Status.OPTIMAL
     found = solve(problem)
     assert found.status is Status.OPTIMAL and found.verification.passed
-    assert found.objective == pytest.approx(1.37809, rel=1e-4)
+    assert found.objective == pytest.approx(1.374990, rel=1e-5)
     assert np.abs(found.u).max() <= 5.0 + 1e-8
 
 

@@ -69,7 +69,8 @@ def test_solve_many_equals_single_solves_in_order() -> None:
     many = solve_many(problems, jobs=2, starts=1)
     for p, r in zip(problems, many):
         single = solve(p, starts=1)
-        assert r.problem == p and r.objective == single.objective and np.array_equal(r.x, single.x)
+        assert r.problem == single.problem and r.objective == single.objective and np.array_equal(r.x, single.x)
+        assert r.problem.replace(substeps=p.substeps) == p  # the problem given, on the grid it was resolved on
 
 
 def _points(n: int) -> list[SweepPoint]:

@@ -24,17 +24,18 @@ def test_default_torque_problem_is_optimal_and_verified(torque100):
     assert v.violations["theta2"] <= 1e-8
     # the θ2 self-collision bound is active on this move (the forearm folds to π − 0.1)
     assert r.x[:, 1].max() == pytest.approx(math.pi - 0.1, abs=1e-9)
-    # one RK4 step per interval: the exact flow differs by ~1e-4 per interval and the
-    # open-loop simulation of these torques drifts by ~0.3 rad (the arm is unstable)
-    assert 1e-5 < v.max_flow_defect < 1e-3
-    assert 0.05 < v.open_loop_drift < 1.0
+    # resolved (the default flow_tol 1e-6): the exact flow from every node lands within 1e-6 of the
+    # next; the open-loop simulation of these torques drifts by ~1e-4 rad (the arm is unstable; one
+    # RK4 step per interval drifted ~0.3 rad)
+    assert v.max_flow_defect <= 1e-6 and r.problem.resolved
+    assert v.open_loop_drift < 1e-2
     assert r.iterations <= 30 and len(r.history) >= 1
 
 
 def test_flow_defect_falls_at_rk4_order_with_substeps():
     flows, drifts = [], []
     for s in (1, 2, 4):
-        r = solve_torque(starts=1, N=50, substeps=s)
+        r = solve_torque(starts=1, N=50, substeps=s, flow_tol=None)  # fixed grids
         assert r.status is Status.OPTIMAL, r.message
         flows.append(r.verification.max_flow_defect)
         drifts.append(r.verification.open_loop_drift)
@@ -56,9 +57,11 @@ def test_caller_guess_is_used_and_checked():
     with pytest.raises(Exception, match="guess"):
         solve(problem, guess=(np.zeros((3, 4)), np.zeros((20, 2))))
     r = solve(problem, starts=1)
-    again = solve(problem, guess=(r.x, r.u))
+    again = solve(r.problem, guess=(r.x, r.u))  # on the grid r was resolved on
     assert again.status is Status.OPTIMAL and again.iterations <= 2
     assert again.objective == pytest.approx(r.objective, rel=1e-10)
+    also = solve(r.problem, guess=r)  # a Result is a guess too
+    assert also.objective == pytest.approx(r.objective, rel=1e-10) and also.initial_guess.startswith("warm")
 
 
 def test_other_moves_converge_and_verify():

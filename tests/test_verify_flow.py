@@ -20,7 +20,8 @@ def _dop853(problem, x0, u, h):
 @pytest.mark.parametrize("arm, a, b", [(Arm(), (0.1, 0.5), (1.0, 1.9)),
                                        (Arm(m1=1.2, m2=2.0, l1=0.4, l2=0.55), (-0.5, 1.0), (0.8, -0.6))])
 def test_reference_flow_and_open_loop_match_an_independent_ode_solver(arm, a, b):
-    problem = preset("torque", arm, N=30, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf"))
+    problem = preset("torque", arm, N=30, start=JointBC(a, label="theta0"),
+                     goal=JointBC(b, label="thetaf")).replace(flow_tol=None)
     r = solve(problem, starts=1, verify_continuous=False)
     h = problem.h
     flows, substeps = _flow_from_nodes(problem, h, r.x, r.u, 8)
@@ -53,7 +54,7 @@ def test_the_open_loop_stops_a_sweep_early_with_the_same_trajectory(monkeypatch)
     # so the sweep that would only confirm it is skipped; the answer is the one converged to ATOL
     import scp_arm.verify as verify_mod
 
-    problem = preset("torque", N=100)
+    problem = preset("torque", N=100).replace(flow_tol=None)
     r = solve(problem, starts=1, verify_continuous=False)
     h = problem.h
     flows, substeps = _flow_from_nodes(problem, h, r.x, r.u, 8)
