@@ -17,9 +17,9 @@ from .model import Array
 from .nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, undilate
 from .problem import RANGES, Problem
 from .result import Result, Status
-from .status import IterationRecord
 from .scp import SCPSettings, solve_scp
 from .scp.backend import BACKEND_NAMES, count_key
+from .status import IterationRecord
 from .time_optimal import certificate
 from .transcription import choose_substeps
 from .verify import finalize, flow_gate, verify
