@@ -11,6 +11,7 @@ exact-flow defect measured. "Best" is the lowest J among the answers whose flow 
 "at the best" within 1e-5 relative.
 
 Run:  python analysis/resolved_study.py --out report [--per-group 12] [--seed 11] [--peer-cache FILE]
+      [--ours-cache FILE] (--peer-only / --ours-only fill one cache: the two can run side by side)
 Writes DIR/resolved_study.md and DIR/resolved_study.json.
 """
 
@@ -86,32 +87,53 @@ def peer(p: Problem, i: int, peer_starts: int, substeps: int, cache: dict, cache
     return cache[key]
 
 
+def ours_default(p: Problem, i: int, cache: dict, cache_file: Path | None = None) -> dict:
+    """Our default ``solve`` of the move: J (inf unless optimal), status, flow defect, wall [s], the
+    grid and the optima, from ``cache`` when it has the move."""
+    key = _key(i, p, 0, 0)
+    if key not in cache:
+        t0 = time.perf_counter()
+        ours = solve(p)
+        t_ours = time.perf_counter() - t0
+        v = ours.verification
+        cache[key] = dict(J=ours.objective if ours.status is Status.OPTIMAL else math.inf, status=ours.status.value,
+                          flow=v.max_flow_defect if v is not None else math.nan, wall_s=t_ours,
+                          drift=v.open_loop_drift if v is not None else math.nan,
+                          substeps=list(ours.problem.substeps) if isinstance(ours.problem.substeps, tuple)
+                          else ours.problem.substeps, optima=len(ours.local_optima), optimality=ours.optimality,
+                          iterations=ours.iterations)
+        if cache_file is not None:
+            cache_file.write_text(json.dumps(cache, default=float), encoding="utf-8")
+    return cache[key]
+
+
 def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: dict,
-        with_ours: bool = True, cache_file: Path | None = None) -> list[dict]:
+        with_ours: bool = True, cache_file: Path | None = None, ours_cache: dict | None = None,
+        ours_file: Path | None = None, with_peer: bool = True) -> list[dict]:
     rows = []
     for i, (group, p) in enumerate(moves(seed, per_group)):
+        if not with_peer:  # ours only (filling its cache)
+            o = ours_default(p, i, {} if ours_cache is None else ours_cache, ours_file)
+            print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  ours {o['J']:.8g} ({o['wall_s']:.1f} s, "
+                  f"flow {o['flow']:.1e}, {o['status']})", flush=True)
+            continue
         ip = peer(p, i, peer_starts, peer_substeps, cache, cache_file)
         row = dict(move=i, group=group, N=p.N, T=p.T, theta0=p.start.theta, thetaf=p.goal.theta,  # type: ignore[union-attr]
                    arm=[p.arm.m1, p.arm.m2, p.arm.l1, p.arm.l2], ipopt=ip["J"], ipopt_flow=ip["flow_defect"],
                    ipopt_own_s=ip["own_s"])
         if with_ours:
-            t0 = time.perf_counter()
-            ours = solve(p)
-            t_ours = time.perf_counter() - t0
-            v = ours.verification
-            fd = v.max_flow_defect if v is not None else math.nan
-            j_ours = ours.objective if ours.status is Status.OPTIMAL else math.inf
+            o = ours_default(p, i, {} if ours_cache is None else ours_cache, ours_file)
+            t_ours, fd, j_ours = o["wall_s"], o["flow"], o["J"]
             j_warm = math.inf  # ours from IPOPT's best, resolved: a second resolved value of its basin
             if ip["x"] is not None:
                 w = solve(p, guess=(np.asarray(ip["x"]), np.asarray(ip["u"])))
                 j_warm = w.objective if w.status is Status.OPTIMAL else math.inf
             ipopt_resolved = ip["J"] if ip["flow_defect"] <= FLOW_TOL else math.inf
             best = min(j_ours, j_warm, ipopt_resolved)
-            row.update(ours=j_ours, ours_status=ours.status.value, ours_flow=fd, ours_s=t_ours,
+            row.update(ours=j_ours, ours_status=o["status"], ours_flow=fd, ours_s=t_ours, ours_drift=o["drift"],
                        ours_warm_from_ipopt=j_warm, ipopt_resolved=ipopt_resolved, best=best,
-                       substeps=list(ours.problem.substeps) if isinstance(ours.problem.substeps, tuple)
-                       else ours.problem.substeps,
-                       optima=len(ours.local_optima), optimality=ours.optimality)
+                       substeps=o["substeps"], optima=o["optima"], optimality=o["optimality"],
+                       ours_iterations=o["iterations"])
             print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  ours {j_ours:.8g} ({t_ours:.1f} s, flow {fd:.1e})  "
                   f"IPOPT×{peer_starts} {ip['J']:.8g} (flow {ip['flow_defect']:.1e}, {ip['own_s']:.1f} s)  "
                   f"from IPOPT {j_warm:.8g}", flush=True)
@@ -162,16 +184,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--peer-substeps", type=int, default=16, help="IPOPT's uniform RK4 substeps per interval")
     ap.add_argument("--peer-cache", help="JSON file keeping the peer's results between runs (read and updated)")
     ap.add_argument("--peer-only", action="store_true", help="fill the peer cache only")
+    ap.add_argument("--ours-cache", help="JSON file keeping our default solves between runs (read and updated)")
+    ap.add_argument("--ours-only", action="store_true", help="fill our cache only")
     args = ap.parse_args(argv)
     cache_path = Path(args.peer_cache) if args.peer_cache else None
     cache = json.loads(cache_path.read_text()) if cache_path is not None and cache_path.exists() else {}
+    ours_path = Path(args.ours_cache) if args.ours_cache else None
+    ours_cache = json.loads(ours_path.read_text()) if ours_path is not None and ours_path.exists() else {}
     try:
         rows = run(args.per_group, args.seed, args.peer_starts, args.peer_substeps, cache, not args.peer_only,
-                   cache_path)
+                   cache_path, ours_cache, ours_path, with_peer=not args.ours_only)
     finally:
-        if cache_path is not None:
+        if cache_path is not None and not args.ours_only:
             cache_path.write_text(json.dumps(cache, default=float), encoding="utf-8")
-    if args.peer_only or not args.out:
+    if args.peer_only or args.ours_only or not args.out:
         return 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

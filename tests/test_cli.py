@@ -74,6 +74,7 @@ def test_console_script_bad_input_has_no_traceback():
     assert proc.stdout == ""
 
 
+@pytest.mark.slow
 @pytest.mark.peer
 def test_bench_runs_at_a_tiny_size(tmp_path, capsys, monkeypatch):
     pytest.importorskip("casadi")
@@ -143,6 +144,7 @@ def test_torque_time_preset_needs_a_limit_on_the_cli(capsys):
     assert "tau_max" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_report_command_regenerates_the_folder(tmp_path, capsys):
     out = tmp_path / "rep"
     out.mkdir()

@@ -100,6 +100,7 @@ def test_every_kind_of_optimum_passes_the_kkt_gate(case: str) -> None:
     assert set(r.verification.kkt) == {"stationarity", "sign", "complementarity", "gap", "active"}
 
 
+@pytest.mark.slow
 def test_minimum_time_singleton_is_optimal_on_both_solvers() -> None:
     # at T = T* = 2√(1.4/10) the energy problem has one feasible control for joint 2 (bang-bang):
     # dependent active rows, multipliers by bounded least squares
@@ -277,6 +278,7 @@ _FLAGS = st.lists(st.one_of(
 
 @settings(max_examples=int(os.environ.get("SCP_ARM_FUZZ_EXAMPLES", "60")), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
+@pytest.mark.slow
 @given(preset_name=st.sampled_from(["accel", "torque", "time", "ee-pose"]), flags=_FLAGS)
 def test_any_input_gives_an_exit_code_and_optimal_passes_both_gates(preset_name, flags, tmp_path) -> None:
     import json

@@ -9,6 +9,7 @@ from scipy.integrate import solve_ivp
 from scp_arm import InvalidParameterError, preset, solve
 
 
+@pytest.mark.slow
 def test_torque_sample_matches_an_independent_flow_at_400_points() -> None:
     r = solve(preset("torque", N=40), starts=1)
     t = np.linspace(0.0, r.T, 400)

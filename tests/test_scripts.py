@@ -52,6 +52,7 @@ def test_peer_benchmark_runs(tmp_path):
     assert float(cells[12]) == pytest.approx(j_ours, rel=1e-6)  # FATROP: the same optimum
 
 
+@pytest.mark.slow
 @pytest.mark.peer
 def test_global_search_study_script_runs(tmp_path):
     pytest.importorskip("casadi")
@@ -66,6 +67,7 @@ def test_global_search_study_script_runs(tmp_path):
     assert len(rows) == 3 and all(r["best"] <= min(r["ours"], r["ipopt"], r["single"]) for r in rows)
 
 
+@pytest.mark.slow
 def test_sweep_benchmark_runs(tmp_path):
     pytest.importorskip("pyarrow")
     out = run("benchmarks/bench_sweep.py", "--moves", "4", "--N", "12", "--reps", "1", cwd=tmp_path)

@@ -54,9 +54,10 @@ def test_starts_must_be_a_positive_integer(bad):
 
 # moves where the straight-line start leads to a poor local optimum and the search finds the swing
 # past hanging (J from 84–162 down to ≈ 1); the first is the seed report's own move
+# (resolved J: the default flow_tol; on one RK4 step per interval 1.37809, 1.17810, 1.04465)
 PINNED = [
-    ((0.1, 0.5), (1.0, 1.9), 1.37809, 147.45),
-    ((2.87893308615486, -2.7846643990471707), (3.0510192530715483, -2.6119207782893996), 1.17810, 161.7),
+    ((0.1, 0.5), (1.0, 1.9), 1.374990, 147.45),
+    ((2.87893308615486, -2.7846643990471707), (3.0510192530715483, -2.6119207782893996), 1.182262, 161.7),
     ((2.339235646652613, 0.842571947099771), (2.351265921720517, -0.6220400257170189), 1.04465, 84.27),
 ]
 
@@ -71,13 +72,15 @@ def test_search_finds_the_swing_that_the_straight_line_misses(a, b, j_best, j_st
     assert found.status is Status.OPTIMAL and found.verification.passed
     assert found.objective == pytest.approx(j_best, rel=1e-3) and found.objective < straight.objective / 50
     assert found.optimality == "local (best of 30 starts)"
-    assert "swings past hanging" in found.local_optima[0].path_class
-    objs = [o.objective for o in found.local_optima]
-    assert objs == sorted(objs) and objs[0] == found.objective
-    assert sum(len(o.starts) for o in found.local_optima) == sum(s.status is Status.OPTIMAL for s in found.starts
-                                                                if s.stage == "scp")
+    assert "swings past hanging" in found.local_optima[0].path_class and found.local_optima[0].resolved
+    resolved = [o.objective for o in found.local_optima if o.resolved]
+    assert resolved == sorted(resolved) and resolved[0] == found.objective
+    # every resolved optimum is one of the resolve stage's optimal runs
+    runs = [s.objective for s in found.starts if s.stage == "resolve" and s.status is Status.OPTIMAL]
+    assert all(any(abs(j - o) <= 1e-9 * o for o in runs) for j in resolved)
 
 
+@pytest.mark.slow
 def test_the_answer_does_not_depend_on_the_workers():
     from concurrent.futures import ThreadPoolExecutor
 
@@ -167,6 +170,8 @@ def test_refined_paths_are_distinct_across_grids():
             assert np.abs(a.x[:, :2] - b.x[:, :2]).max() > st.same_pick
 
 
+# The search's stages that unresolved optima trigger (the unscreened stage, the probes, the exact
+# Hessian refinements), on the raw grid (flow_tol=None) whose one-step artifacts they were built on.
 # a light arm at a coarse grid (seed 5's move 28 of the study): the cheapest optimum whips the elbow
 # through ±2 rad in a few intervals (|θ̇2| ≈ 20 rad/s at h = 0.049 s), which one RK4 step per interval
 # does not resolve (flow defect 0.68) and the screen's smooth paths rank poorly: the screened
@@ -174,7 +179,7 @@ def test_refined_paths_are_distinct_across_grids():
 UNRESOLVED = preset("torque", Arm(m1=2.4957179446767146, m2=0.9320279525384421, l1=0.3233458076859624,
                                   l2=0.2066707353082284), N=41,
                     start=JointBC((0.5219290462363535, 2.0230701806015414), label="theta0"),
-                    goal=JointBC((0.17795453297755282, 1.061886561058769), label="thetaf"))
+                    goal=JointBC((0.17795453297755282, 1.061886561058769), label="thetaf")).replace(flow_tol=None)
 
 
 @pytest.mark.slow
@@ -191,7 +196,7 @@ def test_an_unresolved_move_gets_the_unscreened_stage():
     assert without.objective == pytest.approx(0.6829309175, rel=1e-8)
     assert not any(s.guess.endswith("(unscreened)") for s in without.starts)
     # a resolved move (the seed's at N = 60: flow gap 0.009) does not pay for it
-    seed = solve(preset("torque", N=60), verify_continuous=False)
+    seed = solve(preset("torque", N=60).replace(flow_tol=None), verify_continuous=False)
     assert not any(s.guess.endswith("(unscreened)") for s in seed.starts)
 
 
@@ -202,7 +207,7 @@ def test_an_unresolved_move_gets_the_unscreened_stage():
 HEAVY_FOREARM = preset("torque", Arm(m1=0.5905517806065239, m2=1.7592746699553408, l1=0.5453185521742412,
                                      l2=0.439198855020263), N=42,
                        start=JointBC((2.5216174699035334, 0.13854740929846), label="theta0"),
-                       goal=JointBC((1.8318749571182202, -0.0460102741925863), label="thetaf"))
+                       goal=JointBC((1.8318749571182202, -0.0460102741925863), label="thetaf")).replace(flow_tol=None)
 
 
 def _best_run(r):
@@ -237,7 +242,7 @@ def test_the_unscreened_runs_take_the_exact_hessian_from_the_start():
 LIGHT_ARM = preset("torque", Arm(m1=1.754133435654404, m2=1.451945300408245, l1=0.32862929835787436,
                                  l2=0.20109808256329514), N=99,
                    start=JointBC((0.3082712409241768, -0.8866189689372923), label="theta0"),
-                   goal=JointBC((3.343867726172049, 2.182478415653465), label="thetaf"))
+                   goal=JointBC((3.343867726172049, 2.182478415653465), label="thetaf")).replace(flow_tol=None)
 
 
 @pytest.mark.slow
@@ -434,7 +439,7 @@ def test_probe_guesses_are_seeded_admissible_and_new():
 PROBED = preset("torque", Arm(m1=0.5719627828560738, m2=2.322262806597999, l1=0.5563793616310391,
                               l2=0.5716416883188025), N=42,
                 start=JointBC((-0.2263132170367005, 1.9113767658293463), label="theta0"),
-                goal=JointBC((-0.22379714962233394, -0.871864118696899), label="thetaf"))
+                goal=JointBC((-0.22379714962233394, -0.871864118696899), label="thetaf")).replace(flow_tol=None)
 
 
 @pytest.mark.slow
