@@ -1,4 +1,9 @@
-"""The global search against an IPOPT multistart, on seeded random torque moves.
+"""The global search against an IPOPT multistart, on seeded random torque moves, on the raw grid.
+
+The raw grid is one RK4 step per interval (``flow_tol=None``), the transcription the peer solves
+too: the study compares the two searches on the same transcription, whose optima on fast swings
+are partly the integrator's. The resolved problem (the default) is compared in
+``analysis/resolved_study.py``.
 
 Three groups of moves (rest to rest, T = 2 s, N drawn from 40..100): the default arm without
 ground; the default arm with the ground constraints; random arm parameters (m1 ∈ [0.5, 5] kg,
@@ -46,7 +51,7 @@ def moves(seed: int = 0, per_group: int = 10) -> list[tuple[str, Problem]]:
             b = (float(rng.uniform(lo, hi)), float(rng.uniform(-2.8, 2.8)))
             try:
                 p = preset("torque", arm, N=n, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf"),
-                           constraints=Constraints(ground=group == "ground"))
+                           constraints=Constraints(ground=group == "ground")).replace(flow_tol=None)
             except InvalidParameterError:  # an end below the ground: draw again
                 continue
             out.append((group, p))

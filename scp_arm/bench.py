@@ -55,7 +55,7 @@ ROWS: dict[str, Row] = {
     "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets (solve's default:
     # branches side by side from N = POSE_SIDE_BY_SIDE_MIN_N)
     "ee-pose-1-serial": Row("ee-pose", {"starts": 1, "jobs": 1}),  # ... one branch after the other, one core
-    # the process `scp-arm solve torque --starts 1 --N n` against `python -c "import numpy, scipy.sparse,
+    # the process `scp-arm solve torque --starts 1 --N n --flow-tol none` against `python -c "import numpy, scipy.sparse,
     # scipy.linalg, clarabel"` (what any such tool must load): start-up included
     "cli": Row("torque", {"starts": 1}, peer="imports", default_N=(100,)),
 }
@@ -205,7 +205,7 @@ def _measure_process(name: str, row: Row, n: int, reps: int) -> BenchRow:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
     ours = [sys.executable, "-m", "scp_arm.cli", "solve", row.preset, "--starts", str(row.kwargs["starts"]),
-            "--N", str(n), "--json", "-"]
+            "--N", str(n), "--flow-tol", "none", "--json", "-"]  # the raw grid, as the torque row's
     base = [sys.executable, "-c", "import numpy, scipy.sparse, scipy.linalg, clarabel"]
 
     def wall(cmd: list[str]) -> tuple[float, str]:

@@ -399,11 +399,14 @@ def _solve(args: argparse.Namespace) -> int:
     if (result.status is Status.OPTIMAL and v is not None and not result.problem.resolved
             and result.problem.control is ControlMode.TORQUE and not math.isnan(v.max_flow_defect)
             and (v.max_flow_defect > FLOW_WARNING or v.open_loop_drift > DRIFT_WARNING)):
-        print(f"scp-arm: warning: the flow defect {v.max_flow_defect:.1e} (the exact flow against the RK4 step "
-              f"over one interval) and the open-loop drift {v.open_loop_drift:.2g} are large at N = {result.N}, "
-              f"{result.problem.substeps} RK4 step(s) per interval (the raw grid); without --flow-tol none the "
-              f"transcription is resolved to 1e-6",
-              file=sys.stderr)
+        large = [what for what, value, limit in (
+            (f"the flow defect {v.max_flow_defect:.1e} (the exact flow against the RK4 step over one interval; "
+             f"above {FLOW_WARNING:g})", v.max_flow_defect, FLOW_WARNING),
+            (f"the open-loop drift {v.open_loop_drift:.2g} (above {DRIFT_WARNING:g})", v.open_loop_drift,
+             DRIFT_WARNING)) if value > limit]
+        print(f"scp-arm: warning: {' and '.join(large)} at N = {result.N}, {result.problem.substeps} RK4 step(s) per "
+              f"interval (the raw grid): this is the integrator's motion, not the arm's; without --flow-tol none "
+              f"the transcription is resolved to 1e-6", file=sys.stderr)
     if result.status is not Status.OPTIMAL:
         print(f"scp-arm: {result.status.value}: {result.message}", file=sys.stderr)
     if args.json == "-":

@@ -93,8 +93,8 @@ _STUDIES = ("global_search_study", "global_search_study_seed1", "global_search_s
             "global_search_study_seed7", "global_search_study_seed8")
 #: outputs of the slow commands (``scp-arm bench``, ``analysis/global_search_study.py``) that a
 #: report run carries over from the previous report instead of recomputing
-CARRIED = ("bench.md", "bench_scaling.png", "bench.json") + tuple(f"{s}.{ext}" for s in _STUDIES
-                                                                   for ext in ("md", "json"))
+CARRIED = ("bench.md", "bench_scaling.png", "bench.json", "resolved_study.md", "resolved_study.json") + tuple(
+    f"{s}.{ext}" for s in _STUDIES for ext in ("md", "json"))
 
 
 def _carry_bench(out: Path, tmp: Path) -> list[str]:
@@ -104,16 +104,23 @@ def _carry_bench(out: Path, tmp: Path) -> list[str]:
     for n in names:
         shutil.copy2(out / n, tmp / n)
     with (tmp / "report.md").open("a", encoding="utf-8") as fh:
+        if "resolved_study.md" in names:
+            fh.write("\n## The default solve against IPOPT from 40 starts, on the resolved problem\n\n"
+                     "36 seeded random torque moves (T 1.9–3 s, N 40–100), the arm's exact flow between the nodes "
+                     "(flow_tol 1e-6), carried over from the last run of `analysis/resolved_study.py`: "
+                     "[resolved_study.md](resolved_study.md).\n")
         if "global_search_study.md" in names:
             more = [f"{s}.md" for s in _STUDIES[1:] if f"{s}.md" in names]
-            fh.write("\n## The global search against IPOPT from 40 starts\n\n30 seeded random moves, carried over "
-                     "from the last run of `analysis/global_search_study.py`: "
-                     "[global_search_study.md](global_search_study.md)"
+            fh.write("\n## The global search against IPOPT from 40 starts, on the raw grid\n\n30 seeded random moves "
+                     "on the raw grid (one RK4 step per interval, `flow_tol=None`: the transcription's optima, on "
+                     "fast swings partly the integrator's), carried over from the last run of "
+                     "`analysis/global_search_study.py`: [global_search_study.md](global_search_study.md)"
                      + (" (and 30 more per seed: " + ", ".join(f"[{n}]({n})" for n in more) + ")" if more else "")
                      + ".\n")
         if "bench.md" in names:
             body = (out / "bench.md").read_text(encoding="utf-8").split("\n", 1)[1]
-            fh.write("\n## Speed (from `scp-arm bench`, carried over from its last run)\n" + body)
+            fh.write("\n## Speed (from `scp-arm bench`, carried over from its last run; on the raw grid, the "
+                     "peers' transcription)\n" + body)
     return names
 
 

@@ -152,7 +152,10 @@ def test_report_command_regenerates_the_folder(tmp_path, capsys):
     (out / "stale.txt").write_text("old")
     (out / "global_search_study.md").write_text("# the study's table")  # a slow command's output: kept
     (out / "global_search_study_seed2.md").write_text("# more moves")
+    (out / "resolved_study.md").write_text("# the resolved study")
     assert main(["report", "--out", str(out), "--N", "16", "--no-gif"]) == 0
+    assert (out / "resolved_study.md").read_text() == "# the resolved study"
+    assert "[resolved_study.md](resolved_study.md)" in (out / "report.md").read_text()
     assert (out / "global_search_study.md").read_text() == "# the study's table"
     assert (out / "global_search_study_seed2.md").read_text() == "# more moves"
     assert "[global_search_study.md](global_search_study.md) (and 30 more per seed: " \

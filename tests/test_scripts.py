@@ -68,6 +68,21 @@ def test_global_search_study_script_runs(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.peer
+def test_resolved_study_script_runs(tmp_path):
+    pytest.importorskip("casadi")
+    run("analysis/resolved_study.py", "--out", str(tmp_path), "--per-group", "1", "--peer-starts", "2",
+        "--peer-substeps", "8", cwd=tmp_path)
+    import json
+
+    rows = json.loads((tmp_path / "resolved_study.json").read_text())
+    assert len(rows) == 3 and all(r["best"] <= min(r["ours"], r["ours_warm_from_ipopt"]) for r in rows)
+    assert all(r["ours_status"] == "optimal" and r["ours_flow"] <= 1e-6 for r in rows)
+    text = (tmp_path / "resolved_study.md").read_text()
+    assert "| move | group |" in text and "within 1e-05 relative" in text
+
+
+@pytest.mark.slow
 def test_sweep_benchmark_runs(tmp_path):
     pytest.importorskip("pyarrow")
     out = run("benchmarks/bench_sweep.py", "--moves", "4", "--N", "12", "--reps", "1", cwd=tmp_path)
