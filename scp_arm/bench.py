@@ -55,8 +55,8 @@ ROWS: dict[str, Row] = {
     "ee-pose-1": Row("ee-pose", {"starts": 1}),  # one guess per IK branch, as IPOPT gets (solve's default:
     # branches side by side from N = POSE_SIDE_BY_SIDE_MIN_N)
     "ee-pose-1-serial": Row("ee-pose", {"starts": 1, "jobs": 1}),  # ... one branch after the other, one core
-    # the process `scp-arm solve torque --starts 1 --N n --flow-tol none` against `python -c "import numpy, scipy.sparse,
-    # scipy.linalg, clarabel"` (what any such tool must load): start-up included
+    # the process `scp-arm solve torque --starts 1 --N n --flow-tol none` against `python -c "import numpy,
+    # scipy.sparse, scipy.linalg, clarabel"` (what any such tool must load): start-up included
     "cli": Row("torque", {"starts": 1}, peer="imports", default_N=(100,)),
 }
 
