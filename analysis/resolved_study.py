@@ -109,9 +109,11 @@ def ours_default(p: Problem, i: int, cache: dict, cache_file: Path | None = None
 
 def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: dict,
         with_ours: bool = True, cache_file: Path | None = None, ours_cache: dict | None = None,
-        ours_file: Path | None = None, with_peer: bool = True) -> list[dict]:
+        ours_file: Path | None = None, with_peer: bool = True, only: range | None = None) -> list[dict]:
     rows = []
     for i, (group, p) in enumerate(moves(seed, per_group)):
+        if only is not None and i not in only:
+            continue
         if not with_peer:  # ours only (filling its cache)
             o = ours_default(p, i, {} if ours_cache is None else ours_cache, ours_file)
             print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  ours {o['J']:.8g} ({o['wall_s']:.1f} s, "
@@ -186,6 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--peer-only", action="store_true", help="fill the peer cache only")
     ap.add_argument("--ours-cache", help="JSON file keeping our default solves between runs (read and updated)")
     ap.add_argument("--ours-only", action="store_true", help="fill our cache only")
+    ap.add_argument("--moves", help="A:B, only the moves A..B-1 (to fill caches in parallel)")
     args = ap.parse_args(argv)
     cache_path = Path(args.peer_cache) if args.peer_cache else None
     cache = json.loads(cache_path.read_text()) if cache_path is not None and cache_path.exists() else {}
@@ -193,7 +196,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ours_cache = json.loads(ours_path.read_text()) if ours_path is not None and ours_path.exists() else {}
     try:
         rows = run(args.per_group, args.seed, args.peer_starts, args.peer_substeps, cache, not args.peer_only,
-                   cache_path, ours_cache, ours_path, with_peer=not args.ours_only)
+                   cache_path, ours_cache, ours_path, with_peer=not args.ours_only,
+                   only=range(*map(int, args.moves.split(":"))) if args.moves else None)
     finally:
         if cache_path is not None and not args.ours_only:
             cache_path.write_text(json.dumps(cache, default=float), encoding="utf-8")

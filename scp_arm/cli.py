@@ -368,7 +368,10 @@ def _branch_line(b: Branch) -> str:
 
 
 def _optimum_line(k: int, o: LocalOptimum, free_time: bool) -> str:
-    return (f"  local optimum {k}: {'T' if free_time else 'J'} = {o.objective:.10g}, {o.path_class}, "
+    what = "T" if free_time else "J"
+    # an optimum the search explored but did not resolve: its value is of the looser grid's accuracy
+    value = f"{what} = {o.objective:.10g}" if o.resolved else f"{what} ≈ {o.objective:.5g} (not resolved)"
+    return (f"  local optimum {k}: {value}, {o.path_class}, "
             f"reached by {len(o.starts)} local solve{'s' if len(o.starts) != 1 else ''}")
 
 

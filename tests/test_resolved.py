@@ -171,5 +171,9 @@ def test_cli_flow_tol(capsys) -> None:
     assert main(["solve", "torque", "--N", "40", "--starts", "1"]) == 0
     out = capsys.readouterr()
     assert "substeps" in out.out and "--flow-tol" not in out.err
+    assert main(["solve", "torque", "--N", "30"]) == 0  # the search: resolved optima, and the others say so
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  local optimum")]
+    assert lines[0].startswith("  local optimum 1: J = ") and "not resolved" not in lines[0]
+    assert all(" J = " in ln or ("J ≈ " in ln and "(not resolved)" in ln) for ln in lines)
     assert main(["solve", "torque", "--flow-tol", "2"]) == 2
     assert "flow_tol" in capsys.readouterr().err
