@@ -36,7 +36,7 @@ RESOLVE_ROUNDS = 4
 
 def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSettings | None = None,
                 verify_continuous: bool = True, log: Callable[[str], None] | None = None,
-                dilated: bool | None = None) -> Result:
+                dilated: bool | None = None, rounds: int = RESOLVE_ROUNDS, retry: bool = True) -> Result:
     """SCP from ``guess`` (None: :func:`~scp_arm.guesses.initial_guess`); ``solve_time_s``
     includes making the default guess. The status is the engine's, demoted by the verification.
     ``dilated``: free final time in dilated time (:func:`~scp_arm.nlp.build_dilated_nlp`; None:
@@ -46,7 +46,8 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
     are chosen from the guess by the error estimate (:func:`~scp_arm.transcription.choose_substeps`,
     at ``FLOW_SAFETY × flow_tol``), and after each solve from its answer: where an interval needs
     more, the problem is solved again on the finer grid from the last answer (counts only grow,
-    at most ``RESOLVE_ROUNDS`` times). The result's problem carries the grid it was solved on."""
+    at most ``rounds`` times); with ``retry`` a solve that does not converge is tried once more on
+    twice the counts. The result's problem carries the grid it was solved on."""
     if not problem.resolved:
         return _solve_once(problem, guess, settings, verify_continuous, log, dilated)
     t0 = time.perf_counter()
@@ -58,7 +59,7 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
         # a solve that does not converge (SCP can cycle near a degenerate optimum, free final time
         # most) is tried once more on twice the counts
         nonlocal iterations
-        for tried in (grid, _doubled(grid)):
+        for tried in (grid, _doubled(grid)) if retry else (grid,):
             out = _solve_once(tried, warm, settings, False, log, dilated)
             history.extend(replace(h, solves=h.solves + iterations) for h in out.history)  # counted on
             iterations += out.iterations
@@ -67,7 +68,7 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
         return tried, out
 
     grid, r = attempt(grid, guess)
-    for _ in range(RESOLVE_ROUNDS):
+    for _ in range(rounds):
         if r.status is not Status.OPTIMAL:  # (a capped or failed run is returned as it ended)
             break
         finer = regrid(grid, r.x, r.u, r.T)

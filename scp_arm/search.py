@@ -132,6 +132,9 @@ class SearchSettings:
     resolve: int = 4  # ... the cheapest this many distinct optima are resolved to the problem's flow_tol from
     # their explored answers, and the search ranks them by their resolved cost
     resolve_within: float = 1.0  # ... those at most this much (relative) above the cheapest explored one
+    explore_rounds: int = 4  # an exploring solve re-grids from its answer at most this many times
+    explore_retry: bool = False  # an exploring solve that does not converge is tried again on twice the counts
+    # (off: on 5 study moves the same optima, up to 20 % fewer convex solves; the resolve stage retries)
     jobs: int | None = None  # worker processes; None: all cores; 1: in this process
     progress: bool | None = False  # a progress bar over the starts on stderr (None: when stderr is a terminal)
 

@@ -189,25 +189,30 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Res
     # iteration limit, where round-off picks the basin) and a better one on none, for 7 % less time
     sst = o.scp_settings if o.scp_settings.qp_backend != "auto" else replace(o.scp_settings, qp_backend="clarabel")
     local = partial(solve_local, settings=sst, verify_continuous=False)
-    est = replace(sst, max_iterations=o.search_settings.explore_iterations)
-    explore = partial(solve_local, verify_continuous=False, settings=est)
+    st = o.search_settings
+    est = replace(sst, max_iterations=st.explore_iterations)
+    explore = partial(solve_local, verify_continuous=False, settings=est, rounds=st.explore_rounds,
+                      retry=st.explore_retry)
     # on the exact Hessian from the start: the unscreened stage's raw guesses and each pick's second
     # refinement (see scp_arm.search)
     exact = replace(est, exact_below=math.inf)
-    st = o.search_settings
     explored, resolve = problem, None
     if problem.resolved and problem.flow_tol is not None and st.explore_flow_tol > problem.flow_tol:
         # explore on a looser accuracy, resolve the candidates that can win (see scp_arm.search)
         explored = problem.replace(flow_tol=st.explore_flow_tol)
         resolve = (problem, local)
+    capped = partial(_capped, rounds=st.explore_rounds, retry=st.explore_retry)
     res = search(explored, local, explore, starts, st, o.executor,
-                 exact_local=_capped(exact, est.max_iterations), probe_local=partial(_capped, exact), resolve=resolve)
+                 exact_local=capped(exact, est.max_iterations), probe_local=partial(capped, exact), resolve=resolve)
     return _verified(problem, res, verify_continuous)
 
 
-def _capped(settings: SCPSettings, solves: int) -> Callable[[Problem, Guess], Result]:
-    """The search's local solve with ``settings`` and at most ``solves`` convex solves."""
-    return partial(solve_local, verify_continuous=False, settings=replace(settings, max_iterations=solves))
+def _capped(settings: SCPSettings, solves: int, rounds: int = 4, retry: bool = True) -> Callable[[Problem, Guess],
+                                                                                                  Result]:
+    """The search's local solve with ``settings`` and at most ``solves`` convex solves (``rounds``,
+    ``retry``: as in :func:`~scp_arm.local.solve_local`)."""
+    return partial(solve_local, verify_continuous=False, settings=replace(settings, max_iterations=solves),
+                   rounds=rounds, retry=retry)
 
 
 def _given(problem: Problem, guess: tuple[Array, Array] | Result) -> Guess:

@@ -15,6 +15,7 @@ from scipy.integrate import solve_ivp
 
 from scp_arm import Arm, JointBC, Status, TorqueModel, preset, solve
 from scp_arm.cli import main
+from scp_arm.local import FLOW_SAFETY
 from scp_arm.transcription import RK4, SUBSTEP_LADDER, choose_substeps
 from scp_arm.verify import flow_gate
 
@@ -31,19 +32,22 @@ def exact_flow(model: TorqueModel, h: float, x: np.ndarray, u: np.ndarray) -> np
 
 @given(x=states(), u1=torques, u2=torques, h=st.floats(0.02, 0.1))
 def test_the_chosen_substeps_meet_the_tolerance_and_the_rung_below_does_not(x, u1, u2, h) -> None:
-    """Against DOP853: the count chosen for tol meets tol; the ladder's rung below it is estimated
-    above tol and truly misses at least a fifth of it (the estimate, step doubling, is good to a
-    factor of about 1.6 on these intervals: a rung costs a factor of 1.33–2 in steps, 3–16 in error)."""
+    """Against DOP853: the count chosen for tol meets it to the estimate's accuracy, and strictly at
+    the solver's margin (FLOW_SAFETY × tol); the ladder's rung below it is estimated above tol and
+    truly misses it. (On 1500 random intervals: the chosen count's error at most 1.0015 tol, the rung
+    below's at least 1.0003 tol.)"""
     u = np.array([u1, u2])
     exact = exact_flow(MODEL, h, x, u)
     s = int(choose_substeps(MODEL, h, x[None], u[None], TOL)[0])
     assert s in SUBSTEP_LADDER
-    assert np.max(np.abs(RK4(MODEL, h, s)(x, u) - exact)) <= TOL
+    assert np.max(np.abs(RK4(MODEL, h, s)(x, u) - exact)) <= 1.05 * TOL
+    safe = int(choose_substeps(MODEL, h, x[None], u[None], FLOW_SAFETY * TOL)[0])
+    assert np.max(np.abs(RK4(MODEL, h, safe)(x, u) - exact)) <= TOL
     if s > 1:
         below = SUBSTEP_LADDER[SUBSTEP_LADDER.index(s) - 1]
         coarse, fine = RK4(MODEL, h, below)(x, u), RK4(MODEL, h, 2 * below)(x, u)
         assert np.max(np.abs(coarse - fine)) * 16 / 15 > TOL  # why it was passed over
-        assert np.max(np.abs(coarse - exact)) > TOL / 5
+        assert np.max(np.abs(coarse - exact)) > 0.95 * TOL  # fewer substeps would not do
 
 
 def test_choose_substeps_respects_minimum_and_maximum() -> None:
