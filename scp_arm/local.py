@@ -14,7 +14,7 @@ import numpy as np
 
 from .guesses import Guess, initial_guess
 from .model import Array
-from .nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, undilate
+from .nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, horizon_bounds, undilate
 from .problem import RANGES, Problem
 from .result import Result, Status
 from .scp import SCPSettings, solve_scp
@@ -121,9 +121,16 @@ def _solve_once(problem: Problem, guess: Guess | None, settings: SCPSettings | N
         out = solve_scp(nlp, guess.x, guess.u, p0, settings=settings, log=log)
         x, u = out.x, out.u
         T = float(out.p[0]) * problem.N if problem.free_time else problem.T
-    cert = certificate(problem, T, out.status) if problem.free_time else None
+    status, message = out.status, out.message
+    if problem.free_time and status is Status.OPTIMAL:
+        t_lo, t_hi, certified = horizon_bounds(problem)
+        if T >= t_hi * (1 - 1e-9) or (not certified and T <= t_lo * (1 + 1e-9)):
+            # the solver's own box, not a constraint of the problem: no optimum of it
+            status, message = Status.SOLVER_ERROR, (f"the final time stopped at the solver's internal bound "
+                                                    f"{t_lo if T <= t_lo * (1 + 1e-9) else t_hi:g} s")
+    cert = certificate(problem, T, status) if problem.free_time else None
     proved = cert is not None and cert.globally_optimal
-    return finalize(problem, status=out.status, message=out.message, x=x, u=u, T=T,
+    return finalize(problem, status=status, message=message, x=x, u=u, T=T,
                     solver=_solver_name(out.timings), iterations=out.iterations, solve_time_s=time.perf_counter() - t0,
                     history=tuple(out.history), method="scp in dilated time" if dilated else "scp",
                     optimality="global (certified: T attains the lower bound)" if proved else "local (one start)",

@@ -15,14 +15,30 @@ import numpy as np
 
 from .errors import UnsupportedProblemError
 from .model import Array
-from .problem import ControlMode, JointBC, Problem
+from .problem import RANGES, ControlMode, JointBC, Problem, bang_bang_time
 from .scp import NLP
 from .transcription import RK4, LinearStep
 
-__all__ = ["H_BOUNDS", "build_nlp"]
+__all__ = ["H_BOUNDS", "build_nlp", "horizon_bounds"]
 
-#: bounds of the interval length h relative to T/N of the problem (free final time)
+#: the free final time's box relative to the guess T of the problem, where nothing better is known
 H_BOUNDS = (1e-3, 1e2)
+
+
+def horizon_bounds(problem: Problem) -> tuple[float, float, bool]:
+    """(T_lo, T_hi, certified) [s]: the box the free final time is kept in. Below, the rest-to-rest
+    bang-bang bound where it applies (``certified``: every feasible motion meets it, so it may be
+    active at an optimum; a box relative to the guess alone pinned a guess of 1000 s at 1 s and
+    called it optimal), else ``H_BOUNDS[0]`` × the guess; above, ``H_BOUNDS[1]`` × the guess; both
+    within the accepted range of T. A solve that ends on an uncertified end of the box is not
+    optimal (:func:`~scp_arm.local.solve_local` says so)."""
+    lo = max(float(RANGES["T"][0]), H_BOUNDS[0] * problem.T)
+    hi = min(float(RANGES["T"][1]), H_BOUNDS[1] * problem.T)
+    c, a, b = problem.constraints, problem.start, problem.goal
+    if (c.amax is not None and isinstance(a, JointBC) and isinstance(b, JointBC) and not any(a.dtheta)
+            and not any(b.dtheta)):
+        return bang_bang_time(a, b, c.amax), max(hi, 2 * bang_bang_time(a, b, c.amax)), True
+    return lo, hi, False
 
 
 def _control_scale(problem: Problem) -> Array:
@@ -80,7 +96,8 @@ def _bounds(problem: Problem) -> tuple[Array, Array, Array, Array, Array, Array]
     if direct_limit is not None:
         u_hi[:], u_lo[:] = np.asarray(direct_limit), -np.asarray(direct_limit)
     if problem.free_time:
-        p_lo, p_hi = np.array([H_BOUNDS[0] * problem.h]), np.array([H_BOUNDS[1] * problem.h])
+        t_lo, t_hi, _ = horizon_bounds(problem)
+        p_lo, p_hi = np.array([t_lo / problem.N]), np.array([t_hi / problem.N])
     else:
         p_lo = p_hi = np.zeros(0)
     return x_lo, x_hi, u_lo, u_hi, p_lo, p_hi
@@ -248,7 +265,7 @@ def build_dilated_nlp(problem: Problem) -> NLP:
     J = σ (minimising σ minimises T). The dynamics are the double integrator θ'' = v on the fixed
     grid Δs = 1/N — the same ZOH transcription as (h, x, u), a bijection for T > 0, but linear:
     the only nonconvex constraints left are the ground (and torque limits), and the QP has no
-    column coupling every interval. Bounds on σ from :data:`H_BOUNDS` squared."""
+    column coupling every interval. Bounds on σ: :func:`horizon_bounds` squared."""
     if not dilation_applies(problem):
         raise UnsupportedProblemError("dilated time needs free final time, acceleration control and rest-to-rest "
                                       "joint-space boundary conditions")
@@ -264,7 +281,8 @@ def build_dilated_nlp(problem: Problem) -> NLP:
     x_lo, x_hi = np.full((N + 1, 5), -np.inf), np.full((N + 1, 5), np.inf)
     if c.theta2_bounds is not None:
         x_lo[:, 1], x_hi[:, 1] = c.theta2_bounds
-    x_lo[:, 4], x_hi[:, 4] = (H_BOUNDS[0] * problem.T) ** 2, (H_BOUNDS[1] * problem.T) ** 2
+    t_lo, t_hi, _ = horizon_bounds(problem)
+    x_lo[:, 4], x_hi[:, 4] = t_lo**2, t_hi**2
     nan = np.full(1, np.nan)
     cost_x = np.zeros((N + 1, 5))
     cost_x[0, 4] = 1.0

@@ -333,3 +333,20 @@ def test_c_output_is_silenced_around_factorisations_and_nothing_else_is_lost(cap
     os.write(2, b"after\n")
     out, err = capfd.readouterr()
     assert out == "before\n" and err == "after\n"
+
+
+@pytest.mark.parametrize("T", [760.0, 1000.0, 2000.0])
+def test_a_free_time_guess_far_above_the_optimum_still_finds_it(T: float) -> None:
+    """Issue 33 #1: the horizon was boxed to [1e-3, 1e2] × the guess, so a guess of 1000 s ended at
+    T = 1 s (the box) and was called optimal. The box is now what is known: the bang-bang bound
+    below (certified, may be active), the accepted range of T above."""
+    from scp_arm.nlp import horizon_bounds
+
+    p = preset("time", T=T)
+    lo, hi, certified = horizon_bounds(p)
+    assert certified and lo == pytest.approx(0.748331477, rel=1e-9) and hi == 100 * T
+    r = solve(p, relaxation_first=False)
+    assert r.status is Status.OPTIMAL and r.T == pytest.approx(0.748331477, rel=1e-9)
+    assert r.certificate is not None and r.certificate.globally_optimal
+    torque = preset("time", control="torque", constraints=Constraints(tau_max=30.0))
+    assert horizon_bounds(torque) == (pytest.approx(1e-3 * torque.T), pytest.approx(100 * torque.T), False)
