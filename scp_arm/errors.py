@@ -26,6 +26,11 @@ class InvalidParameterError(ScpArmError, ValueError):
         self.allowed = allowed
         super().__init__(f"{parameter} = {_fmt(value)} is invalid: {allowed}")
 
+    def __reduce__(self) -> tuple[Any, tuple[str, Any, str]]:
+        """Pickled by its three arguments: it crosses process boundaries (a worker's validation
+        error reaches the caller instead of breaking the pool)."""
+        return (type(self), (self.parameter, self.value, self.allowed))
+
 
 class UnsupportedProblemError(ScpArmError):
     """The problem is well posed but no solver of this version handles it."""

@@ -74,7 +74,10 @@ def solve_many(problems: Sequence[Problem], *, executor: Any = None, jobs: int |
     """``[solve(p, **solve_options) for p in problems]``, in order, on ``executor`` (a
     concurrent.futures Executor or a dask.distributed Client) or ``jobs`` worker processes
     (None: all cores; 1: in this process). Each problem's own starts run serially in its
-    worker, so the results equal single solves."""
+    worker, so the results equal single solves. Raises
+    :class:`~scp_arm.errors.InvalidParameterError` for a ``jobs`` that is not an integer >= 1."""
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise InvalidParameterError("jobs", jobs, "must be an integer >= 1")
     opts = tuple(sorted(solve_options.items()))
     out: list[Result | None] = [None] * len(problems)
     for i, (r, _) in completed(_solve_one, [_SolveTask(p, opts) for p in problems], executor, jobs):

@@ -350,3 +350,29 @@ def test_a_free_time_guess_far_above_the_optimum_still_finds_it(T: float) -> Non
     assert r.certificate is not None and r.certificate.globally_optimal
     torque = preset("time", control="torque", constraints=Constraints(tau_max=30.0))
     assert horizon_bounds(torque) == (pytest.approx(1e-3 * torque.T), pytest.approx(100 * torque.T), False)
+
+
+def test_a_validation_error_in_a_worker_reaches_the_caller() -> None:
+    """Issue 33 #7: InvalidParameterError did not unpickle (three-argument __init__), so a worker's
+    validation error broke the process pool; jobs < 1 went through."""
+    import pickle
+
+    from scp_arm import InvalidParameterError, solve_many
+
+    e = pickle.loads(pickle.dumps(InvalidParameterError("starts", 0, "must be an integer >= 1")))
+    assert isinstance(e, InvalidParameterError) and e.parameter == "starts" and "starts = 0" in str(e)
+    p = preset("accel", N=10)
+    with pytest.raises(InvalidParameterError, match="starts"):
+        solve_many([p, p], jobs=2, starts=0)
+    for bad in (0, -5, 1.5, True):
+        with pytest.raises(InvalidParameterError, match="jobs"):
+            solve_many([p], jobs=bad)
+
+
+def test_start_equal_to_goal_is_the_zero_cost_optimum() -> None:
+    """Issue 33 #9: the KKT gap was relative to |J| alone, which is rounding at J = 0 (exit 3 "gap 2"
+    on the exact answer); it is now relative to max(|J|, ‖∇J‖)."""
+    p = preset("accel", goal=JointBC((0.1, 0.5), label="thetaf"))
+    for solver in ("clarabel", "osqp"):
+        r = solve(p, solver=solver)
+        assert r.status is Status.OPTIMAL and r.objective <= 1e-30 and np.abs(r.u).max() <= 1e-12

@@ -13,7 +13,7 @@ large stationarity residual). Reported relative to
 * stationarity — ‖∇J + Σ ν_i ∇c_i‖∞ of the least-squares multipliers;
 * sign — the largest wrong-signed inequality multiplier (an inequality can only push outward);
 * complementarity — max ν_i · slack_i over the active inequalities;
-* gap — |Σ ν_i c_i(z)| / |J|, the Lagrangian's departure from J (the duality gap of a
+* gap — |Σ ν_i c_i(z)| / max(|J|, ‖∇J‖), the Lagrangian's departure from J (the duality gap of a
   convex QP at these multipliers).
 
 A point passes when all four are below the tolerance. For a convex QP that is a certificate of
@@ -85,7 +85,9 @@ def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_to
     sign = float(max(0.0, -float(np.min(ineq)))) / gnorm if ineq.size else 0.0
     slack = -cval[ineq_start:] / norms[ineq_start:]
     complementarity = float(np.max(np.abs(ineq * slack))) / gnorm if ineq.size else 0.0
-    gap = abs(float(mult @ (cval / norms))) / max(abs(ev.cost), 1e-300)
+    # relative to J, or to the gradient's size where J vanishes (start = goal: J = 0 at u = 0, where
+    # |J| is rounding and the ratio meaningless)
+    gap = abs(float(mult @ (cval / norms))) / max(abs(ev.cost), gnorm)
     return KKTCheck(stationarity, sign, complementarity, gap, m - ineq_start)
 
 
