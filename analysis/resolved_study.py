@@ -109,7 +109,8 @@ def ours_default(p: Problem, i: int, cache: dict, cache_file: Path | None = None
 
 def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: dict,
         with_ours: bool = True, cache_file: Path | None = None, ours_cache: dict | None = None,
-        ours_file: Path | None = None, with_peer: bool = True, only: range | None = None) -> list[dict]:
+        ours_file: Path | None = None, with_peer: bool = True, only: range | None = None,
+        ground_peer_starts: int | None = None) -> list[dict]:
     rows = []
     for i, (group, p) in enumerate(moves(seed, per_group)):
         if only is not None and i not in only:
@@ -119,10 +120,11 @@ def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: 
             print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  ours {o['J']:.8g} ({o['wall_s']:.1f} s, "
                   f"flow {o['flow']:.1e}, {o['status']})", flush=True)
             continue
-        ip = peer(p, i, peer_starts, peer_substeps, cache, cache_file)
+        k_starts = ground_peer_starts if group == "ground" and ground_peer_starts else peer_starts
+        ip = peer(p, i, k_starts, peer_substeps, cache, cache_file)
         row = dict(move=i, group=group, N=p.N, T=p.T, theta0=p.start.theta, thetaf=p.goal.theta,  # type: ignore[union-attr]
                    arm=[p.arm.m1, p.arm.m2, p.arm.l1, p.arm.l2], ipopt=ip["J"], ipopt_flow=ip["flow_defect"],
-                   ipopt_own_s=ip["own_s"])
+                   ipopt_own_s=ip["own_s"], ipopt_starts=k_starts)
         if with_ours:
             o = ours_default(p, i, {} if ours_cache is None else ours_cache, ours_file)
             t_ours, fd, j_ours = o["wall_s"], o["flow"], o["J"]
@@ -189,6 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--ours-cache", help="JSON file keeping our default solves between runs (read and updated)")
     ap.add_argument("--ours-only", action="store_true", help="fill our cache only")
     ap.add_argument("--moves", help="A:B, only the moves A..B-1 (to fill caches in parallel)")
+    ap.add_argument("--ground-peer-starts", type=int, help="IPOPT starts for the ground group (default: --peer-starts)")
     args = ap.parse_args(argv)
     cache_path = Path(args.peer_cache) if args.peer_cache else None
     cache = json.loads(cache_path.read_text()) if cache_path is not None and cache_path.exists() else {}
@@ -197,7 +200,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         rows = run(args.per_group, args.seed, args.peer_starts, args.peer_substeps, cache, not args.peer_only,
                    cache_path, ours_cache, ours_path, with_peer=not args.ours_only,
-                   only=range(*map(int, args.moves.split(":"))) if args.moves else None)
+                   only=range(*map(int, args.moves.split(":"))) if args.moves else None,
+                   ground_peer_starts=args.ground_peer_starts)
     finally:
         if cache_path is not None and not args.ours_only:
             cache_path.write_text(json.dumps(cache, default=float), encoding="utf-8")

@@ -269,10 +269,10 @@ def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: fl
     for line in _recover_and_clean(out):
         say(line)
     check_target(out)
+    problems = _problems(N)  # (validates N) before anything is written
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     os.chmod(tmp, 0o755)
     (tmp / PARTIAL).touch()
-    problems = _problems(N)
     bar = progress_bar(len(problems) + 2, "report", "step", enabled=progress)
     try:
         results: dict[str, Result] = {}

@@ -376,3 +376,12 @@ def test_start_equal_to_goal_is_the_zero_cost_optimum() -> None:
     for solver in ("clarabel", "osqp"):
         r = solve(p, solver=solver)
         assert r.status is Status.OPTIMAL and r.objective <= 1e-30 and np.abs(r.u).max() <= 1e-12
+
+
+@pytest.mark.parametrize("n", ["1", "-5", "100001"])
+def test_a_report_refused_for_its_n_leaves_nothing(tmp_path, n: str) -> None:
+    """Issue 33 #10: --N was checked after the temporary folder was made, and it stayed."""
+    from scp_arm.cli import main
+
+    assert main(["report", "--out", str(tmp_path / "r"), "--N", n, "--no-gif"]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
