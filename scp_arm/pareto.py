@@ -60,6 +60,10 @@ class ParetoFront:
         return "\n".join(lines)
 
 
+#: the most horizons a front takes (each is a solve; a front of 1e8 points ran for ever)
+MAX_POINTS = 10_000
+
+
 def _horizons(t_min: float, t_max: float, points: int) -> list[float]:
     if points == 1:
         return [t_min]
@@ -79,8 +83,8 @@ def pareto_front(problem: Problem, *, points: int = 10, T_max: float | None = No
 
     if problem.objective is not Objective.ENERGY:
         raise InvalidParameterError("problem", problem.name, "the front needs the energy objective")
-    if isinstance(points, bool) or not isinstance(points, int) or points < 1:
-        raise InvalidParameterError("--points", points, "must be an integer >= 1")
+    if isinstance(points, bool) or not isinstance(points, int) or not 1 <= points <= MAX_POINTS:
+        raise InvalidParameterError("--points", points, f"must be an integer in [1, {MAX_POINTS}] (one solve each)")
     c = problem.constraints
     limit = c.amax if problem.control is ControlMode.ACCEL else c.tau_max
     if limit is None and c.vmax is None:

@@ -385,3 +385,11 @@ def test_a_report_refused_for_its_n_leaves_nothing(tmp_path, n: str) -> None:
 
     assert main(["report", "--out", str(tmp_path / "r"), "--N", n, "--no-gif"]) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_front_of_too_many_points_is_refused_at_once() -> None:
+    """Issue 33 #11: --points 100000000 had no bound and ran for minutes."""
+    from scp_arm.cli import main
+
+    assert main(["pareto", "accel", "--amax", "10", "--points", "100000000"]) == 2
+    assert main(["pareto", "accel", "--amax", "10", "--points", "0"]) == 2
