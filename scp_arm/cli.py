@@ -289,6 +289,19 @@ def _bad(name: str, value: Any, allowed: str) -> ScpArmError:
 FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg")
 
 
+def check_distinct(paths: dict[str, str | None]) -> None:
+    """Every file a command writes is another file (also through links); exit 2 otherwise."""
+    seen: dict[str, str] = {}
+    for flag, value in paths.items():
+        if value is None or value == "-":
+            continue
+        real = os.path.realpath(value)
+        if real in seen:
+            raise InvalidParameterError(flag, value,
+                                        f"is the file {seen[real]} writes too: give each output its own path")
+        seen[real] = flag
+
+
 def check_output(flag: str, value: str | None, figure: bool) -> None:
     """Refuse an output path before any work: a folder, a missing or unwritable parent folder, or
     (figures) an unknown format. ``-`` (stdout) is accepted for --json."""
@@ -383,6 +396,7 @@ def _solve(args: argparse.Namespace) -> int:
     check_output("--json", args.json, figure=False)
     check_output("--plot", args.plot, figure=True)
     check_output("--convergence-plot", args.convergence_plot, figure=True)
+    check_distinct({"--json": args.json, "--plot": args.plot, "--convergence-plot": args.convergence_plot})
     _check_counts(args)
     guess = _read_guess(args.guess, problem) if args.guess else None
     starts = 1 if args.single_start else args.starts

@@ -393,3 +393,15 @@ def test_a_front_of_too_many_points_is_refused_at_once() -> None:
 
     assert main(["pareto", "accel", "--amax", "10", "--points", "100000000"]) == 2
     assert main(["pareto", "accel", "--amax", "10", "--points", "0"]) == 2
+
+
+def test_two_outputs_on_one_path_are_refused(tmp_path) -> None:
+    """Issue 33 #5: --json out.png --plot out.png exited 0 with the JSON overwritten."""
+    from scp_arm.cli import main
+
+    out = tmp_path / "out.png"
+    assert main(["solve", "accel", "--N", "10", "--json", str(out), "--plot", str(out)]) == 2
+    (tmp_path / "link.png").symlink_to(out)
+    link = str(tmp_path / "link.png")
+    assert main(["solve", "accel", "--N", "10", "--plot", str(out), "--convergence-plot", link]) == 2
+    assert not out.exists()
