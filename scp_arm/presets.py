@@ -58,7 +58,7 @@ def preset(name: PresetName, arm: Arm | None = None, *, control: ControlMode | s
     the preset's whole set). The result is validated again. Raises
     :class:`~scp_arm.errors.InvalidParameterError` for an unknown name, or a field out of its range
     (naming it and the range)."""
-    if name not in PRESETS:
+    if not isinstance(name, str) or name not in PRESETS:
         raise InvalidParameterError("problem", name, f"must be one of {', '.join(PRESETS)}")
     if arm is not None and not isinstance(arm, Arm):
         raise InvalidParameterError("arm", arm, "must be an Arm")

@@ -223,6 +223,12 @@ class Problem:
     flow_tol: float | None = DEFAULT_FLOW_TOL
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str):
+            raise InvalidParameterError("name", self.name, "must be a string")
+        if not isinstance(self.arm, Arm):
+            raise InvalidParameterError("arm", self.arm, "must be an Arm")
+        if not isinstance(self.constraints, Constraints):
+            raise InvalidParameterError("constraints", self.constraints, "must be a Constraints")
         object.__setattr__(self, "control", _enum(ControlMode, "control", self.control))
         object.__setattr__(self, "objective", _enum(Objective, "objective", self.objective))
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 2:

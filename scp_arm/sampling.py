@@ -38,7 +38,10 @@ def interpolant(result: Result) -> Callable[[Any], Array]:
         dense = sol.sol
 
     def x_of(t: Any) -> Array:
-        ts = np.atleast_1d(np.asarray(t, dtype=float))
+        try:
+            ts = np.atleast_1d(np.asarray(t, dtype=float))
+        except (TypeError, ValueError):
+            raise InvalidParameterError("t", t, f"must be times in [0, T = {T:.6g}] s") from None
         if ts.ndim != 1 or not np.all(np.isfinite(ts)) or np.any(ts < -1e-12 * T) or np.any(ts > T * (1 + 1e-12)):
             raise InvalidParameterError("t", t, f"must be times in [0, T = {T:.6g}] s")
         k = np.minimum((ts / h).astype(int), n - 1)

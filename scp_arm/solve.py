@@ -87,9 +87,14 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     ``scp_settings.verbose`` is set (serial solves only). Raises
     :class:`~scp_arm.errors.InvalidParameterError` for bad arguments.
     """
+    if not isinstance(problem, Problem):
+        raise InvalidParameterError("problem", problem, "must be a Problem (e.g. preset('accel'))")
     for name, value in (("starts", starts), ("jobs", jobs)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise InvalidParameterError(name, value, "must be an integer >= 1")
+    if executor is not None and not callable(getattr(executor, "submit", None)):
+        raise InvalidParameterError("executor", executor, "must be a concurrent.futures Executor or a "
+                                    "dask.distributed Client (with .submit)")
     check_solver(problem, solver)
     if flow_tol is not PROBLEM_FLOW_TOL:
         if flow_tol is not None and problem.control is ControlMode.ACCEL:
@@ -220,7 +225,10 @@ def _given(problem: Problem, guess: tuple[Array, Array] | Result) -> Guess:
         return replace(_given(problem, (guess.x, guess.u)), T=guess.T if problem.free_time else problem.T,
                        how=f"warm from a result (J = {guess.objective})" if guess.objective is not None
                        else "warm from a result")
-    x, u = (np.asarray(a, dtype=float) for a in guess)
+    try:
+        x, u = (np.asarray(a, dtype=float) for a in guess)
+    except (TypeError, ValueError):
+        raise InvalidParameterError("guess", type(guess).__name__, "must be (x, u) arrays or a Result") from None
     if x.shape != (problem.N + 1, 4) or u.shape != (problem.N, 2):
         raise InvalidParameterError("guess", f"shapes {x.shape}, {u.shape}",
                                     f"must be ({problem.N + 1}, 4) and ({problem.N}, 2)")

@@ -405,3 +405,24 @@ def test_two_outputs_on_one_path_are_refused(tmp_path) -> None:
     link = str(tmp_path / "link.png")
     assert main(["solve", "accel", "--N", "10", "--plot", str(out), "--convergence-plot", link]) == 2
     assert not out.exists()
+
+
+def test_wrong_types_at_the_public_entries_are_invalid_parameters() -> None:
+    """Issue 33 #13: wrong types gave AttributeError/TypeError/ValueError, not the documented
+    InvalidParameterError naming the parameter."""
+    from scp_arm import InvalidParameterError, Problem
+
+    r = solve(preset("accel", N=10))
+    cases = {
+        "problem": lambda: solve("accel"),  # type: ignore[arg-type]
+        "problem ": lambda: preset(["accel"]),  # type: ignore[arg-type]
+        "constraints": lambda: preset("accel", constraints="x"),  # type: ignore[arg-type]
+        "executor": lambda: solve(preset("torque", N=10), executor="abc"),
+        "guess": lambda: solve(preset("torque", N=10), guess="abc"),  # type: ignore[arg-type]
+        "t": lambda: r.sample("a"),
+        "arm": lambda: Problem(arm="x"),  # type: ignore[arg-type]
+    }
+    for name, call in cases.items():
+        with pytest.raises(InvalidParameterError) as e:
+            call()
+        assert e.value.parameter == name.strip(), name
