@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from glob import escape as glob_escape
 from pathlib import Path
 
 from .convexity import ConvexityVerdict, analyse
@@ -142,7 +144,7 @@ def _exchange(a: Path, b: Path) -> bool:
 def _swap(tmp: Path, out: Path) -> None:
     """Put the finished report ``tmp`` at ``out``: one atomic exchange where the system has it
     (the real name always holds a whole report, old or new), else two renames with the old
-    report kept as ``.NAME-old-PID`` until the new one is in place (restored by the next run
+    report kept as ``.NAME.scp-arm-old-PID`` until the new one is in place (restored by the next run
     if a kill falls between them). The old report is then deleted."""
     if not out.exists():
         os.replace(tmp, out)
@@ -151,21 +153,23 @@ def _swap(tmp: Path, out: Path) -> None:
         (tmp / PARTIAL).touch()  # tmp now holds the old report: debris if we die before the next line
         shutil.rmtree(tmp, ignore_errors=True)
         return
-    backup = out.parent / f".{out.name}-old-{os.getpid()}"  # pragma: no cover - Linux has renameat2
+    backup = out.parent / f"{_debris_prefix(out)}old-{os.getpid()}"  # pragma: no cover - Linux has renameat2
     os.replace(out, backup)  # pragma: no cover
     os.replace(tmp, out)  # pragma: no cover
     shutil.rmtree(backup, ignore_errors=True)  # pragma: no cover
 
 
 def _recover_and_clean(out: Path) -> list[str]:
-    """Before a run (holding the lock): restore a report a kill left as ``.NAME-old-PID`` when the
-    real name is gone, and delete the temporary folders of killed runs (only folders this command
-    marked). Returns what was done, for the log."""
+    """Before a run (holding the lock): restore a report a kill left as ``.NAME.scp-arm-old-PID``
+    when the real name is gone, and delete the temporary folders of killed runs — only folders
+    named by this command (``.NAME.scp-arm-…``, a name no user folder takes by accident) that it
+    marked. Returns what was done, for the log."""
     done = []
-    debris = sorted(p for p in out.parent.glob(f".{out.name}-*") if p.is_dir())
+    debris = sorted(p for p in out.parent.glob(f"{glob_escape(_debris_prefix(out))}*") if p.is_dir())
     if not out.exists():
         for p in debris:
-            if p.name.startswith(f".{out.name}-old-") and (p / MARKER).is_file() and not (p / PARTIAL).exists():
+            old = p.name.startswith(f"{_debris_prefix(out)}old-")
+            if old and (p / MARKER).is_file() and not (p / PARTIAL).exists():
                 os.replace(p, out)
                 done.append(f"restored {out} from {p.name} (a run was killed while swapping)")
                 break
@@ -224,18 +228,39 @@ def _write(tmp: Path, results: dict[str, Result], verdicts: dict[str, ConvexityV
 
 #: written into every report folder: only such a folder (or an empty one) is ever replaced
 MARKER = ".scp-arm-report"
-_TITLE = "# Optimal control of a 2R arm by convex optimisation — regenerated report"
+
+
+def _debris_prefix(out: Path) -> str:
+    """The name prefix of this command's temporary and backup folders beside ``out``."""
+    return f".{out.name}.scp-arm-"
+
+
+#: the files of a report whose marker has no manifest (written before the manifest was)
+_LEGACY_FILES = re.compile(r"(report\.md|results\.json|(fig|anim|snapshots|bench)_[\w.-]+\.(png|gif)|"
+                           r"bench\.(md|json)|bench_scaling\.png|(global_search|resolved)_study[\w-]*\.(md|json))")
+
+
+def _foreign(folder: Path) -> list[str] | None:
+    """The entries of ``folder`` this command did not write (None: it holds no report of ours at
+    all). A report's marker lists its files; anything else in it is the user's."""
+    marker = folder / MARKER
+    if not marker.is_file():
+        return None
+    try:
+        lines = marker.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return None
+    listed = {ln[2:] for ln in lines if ln.startswith("- ")}
+    names = sorted(p.name for p in folder.iterdir() if p.name != MARKER)
+    if listed:
+        return [n for n in names if n not in listed]
+    return [n for n in names if not _LEGACY_FILES.fullmatch(n)]
 
 
 def _is_report(folder: Path) -> bool:
-    """Is ``folder`` a report this command wrote (its marker, or — older reports — its title)?"""
-    if (folder / MARKER).is_file():
-        return True
-    md = folder / "report.md"
-    try:
-        return md.is_file() and md.read_text(encoding="utf-8").startswith(_TITLE)
-    except (OSError, UnicodeDecodeError):
-        return False
+    """Is ``folder`` a report this command wrote, and nothing else (its marker, whose manifest
+    lists every file in it)?"""
+    return _foreign(folder) == []
 
 
 def check_target(out: Path) -> None:
@@ -243,8 +268,14 @@ def check_target(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise InvalidParameterError("--out", str(out), "is a file: give a folder (new, empty, or a previous report)")
     if out.is_dir() and any(out.iterdir()) and not _is_report(out):
-        raise InvalidParameterError("--out", str(out), "holds files that are not a previous scp-arm report: give a new "
-                                    "or empty folder, or a previous report (it is replaced whole)")
+        foreign = _foreign(out)
+        if foreign is None:  # no report of ours: every entry is the user's
+            foreign = sorted(p.name for p in out.iterdir())
+        what = (f"holds files that are not a previous scp-arm report ({', '.join(foreign[:5])}"
+                f"{', …' if len(foreign) > 5 else ''}): move them out" if foreign else
+                "holds files that are not a previous scp-arm report")
+        raise InvalidParameterError("--out", str(out), what + "; give a new or empty folder, or a previous report "
+                                    "(it is replaced whole)")
 
 
 def build_report(out: str | os.PathLike[str] = "report", *, N: int = 100, gif: bool = True,
@@ -270,7 +301,7 @@ def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: fl
         say(line)
     check_target(out)
     problems = _problems(N)  # (validates N) before anything is written
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=_debris_prefix(out), dir=out.parent))
     os.chmod(tmp, 0o755)
     (tmp / PARTIAL).touch()
     bar = progress_bar(len(problems) + 2, "report", "step", enabled=progress)
@@ -289,7 +320,9 @@ def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: fl
         say("writing report.md ...")
         files = list(figures.values()) + _write(tmp, results, verdicts, time.perf_counter() - t_start, figures)
         files += _carry_bench(out, tmp)
-        (tmp / MARKER).write_text("written by scp-arm report; the folder is replaced whole on the next run\n",
+        names = sorted({*files, *(p.name for p in tmp.iterdir() if p.name not in (MARKER, PARTIAL))})
+        (tmp / MARKER).write_text("written by scp-arm report; the folder is replaced whole on the next run, and only "
+                                  "while it holds nothing but these files:\n" + "".join(f"- {n}\n" for n in names),
                                   encoding="utf-8")
         (tmp / PARTIAL).unlink()
         _swap(tmp, out)

@@ -168,7 +168,7 @@ def test_report_command_regenerates_the_folder(tmp_path, capsys):
     data = json.loads((out / "results.json").read_text())
     assert data["ee-pose"]["status"] == "infeasible" and data["accel"]["status"] == "optimal"
     assert data["convexity"]["accel"]["convex"] is True and data["convexity"]["torque"]["convex"] is False
-    assert not any(p.name.startswith(".rep-") for p in tmp_path.iterdir())  # no temporary folder left
+    assert not any(p.name.startswith(".rep.scp-arm-") for p in tmp_path.iterdir())  # no temporary folder left
 
 
 

@@ -213,18 +213,22 @@ def test_a_kill_mid_swap_is_repaired_by_the_next_run(tmp_path) -> None:
     from scp_arm.report import MARKER, PARTIAL, _recover_and_clean
 
     out = (tmp_path / "r").resolve()
-    backup = tmp_path / ".r-old-4242"  # the two-rename fallback killed between its renames
+    backup = tmp_path / ".r.scp-arm-old-4242"  # the two-rename fallback killed between its renames
     backup.mkdir()
     (backup / MARKER).write_text("x")
     (backup / "report.md").write_text("old report")
-    stale = tmp_path / ".r-abc123"  # a build killed before its swap
+    stale = tmp_path / ".r.scp-arm-abc123"  # a build killed before its swap
     stale.mkdir()
     (stale / PARTIAL).touch()
     foreign = tmp_path / ".r-mine"  # not ours: never touched
     foreign.mkdir()
+    users = tmp_path / ".r-backup-2024"  # issue 33 #3: a user's copy of a report, marker and all
+    users.mkdir()
+    (users / MARKER).write_text("x")
+    (users / PARTIAL).touch()
     done = _recover_and_clean(out)
     assert (out / "report.md").read_text() == "old report" and not backup.exists() and not stale.exists()
-    assert foreign.exists() and len(done) == 2
+    assert foreign.exists() and users.exists() and (users / MARKER).exists() and len(done) == 2
 
 
 @pytest.mark.slow
@@ -426,3 +430,29 @@ def test_wrong_types_at_the_public_entries_are_invalid_parameters() -> None:
         with pytest.raises(InvalidParameterError) as e:
             call()
         assert e.value.parameter == name.strip(), name
+
+
+def test_a_report_never_deletes_what_it_did_not_write(tmp_path, capsys) -> None:
+    """Issue 33 #2 and #4: a folder holding a copied report.md (its title) and a user's thesis.tex was
+    taken for a previous report and replaced; a user's note inside a real report was deleted
+    without a word. A folder is ours only if its marker's manifest lists everything in it."""
+    from scp_arm.cli import main
+    from scp_arm.report import MARKER
+
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "report.md").write_text("# Optimal control of a 2R arm by convex optimisation — regenerated report\n")
+    (notes / "thesis.tex").write_text("x")
+    assert main(["report", "--out", str(notes), "--N", "8", "--no-gif"]) == 2
+    assert (notes / "thesis.tex").read_text() == "x" and "thesis.tex" in capsys.readouterr().err
+    rep = tmp_path / "r"
+    rep.mkdir()
+    (rep / MARKER).write_text("written by scp-arm report; ...:\n- report.md\n- fig_accel.png\n")
+    (rep / "report.md").write_text("an old report")
+    (rep / "my-notes.txt").write_text("n")
+    assert main(["report", "--out", str(rep), "--N", "8", "--no-gif"]) == 2
+    assert (rep / "my-notes.txt").read_text() == "n" and "my-notes.txt" in capsys.readouterr().err
+    (rep / "my-notes.txt").unlink()  # without it the folder is a previous report: replaced
+    from scp_arm.report import _is_report
+
+    assert _is_report(rep)
