@@ -26,6 +26,9 @@ from .problem import ControlMode, JointBC, Objective, PoseBC, Problem
 from .result import Branch, LocalOptimum, Status
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_SOLVER = 0, 1, 2, 3
+EXIT_IO = 4  # could not read or write a file (disk full, a closed or unwritable stream, a corrupt file)
+#: a --guess file larger than this is no result of ours
+GUESS_MAX_BYTES = 256 * 2**20
 EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
 EXIT_TERMINATED = 143  # SIGTERM (128 + 15)
 EXIT_BROKEN_PIPE = 141  # stdout closed by its reader (128 + SIGPIPE)
@@ -352,13 +355,20 @@ def _read_guess(path: str, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     controls when its N differs); exit 2 when it cannot be one."""
     import json
 
+    p = Path(path)
+    if not p.is_file():  # a folder, a device (/dev/zero never ends), a missing file
+        raise InvalidParameterError("--guess", path, "is not a file: give a result JSON of scp-arm (--json)")
+    if p.stat().st_size > GUESS_MAX_BYTES:
+        raise InvalidParameterError("--guess", path, f"is larger than {GUESS_MAX_BYTES // 2**20} MB: not a result "
+                                    "JSON of scp-arm")
     try:
-        d = json.loads(Path(path).read_text(encoding="utf-8"))
+        d = json.loads(p.read_text(encoding="utf-8"))
         x = np.asarray(d["x"], dtype=float)
         u = np.asarray(d["u"], dtype=float)
         T = float(d["T"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InvalidParameterError("--guess", path, f"is not a result JSON of scp-arm ({exc})") from None
+    except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
+        raise InvalidParameterError("--guess", path, f"is not a result JSON of scp-arm ({type(exc).__name__}: "
+                                    f"{str(exc)[:100]})") from None
     if d.get("control") != problem.control.value:
         raise InvalidParameterError("--guess", path, f"is a {d.get('control')}-controlled result; the problem is "
                                     f"{problem.control.value}-controlled")
@@ -605,6 +615,10 @@ def _pareto(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
     args = _parser().parse_args(argv)
+    if sys.stdout is None:  # started with stdout closed (`>&-`): nowhere to print the answer
+        if sys.stderr is not None:
+            print("scp-arm: could not read or write: stdout is closed", file=sys.stderr)
+        return EXIT_IO
     import signal
     import threading
 
@@ -634,6 +648,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return EXIT_BROKEN_PIPE
+    except OSError as exc:  # disk full, a closed stream, a file that cannot be read or written
+        try:
+            print(f"scp-arm: could not read or write: {exc}", file=sys.stderr)
+        except OSError:  # stderr itself is gone
+            pass
+        return EXIT_IO
     except KeyboardInterrupt:
         print("scp-arm: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

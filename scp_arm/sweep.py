@@ -174,10 +174,16 @@ def _saved_rows(out: Path) -> dict[str, dict[str, Any]]:
 
 
 def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """The rows of a ``results.parquet`` as dicts (needs pyarrow)."""
+    """The rows of a ``results.parquet`` as dicts (needs pyarrow). A file that is no Parquet (a
+    truncated one) raises OSError naming its path: it is never overwritten."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    return list(pq.read_table(path).to_pylist())
+    try:
+        return list(pq.read_table(path).to_pylist())
+    except (pa.ArrowInvalid, pa.ArrowIOError) as exc:
+        raise OSError(f"{path} is not a readable Parquet file ({exc}); move it away to solve the sweep again") \
+            from None
 
 
 def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec: Mapping[str, Any] | None = None,

@@ -456,3 +456,32 @@ def test_a_report_never_deletes_what_it_did_not_write(tmp_path, capsys) -> None:
     from scp_arm.report import _is_report
 
     assert _is_report(rep)
+
+
+def test_io_failures_exit_4_with_one_line(tmp_path) -> None:
+    """Issue 33 #6: a full disk, a closed stdout, a truncated sweep file, an absurd --guess gave a
+    traceback and exit 1 (the code of a proved infeasibility). Now: exit 4 (could not read or
+    write) or 2 (the input is no result), one line, the file never overwritten."""
+    import subprocess
+    import sys
+
+    def run(args: list[str], stdout: object = subprocess.PIPE):
+        return subprocess.run([sys.executable, "-m", "scp_arm.cli", *args], stdout=stdout, stderr=subprocess.PIPE,
+                              text=True, cwd=tmp_path, check=False)
+
+    with open("/dev/full", "w") as full:
+        r = run(["solve", "accel", "--N", "10"], stdout=full)
+    assert r.returncode == 4 and "No space left" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run(f"{sys.executable} -m scp_arm.cli solve accel --N 10 --json - >&-", shell=True,
+                       stderr=subprocess.PIPE, text=True, cwd=tmp_path, check=False)
+    assert r.returncode == 4 and "stdout is closed" in r.stderr
+    (tmp_path / "deep.json").write_text("[" * 200_000)
+    for guess in ("/dev/zero", "deep.json", str(tmp_path)):
+        r = run(["solve", "torque", "--N", "10", "--guess", guess])
+        assert r.returncode == 2 and "--guess" in r.stderr and "Traceback" not in r.stderr
+    pytest.importorskip("pyarrow")
+    assert run(["sweep", "accel", "--vary", "T=1.5,2.0", "--jobs", "1", "--out", "sw"]).returncode == 0
+    (tmp_path / "sw" / "results.parquet").write_bytes(b"PAR1 truncated")
+    r = run(["sweep", "accel", "--vary", "T=1.5,2.0", "--jobs", "1", "--out", "sw"])
+    assert r.returncode == 4 and "results.parquet" in r.stderr and "Traceback" not in r.stderr
+    assert (tmp_path / "sw" / "results.parquet").read_bytes() == b"PAR1 truncated"
