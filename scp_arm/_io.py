@@ -14,7 +14,8 @@ from typing import Any
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[str], None], *, suffix: str = "") -> Path:
-    """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it into place."""
+    """Call ``write(tmp_path)`` on a temporary file beside ``path``, fsync it, then rename it into
+    place (and fsync the folder)."""
     path = Path(path)
     if path.exists() and not path.is_file():  # a rename would replace a device or a folder's entry
         from .errors import InvalidParameterError
@@ -26,11 +27,27 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[str], None], *, 
     try:
         write(tmp)
         os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are ordinary files
+        _fsync(tmp)  # on the disk before the rename: a power loss leaves the old file or the new one
         os.replace(tmp, path)
+        _fsync(str(path.parent))  # and the rename itself
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _fsync(path: str) -> None:
+    """fsync a file or a folder (where the system allows it: not every file system syncs folders)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - the file was just written
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - a folder on a file system without directory fsync
+        pass
+    finally:
+        os.close(fd)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
