@@ -104,7 +104,36 @@ def ours_default(p: Problem, i: int, cache: dict, cache_file: Path | None = None
                           iterations=ours.iterations)
         if cache_file is not None:
             cache_file.write_text(json.dumps(cache, default=float), encoding="utf-8")
+    if "cli_s" not in cache[key]:
+        cache[key]["cli_s"], cache[key]["cli_J"] = cli_wall(p)
+        if cache_file is not None:
+            cache_file.write_text(json.dumps(cache, default=float), encoding="utf-8")
     return cache[key]
+
+
+def cli_args(p: Problem) -> list[str]:
+    """The `scp-arm solve torque …` flags of the move."""
+    a = p.arm
+    args = ["solve", "torque", "--N", str(p.N), "--T", repr(p.T),
+            "--theta0", *map(repr, p.start.theta), "--thetaf", *map(repr, p.goal.theta),  # type: ignore[union-attr]
+            "--m1", repr(a.m1), "--m2", repr(a.m2), "--l1", repr(a.l1), "--l2", repr(a.l2)]
+    return args + (["--ground"] if p.constraints.ground else ["--no-ground"])
+
+
+def cli_wall(p: Problem) -> tuple[float, float]:
+    """(wall [s] of the command as a process, start-up included; its J)."""
+    import subprocess
+    import sys
+
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-m", "scp_arm.cli", *cli_args(p), "--json", "-"], capture_output=True,
+                         text=True, check=False)
+    wall = time.perf_counter() - t0
+    try:
+        j = json.loads(out.stdout)["objective"]
+    except (ValueError, KeyError):
+        j = None
+    return wall, math.inf if j is None else float(j)
 
 
 def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: dict,
@@ -118,7 +147,7 @@ def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: 
         if not with_peer:  # ours only (filling its cache)
             o = ours_default(p, i, {} if ours_cache is None else ours_cache, ours_file)
             print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  ours {o['J']:.8g} ({o['wall_s']:.1f} s, "
-                  f"flow {o['flow']:.1e}, {o['status']})", flush=True)
+                  f"flow {o['flow']:.1e}, {o['status']}; CLI {o['cli_s']:.1f} s, J {o['cli_J']:.8g})", flush=True)
             continue
         k_starts = ground_peer_starts if group == "ground" and ground_peer_starts else peer_starts
         ip = peer(p, i, k_starts, peer_substeps, cache, cache_file)
@@ -135,14 +164,15 @@ def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: 
             ipopt_resolved = ip["J"] if ip["flow_defect"] <= FLOW_TOL else math.inf
             best = min(j_ours, j_warm, ipopt_resolved)
             row.update(ours=j_ours, ours_status=o["status"], ours_flow=fd, ours_s=t_ours, ours_drift=o["drift"],
+                       cli_s=o["cli_s"], cli_J=o["cli_J"],
                        ours_warm_from_ipopt=j_warm, ipopt_resolved=ipopt_resolved, best=best,
                        substeps=o["substeps"], optima=o["optima"], optimality=o["optimality"],
                        ours_iterations=o["iterations"])
             print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  ours {j_ours:.8g} ({t_ours:.1f} s, flow {fd:.1e})  "
-                  f"IPOPT×{peer_starts} {ip['J']:.8g} (flow {ip['flow_defect']:.1e}, {ip['own_s']:.1f} s)  "
+                  f"IPOPT×{k_starts} {ip['J']:.8g} (flow {ip['flow_defect']:.1e}, {ip['own_s']:.1f} s)  "
                   f"from IPOPT {j_warm:.8g}", flush=True)
         else:
-            print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  IPOPT×{peer_starts} {ip['J']:.8g} "
+            print(f"{i:2d} {group:11s} N={p.N:3d} T={p.T:.2f}  IPOPT×{k_starts} {ip['J']:.8g} "
                   f"(flow {ip['flow_defect']:.1e}, {ip['own_s']:.1f} s)", flush=True)
         rows.append(row)
     return rows
@@ -154,29 +184,47 @@ def _rel(a: float, best: float) -> float:
 
 def summary(rows: list[dict], peer_starts: int, peer_substeps: int) -> str:
     ex = np.array([_rel(r["ours"], r["best"]) for r in rows])
-    exi = np.array([_rel(r["ipopt_resolved"], r["best"]) for r in rows])
     opt = sum(r["ours_status"] == "optimal" and r["ours_flow"] <= FLOW_TOL for r in rows)
     walls = np.array([r["ours_s"] for r in rows])
-    own = np.array([r["ipopt_own_s"] for r in rows])
+    cli = np.array([r["cli_s"] for r in rows])
     lines = [
         f"* moves: {len(rows)}; ours optimal with flow defect <= {FLOW_TOL:g}: {opt} of {len(rows)}",
         f"* ours within {AT_BEST:g} relative of the best resolved J: {int(np.sum(ex <= AT_BEST))} of {len(rows)}; "
         f"more than 1 % above it: {int(np.sum(ex > 1e-2))}; max excess {np.max(ex):.3g}",
-        f"* IPOPT×{peer_starts} ({peer_substeps} uniform RK4 substeps): resolved (flow defect <= {FLOW_TOL:g}) on "
-        f"{int(np.sum([r['ipopt_flow'] <= FLOW_TOL for r in rows]))}, at the best {int(np.sum(exi <= AT_BEST))}",
-        f"* wall per move, ours: median {np.median(walls):.2f} s, max {np.max(walls):.2f} s "
-        f"(sum {np.sum(walls):.0f} s);"
-        f" IPOPT×{peer_starts}'s own: median {np.median(own):.2f} s, max {np.max(own):.2f} s (sum {np.sum(own):.0f} s)",
+        f"* wall per move, ours (`solve(p)` in one process, 2 workers): median {np.median(walls):.2f} s, "
+        f"max {np.max(walls):.2f} s (sum {np.sum(walls):.0f} s); the CLI (`scp-arm solve torque …` as a process, "
+        f"start-up included): median {np.median(cli):.2f} s, max {np.max(cli):.2f} s; its J equal to the in-process "
+        f"one on {sum(abs(r['cli_J'] - r['ours']) <= 1e-9 * abs(r['ours']) for r in rows)} of {len(rows)}",
     ]
-    detail = ["| move | group | N | T [s] | θ0 | θf | J ours | flow defect ours | J IPOPT | flow defect IPOPT | "
-              "J ours from IPOPT's | best | ours [s] | IPOPT own [s] |", "|---" * 14 + "|"]
+    table = ["| group | moves | IPOPT starts | ours optimal, resolved | ours at best | ours > 1 % above | "
+             "IPOPT resolved | IPOPT at best | ours [s] median | ours [s] sum | IPOPT own [s] median | "
+             "IPOPT own [s] sum | IPOPT / ours (sums) |", "|---" * 13 + "|"]
+    groups = sorted({r["group"] for r in rows}, key=[r["group"] for r in rows].index) + ["all"]
+    for g in groups:
+        sel = [r for r in rows if g in ("all", r["group"])]
+        e = np.array([_rel(r["ours"], r["best"]) for r in sel])
+        ei = np.array([_rel(r["ipopt_resolved"], r["best"]) for r in sel])
+        w = np.array([r["ours_s"] for r in sel])
+        o = np.array([r["ipopt_own_s"] for r in sel])
+        ks = sorted({r.get("ipopt_starts", peer_starts) for r in sel})
+        table.append(
+            f"| {g} | {len(sel)} | {'/'.join(map(str, ks))} | "
+            f"{sum(r['ours_status'] == 'optimal' and r['ours_flow'] <= FLOW_TOL for r in sel)} | "
+            f"{int(np.sum(e <= AT_BEST))} | {int(np.sum(e > 1e-2))} | "
+            f"{sum(r['ipopt_flow'] <= FLOW_TOL for r in sel)} | {int(np.sum(ei <= AT_BEST))} | "
+            f"{np.median(w):.2f} | {np.sum(w):.0f} | {np.median(o):.2f} | {np.sum(o):.0f} | "
+            f"{np.sum(o) / np.sum(w):.1f} |")
+    detail = ["| move | group | N | T [s] | θ0 | θf | J ours | flow defect ours | substeps ours | J IPOPT | "
+              "flow defect IPOPT | J ours from IPOPT's | best | ours [s] | IPOPT own [s] |", "|---" * 15 + "|"]
     for r in rows:
+        sub = r["substeps"]
+        grid = f"{min(sub)}–{max(sub)} ({sum(sub)})" if isinstance(sub, list) else str(sub)
         detail.append(f"| {r['move']} | {r['group']} | {r['N']} | {r['T']:.3f} | "
                       f"({r['theta0'][0]:.3f}, {r['theta0'][1]:.3f}) | ({r['thetaf'][0]:.3f}, {r['thetaf'][1]:.3f}) | "
-                      f"{r['ours']:.8g} | {r['ours_flow']:.1e} | {r['ipopt']:.8g} | {r['ipopt_flow']:.1e} | "
+                      f"{r['ours']:.8g} | {r['ours_flow']:.1e} | {grid} | {r['ipopt']:.8g} | {r['ipopt_flow']:.1e} | "
                       f"{r['ours_warm_from_ipopt']:.8g} | {r['best']:.8g} | {r['ours_s']:.2f} | "
                       f"{r['ipopt_own_s']:.2f} |")
-    return "\n".join(lines) + "\n\n" + "\n".join(detail)
+    return "\n".join(lines) + "\n\n" + "\n".join(table) + "\n\n" + "\n".join(detail)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
