@@ -36,7 +36,8 @@ RESOLVE_ROUNDS = 4
 
 def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSettings | None = None,
                 verify_continuous: bool = True, log: Callable[[str], None] | None = None,
-                dilated: bool | None = None, rounds: int = RESOLVE_ROUNDS, retry: bool = True) -> Result:
+                dilated: bool | None = None, rounds: int = RESOLVE_ROUNDS, retry: bool = True,
+                safety: float = FLOW_SAFETY) -> Result:
     """SCP from ``guess`` (None: :func:`~scp_arm.guesses.initial_guess`); ``solve_time_s``
     includes making the default guess. The status is the engine's, demoted by the verification.
     ``dilated``: free final time in dilated time (:func:`~scp_arm.nlp.build_dilated_nlp`; None:
@@ -44,15 +45,15 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
 
     On a resolved problem (:attr:`~scp_arm.problem.Problem.resolved`) the substeps per interval
     are chosen from the guess by the error estimate (:func:`~scp_arm.transcription.choose_substeps`,
-    at ``FLOW_SAFETY × flow_tol``), and after each solve from its answer: where an interval needs
-    more, the problem is solved again on the finer grid from the last answer (counts only grow,
+    at ``safety × flow_tol``, by default :data:`FLOW_SAFETY`), and after each solve from its answer:
+    where an interval needs more, the problem is solved again on the finer grid from the last answer (counts only grow,
     at most ``rounds`` times); with ``retry`` a solve that does not converge is tried once more on
     twice the counts. The result's problem carries the grid it was solved on."""
     if not problem.resolved:
         return _solve_once(problem, guess, settings, verify_continuous, log, dilated)
     t0 = time.perf_counter()
     guess = initial_guess(problem) if guess is None else guess
-    grid = problem if isinstance(problem.substeps, tuple) else regrid(problem, guess.x, guess.u, guess.T)
+    grid = problem if isinstance(problem.substeps, tuple) else regrid(problem, guess.x, guess.u, guess.T, safety)
     iterations, history = 0, list[IterationRecord]()
 
     def attempt(grid: Problem, warm: Guess) -> tuple[Problem, Result]:
@@ -71,7 +72,7 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
     for _ in range(rounds):
         if r.status is not Status.OPTIMAL:  # (a capped or failed run is returned as it ended)
             break
-        finer = regrid(grid, r.x, r.u, r.T)
+        finer = regrid(grid, r.x, r.u, r.T, safety)
         if finer is grid:
             break
         tried, again = attempt(finer, Guess(f"{guess.name} (resolved)", r.x, r.u, r.T, guess.how))
@@ -85,12 +86,12 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
                    initial_guess=guess.how or guess.name)
 
 
-def regrid(problem: Problem, x: Array, u: Array, T: float) -> Problem:
+def regrid(problem: Problem, x: Array, u: Array, T: float, safety: float = FLOW_SAFETY) -> Problem:
     """``problem`` on the substeps its error control asks for at the trajectory (x, u) over T [s]
-    (never fewer than it has); the same object when no interval needs more."""
+    (at ``safety × flow_tol``; never fewer than it has); the same object when no interval needs more."""
     assert problem.flow_tol is not None
     have = np.broadcast_to(np.asarray(problem.substeps), (problem.N,))
-    need = choose_substeps(problem.model, T / problem.N, x[:-1], u, FLOW_SAFETY * problem.flow_tol, minimum=have,
+    need = choose_substeps(problem.model, T / problem.N, x[:-1], u, safety * problem.flow_tol, minimum=have,
                            maximum=int(RANGES["substeps"][1]))
     if np.all(need <= have):
         return problem

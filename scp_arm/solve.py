@@ -197,7 +197,7 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Res
     st = o.search_settings
     est = replace(sst, max_iterations=st.explore_iterations)
     explore = partial(solve_local, verify_continuous=False, settings=est, rounds=st.explore_rounds,
-                      retry=st.explore_retry)
+                      retry=st.explore_retry, safety=st.explore_safety)
     # on the exact Hessian from the start: the unscreened stage's raw guesses and each pick's second
     # refinement (see scp_arm.search)
     exact = replace(est, exact_below=math.inf)
@@ -206,18 +206,18 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Res
         # explore on a looser accuracy, resolve the candidates that can win (see scp_arm.search)
         explored = problem.replace(flow_tol=st.explore_flow_tol)
         resolve = (problem, local)
-    capped = partial(_capped, rounds=st.explore_rounds, retry=st.explore_retry)
+    capped = partial(_capped, rounds=st.explore_rounds, retry=st.explore_retry, safety=st.explore_safety)
     res = search(explored, local, explore, starts, st, o.executor,
                  exact_local=capped(exact, est.max_iterations), probe_local=partial(capped, exact), resolve=resolve)
     return _verified(problem, res, verify_continuous)
 
 
-def _capped(settings: SCPSettings, solves: int, rounds: int = 4, retry: bool = True) -> Callable[[Problem, Guess],
-                                                                                                  Result]:
+def _capped(settings: SCPSettings, solves: int, rounds: int = 4, retry: bool = True,
+            safety: float = 0.1) -> Callable[[Problem, Guess], Result]:
     """The search's local solve with ``settings`` and at most ``solves`` convex solves (``rounds``,
-    ``retry``: as in :func:`~scp_arm.local.solve_local`)."""
+    ``retry``, ``safety``: as in :func:`~scp_arm.local.solve_local`)."""
     return partial(solve_local, verify_continuous=False, settings=replace(settings, max_iterations=solves),
-                   rounds=rounds, retry=retry)
+                   rounds=rounds, retry=retry, safety=safety)
 
 
 def _given(problem: Problem, guess: tuple[Array, Array] | Result) -> Guess:
