@@ -196,8 +196,10 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Res
     local = partial(solve_local, settings=sst, verify_continuous=False)
     st = o.search_settings
     est = replace(sst, max_iterations=st.explore_iterations)
+    # free final time has 3 starts and flat singular arcs: its exploring solves keep the retry
+    retry = st.explore_retry or problem.free_time
     explore = partial(solve_local, verify_continuous=False, settings=est, rounds=st.explore_rounds,
-                      retry=st.explore_retry, safety=st.explore_safety)
+                      retry=retry, safety=st.explore_safety)
     # on the exact Hessian from the start: the unscreened stage's raw guesses and each pick's second
     # refinement (see scp_arm.search)
     exact = replace(est, exact_below=math.inf)
@@ -206,7 +208,7 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Res
         # explore on a looser accuracy, resolve the candidates that can win (see scp_arm.search)
         explored = problem.replace(flow_tol=st.explore_flow_tol)
         resolve = (problem, local)
-    capped = partial(_capped, rounds=st.explore_rounds, retry=st.explore_retry, safety=st.explore_safety)
+    capped = partial(_capped, rounds=st.explore_rounds, retry=retry, safety=st.explore_safety)
     res = search(explored, local, explore, starts, st, o.executor,
                  exact_local=capped(exact, est.max_iterations), probe_local=partial(capped, exact), resolve=resolve)
     return _verified(problem, res, verify_continuous)
