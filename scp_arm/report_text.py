@@ -228,19 +228,22 @@ spline paths (Newton on the inverse dynamics, two spline grids, {rt.timings.get(
 best few and the straight line by SCP ({len(rt.local_solves)} local solves, {rt.iterations} convex solves in all,
 {rt.solve_time_s:.1f} s in all) and finds J = {rt.objective:.12g}
 ({rt.optimality or rt.status.value}): {f.torque_path} — {r1.objective / rt.objective:.0f}× less torque energy,
-gravity doing the work. Its flow defect {flow:.2e} and open-loop drift {drift:.3g} rad are the price of one
-RK4 step per interval on an unstable arm (the straight-line answer: {f.straight_flow:.2e} and
+gravity doing the work. It is resolved: {_grid_text(rt)}, the exact flow from every node lands
+within {flow:.2e} of the next (flow_tol {rt.problem.flow_tol:g}), and the torques run open loop on the
+unstable arm drift by {drift:.3g} rad (the straight-line answer: {f.straight_flow:.2e} and
 {f.straight_drift:.3g} rad).
 
 The distinct local optima the search found (best first):
 
-Columns: *J* — the objective of the optimum [(N·m)²]; *path class* — where the upper arm goes relative to
-hanging and what the elbow does; *local solves* — how many of the search's SCP runs (the straight line
-and the refined screened paths) ended there.
+Columns: *J* — the objective of the optimum [(N·m)²], resolved to the problem's flow_tol, or "≈ … (not
+resolved)" for an optimum the search explored on its looser grid (flow_tol 1e-3) and did not resolve,
+being far above the best; *path class* — where the upper arm goes relative to hanging and what the
+elbow does; *local solves* — how many of the search's SCP runs (the straight line and the refined
+screened paths) ended there.
 
 | J | path class | local solves that reached it |
 |---|---|---|
-{chr(10).join(f"| {o.objective:.10g} | {_cell(o.path_class)} | {len(o.starts)} |" for o in rt.local_optima[:10])}
+{chr(10).join(f"| {_optimum_value(o)} | {_cell(o.path_class)} | {len(o.starts)} |" for o in rt.local_optima[:10])}
 
 ![torque, best found]({figs['traj:torque']})
 
@@ -289,14 +292,28 @@ def _branch_row(b: Any) -> str:
             f"| {head}: {starts} | {_cell(b.reason or b.path_class)} |")
 
 
+def _optimum_value(o: Any) -> str:
+    """A local optimum's objective as the report's table shows it (an unresolved one says so)."""
+    return f"{o.objective:.10g}" if o.resolved else f"≈ {o.objective:.5g} (not resolved)"
+
+
+def _grid_text(r: Any) -> str:
+    """The RK4 substeps a resolved result was solved on, in words."""
+    sub = r.problem.substeps
+    if isinstance(sub, tuple):
+        return f"{min(sub)}–{max(sub)} RK4 substeps per interval ({sum(sub)} in all, from the error estimate)"
+    return f"{sub} RK4 substep{'s' if sub != 1 else ''} per interval"
+
+
 def _other_optima(r: Any, symbol: str, unit: str) -> str:
     """A sentence on the other local optima a search found (none: say so)."""
-    others = [o.objective for o in r.local_optima[1:]]
+    others = list(r.local_optima[1:])
     if not others:
         return f"Every start of the search that converged reached this optimum ({len(r.local_solves)} local solves)."
     return (f"The search's {len(r.local_solves)} local solves found {len(r.local_optima)} distinct local optima: the others at "
-            f"{symbol} = " + ", ".join(f"{v:.6g}" for v in others[:6]) + (" …" if len(others) > 6 else "")
-            + f" {unit}.")
+            f"{symbol} = " + ", ".join(f"{o.objective:.6g}" if o.resolved else f"≈ {o.objective:.4g}" for o in others[:6])
+            + (" …" if len(others) > 6 else "") + f" {unit}" + (" (≈: not resolved)" if any(not o.resolved for o in others)
+                                                                else "") + ".")
 
 
 def _branch_optima(r: Any) -> str:
