@@ -31,11 +31,13 @@ def test_best_of_starts_keeps_the_best_and_records_every_start():
     screened = [s for s in three.starts if s.stage == "screen"]
     solved = [s for s in three.starts if s.stage == "scp"]
     assert [(s.guess, s.N) for s in screened] == [(g, M) for M in (24, 32) for g in ("direct", "folded", "raised")]
-    # the default guess, the refined paths, each of them twice (the second on the exact Hessian), and
-    # (the best optimum's flow gap is 0.27 here) the unscreened stage's runs
+    # the default guess, the refined paths — the best two picks of each grid twice (the second on the
+    # exact Hessian, refine_exact_picks), the others once — and any unscreened stage's runs
     refined = [s for s in solved[1:] if "spline M = " in s.guess]
-    assert solved[0].guess == "direct" and 2 <= len(refined) <= 12 and len(refined) % 2 == 0
-    assert [s.guess + " (exact Hessian)" for s in refined[0::2]] == [s.guess for s in refined[1::2]]
+    twins = [s for s in refined if s.guess.endswith(" (exact Hessian)")]
+    plain = [s.guess for s in refined if not s.guess.endswith(" (exact Hessian)")]
+    assert solved[0].guess == "direct" and 2 <= len(refined) <= 12 and 1 <= len(twins) <= 4
+    assert all(t.guess.removesuffix(" (exact Hessian)") in plain for t in twins)
     assert all(s.N == 30 for s in solved) and all(s in refined or s.guess.endswith("(unscreened)") for s in solved[1:])
     assert three.optimality == "local (best of 3 starts)"
     resolved = [s for s in three.starts if s.stage == "resolve"]  # explored at flow_tol 1e-3, then resolved
