@@ -116,9 +116,10 @@ class SearchSettings:
     unscreened_exact: bool = True  # those runs on the exact Hessian from their first iterate (``search``'s
     # exact_local; False: as the other explored starts, exact once the defect is below 0.1)
     refine_exact: bool = True  # each pick refined a second time, on the exact Hessian from its first iterate
-    refine_exact_picks: int | None = 2  # ... only the best this many picks of each grid (None: all; on the
-    # 36 moves of analysis/resolved_study.py: 2 the same optima as all 3 in 8 % less time, 1 or 0 one
-    # optimum 0.14 % worse, in 23 % / 35 % less time)
+    refine_exact_picks: int | None = 2  # ... on a resolved problem only the best this many picks of each
+    # grid (None: all; on the 36 moves of analysis/resolved_study.py: 2 the same optima as all 3 in 8 %
+    # less time, 1 or 0 one optimum 0.14 % worse, in 23 % / 35 % less time; the raw grid, where the
+    # twins found five better optima on 240 moves, keeps all)
     probe_flow: float = 0.02  # [rad, rad/s] when the best optimum's flow gap is above this too (by default the
     # unscreened stage's own trigger), every other raw guess and ``probe_random`` more random ones of each
     # of three kinds are then probed ...
@@ -278,7 +279,8 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
     t_screen = 0.0
     next_grid = 0  # the grids' picks are made in grid order, so that they do not depend on the workers
     picked_paths: list[Array] = []
-    twins = st.refine if st.refine_exact_picks is None else min(st.refine, st.refine_exact_picks)
+    picks = st.refine_exact_picks if problem.resolved else None
+    twins = st.refine if picks is None else min(st.refine, picks)
     bar = progress_bar(len(chunk_of) + 1 + len(grids) * (st.refine + twins * (len(variants) - 1)), "searching",
                        "task", enabled=st.progress)
     try:
@@ -296,7 +298,7 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
                     grid = [s for c in chunks[next_grid] if c is not None for s in c]
                     for rank, g in _new_picks(problem, grid, picked_paths, st):
                         for v, (local, suffix) in enumerate(variants):
-                            if v and st.refine_exact_picks is not None and rank >= st.refine_exact_picks:
+                            if v and picks is not None and rank >= picks:
                                 continue
                             gv = replace(g, name=g.name + suffix) if suffix else g
                             refined[run.submit(_run, _Task(local, problem, gv))] = (next_grid, rank, v, gv)
