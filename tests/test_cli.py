@@ -148,8 +148,9 @@ def test_torque_time_preset_needs_a_limit_on_the_cli(capsys):
 def test_report_command_regenerates_the_folder(tmp_path, capsys):
     out = tmp_path / "rep"
     out.mkdir()
-    (out / ".scp-arm-report").write_text("a previous report")
-    (out / "stale.txt").write_text("old")
+    (out / ".scp-arm-report").write_text("a previous report:\n- fig_old.png\n- global_search_study.md\n"
+                                         "- global_search_study_seed2.md\n- resolved_study.md\n")
+    (out / "fig_old.png").write_text("old")  # a file of the previous report (its manifest lists it)
     (out / "global_search_study.md").write_text("# the study's table")  # a slow command's output: kept
     (out / "global_search_study_seed2.md").write_text("# more moves")
     (out / "resolved_study.md").write_text("# the resolved study")
@@ -161,7 +162,7 @@ def test_report_command_regenerates_the_folder(tmp_path, capsys):
     assert "[global_search_study.md](global_search_study.md) (and 30 more per seed: " \
            "[global_search_study_seed2.md](global_search_study_seed2.md))" in (out / "report.md").read_text()
     names = {p.name for p in out.iterdir()}
-    assert "stale.txt" not in names  # regenerated from nothing
+    assert "fig_old.png" not in names  # regenerated from nothing
     assert {"report.md", "results.json", "fig_accel.png", "fig_feasible_region.png", "fig_pose_analysis.png"} <= names
     text = (out / "report.md").read_text()
     assert "Mistakes in the seed report" in text and "NOT convex" in text and "0.7483314" in text
