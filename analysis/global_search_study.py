@@ -33,14 +33,17 @@ from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Problem, S
 from scp_arm.peers import ipopt_multistart
 
 
-def moves(seed: int = 0, per_group: int = 10) -> list[tuple[str, Problem]]:
-    """Seeded random torque moves of the three groups (module docstring)."""
+def moves(seed: int = 0, per_group: int = 10, T_range: tuple[float, float] | None = None,
+          flow_tol: float | None = None) -> list[tuple[str, Problem]]:
+    """Seeded random torque moves of the three groups (module docstring): T = 2 s, or drawn from
+    ``T_range`` [s] (right after N); on the raw grid, or resolved to ``flow_tol``."""
     rng = np.random.default_rng(seed)
     out: list[tuple[str, Problem]] = []
     for group in ("default arm", "ground", "other arm"):
         count = 0
         while count < per_group:
             n = int(rng.integers(40, 101))
+            T = float(rng.uniform(*T_range)) if T_range is not None else 2.0
             arm = Arm()
             if group == "other arm":
                 arm = Arm(m1=float(rng.uniform(0.5, 5)), m2=float(rng.uniform(0.2, 3)),
@@ -50,8 +53,8 @@ def moves(seed: int = 0, per_group: int = 10) -> list[tuple[str, Problem]]:
             a = (float(rng.uniform(lo, hi)), float(rng.uniform(-2.8, 2.8)))
             b = (float(rng.uniform(lo, hi)), float(rng.uniform(-2.8, 2.8)))
             try:
-                p = preset("torque", arm, N=n, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf"),
-                           constraints=Constraints(ground=group == "ground")).replace(flow_tol=None)
+                p = preset("torque", arm, N=n, T=T, start=JointBC(a, label="theta0"), goal=JointBC(b, label="thetaf"),
+                           constraints=Constraints(ground=group == "ground")).replace(flow_tol=flow_tol)
             except InvalidParameterError:  # an end below the ground: draw again
                 continue
             out.append((group, p))

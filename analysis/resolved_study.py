@@ -24,9 +24,10 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import global_search_study  # (the same move generator; analysis/ is on sys.path when run as a script)
 import numpy as np
 
-from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Problem, Status, preset, solve
+from scp_arm import Problem, Status, solve
 from scp_arm.verify import verify
 
 FLOW_TOL = 1e-6
@@ -34,31 +35,9 @@ AT_BEST = 1e-5
 
 
 def moves(seed: int = 11, per_group: int = 12) -> list[tuple[str, Problem]]:
-    """Seeded random torque moves of the three groups (module docstring), on the default (resolved)
-    transcription."""
-    rng = np.random.default_rng(seed)
-    out: list[tuple[str, Problem]] = []
-    for group in ("default arm", "ground", "other arm"):
-        count = 0
-        while count < per_group:
-            n = int(rng.integers(40, 101))
-            T = float(rng.uniform(1.9, 3.0))
-            arm = Arm()
-            if group == "other arm":
-                arm = Arm(m1=float(rng.uniform(0.5, 5)), m2=float(rng.uniform(0.2, 3)),
-                          l1=float(rng.uniform(0.3, 0.8)), l2=float(rng.uniform(0.2, 0.6)))
-            hi = math.pi if group == "ground" else math.pi + 0.5
-            lo = 0.0 if group == "ground" else -0.5
-            a = (float(rng.uniform(lo, hi)), float(rng.uniform(-2.8, 2.8)))
-            b = (float(rng.uniform(lo, hi)), float(rng.uniform(-2.8, 2.8)))
-            try:
-                p = preset("torque", arm, N=n, T=T, start=JointBC(a, label="theta0"),
-                           goal=JointBC(b, label="thetaf"), constraints=Constraints(ground=group == "ground"))
-            except InvalidParameterError:  # an end below the ground: draw again
-                continue
-            out.append((group, p))
-            count += 1
-    return out
+    """Seeded random torque moves of the three groups (module docstring), T ∈ [1.9, 3] s, on the
+    default (resolved) transcription."""
+    return global_search_study.moves(seed, per_group, T_range=(1.9, 3.0), flow_tol=FLOW_TOL)
 
 
 def _key(i: int, p: Problem, peer_starts: int, substeps: int) -> str:

@@ -90,7 +90,7 @@ def regrid(problem: Problem, x: Array, u: Array, T: float, safety: float = FLOW_
     """``problem`` on the substeps its error control asks for at the trajectory (x, u) over T [s]
     (at ``safety × flow_tol``; never fewer than it has); the same object when no interval needs more."""
     assert problem.flow_tol is not None
-    have = np.broadcast_to(np.asarray(problem.substeps), (problem.N,))
+    have = np.asarray(problem.substep_counts)
     need = choose_substeps(problem.model, T / problem.N, x[:-1], u, safety * problem.flow_tol, minimum=have,
                            maximum=int(RANGES["substeps"][1]))
     if np.all(need <= have):
@@ -101,8 +101,7 @@ def regrid(problem: Problem, x: Array, u: Array, T: float, safety: float = FLOW_
 def _doubled(problem: Problem) -> Problem:
     """``problem`` on twice its substeps per interval (capped at the range's maximum)."""
     cap = int(RANGES["substeps"][1])
-    return problem.replace(substeps=tuple(min(2 * int(c), cap) for c in np.broadcast_to(
-        np.asarray(problem.substeps), (problem.N,))))
+    return problem.replace(substeps=tuple(min(2 * c, cap) for c in problem.substep_counts))
 
 
 def _solve_once(problem: Problem, guess: Guess | None, settings: SCPSettings | None, verify_continuous: bool,

@@ -324,6 +324,11 @@ class Problem:
         """The largest substep count of any interval."""
         return max(self.substeps) if isinstance(self.substeps, tuple) else self.substeps
 
+    @property
+    def substep_counts(self) -> tuple[int, ...]:
+        """The substep count of each of the N intervals."""
+        return self.substeps if isinstance(self.substeps, tuple) else (self.substeps,) * self.N
+
     def replace(self, **changes: Any) -> Problem:
         """A copy with fields changed (validated again). A per-interval ``substeps`` does not
         survive a change of N: unless given, the new grid takes its largest count everywhere."""

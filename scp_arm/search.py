@@ -174,6 +174,13 @@ def path_description(x: Array) -> str:
 def distinct_optima(results: Sequence[tuple[str, Result]], st: SearchSettings) -> list[LocalOptimum]:
     """The distinct optimal results, best first: one entry per (objective, path) cluster, naming
     the starts that reached it and their convex solves."""
+    return [LocalOptimum(rep.objective, path_description(rep.x), tuple(names), its, rep.status)
+            for rep, names, its in _clusters(results, st)]
+
+
+def _clusters(results: Sequence[tuple[str, Result]], st: SearchSettings) -> list[tuple[Result, list[str], int]]:
+    """The optimal results clustered by objective (``same_objective``) and path (``same_path``),
+    best first: (the cheapest run, the names of its cluster, their convex solves)."""
     groups: list[tuple[Result, list[str], int]] = []
     for name, r in sorted((nr for nr in results if nr[1].status is Status.OPTIMAL), key=lambda nr: nr[1].objective):
         for i, (rep, names, its) in enumerate(groups):
@@ -183,8 +190,7 @@ def distinct_optima(results: Sequence[tuple[str, Result]], st: SearchSettings) -
                 break
         else:
             groups.append((r, [name], r.iterations))
-    return [LocalOptimum(rep.objective, path_description(rep.x), tuple(names), its, rep.status)
-            for rep, names, its in groups]
+    return groups
 
 
 @dataclass(frozen=True)
@@ -422,15 +428,9 @@ def resolve_candidates(finals: Sequence[tuple[str, Result]], st: SearchSettings)
     """The explored optima worth resolving: one run per distinct optimum (the cheapest of its
     cluster), the ``st.resolve`` cheapest of those within ``st.resolve_within`` (relative) of the
     cheapest, best first."""
-    ranked = sorted(((r.objective, name, r) for name, r in finals if r.status is Status.OPTIMAL), key=lambda t: t[0])
-    reps: list[tuple[str, Result]] = []
-    for j, name, r in ranked:
-        if len(reps) >= st.resolve or j > ranked[0][0] * (1.0 + st.resolve_within) + 1e-12:
-            break
-        if not any(abs(j - o.objective) <= st.same_objective * (1.0 + abs(o.objective))
-                   and float(np.max(np.abs(r.x[:, :2] - o.x[:, :2]))) <= st.same_path for _, o in reps):
-            reps.append((name, r))
-    return reps
+    groups = _clusters(finals, st)
+    bound = groups[0][0].objective * (1.0 + st.resolve_within) + 1e-12 if groups else 0.0
+    return [(names[0], rep) for rep, names, _ in groups[:st.resolve] if rep.objective <= bound]
 
 
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
