@@ -1,6 +1,6 @@
 """Regenerate the convexity figures — the nonconvex feasible (θ1, θ2) region with its checked
 certificate and the end-effector pose analysis that proves the ee-pose problem infeasible — by
-the same functions the report uses (``scp_arm.figures``), and print the certificates.
+the same functions the report uses (``scp_arm.outputs.report_figures``), and print the certificates.
 
 Run:  python analysis/convexity_figures.py --out DIR [--N 100]
 """
@@ -11,8 +11,8 @@ import argparse
 from collections.abc import Sequence
 
 from scp_arm import preset, solve
-from scp_arm.convexity import analyse
-from scp_arm.figures import write_convexity_figures
+from scp_arm.outputs.convexity_verdicts import analyse
+from scp_arm.outputs.report_figures import write_convexity_figures
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Problem, Status, preset, solve
-from scp_arm.peers import ipopt_multistart
+from scp_arm.outputs.peers import ipopt_multistart
 
 
 def moves(seed: int = 0, per_group: int = 10, T_range: tuple[float, float] | None = None,

@@ -28,7 +28,7 @@ import global_search_study  # (the same move generator; analysis/ is on sys.path
 import numpy as np
 
 from scp_arm import Problem, Status, solve
-from scp_arm.verify import verify
+from scp_arm.results.verify import verify
 
 FLOW_TOL = 1e-6
 AT_BEST = 1e-5
@@ -48,7 +48,7 @@ def _key(i: int, p: Problem, peer_starts: int, substeps: int) -> str:
 def peer(p: Problem, i: int, peer_starts: int, substeps: int, cache: dict, cache_file: Path | None = None) -> dict:
     """IPOPT×K on the uniform grid of ``substeps`` RK4 steps (flow_tol None there): best J, its flow
     defect, IPOPT's own time, and its trajectory, from ``cache`` when it has the move."""
-    from scp_arm.peers import ipopt_multistart
+    from scp_arm.outputs.peers import ipopt_multistart
 
     key = _key(i, p, peer_starts, substeps)
     if key not in cache:

@@ -17,8 +17,8 @@ import time
 import numpy as np
 
 from scp_arm import preset, solve
-from scp_arm.guesses import initial_guess
-from scp_arm.peers import PEER_METHODS, IpoptPeer
+from scp_arm.methods.guesses import initial_guess
+from scp_arm.outputs.peers import PEER_METHODS, IpoptPeer
 
 
 def main(reps: int = 5, sizes: tuple[int, ...] = (50, 100, 200, 400)) -> None:

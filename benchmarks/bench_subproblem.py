@@ -13,8 +13,8 @@ import cvxpy as cp
 import numpy as np
 
 from scp_arm import preset
-from scp_arm.guesses import initial_guess
-from scp_arm.nlp import build_nlp
+from scp_arm.methods.guesses import initial_guess
+from scp_arm.problem.nlp import build_nlp
 from scp_arm.scp import SCPSettings, evaluate
 from scp_arm.scp.subqp import SubQP
 

@@ -4,7 +4,7 @@ Run:  python benchmarks/bench_sweep.py [--moves 100] [--jobs 2] [--N 40] [--star
 
 Solves the moves (seeded random rest-to-rest torque moves of the default arm) three ways:
 the serial loop ``[solve(p) for p in problems]`` in this process, :func:`scp_arm.solve_many`
-on ``--jobs`` worker processes, and :func:`scp_arm.sweep.run_sweep` (the same, plus one saved
+on ``--jobs`` worker processes, and :func:`scp_arm.outputs.sweep.run_sweep` (the same, plus one saved
 row per move and the Parquet files) into a temporary folder. Prints the wall times, the
 throughput ratio to the serial loop (median of the per-repetition ratios) and the per-move
 overhead: (jobs × parallel wall − serial wall) / moves, the extra CPU time per move the
@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from scp_arm import JointBC, preset, solve, solve_many
-from scp_arm.sweep import SweepPoint, run_sweep
+from scp_arm.outputs.sweep import SweepPoint, run_sweep
 
 
 def moves(n: int, N: int, seed: int = 0) -> list:

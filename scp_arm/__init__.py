@@ -1,25 +1,45 @@
 """scp_arm — optimal control of a planar 2R arm by convex optimisation.
 
 The accel problem is one convex QP; nonconvex problems are solved by sequential
-convex programming. Plotting (``scp_arm.plotting``) is imported on demand only.
+convex programming. The package is built in wings, each importing only those below it:
+
+* ``scp_arm.scp`` — the SCP engine (knows no arm);
+* ``scp_arm.problem`` — the arm, problem definitions, presets, constraints, the transcription;
+* ``scp_arm.results`` — the Result, its sampling, the verification;
+* ``scp_arm.methods`` — the accel QP, time-optimal, poses, guesses, the local solve;
+* ``scp_arm.search`` — the global search over starts;
+* ``scp_arm.solve`` — :func:`solve`: the method follows from the problem;
+* ``scp_arm.outputs`` — report, figures (``scp_arm.outputs.plotting``, imported on demand
+  only), convexity verdicts, bench and peers, the Pareto front, sweeps;
+* ``scp_arm.cli`` — the ``scp-arm`` command.
 """
 
 from typing import TYPE_CHECKING, Any
 
 from .errors import InvalidParameterError, ScpArmError, UnsupportedProblemError
-from .model import AccelModel, Arm, IKResult, IKSolution, TorqueModel
-from .presets import preset
-from .problem import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem
-from .result import Branch, Certificate, Infeasibility, IterationRecord, Result, StartRecord, Status, Verification
+from .problem.arm import Arm, IKResult, IKSolution
+from .problem.definition import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem
+from .problem.presets import preset
+from .problem.state_space import AccelModel, TorqueModel
+from .results.result import (
+    Branch,
+    Certificate,
+    Infeasibility,
+    IterationRecord,
+    Result,
+    StartRecord,
+    Status,
+    Verification,
+)
 from .scp import SCPSettings
 from .solve import solve, solve_accel, solve_ee_pose, solve_time, solve_torque
 
 if TYPE_CHECKING:
-    from .pareto import ParetoFront, pareto_front
-    from .sweep import solve_many
+    from .outputs.pareto import ParetoFront, pareto_front
+    from .outputs.sweep import solve_many
 
 #: names whose modules load on first use (a solve needs neither: start-up time, issue 11)
-_LAZY = {"ParetoFront": "pareto", "pareto_front": "pareto", "solve_many": "sweep"}
+_LAZY = {"ParetoFront": "outputs.pareto", "pareto_front": "outputs.pareto", "solve_many": "outputs.sweep"}
 
 
 def __getattr__(name: str) -> Any:

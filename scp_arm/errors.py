@@ -1,7 +1,7 @@
 """Exceptions raised by scp_arm; every one derives from :class:`ScpArmError`.
 
 Solver failures are *not* exceptions: they come back as a status in
-:class:`scp_arm.result.Result`. Exceptions are for input the toolkit refuses.
+:class:`scp_arm.results.result.Result`. Exceptions are for input the toolkit refuses.
 """
 
 from __future__ import annotations

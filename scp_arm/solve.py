@@ -1,15 +1,14 @@
 """``solve(problem)``: the method follows from the problem's structure; nothing else happens here.
 
-* pose boundary conditions → the family of joint problems their IK branches allow (:mod:`.poses`);
-* a convex problem (acceleration control, energy, convex bounds) → one QP (:mod:`.convex`);
+* pose boundary conditions → the family of joint problems their IK branches allow (:mod:`.methods.poses`);
+* a convex problem (acceleration control, energy, convex bounds) → one QP (:mod:`.methods.accel_qp`);
 * free final time whose convex relaxation's optimum is feasible → that optimum, certified
-  global (:mod:`.time_optimal`);
-* anything else nonconvex → the SCP engine from one or more starts (:mod:`.search`, :mod:`.local`).
+  global (:mod:`.methods.time_optimal`);
+* anything else nonconvex → the SCP engine from one or more starts (:mod:`.search`, :mod:`.methods.local_solve`).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import partial
@@ -19,19 +18,19 @@ import numpy as np
 
 from .errors import InvalidParameterError
 from .executors import workers
-from .guesses import Guess
-from .local import solve_local
-from .model import Arm, Array
-from .presets import PresetName, preset
-from .problem import Constraints, ControlMode, JointBC, PoseBC, Problem
-from .result import Result, Status, start_record
+from .methods.guesses import Guess
+from .methods.local_solve import solve_local
+from .methods.time_optimal import certified_by_relaxation
+from .problem.arm import Arm, Array
+from .problem.definition import Constraints, ControlMode, JointBC, PoseBC, Problem
+from .problem.presets import PresetName, preset
+from .results.result import Result, Status, start_record
+from .results.verify import flow_gate, verify
 from .scp import SCPSettings
-from .time_optimal import certified_by_relaxation
-from .verify import flow_gate, verify
 
 if TYPE_CHECKING:
-    from .convex import QPSettings
-    from .search import SearchSettings
+    from .methods.accel_qp import QPSettings
+    from .search.settings import SearchSettings
 
 __all__ = ["FREE_TIME_STARTS", "POSE_SIDE_BY_SIDE_MIN_N", "check_solver", "solve", "solve_accel", "solve_ee_pose",
            "solve_time", "solve_torque"]
@@ -63,7 +62,7 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
           search_settings: SearchSettings | None = None, guess: tuple[Array, Array] | Result | None = None,
           flow_tol: float | _ProblemFlowTol | None = PROBLEM_FLOW_TOL,
           log: Callable[[str], None] | None = None) -> Result:
-    """Solve any supported problem; returns a :class:`~scp_arm.result.Result` whose ``status`` is
+    """Solve any supported problem; returns a :class:`~scp_arm.results.result.Result` whose ``status`` is
     OPTIMAL (verified: defect and node violation ≤ 1e-8), INFEASIBLE (with a proof: the QP's
     infeasibility or the IK compilation), MAX_ITERATIONS or SOLVER_ERROR (reason in ``message``),
     and whose ``optimality`` says what an optimal answer is ("global (…)" or "local (best of K
@@ -72,7 +71,7 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     ``starts``: initial guesses per nonconvex joint problem (IK combinations of a pose problem
     each get their own; with one start they run side by side on the workers from N =
     :data:`POSE_SIDE_BY_SIDE_MIN_N`, below it one after the other unless ``jobs`` or ``executor``
-    is given); None runs the default search (:mod:`scp_arm.search`: every path-class
+    is given); None runs the default search (:mod:`scp_arm.search.global_search`: every path-class
     start, free final time: three), 1 is one local solve from the default guess. ``jobs``
     worker processes for the starts (None: all cores) or ``executor`` (a concurrent.futures
     Executor or a dask.distributed Client); the answer does not depend on either.
@@ -107,7 +106,7 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
         return _solve_joint(problem, opts, guess, verify_continuous)
     if guess is not None:
         raise InvalidParameterError("guess", "given", "applies to joint-space problems only")
-    from .poses import solve_pose
+    from .methods.poses import solve_pose
 
     # every branch × start verified on the nodes; the continuous figures only for the answer
     one_each = opts.starts == 1 and log is None
@@ -131,7 +130,7 @@ def check_solver(problem: Problem, solver: str) -> None:
     :class:`~scp_arm.errors.InvalidParameterError`."""
     if solver == "clarabel":  # the default: no look at the convex module needed
         return
-    from .convex import SOLVERS
+    from .methods.accel_qp import SOLVERS
 
     if solver not in SOLVERS:
         raise InvalidParameterError("solver", solver, f"must be one of {', '.join(SOLVERS)}")
@@ -157,7 +156,7 @@ class _Options:
     @property
     def search_settings(self) -> SearchSettings:
         """The search's settings (built on demand: one local solve needs no search module)."""
-        from .search import SearchSettings
+        from .search.settings import SearchSettings
 
         st = self.search_given or SearchSettings()
         return replace(st, jobs=self.jobs) if self.jobs else st
@@ -174,7 +173,7 @@ def _verified(problem: Problem, res: Result, verify_continuous: bool) -> Result:
 def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Result | None,
                  verify_continuous: bool) -> Result:
     if not problem.nonconvex_parts():  # one QP: its optimum is global
-        from .convex import AccelQP
+        from .methods.accel_qp import AccelQP
 
         r = AccelQP(problem, o.qp_settings).solve(solver=o.solver, verify_continuous=verify_continuous)
         return replace(r, starts=(start_record("qp", r),))
@@ -187,39 +186,10 @@ def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Res
         g = _given(problem, guess) if guess is not None else None
         r = solve_local(problem, g, settings=o.scp_settings, verify_continuous=verify_continuous, log=o.log)
         return replace(r, starts=(start_record("given" if g is not None else "direct", r),))
-    from .search import search
+    from .search.global_search import run_search
 
-    # the search's local solves on Clarabel unless the caller names a backend: on 240 seeded moves
-    # PIQP's refinements reached a worse optimum on 5 (hard moves whose refinements end at the
-    # iteration limit, where round-off picks the basin) and a better one on none, for 7 % less time
-    sst = o.scp_settings if o.scp_settings.qp_backend != "auto" else replace(o.scp_settings, qp_backend="clarabel")
-    local = partial(solve_local, settings=sst, verify_continuous=False)
-    st = o.search_settings
-    est = replace(sst, max_iterations=st.explore_iterations)
-    # free final time has 3 starts and flat singular arcs: its exploring solves keep the retry
-    retry = st.explore_retry or problem.free_time
-    explore = partial(solve_local, verify_continuous=False, settings=est, rounds=st.explore_rounds,
-                      retry=retry, safety=st.explore_safety)
-    # on the exact Hessian from the start: the unscreened stage's raw guesses and each pick's second
-    # refinement (see scp_arm.search)
-    exact = replace(est, exact_below=math.inf)
-    explored, resolve = problem, None
-    if problem.resolved and problem.flow_tol is not None and st.explore_flow_tol > problem.flow_tol:
-        # explore on a looser accuracy, resolve the candidates that can win (see scp_arm.search)
-        explored = problem.replace(flow_tol=st.explore_flow_tol)
-        resolve = (problem, local)
-    capped = partial(_capped, rounds=st.explore_rounds, retry=retry, safety=st.explore_safety)
-    res = search(explored, local, explore, starts, st, o.executor,
-                 exact_local=capped(exact, est.max_iterations), probe_local=partial(capped, exact), resolve=resolve)
-    return _verified(problem, res, verify_continuous)
-
-
-def _capped(settings: SCPSettings, solves: int, rounds: int = 4, retry: bool = True,
-            safety: float = 0.1) -> Callable[[Problem, Guess], Result]:
-    """The search's local solve with ``settings`` and at most ``solves`` convex solves (``rounds``,
-    ``retry``, ``safety``: as in :func:`~scp_arm.local.solve_local`)."""
-    return partial(solve_local, verify_continuous=False, settings=replace(settings, max_iterations=solves),
-                   rounds=rounds, retry=retry, safety=safety)
+    return _verified(problem, run_search(problem, o.scp_settings, o.search_settings, starts, o.executor),
+                     verify_continuous)
 
 
 def _given(problem: Problem, guess: tuple[Array, Array] | Result) -> Guess:
@@ -260,7 +230,7 @@ def solve_time(arm: Arm | None = None, *, N: int | None = None, T: float | None 
                scp_settings: SCPSettings | None = None, guess: tuple[Array, Array] | Result | None = None) -> Result:
     """The time-optimal move (preset ``time``; ``T`` [s] is the initial guess of the free final
     time): the relaxation's certified optimum when feasible, else SCP (in dilated time when it
-    applies, :func:`~scp_arm.nlp.build_dilated_nlp`; else on (h, x, u)); the result
+    applies, :func:`~scp_arm.problem.nlp.build_dilated_nlp`; else on (h, x, u)); the result
     carries ``certificate`` (lower bound and gap). Statuses and exceptions as :func:`solve`."""
     fields = {"N": N, "T": T, "start": start, "goal": goal, "constraints": constraints, "control": control}
     return _shortcut("time", arm, fields, starts=starts, jobs=jobs, scp_settings=scp_settings, guess=guess)

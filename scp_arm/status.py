@@ -1,6 +1,6 @@
 """What every solver layer reports in: the status of a solve and one record per SCP iteration.
 
-Kept apart from :mod:`scp_arm.result` so that the engine (``scp_arm.scp``), which knows no arm
+Kept apart from :mod:`scp_arm.results.result` so that the engine (``scp_arm.scp``), which knows no arm
 and no problem, can use them.
 """
 

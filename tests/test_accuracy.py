@@ -52,8 +52,8 @@ def test_the_closed_form_continuous_check_under_acceleration_control_equals_an_o
     from scipy.integrate import solve_ivp
     from scipy.linalg import expm
 
-    from scp_arm.transcription import LinearStep
-    from scp_arm.verify import verify
+    from scp_arm.problem.transcription import LinearStep
+    from scp_arm.results.verify import verify
 
     problem = preset("accel", N=25, T=1.7)
     r = solve(problem)
@@ -89,7 +89,7 @@ def test_the_torque_reference_flow_equals_an_ode_solve(n: int) -> None:
     import numpy as np
     from scipy.integrate import solve_ivp
 
-    from scp_arm.verify import verify
+    from scp_arm.results.verify import verify
 
     problem = preset("torque", N=n).replace(flow_tol=None)  # the raw grid: a flow defect to measure
     r = solve(problem, starts=1, verify_continuous=False)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from scp_arm import Constraints, PoseBC, Status, preset, solve
-from scp_arm.nlp import build_nlp
+from scp_arm.problem.nlp import build_nlp
 from scp_arm.scp import active_set, polish
 from scp_arm.scp.active_set import ActiveSetBackend
 from scp_arm.scp.backend import ClarabelBackend

@@ -79,7 +79,7 @@ def test_console_script_bad_input_has_no_traceback():
 def test_bench_runs_at_a_tiny_size(tmp_path, capsys, monkeypatch):
     pytest.importorskip("casadi")
     # the benchmark command must not rot: one repetition at N = 10 (no timing is asserted)
-    monkeypatch.setattr("scp_arm.bench.PROCESS_REPS", 1)  # the cli row's floor of repetitions too
+    monkeypatch.setattr("scp_arm.outputs.bench.PROCESS_REPS", 1)  # the cli row's floor of repetitions too
     assert main(["bench", "--N", "10", "--reps", "1", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     for row in ("accel", "torque", "torque-sqp", "torque-fatrop", "time", "time-scp", "ee-pose", "ee-pose-1",
@@ -95,7 +95,7 @@ def test_bench_runs_at_a_tiny_size(tmp_path, capsys, monkeypatch):
 
 
 def test_bench_rows_run_at_their_own_grids_unless_grids_are_named(monkeypatch):
-    import scp_arm.bench as bench
+    import scp_arm.outputs.bench as bench
 
     seen: list[tuple[str, int]] = []
     monkeypatch.setattr(bench, "_measure", lambda name, n, reps: seen.append((name, n)))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from scp_arm import Arm, Constraints, ControlMode, PoseBC, preset
-from scp_arm.convexity import analyse
+from scp_arm.outputs.convexity_verdicts import analyse
 
 ARM = Arm()
 

@@ -1,4 +1,4 @@
-"""Free final time in dilated time (``scp_arm.nlp.build_dilated_nlp``): the same transcription as
+"""Free final time in dilated time (``scp_arm.problem.nlp.build_dilated_nlp``): the same transcription as
 (h, x, u) under a change of variables, exact Jacobians, declared sparsity, and the same optima."""
 
 from __future__ import annotations
@@ -11,13 +11,13 @@ from hypothesis import strategies as st
 
 from scp_arm import Constraints, ControlMode, Status, preset, solve
 from scp_arm.errors import UnsupportedProblemError
-from scp_arm.local import solve_local
-from scp_arm.nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, undilate
-from scp_arm.problem import JointBC
+from scp_arm.methods.local_solve import solve_local
+from scp_arm.methods.time_optimal import time_lower_bound
+from scp_arm.problem.definition import JointBC
+from scp_arm.problem.nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, undilate
+from scp_arm.problem.transcription import double_integrator_rollout
 from scp_arm.scp import SCPSettings
 from scp_arm.scp.subqp import SubQP
-from scp_arm.time_optimal import time_lower_bound
-from scp_arm.transcription import double_integrator_rollout
 
 LIMITS = Constraints(theta2_margin=0.01, ground=True, amax=(10.0, 6.0), tau_max=(40.0, 25.0), vmax=(6.0, 5.0))
 

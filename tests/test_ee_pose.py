@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from scp_arm import Arm, Constraints, ControlMode, JointBC, PoseBC, Status, preset, solve, solve_ee_pose
-from scp_arm.poses import compile_pose
+from scp_arm.methods.poses import compile_pose
 
 ARM = Arm()
 

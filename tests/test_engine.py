@@ -10,8 +10,8 @@ import scipy.sparse as sp
 from conftest import fd_jacobian
 
 from scp_arm import Constraints, JointBC, PoseBC, SCPSettings, Status, preset, solve, solve_torque
-from scp_arm.convex import AccelQP
-from scp_arm.nlp import build_nlp
+from scp_arm.methods.accel_qp import AccelQP
+from scp_arm.problem.nlp import build_nlp
 from scp_arm.scp import dynamics_hessian, inequality_hessian, reduced_hessian_positive, solve_scp
 from scp_arm.scp.subqp import Pattern, SubQP
 
@@ -299,8 +299,8 @@ def test_running_out_of_solves_while_a_qp_variant_hands_over_is_max_iterations_n
     # seed 7's move 26 of the study from its guess "random single 5": the 40th convex solve is a
     # smaller QP whose step left the trust region; the full QP that would follow has no solve left
     from scp_arm import Arm
-    from scp_arm.guesses import starting_guesses
-    from scp_arm.local import solve_local
+    from scp_arm.methods.guesses import starting_guesses
+    from scp_arm.methods.local_solve import solve_local
 
     problem = preset("torque", Arm(m1=1.4580868773890263, m2=2.763300311946943, l1=0.7200844085791949,
                                    l2=0.24496229659703161), N=50,

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from scp_arm import Constraints, JointBC, Status, preset, solve
-from scp_arm.convex import AccelQP, QPSettings, _equality_qp, polish_active_set
-from scp_arm.result import KKT_TOL
-from scp_arm.verify import finalize
+from scp_arm.methods.accel_qp import AccelQP, QPSettings, _equality_qp, polish_active_set
+from scp_arm.results.finalize import finalize
+from scp_arm.results.result import KKT_TOL
 
 
 def closed_form_j(T: float, N: int = 100) -> float:
@@ -30,7 +30,7 @@ def test_accel_qp_equals_the_closed_form_at_any_horizon(solver: str, T: float) -
 
 
 def _rows(problem):  # the polish's equality rows, rebuilt to make a point that is feasible but not optimal
-    import scp_arm.convex as cv
+    import scp_arm.methods.accel_qp as cv
 
     captured = {}
     real = cv._equality_qp
@@ -194,7 +194,7 @@ def test_concurrent_report_exits_2_and_touches_nothing(tmp_path, capsys) -> None
 
     out = (tmp_path / "r").resolve()
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom pathlib import Path\n"
-                               "from scp_arm.report import _Lock\nwith _Lock(Path(sys.argv[1])):\n"
+                               "from scp_arm.outputs.report import _Lock\nwith _Lock(Path(sys.argv[1])):\n"
                                "    print('locked', flush=True)\n    time.sleep(30)\n", str(out)],
                               stdout=subprocess.PIPE, text=True)
     try:
@@ -210,7 +210,7 @@ def test_concurrent_report_exits_2_and_touches_nothing(tmp_path, capsys) -> None
 
 
 def test_a_kill_mid_swap_is_repaired_by_the_next_run(tmp_path) -> None:
-    from scp_arm.report import MARKER, PARTIAL, _recover_and_clean
+    from scp_arm.outputs.report import MARKER, PARTIAL, _recover_and_clean
 
     out = (tmp_path / "r").resolve()
     backup = tmp_path / ".r.scp-arm-old-4242"  # the two-rename fallback killed between its renames
@@ -312,7 +312,7 @@ def test_any_input_gives_an_exit_code_and_optimal_passes_both_gates(preset_name,
 def test_result_json_describes_itself_and_repr_is_short() -> None:
     import json
 
-    from scp_arm.result import SCHEMA_VERSION
+    from scp_arm.results.result import SCHEMA_VERSION
 
     r = solve(preset("torque", N=20, T=1.7), starts=1)
     d = json.loads(r.to_json())
@@ -344,7 +344,7 @@ def test_a_free_time_guess_far_above_the_optimum_still_finds_it(T: float) -> Non
     """Issue 33 #1: the horizon was boxed to [1e-3, 1e2] × the guess, so a guess of 1000 s ended at
     T = 1 s (the box) and was called optimal. The box is now what is known: the bang-bang bound
     below (certified, may be active), the accepted range of T above."""
-    from scp_arm.nlp import horizon_bounds
+    from scp_arm.problem.nlp import horizon_bounds
 
     p = preset("time", T=T)
     lo, hi, certified = horizon_bounds(p)
@@ -437,7 +437,7 @@ def test_a_report_never_deletes_what_it_did_not_write(tmp_path, capsys) -> None:
     taken for a previous report and replaced; a user's note inside a real report was deleted
     without a word. A folder is ours only if its marker's manifest lists everything in it."""
     from scp_arm.cli import main
-    from scp_arm.report import MARKER
+    from scp_arm.outputs.report import MARKER
 
     notes = tmp_path / "notes"
     notes.mkdir()
@@ -453,7 +453,7 @@ def test_a_report_never_deletes_what_it_did_not_write(tmp_path, capsys) -> None:
     assert main(["report", "--out", str(rep), "--N", "8", "--no-gif"]) == 2
     assert (rep / "my-notes.txt").read_text() == "n" and "my-notes.txt" in capsys.readouterr().err
     (rep / "my-notes.txt").unlink()  # without it the folder is a previous report: replaced
-    from scp_arm.report import _is_report
+    from scp_arm.outputs.report import _is_report
 
     assert _is_report(rep)
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from scp_arm import Constraints, ControlMode, JointBC, Status, preset, solve
-from scp_arm.guesses import initial_guess
+from scp_arm.methods.guesses import initial_guess
 
 pytest.importorskip("casadi")
-from scp_arm.peers import solve_ipopt
+from scp_arm.outputs.peers import solve_ipopt
 
 pytestmark = pytest.mark.peer
 
@@ -107,7 +107,7 @@ def test_time_optimal_with_torque_limits_against_ipopt():
 def test_the_sqp_peer_reaches_our_optimum_from_the_same_guess():
     """CasADi's sqpmethod + qrqp (the bench peer of issue 11) on the seed move at N = 50 from our
     default guess ends where our local solve ends (IPOPT, from the same guess, goes elsewhere)."""
-    from scp_arm.peers import IpoptPeer
+    from scp_arm.outputs.peers import IpoptPeer
 
     problem = preset("torque", N=50).replace(flow_tol=None)
     g = initial_guess(problem)
@@ -125,8 +125,8 @@ def test_the_fatrop_peer_reaches_our_optimum_from_the_same_guess(n):
     solves the same transcription: from our default guess it ends at our local optimum, with the
     boundary conditions met exactly and the dynamics to its tolerance; it refuses what its form
     does not hold (ground, mixed limits, free final time)."""
-    from scp_arm.peers import IpoptPeer
-    from scp_arm.transcription import RK4
+    from scp_arm.outputs.peers import IpoptPeer
+    from scp_arm.problem.transcription import RK4
 
     problem = preset("torque", N=n).replace(flow_tol=None)
     g = initial_guess(problem)

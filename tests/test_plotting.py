@@ -5,16 +5,9 @@ from __future__ import annotations
 import pytest
 
 from scp_arm import Arm, preset, solve
-from scp_arm.convexity import analyse
-from scp_arm.plotting import (
-    plot_convergence,
-    plot_feasible_region,
-    plot_pose_analysis,
-    plot_snapshots,
-    plot_trajectory,
-    save_animation,
-    save_figure,
-)
+from scp_arm.outputs.convexity_verdicts import analyse
+from scp_arm.outputs.plotting import plot_convergence, plot_trajectory, save_figure
+from scp_arm.outputs.workspace_plots import plot_feasible_region, plot_pose_analysis, plot_snapshots, save_animation
 
 ARM = Arm()
 
@@ -52,11 +45,12 @@ def test_every_plot_function_draws_into_given_axes():
 
     from matplotlib.figure import Figure
 
-    import scp_arm.plotting as pl
+    import scp_arm.outputs.plotting as pl
+    import scp_arm.outputs.workspace_plots as ws
     from scp_arm import Arm, preset, solve
-    from scp_arm.bench import BenchRow
-    from scp_arm.pareto import pareto_front
-    from scp_arm.problem import Constraints
+    from scp_arm.outputs.bench import BenchRow
+    from scp_arm.outputs.pareto import pareto_front
+    from scp_arm.problem.definition import Constraints
 
     r = solve(preset("torque", N=20), starts=1)
     front = pareto_front(preset("accel", N=20, constraints=Constraints(amax=(10.0, 10.0))), points=3)
@@ -66,14 +60,15 @@ def test_every_plot_function_draws_into_given_axes():
     calls = {
         "plot_trajectory": (lambda ax: pl.plot_trajectory(r, ax=ax), 3),
         "plot_convergence": (lambda ax: pl.plot_convergence(r, ax=ax), 3),
-        "plot_feasible_region": (lambda ax: pl.plot_feasible_region(Arm(), (-3.0, 3.0), resolution=41, ax=ax), 1),
-        "plot_pose_analysis": (lambda ax: pl.plot_pose_analysis(Arm(), (0.8, 0.0, 0.0), (0.4, 0.4, 1.8), ax=ax), 1),
-        "plot_snapshots": (lambda ax: pl.plot_snapshots(r, Arm(), ax=ax), 1),
+        "plot_feasible_region": (lambda ax: ws.plot_feasible_region(Arm(), (-3.0, 3.0), resolution=41, ax=ax), 1),
+        "plot_pose_analysis": (lambda ax: ws.plot_pose_analysis(Arm(), (0.8, 0.0, 0.0), (0.4, 0.4, 1.8), ax=ax), 1),
+        "plot_snapshots": (lambda ax: ws.plot_snapshots(r, Arm(), ax=ax), 1),
         "plot_sweep": (lambda ax: pl.plot_sweep(rows, ["T"], ax=ax), 1),
         "plot_pareto": (lambda ax: pl.plot_pareto(front, ax=ax), 1),
         "plot_bench": (lambda ax: pl.plot_bench(bench, ax=ax), 2),
     }
-    public = {n for n, f in inspect.getmembers(pl, inspect.isfunction) if n.startswith("plot_")}
+    public = {n for m in (pl, ws) for n, f in inspect.getmembers(m, inspect.isfunction)
+              if n.startswith("plot_") and f.__module__ == m.__name__}
     assert public == set(calls)  # a new plot_* must be added here
     for name, (call, n) in calls.items():
         fig = Figure()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from scp_arm import Constraints, JointBC, Status, preset, solve, solve_accel
-from scp_arm.convex import AccelQP, QPSettings
+from scp_arm.methods.accel_qp import AccelQP, QPSettings
 
 DELTA = np.array([0.9, 1.4])  # θf − θ0 of the preset
 T = 2.0
@@ -129,7 +129,7 @@ def test_nonconvex_variants_go_to_scp_and_inactive_ground_changes_nothing():
 @pytest.mark.parametrize("n", [2, 3, 10, 100])
 def test_guess_in_closed_form_is_the_qp_optimum(n):
     # the SCP guess skips the QP when no inequality binds: min-norm solution of the end-state equations
-    from scp_arm.guesses import min_energy_closed_form
+    from scp_arm.methods.guesses import min_energy_closed_form
 
     x, u = min_energy_closed_form(preset("accel", N=n))
     np.testing.assert_allclose(u, closed_form(n)[0], rtol=0, atol=1e-10 * np.abs(u).max())
@@ -138,7 +138,7 @@ def test_guess_in_closed_form_is_the_qp_optimum(n):
 
 
 def test_guess_in_closed_form_declines_when_a_bound_binds():
-    from scp_arm.guesses import initial_guess, min_energy_closed_form
+    from scp_arm.methods.guesses import initial_guess, min_energy_closed_form
 
     # moving towards the θ2 limit at 2 rad/s, the unconstrained optimum overshoots it
     p = preset("accel", N=40, start=JointBC((0.1, math.pi - 0.2), (0.0, 2.0), label="theta0"),

@@ -45,7 +45,7 @@ def flow_bound(result) -> float:
     if result.problem.control is not ControlMode.TORQUE:
         return 1e-8
     from scp_arm import TorqueModel
-    from scp_arm.transcription import RK4
+    from scp_arm.problem.transcription import RK4
 
     h, s = result.T / result.N, SUBSTEPS
     model = TorqueModel(ARM)

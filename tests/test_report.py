@@ -10,7 +10,7 @@ def test_failed_report_leaves_the_previous_one(tmp_path, monkeypatch):
     out.mkdir()
     (out / ".scp-arm-report").write_text("a previous report")
     (out / "report.md").write_text("previous")
-    import scp_arm.report as rep
+    import scp_arm.outputs.report as rep
 
     def boom(*_a, **_k):
         raise RuntimeError("solver exploded")
@@ -25,8 +25,8 @@ def test_failed_report_leaves_the_previous_one(tmp_path, monkeypatch):
 
 def test_report_facts_are_computed_from_the_results():
     from scp_arm import Constraints, preset, solve
-    from scp_arm.convexity import analyse
-    from scp_arm.report_text import ReportFacts
+    from scp_arm.outputs.convexity_verdicts import analyse
+    from scp_arm.outputs.report_text import ReportFacts
 
     results = {k: solve(preset(k if k != "time-scp" else "time", N=20)) for k in ("accel", "time", "ee-pose")}
     verdicts = {k: analyse(results[k].problem) for k in results}

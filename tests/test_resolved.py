@@ -15,9 +15,9 @@ from scipy.integrate import solve_ivp
 
 from scp_arm import Arm, JointBC, Status, TorqueModel, preset, solve
 from scp_arm.cli import main
-from scp_arm.local import FLOW_SAFETY
-from scp_arm.transcription import RK4, SUBSTEP_LADDER, choose_substeps
-from scp_arm.verify import flow_gate
+from scp_arm.methods.local_solve import FLOW_SAFETY
+from scp_arm.problem.transcription import RK4, SUBSTEP_LADDER, choose_substeps
+from scp_arm.results.verify import flow_gate
 
 MODEL = TorqueModel(Arm())
 TOL = 1e-6

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from scp_arm import Arm, Constraints, JointBC, preset
-from scp_arm.guesses import starting_guesses
-from scp_arm.screen import ScreenSettings, _Spline, _Surrogate, band_to_dense, fine_guess, screen
+from scp_arm.methods.guesses import starting_guesses
+from scp_arm.search.screen import ScreenSettings, _Spline, _Surrogate, band_to_dense, fine_guess, screen
 
 
 def _paths(problem, M, limit=None):
@@ -98,7 +98,8 @@ def test_merge_stops_a_start_that_joined_a_cheaper_one():
 def test_best_screened_leaves_out_merged_starts_and_keeps_distinct_ones():
     from dataclasses import replace
 
-    from scp_arm.search import SearchSettings, best_screened
+    from scp_arm.search.global_search import best_screened
+    from scp_arm.search.settings import SearchSettings
 
     problem = preset("torque", N=40)
     out = screen(problem, _paths(problem, 16, limit=12), ScreenSettings(intervals=16))
@@ -117,7 +118,7 @@ def test_best_screened_leaves_out_merged_starts_and_keeps_distinct_ones():
 def test_banded_hessian_solve_equals_the_dense_one(seed):
     # the normal equations' lower band (half-bandwidth 7) and its banded Cholesky against dense LU,
     # also for indefinite matrices (the exact Hessian away from a minimum), which fall back to LU
-    from scp_arm.screen import _solve_band
+    from scp_arm.search.screen import _solve_band
 
     problem = preset("torque", arm=Arm(m1=1.7, m2=0.9, l1=0.5, l2=0.45), constraints=Constraints(tau_max=15.0))
     sur = _Surrogate(problem, 10, 1e4)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Status, preset, solve
-from scp_arm.guesses import starting_guesses
+from scp_arm.methods.guesses import starting_guesses
 
 
 def test_starting_guesses_are_deterministic_and_meet_the_boundary_conditions():
@@ -146,7 +146,7 @@ class _Recorder:
         self.guesses: list = []
 
     def __call__(self, problem, guess):
-        from scp_arm.local import solve_local
+        from scp_arm.methods.local_solve import solve_local
         from scp_arm.scp.settings import SCPSettings
 
         self.guesses.append(guess)
@@ -156,7 +156,8 @@ class _Recorder:
 def test_refined_paths_are_distinct_across_grids():
     # on the seed's move both spline grids find the swing past hanging: the finer grid's copy of a
     # coarser grid's pick (within same_pick at every node) is not refined a second time
-    from scp_arm.search import SearchSettings, search
+    from scp_arm.search.global_search import search
+    from scp_arm.search.settings import SearchSettings
 
     problem = preset("torque", N=40)
     st = SearchSettings(jobs=1, unscreened=0)  # the screened picks only (N = 40 is not resolved: flow gap 0.06)
@@ -186,7 +187,7 @@ UNRESOLVED = preset("torque", Arm(m1=2.4957179446767146, m2=0.9320279525384421, 
 
 @pytest.mark.slow
 def test_an_unresolved_move_gets_the_unscreened_stage():
-    from scp_arm.search import SearchSettings
+    from scp_arm.search.settings import SearchSettings
 
     found = solve(UNRESOLVED)
     assert found.status is Status.OPTIMAL and found.verification.passed
@@ -218,7 +219,7 @@ def _best_run(r):
 
 @pytest.mark.slow
 def test_the_unscreened_runs_take_the_exact_hessian_from_the_start():
-    from scp_arm.search import SearchSettings
+    from scp_arm.search.settings import SearchSettings
 
     found = solve(HEAVY_FOREARM, verify_continuous=False)
     assert found.status is Status.OPTIMAL and found.objective == pytest.approx(2.649523397, rel=1e-8)
@@ -251,7 +252,7 @@ LIGHT_ARM = preset("torque", Arm(m1=1.754133435654404, m2=1.451945300408245, l1=
 def test_each_pick_is_refined_on_both_hessians():
     from dataclasses import replace
 
-    from scp_arm.search import SearchSettings
+    from scp_arm.search.settings import SearchSettings
 
     no_probes = SearchSettings(probe_stages=())
     found = solve(LIGHT_ARM, verify_continuous=False, search_settings=no_probes)
@@ -270,7 +271,7 @@ def test_each_pick_is_refined_on_both_hessians():
 
 
 def test_the_flow_gap_is_the_verifications_flow_defect():
-    from scp_arm.search import flow_gap
+    from scp_arm.search.global_search import flow_gap
 
     r = solve(UNRESOLVED, guess=None, starts=1)
     assert flow_gap(UNRESOLVED, r) == pytest.approx(r.verification.max_flow_defect, rel=1e-3)
@@ -279,8 +280,8 @@ def test_the_flow_gap_is_the_verifications_flow_defect():
 
 
 def test_unscreened_guesses_interleave_the_grids_ranks():
-    from scp_arm.screen import Screened
-    from scp_arm.search import unscreened_guesses
+    from scp_arm.search.global_search import unscreened_guesses
+    from scp_arm.search.screen import Screened
 
     problem = preset("torque", N=30)
     names = [g.name for g in starting_guesses(problem)]
@@ -311,7 +312,8 @@ def test_a_run_out_of_convex_solves_resumes_from_its_last_iterate():
 def test_resumable_runs_are_cheaper_than_the_best_optimum_and_nearly_feasible():
     from dataclasses import replace
 
-    from scp_arm.search import SearchSettings, resumable
+    from scp_arm.search.global_search import resumable
+    from scp_arm.search.settings import SearchSettings
     from scp_arm.status import IterationRecord
 
     problem = preset("torque", N=20)
@@ -339,8 +341,9 @@ def test_resumable_runs_are_cheaper_than_the_best_optimum_and_nearly_feasible():
 def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
     from dataclasses import replace
 
-    from scp_arm.screen import Screened
-    from scp_arm.search import SearchSettings, _unscreened_stage, unscreened_guesses
+    from scp_arm.search.global_search import _unscreened_stage, unscreened_guesses
+    from scp_arm.search.screen import Screened
+    from scp_arm.search.settings import SearchSettings
 
     problem = preset("torque", N=30)
     base = solve(problem, starts=1, verify_continuous=False)
@@ -371,8 +374,9 @@ def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
 def test_the_other_raw_guesses_are_probed_in_stages_and_the_survivors_solved_in_full():
     from dataclasses import replace
 
-    from scp_arm.screen import Screened
-    from scp_arm.search import SearchSettings, _unscreened_stage, unscreened_guesses
+    from scp_arm.search.global_search import _unscreened_stage, unscreened_guesses
+    from scp_arm.search.screen import Screened
+    from scp_arm.search.settings import SearchSettings
     from scp_arm.status import IterationRecord
 
     problem = preset("torque", N=30)
@@ -420,7 +424,7 @@ def test_the_other_raw_guesses_are_probed_in_stages_and_the_survivors_solved_in_
 
 
 def test_probe_guesses_are_seeded_admissible_and_new():
-    from scp_arm.guesses import probe_guesses
+    from scp_arm.methods.guesses import probe_guesses
 
     problem = preset("torque", N=30)
     a, b = probe_guesses(problem, 5), probe_guesses(problem, 5)
@@ -446,7 +450,7 @@ PROBED = preset("torque", Arm(m1=0.5719627828560738, m2=2.322262806597999, l1=0.
 
 @pytest.mark.slow
 def test_probing_the_raw_guesses_finds_what_the_screen_ranks_last():
-    from scp_arm.search import SearchSettings
+    from scp_arm.search.settings import SearchSettings
 
     found = solve(PROBED, verify_continuous=False)
     assert found.status is Status.OPTIMAL and found.objective == pytest.approx(2.341185504, rel=1e-8)

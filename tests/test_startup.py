@@ -27,9 +27,10 @@ def test_one_local_solve_from_the_cli_loads_no_module_of_other_commands():
             "print(','.join(sorted(m for m in sys.modules if m.startswith('scp_arm.'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     loaded = set(out.strip().split(","))
-    assert {"scp_arm.solve", "scp_arm.local", "scp_arm.verify", "scp_arm.scp.loop"} <= loaded
-    others = {"scp_arm.bench", "scp_arm.search", "scp_arm.screen", "scp_arm.convex", "scp_arm.poses",
-              "scp_arm.sweep", "scp_arm.pareto", "scp_arm.plotting", "scp_arm.peers"}
+    assert {"scp_arm.solve", "scp_arm.methods.local_solve", "scp_arm.results.verify", "scp_arm.scp.loop"} <= loaded
+    others = {"scp_arm.outputs.bench", "scp_arm.search.global_search", "scp_arm.search.screen",
+              "scp_arm.methods.accel_qp", "scp_arm.methods.poses", "scp_arm.outputs.sweep", "scp_arm.outputs.pareto",
+              "scp_arm.outputs.plotting", "scp_arm.outputs.peers"}
     assert not others & loaded, others & loaded
 
 

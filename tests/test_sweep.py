@@ -18,7 +18,7 @@ import pytest
 
 from scp_arm import JointBC, preset, solve, solve_many
 from scp_arm.cli import main
-from scp_arm.sweep import ROWS_DIR, SweepPoint, read_rows, run_sweep
+from scp_arm.outputs.sweep import ROWS_DIR, SweepPoint, read_rows, run_sweep
 
 pytest.importorskip("pyarrow")
 
@@ -78,7 +78,7 @@ def _points(n: int) -> list[SweepPoint]:
 
 
 def test_interrupted_sweep_resumes_without_recomputing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import scp_arm.sweep as sw
+    import scp_arm.outputs.sweep as sw
 
     real, calls = sw._solve_one, []
 
@@ -186,7 +186,7 @@ def test_pareto_torque_needs_a_torque_limit(capsys: pytest.CaptureFixture[str], 
 
 def test_pareto_torque_continuation(tmp_path: Path) -> None:
     from scp_arm import pareto_front
-    from scp_arm.problem import Constraints
+    from scp_arm.problem.definition import Constraints
 
     front = pareto_front(preset("torque", N=30, constraints=Constraints(tau_max=(40.0, 15.0))), points=4)
     assert all(p.verified for p in front.points) and not front.t_min_certified

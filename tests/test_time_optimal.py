@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from scp_arm import Constraints, ControlMode, Status, preset, solve, solve_time
-from scp_arm.problem import JointBC
-from scp_arm.time_optimal import relaxation_optimum, time_lower_bound
+from scp_arm.methods.time_optimal import relaxation_optimum, time_lower_bound
+from scp_arm.problem.definition import JointBC
 
 T_STAR = 2.0 * math.sqrt(1.4 / 10.0)  # max_i 2√(|Δθ_i|/a_max) = 0.748331477354788 s
 

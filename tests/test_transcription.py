@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from scp_arm import AccelModel, Arm, InvalidParameterError, TorqueModel
-from scp_arm.transcription import RK4, LinearStep, zoh
+from scp_arm.problem.transcription import RK4, LinearStep, zoh
 
 ARM = Arm()
 
@@ -112,7 +112,7 @@ def test_rk4_rejects_bad_substeps(bad):
 def test_rk4_hessian_after_jacobians_at_the_same_point_reuses_the_sweep_bit_for_bit():
     # jacobians_h keeps its stages; hessian at that (x, u) takes them (the SCP's and the polish's
     # order) and gives the same bits as a fresh sweep; at any other point it sweeps again
-    import scp_arm.transcription as tr
+    import scp_arm.problem.transcription as tr
 
     rng = np.random.default_rng(3)
     arm = Arm(m1=1.7, m2=0.6, l1=0.45, l2=0.35)
@@ -133,7 +133,7 @@ def test_rk4_hessian_after_jacobians_at_the_same_point_reuses_the_sweep_bit_for_
 
 
 def test_rk4_jacobians_again_at_the_same_point_are_copies_of_the_same_numbers():
-    import scp_arm.transcription as tr
+    import scp_arm.problem.transcription as tr
 
     rng = np.random.default_rng(4)
     x, u = rng.normal(size=(7, 4)), rng.normal(size=(7, 2)) * 5
@@ -149,7 +149,7 @@ def test_rk4_jacobians_again_at_the_same_point_are_copies_of_the_same_numbers():
 
 
 def test_rk4_jacobians_without_the_step_derivative_are_the_same_and_never_serve_it():
-    import scp_arm.transcription as tr
+    import scp_arm.problem.transcription as tr
 
     rng = np.random.default_rng(5)
     x, u = rng.normal(size=(6, 4)), rng.normal(size=(6, 2)) * 5

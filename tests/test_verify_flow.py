@@ -8,8 +8,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from scp_arm import Arm, JointBC, preset, solve
-from scp_arm.transcription import RK4
-from scp_arm.verify import _flow_from_nodes, _open_loop, _sequential
+from scp_arm.problem.transcription import RK4
+from scp_arm.results.verify import _flow_from_nodes, _open_loop, _sequential
 
 
 def _dop853(problem, x0, u, h):
@@ -52,7 +52,7 @@ def test_the_flow_under_acceleration_control_is_the_closed_form():
 def test_the_open_loop_stops_a_sweep_early_with_the_same_trajectory(monkeypatch):
     # the seed's move (drift ≈ 0.29): the last correction's predicted residual is below DRIFT_TOL,
     # so the sweep that would only confirm it is skipped; the answer is the one converged to ATOL
-    import scp_arm.verify as verify_mod
+    import scp_arm.results.verify as verify_mod
 
     problem = preset("torque", N=100).replace(flow_tol=None)
     r = solve(problem, starts=1, verify_continuous=False)

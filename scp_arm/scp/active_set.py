@@ -30,8 +30,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import lapack
 
-from ..model import Array
 from .backend import QPBackend, QPSolution, read_only, recent
+from .types import Array
 
 __all__ = ["ActiveSetBackend", "BandedKKT", "StageLayout"]
 

@@ -21,7 +21,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from ..model import Array
+from .types import Array
 
 __all__ = ["BACKEND_NAMES", "PIQP_MAX_VARIABLES", "ClarabelBackend", "PiqpBackend", "QPBackend", "QPSolution",
            "answered_by", "banded_ipm_applies", "count_key", "make_backend", "read_only", "recent"]

@@ -29,9 +29,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import lapack
 
-from ..model import Array
 from .active_set import StageLayout
 from .backend import QPBackend, QPSolution, recent
+from .types import Array
 
 __all__ = ["BandedIPMBackend"]
 

@@ -23,11 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import Array
 from .hessians import dynamics_hessian, inequality_hessian
 from .program import Evaluation
 from .state import Run
 from .subqp import SubQP
+from .types import Array
 
 __all__ = ["HessianChoice", "active_inequalities", "choose_hessian", "hessian_tries"]
 

@@ -16,8 +16,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .._io import c_output_silenced
-from ..model import Array
 from .program import NLP
+from .types import Array
 
 __all__ = ["dynamics_hessian", "inequality_hessian", "reduced_hessian_positive"]
 

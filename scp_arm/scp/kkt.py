@@ -31,8 +31,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .._io import c_output_silenced
-from ..model import Array
 from .program import NLP, Evaluation, evaluate
+from .types import Array
 
 __all__ = ["KKTCheck", "kkt_check"]
 

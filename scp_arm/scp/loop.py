@@ -14,7 +14,6 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..model import Array
 from ..status import IterationRecord, Status
 from .acceptance import Prediction, Verdict, correction_shift, judge, update_filter, update_radius
 from .active_set import ActiveSetBackend
@@ -25,6 +24,7 @@ from .program import NLP, Evaluation, SCPOutcome, evaluate
 from .settings import SCPSettings
 from .state import Run, Variant
 from .subqp import Step, SubQP, Weights
+from .types import Array
 
 __all__ = ["solve_scp"]
 

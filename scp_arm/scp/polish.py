@@ -19,12 +19,12 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .._io import c_output_silenced
-from ..model import Array
 from .active_set import ActiveSetBackend
 from .hessians import dynamics_hessian, inequality_hessian, reduced_hessian_positive
 from .program import NLP, Evaluation, evaluate
 from .settings import SCPSettings
 from .subqp import SubQP
+from .types import Array
 
 __all__ = ["PolishOutcome", "newton_polish"]
 

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model import Array
 from ..status import IterationRecord, Status
+from .types import Array
 
 __all__ = ["NLP", "Evaluation", "SCPOutcome", "evaluate"]
 
@@ -156,7 +156,7 @@ def evaluate(nlp: NLP, x: Array, u: Array, p: Array) -> Evaluation:
 
 @dataclass(eq=False)
 class SCPOutcome:
-    """What the engine returns; the caller wraps it into a :class:`~scp_arm.result.Result`."""
+    """What the engine returns; the caller wraps it into a :class:`~scp_arm.results.result.Result`."""
 
     status: Status  # OPTIMAL, MAX_ITERATIONS or SOLVER_ERROR
     message: str

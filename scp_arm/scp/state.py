@@ -10,11 +10,11 @@ from typing import Literal
 
 import numpy as np
 
-from ..model import Array
 from ..status import IterationRecord
 from .program import NLP, Evaluation, evaluate
 from .settings import SCPSettings
 from .subqp import SubQP, Weights
+from .types import Array
 
 __all__ = ["Run", "Variant"]
 

@@ -25,12 +25,12 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from ..model import Array
 from .active_set import ActiveSetBackend, StageLayout
 from .backend import QPBackend, QPSolution, banded_ipm_applies, make_backend
 from .hessians import reduced_hessian_positive
 from .program import NLP, Evaluation
 from .settings import SCPSettings
+from .types import Array
 
 __all__ = ["Pattern", "Shift", "Step", "SubQP", "Weights"]
 

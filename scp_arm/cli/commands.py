@@ -1,0 +1,203 @@
+"""The ``scp-arm`` command line (``docs/problem.md`` states the problems).
+
+Exit status: 0 optimal, 1 infeasible (reason on stderr), 2 bad input (one line,
+no traceback), 3 solver failure, 130 interrupted (Ctrl-C), 141 stdout closed by its reader,
+143 terminated (SIGTERM).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..errors import InvalidParameterError
+from ..problem.definition import ControlMode
+from ..results.result import Branch, LocalOptimum, Status
+from .exits import EXIT_CODES, EXIT_OK
+from .inputs import build_problem, check_counts, check_distinct, check_output, dask_client, read_guess, sweep_points
+from .parser import BenchRows
+
+
+def progress_or_log() -> tuple[bool, Any]:
+    """(a progress bar?, a line logger or None): the bar on a terminal outside CI, lines otherwise."""
+    from ..progress import interactive
+
+    bar = interactive()
+    return bar, (None if bar else (lambda line: print(line, file=sys.stderr)))
+
+
+#: above this flow defect [state units] or open-loop drift [rad, rad/s] an optimal result gets a
+#: warning naming --flow-tol
+FLOW_WARNING = 1e-3
+DRIFT_WARNING = 0.1
+
+
+def _branch_line(b: Branch) -> str:
+    obj = "—" if b.objective is None else f"{b.objective:.10g}"
+    return (f"  branch start {b.start_branch:>8} → goal {b.goal_branch:>8}: {b.status.value}, J = {obj}, "
+            f"{len({s.guess for s in b.starts})} starts, {b.reason or b.path_class}")
+
+
+def _optimum_line(k: int, o: LocalOptimum, free_time: bool) -> str:
+    what = "T" if free_time else "J"
+    # an optimum the search explored but did not resolve: its value is of the looser grid's accuracy
+    value = f"{what} = {o.objective:.10g}" if o.resolved else f"{what} ≈ {o.objective:.5g} (not resolved)"
+    return (f"  local optimum {k}: {value}, {o.path_class}, "
+            f"reached by {len(o.starts)} local solve{'s' if len(o.starts) != 1 else ''}")
+
+
+def solve_command(args: argparse.Namespace) -> int:
+    from ..scp import SCPSettings
+    from ..solve import solve
+
+    problem = build_problem(args)
+    check_output("--json", args.json, figure=False)
+    check_output("--plot", args.plot, figure=True)
+    check_output("--convergence-plot", args.convergence_plot, figure=True)
+    check_distinct({"--json": args.json, "--plot": args.plot, "--convergence-plot": args.convergence_plot})
+    check_counts(args)
+    guess = read_guess(args.guess, problem) if args.guess else None
+    starts = 1 if args.single_start else args.starts
+    search_st = None
+    if starts != 1 and guess is None:  # (one local solve loads no search module)
+        from ..search.settings import SearchSettings
+
+        search_st = SearchSettings(progress=None if not args.verbose else False)
+    result = solve(problem, starts=starts, jobs=args.jobs,
+                   relaxation_first=not args.no_shortcut,
+                   solver=args.solver, verify_continuous=not args.no_continuous_check, guess=guess,
+                   scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr),
+                   search_settings=search_st)
+    out = sys.stderr if args.json == "-" else sys.stdout
+    print(result.summary(), file=out)
+    v = result.verification
+    if (result.status is Status.OPTIMAL and v is not None and not result.problem.resolved
+            and result.problem.control is ControlMode.TORQUE and not math.isnan(v.max_flow_defect)
+            and (v.max_flow_defect > FLOW_WARNING or v.open_loop_drift > DRIFT_WARNING)):
+        large = [what for what, value, limit in (
+            (f"the flow defect {v.max_flow_defect:.1e} (the exact flow against the RK4 step over one interval; "
+             f"above {FLOW_WARNING:g})", v.max_flow_defect, FLOW_WARNING),
+            (f"the open-loop drift {v.open_loop_drift:.2g} (above {DRIFT_WARNING:g})", v.open_loop_drift,
+             DRIFT_WARNING)) if value > limit]
+        print(f"scp-arm: warning: {' and '.join(large)} at N = {result.N}, {result.problem.substeps} RK4 step(s) per "
+              f"interval (the raw grid): this is the integrator's motion, not the arm's; without --flow-tol none "
+              f"the transcription is resolved to 1e-6", file=sys.stderr)
+    if result.status is not Status.OPTIMAL:
+        print(f"scp-arm: {result.status.value}: {result.message}", file=sys.stderr)
+    if args.json == "-":
+        sys.stdout.write(result.to_json() + "\n")
+    elif args.json:
+        from .._io import atomic_write_text
+
+        atomic_write_text(args.json, result.to_json() + "\n")
+    for b in result.branches:
+        print(_branch_line(b), file=out)
+    for k, o in enumerate(result.local_optima[:5], 1):
+        print(_optimum_line(k, o, result.problem.free_time), file=out)
+    if len(result.local_optima) > 5:
+        print(f"  ... {len(result.local_optima) - 5} more distinct local optima in the JSON", file=out)
+    if args.plot and result.status is Status.OPTIMAL:
+        from ..outputs.plotting import plot_trajectory, save_figure
+
+        save_figure(plot_trajectory(result, problem), args.plot)
+    if args.convergence_plot and result.history:
+        from ..outputs.plotting import plot_convergence, save_figure
+
+        save_figure(plot_convergence(result), args.convergence_plot)
+    return EXIT_CODES[result.status]
+
+
+def bench_command(args: argparse.Namespace) -> int:
+    if (args.N is not None and any(n < 2 for n in args.N)) or args.reps < 1:
+        raise InvalidParameterError("--N/--reps", (args.N, args.reps), "N >= 2 and reps >= 1")
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        raise InvalidParameterError("bench", "casadi", "needs CasADi: pip install '.[bench]'") from None
+    from ..outputs.bench import run_bench, table, write
+    bar, log = progress_or_log()
+    presets = tuple(args.presets) if args.presets else tuple(BenchRows())
+    rows = run_bench(tuple(args.N) if args.N else None, args.reps, presets, progress=bar, log=log)
+    for path in write(rows, args.out):  # the files first: the table may go to a closed pipe
+        print(f"wrote {path}", file=sys.stderr)
+    print(table(rows))
+    return EXIT_OK
+
+
+def sweep_command(args: argparse.Namespace) -> int:
+    from ..outputs.sweep import run_sweep
+    from ..solve import check_solver
+
+    check_counts(args)
+    points, spec = sweep_points(args)
+    for point in points:
+        check_solver(point.problem, args.solver)
+    names = list(points[0].params)
+    client = dask_client(args.scheduler) if args.scheduler else None
+
+    def figure(rows: list[dict[str, Any]], out: Path) -> Path:
+        from ..outputs.plotting import plot_sweep, save_figure
+
+        return save_figure(plot_sweep(rows, names), out / "summary.png")
+
+    try:
+        outcome = run_sweep(points, args.out, spec=spec, executor=client, jobs=args.jobs,
+                            solve_options={"starts": args.starts, "solver": args.solver,
+                                           "verify_continuous": not args.no_continuous_check},
+                            progress=None if not args.no_progress else False, figure=figure)
+    finally:
+        if client is not None:
+            client.close()
+    counts: dict[str, int] = {}
+    for r in outcome.rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    tally = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+    print(f"sweep: {len(outcome.rows)} rows ({outcome.solved} solved now, {outcome.reused} found saved): {tally}; "
+          f"{outcome.seconds:.1f} s")
+    for path in outcome.files:
+        print(f"wrote {path}", file=sys.stderr)
+    return EXIT_OK
+
+
+def pareto_command(args: argparse.Namespace) -> int:
+    from .._io import atomic_write_text
+    from ..outputs.pareto import pareto_front
+    from ..outputs.plotting import plot_pareto, save_figure
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InvalidParameterError("--out", args.out, "must be a folder, not a file")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise InvalidParameterError("--out", args.out, f"its folder {str(parent)!r} does not exist")
+    check_counts(args)
+    front = pareto_front(build_problem(args), points=args.points, T_max=args.T_max, starts=args.starts,
+                         jobs=args.jobs)
+    cert = ("certified globally minimal" if front.t_min_certified
+            else "the best found, not certified")
+    head = (f"# Time–energy front: {front.problem.name}\n\nMinimum time T* = {front.t_min:.10g} s ({cert}). "
+            f"J is the mean squared control over the move, (1/N) Σ_k ‖u_k‖².\n\n")
+    csv = ["T_s,objective,status,optimality,iterations,verified"]
+    csv += [f"{p.T!r},{p.objective!r},{p.status.value},\"{p.optimality}\",{p.iterations},{p.verified}"
+            for p in front.points]
+    out.mkdir(exist_ok=True)
+    files = [atomic_write_text(out / "pareto.md", head + front.table() + "\n"),
+             atomic_write_text(out / "pareto.csv", "\n".join(csv) + "\n"),
+             save_figure(plot_pareto(front), out / "pareto.png")]
+    print(f"pareto: T* = {front.t_min:.10g} s ({cert}); {len(front.points)} points")
+    print(front.table())
+    for path in files:
+        print(f"wrote {path}", file=sys.stderr)
+    return EXIT_OK
+
+
+def report_command(args: argparse.Namespace) -> int:
+    from ..outputs.report import build_report
+
+    bar, log = progress_or_log()
+    summary = build_report(args.out, N=args.N, gif=not args.no_gif, progress=bar, log=log)
+    print(f"report written to {summary.out} ({len(summary.files)} files, {summary.seconds:.1f} s)")
+    return EXIT_OK

@@ -1,0 +1,69 @@
+"""The report's questions as presets of one problem description (``docs/problem.md``).
+
+``accel`` and ``torque``: the minimum-energy move θ0 = [0.1, 0.5] → θf = [1.0, 1.9] rad, rest to
+rest in T = 2 s, under acceleration or torque control, with the θ2 self-collision margin 0.1 rad;
+``time``: the same move in minimum time with |θ̈_i| ≤ 10 rad/s², margin 0.01 rad and the ground;
+``ee-pose``: the end-effector pose (0.8, 0, 0) → (0.4, 0.4, 1.8) under torque control with the ground.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any, Literal
+
+from ..errors import InvalidParameterError
+from .arm import Arm
+from .definition import BoundaryCondition, Constraints, ControlMode, Objective, PoseBC, Problem
+
+__all__ = ["PRESETS", "PresetName", "preset"]
+
+PresetName = Literal["accel", "torque", "time", "ee-pose"]
+
+
+def _accel(arm: Arm) -> Problem:
+    return Problem(name="accel", arm=arm)
+
+
+def _torque(arm: Arm) -> Problem:
+    return Problem(name="torque", arm=arm, control=ControlMode.TORQUE)
+
+
+def _time(arm: Arm) -> Problem:
+    return Problem(
+        name="time", arm=arm, objective=Objective.TIME, T=1.0,
+        constraints=Constraints(theta2_margin=0.01, ground=True, amax=(10.0, 10.0)))
+
+
+def _ee_pose(arm: Arm) -> Problem:
+    return Problem(
+        name="ee-pose", arm=arm, control=ControlMode.TORQUE,
+        start=PoseBC(0.8, 0.0, 0.0, label="pose0"), goal=PoseBC(0.4, 0.4, 1.8, label="posef"),
+        constraints=Constraints(theta2_margin=0.1, ground=True))
+
+
+PRESETS: dict[str, Callable[[Arm], Problem]] = {"accel": _accel, "torque": _torque, "time": _time,
+                                                "ee-pose": _ee_pose}
+
+
+def preset(name: PresetName, arm: Arm | None = None, *, control: ControlMode | str | None = None,
+           objective: Objective | str | None = None, start: BoundaryCondition | None = None,
+           goal: BoundaryCondition | None = None, T: float | None = None, N: int | None = None,
+           constraints: Constraints | None = None, substeps: int | None = None) -> Problem:
+    """The problem of one preset (``"accel"``, ``"torque"``, ``"time"``, ``"ee-pose"``; see the module
+    docstring), with any :class:`~scp_arm.problem.definition.Problem` field given here replacing the preset's
+    (None: the preset's): ``T`` [s] (for a time objective the initial guess of the free final
+    time), ``N`` intervals, ``substeps`` RK4 steps per interval, ``start``/``goal`` (a
+    :class:`~scp_arm.problem.definition.JointBC` or :class:`~scp_arm.problem.definition.PoseBC`),
+    ``constraints`` (replaces the preset's whole set). The result is validated again. Raises
+    :class:`~scp_arm.errors.InvalidParameterError` for an unknown name, or a field out of its range
+    (naming it and the range)."""
+    if not isinstance(name, str) or name not in PRESETS:
+        raise InvalidParameterError("problem", name, f"must be one of {', '.join(PRESETS)}")
+    if arm is not None and not isinstance(arm, Arm):
+        raise InvalidParameterError("arm", arm, "must be an Arm")
+    base = PRESETS[name](arm if arm is not None else Arm())
+    given = {"control": control, "objective": objective, "start": start, "goal": goal, "T": T, "N": N,
+             "constraints": constraints, "substeps": substeps}
+    changes: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
+    return replace(base, **changes) if changes else base

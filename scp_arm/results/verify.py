@@ -1,0 +1,203 @@
+"""Verification of a returned trajectory and the gate on ``optimal``.
+
+Everything here is recomputed from the model: the transcription's step for the
+discrete defect; for the continuous figures the closed-form flow of θ̈ = u (acceleration control) or
+a reference flow under torque control: classic RK4 with the substeps doubled until two successive
+results agree to 1e-10 relative (Richardson: the finer one's error is 1/15 of their difference),
+vectorised over the intervals — no scipy.integrate on the path of a solve.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from ..problem.arm import Array
+from ..problem.constraints import node_violations, path_violations
+from ..problem.definition import ControlMode, Problem
+from ..problem.transcription import RK4, double_integrator_rollout
+from .result import Result, Status, Verification
+
+__all__ = ["ATOL", "RTOL", "energy_objective", "flow_gate", "verify"]
+
+RTOL = 1e-10
+ATOL = 1e-12
+#: the open-loop simulation's accuracy (× (1 + the state's size)): the drift is a figure of 1e-3 and
+#: more, a warning above 1e-2; the sequential fallback's own error is up to 1e-6 (at 128 substeps)
+DRIFT_TOL = 1e-9
+
+
+#: substeps of the reference flow per sample point: first, and the most before it stops doubling
+#: (from 1, the torque preset's flow stops at 4 for N = 50 and 100, at 2 from N = 200; from 4 it
+#: always ran 4 and 8: the verification at N = 100 took 42 ms, now 25)
+_FLOW_SUBSTEPS, _FLOW_MAX_SUBSTEPS = 1, 1024
+
+
+def _rk4_samples(problem: Problem, x0: Array, u: Array, h: float, refine: int, per: int) -> Array:
+    """RK4 with ``per`` substeps per sample from every row of x0 under its control, all rows at
+    once: the states at fractions j/refine of h, ``(refine+1, n, 4)``."""
+    step = RK4(problem.model, h / refine, per)
+    out = [np.asarray(x0, dtype=float)]
+    for _ in range(refine):
+        out.append(step(out[-1], u))
+    return np.stack(out)
+
+
+def _reference_flow(problem: Problem, h: float, x0: Array, u: Array, refine: int) -> tuple[Array, int]:
+    """The flow over [0, h] from every row of x0 under its ZOH control, sampled at j/refine:
+    RK4 with the substeps doubled until two successive results agree to RTOL (relative to the
+    state's size; at most ``_FLOW_MAX_SUBSTEPS`` per sample). ((refine+1, n, 4), substeps per sample)."""
+    per = _FLOW_SUBSTEPS
+    coarse = _rk4_samples(problem, x0, u, h, refine, per)
+    while True:
+        fine = _rk4_samples(problem, x0, u, h, refine, 2 * per)
+        per *= 2
+        if not np.all(np.isfinite(fine)):
+            return fine, per
+        if np.max(np.abs(fine - coarse)) / 15.0 <= RTOL * (1.0 + np.max(np.abs(fine))) or per >= _FLOW_MAX_SUBSTEPS:
+            return fine, per
+        coarse = fine
+
+
+def _flow_from_nodes(problem: Problem, h: float, x: Array, u: Array, refine: int) -> tuple[Array, int]:
+    """Flow over [0, h] from every node x_k under u_k, all intervals at once: closed form for
+    θ̈ = u (acceleration control), :func:`_reference_flow` otherwise.
+
+    Returns ``(refine+1, N, 4)``: the state at fractions j/refine of each interval, and the RK4
+    substeps per interval used (0: closed form).
+    """
+    if problem.control is ControlMode.ACCEL:
+        s = (h * np.linspace(0.0, 1.0, refine + 1))[:, None, None]
+        th, v = x[None, :-1, :2], x[None, :-1, 2:]
+        return np.concatenate([th + s * v + 0.5 * s * s * u[None], v + s * u[None]], axis=-1), 0
+    flows, per = _reference_flow(problem, h, x[:-1], u, refine)
+    return flows, per * refine
+
+
+def _open_loop(problem: Problem, h: float, x: Array, u: Array, substeps: int = 64,
+               first: Array | None = None) -> Array:
+    """One simulation from x[0] under the ZOH controls; ``(N+1, 4)`` (the exact rollout in closed
+    form for θ̈ = u). Under torque control y_{k+1} = Φ(y_k, u_k) with Φ the reference flow's RK4
+    (``substeps`` per interval), solved for all nodes at once by Newton's method on the shooting
+    equations (the one-step RK4 Jacobians as its derivative: a few vectorised sweeps instead of N
+    sequential integrations), started from the nodes' own states; interval by interval if that
+    does not converge. ``first``: Φ(x_k, u_k) for every node when already known (the reference
+    flow's last samples: the same substeps, bit for bit), saving the first sweep. A simulation
+    that blows up (|y| > 1e6) is NaN from there on."""
+    x = np.asarray(x, dtype=float)
+    if problem.control is ControlMode.ACCEL:
+        return double_integrator_rollout(x[0, :2], x[0, 2:], u, h)
+    fine, coarse = RK4(problem.model, h, substeps), RK4(problem.model, h)
+    return _shooting(fine, coarse, x, u, first)
+
+
+def _shooting(fine: RK4, coarse: RK4, x: Array, u: Array, first: Array | None = None) -> Array:
+    """y_0 = x_0, y_{k+1} = fine(y_k, u_k) for all k, by Newton's method from y = x (``first``:
+    fine(x_k, u_k), when known)."""
+    n = u.shape[0]
+    y = x.copy()
+    prev = math.inf
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging sweep falls back, below
+        for sweep in range(30):
+            r = (first if sweep == 0 and first is not None else fine(y[:-1], u)) - y[1:]
+            size = float(np.max(np.abs(y)))
+            if not np.all(np.isfinite(r)) or size > 1e6:
+                break
+            e = float(np.max(np.abs(r)))
+            if e <= ATOL * (1.0 + size):
+                return y
+            jac = coarse.jacobians(y[:-1], u)[1]
+            d = np.zeros(4)
+            for k in range(n):  # δ_{k+1} = J_k δ_k + r_k
+                d = jac[k] @ d + r[k]
+                y[k + 1] += d
+            # the next residual if the last contraction e/prev only holds (Newton's converges faster):
+            # below the tolerance, the correction just made is the answer (saves one sweep of 4–10)
+            if sweep and e * e / prev <= DRIFT_TOL * (1.0 + size):
+                return y
+            prev = e
+    # interval by interval, with at most 128 substeps (the drift of a diverging simulation is a
+    # coarse figure; 128 against 512 substeps changed the heavy-forearm move's drift by < 1e-6)
+    return _sequential(RK4(fine.model, fine.h, min(fine.substeps, 128)), x[0], u, n)
+
+
+def _sequential(fine: RK4, x0: Array, u: Array, n: int) -> Array:
+    """The simulation interval by interval (the fallback of :func:`_shooting`)."""
+    xs = [np.asarray(x0, dtype=float)]
+    for k in range(n):
+        with np.errstate(over="ignore", invalid="ignore"):
+            xs.append(fine(xs[-1], u[k]))
+        if not np.all(np.isfinite(xs[-1])) or np.max(np.abs(xs[-1])) > 1e6:
+            xs.extend([np.full(4, np.nan)] * (n + 1 - len(xs)))
+            break
+    return np.array(xs)
+
+
+def verify(problem: Problem, x: Array, u: Array, T: float | None = None, *, refine: int = 8,
+           continuous: bool = True, kkt: bool = True) -> Verification:
+    """The verification block for states x ``(N+1, 4)`` and controls u ``(N, 2)`` over T [s].
+
+    ``continuous=False`` skips the ``solve_ivp`` figures (left NaN); ``kkt=False`` the KKT
+    residual (left NaN: for results that claim no optimum).
+    """
+    t0 = time.perf_counter()
+    T = problem.T if T is None else float(T)
+    n = u.shape[0]
+    h = T / n
+    step = problem.step(h)
+    defect = float(np.max(np.abs(step(x[:-1], u) - x[1:])))
+    viol = node_violations(problem, x, u)
+    max_viol = max(viol.values(), default=0.0)
+    flow_defect = refined = drift = final = math.nan
+    if continuous and np.all(np.isfinite(x)) and np.all(np.isfinite(u)):
+        flows, substeps = _flow_from_nodes(problem, h, x, u, refine)
+        flow_defect = float(np.max(np.abs(flows[-1] - x[1:])))
+        uu = np.broadcast_to(u, flows.shape[:-1] + (2,))
+        pv = path_violations(problem, flows, uu)
+        refined = max((float(np.max(v)) for v in pv.values()), default=0.0)
+        ol = _open_loop(problem, h, x, u, max(substeps, 1), flows[-1] if substeps else None)
+        err = np.max(np.abs(ol - x), axis=1)
+        drift = float(np.max(err)) if np.all(np.isfinite(err)) else math.inf
+        final = float(err[-1]) if np.isfinite(err[-1]) else math.inf
+    residual, parts = math.nan, dict[str, float]()
+    if kkt and problem.joint_space and np.all(np.isfinite(x)) and np.all(np.isfinite(u)):
+        residual, parts = _kkt(problem, x, u, T)
+    return Verification(
+        max_dynamics_defect=defect, max_constraint_violation=max_viol, max_flow_defect=flow_defect,
+        max_refined_violation=refined, open_loop_drift=drift, open_loop_final_error=final,
+        violations=viol, refine=refine if continuous else 0, time_s=time.perf_counter() - t0,
+        kkt_residual=residual, kkt=parts)
+
+
+def _kkt(problem: Problem, x: Array, u: Array, T: float) -> tuple[float, dict[str, float]]:
+    """The KKT fields of the verification (see :mod:`scp_arm.scp.kkt`)."""
+    from ..problem.nlp import build_nlp
+    from ..scp.kkt import kkt_check
+
+    p = np.array([T / problem.N]) if problem.free_time else None
+    chk = kkt_check(build_nlp(problem), x, u, p)
+    parts = {"stationarity": chk.stationarity, "sign": chk.sign, "complementarity": chk.complementarity,
+             "gap": chk.gap, "active": float(chk.active)}
+    return chk.residual, parts
+
+
+def energy_objective(u: Array) -> float:
+    """J = (1/T) Σ h‖u_k‖² with h = T/N, i.e. the mean of ‖u_k‖² over the N intervals."""
+    return float(np.sum(u * u) / u.shape[0])
+
+
+def flow_gate(result: Result) -> Result:
+    """The accuracy gate of a resolved problem: an ``optimal`` result whose exact-flow defect
+    (measured by the continuous verification) exceeds the problem's ``flow_tol`` is not the arm's
+    motion — it becomes ``solver_error`` with the numbers in the message. Results of other problems,
+    and results without the continuous figures, pass unchanged."""
+    p, v = result.problem, result.verification
+    if (result.status is not Status.OPTIMAL or not p.resolved or v is None or p.flow_tol is None
+            or math.isnan(v.max_flow_defect) or v.max_flow_defect <= p.flow_tol):
+        return result
+    return replace(result, status=Status.SOLVER_ERROR, optimality="",
+                   message=(f"not resolved: the exact flow misses a node by {v.max_flow_defect:.3g} > flow_tol = "
+                            f"{p.flow_tol:g} on up to {p.max_substeps} RK4 substeps per interval"))

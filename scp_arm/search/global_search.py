@@ -1,0 +1,394 @@
+"""The global search above the local solver: many deterministic starts, screened at once on
+smooth coarse paths, the best few refined by the SCP engine, distinct local optima merged and kept,
+the best returned as "local (best of K starts)". What each stage does and the measurements behind
+its settings: ``docs/search.md``; the settings: :class:`~scp_arm.search.settings.SearchSettings`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from ..executors import Dynamic, run_tasks, workers
+from ..methods.guesses import Guess, probe_guesses, starting_guesses
+from ..methods.local_solve import capped, solve_local
+from ..problem.arm import Array
+from ..problem.definition import ControlMode, Objective, Problem
+from ..progress import progress_bar
+from ..results.result import Result, StartRecord, Status, start_record
+from ..scp import SCPSettings
+from .optima import clusters, distinct_optima
+from .screen import Screened, ScreenSettings, fine_guess, screen
+from .settings import SearchSettings
+
+__all__ = [
+    "SolveLocal",
+    "best_screened",
+    "flow_gap",
+    "resolve_candidates",
+    "resumable",
+    "run_search",
+    "run_tasks",
+    "screen_record",
+    "screenable",
+    "search",
+    "start_record",
+    "unscreened_guesses",
+]
+
+#: one local solve of a joint-space problem from a guess (picklable for worker processes)
+SolveLocal = Callable[[Problem, Guess], Result]
+
+
+def screen_record(s: Screened) -> StartRecord:
+    """A screened start: its surrogate cost, Newton iterations and spline grid (not a convex solve)."""
+    return StartRecord(s.name, Status.OPTIMAL if s.converged else Status.MAX_ITERATIONS, s.cost,
+                       s.iterations, s.intervals, stage="screen")
+
+
+@dataclass(frozen=True)
+class _Task:
+    solve_local: SolveLocal
+    problem: Problem
+    guess: Guess
+
+
+def _run(task: _Task) -> Result:
+    return task.solve_local(task.problem, task.guess)
+
+
+@dataclass(frozen=True)
+class _ScreenTask:
+    problem: Problem
+    paths: list[tuple[str, Array]]
+    settings: ScreenSettings
+
+
+def _run_screen(task: _ScreenTask) -> list[Screened]:
+    return screen(task.problem, task.paths, task.settings)
+
+
+def screenable(problem: Problem) -> bool:
+    """Does the screen apply (joint-space boundary conditions, the energy objective)?"""
+    return problem.joint_space and problem.objective is Objective.ENERGY
+
+
+def best_screened(screened: Sequence[Screened], count: int, st: SearchSettings) -> list[Screened]:
+    """The ``count`` cheapest distinct screened paths: a start that stopped near a cheaper one
+    (merged into its basin) is left out, and surrogate costs within ``same_objective`` ×100 with
+    control points within ``same_path`` are one."""
+    out: list[Screened] = []
+    for s in sorted(screened, key=lambda s: s.cost):
+        if len(out) >= count:
+            break
+        if s.merged:
+            continue
+        if not any(abs(s.cost - o.cost) <= 100 * st.same_objective * (1 + o.cost)
+                   and float(np.max(np.abs(s.control_points - o.control_points))) <= st.same_path for o in out):
+            out.append(s)
+    return out
+
+
+def _screen_tasks(problem: Problem, starts: int | None, st: SearchSettings) -> tuple[list[list[_ScreenTask]], int]:
+    """The screening tasks of every grid of ``st.screen_intervals`` (``st.screen_chunks`` each; the
+    seeded random starts on the first grid only, unless ``st.random_on_every_grid``); (tasks per
+    grid, starts of the largest grid)."""
+    out, n_starts = [], 0
+    for k, M in enumerate(st.screen_intervals):
+        guesses = starting_guesses(problem.replace(N=M), limit=starts, random=k == 0 or st.random_on_every_grid)
+        paths = [(g.name, g.x[:, :2]) for g in guesses]
+        n_starts = max(n_starts, len(paths))
+        size = max(1, math.ceil(len(paths) / st.screen_chunks))
+        out.append([_ScreenTask(problem, paths[i:i + size], replace(st.screen, intervals=M))
+                    for i in range(0, len(paths), size)])
+    return out, n_starts
+
+
+def _new_picks(problem: Problem, grid: list[Screened], picked_paths: list[Array],
+               st: SearchSettings) -> list[tuple[int, Guess]]:
+    """(rank, fine guess) of a grid's best screened paths, leaving out a path within
+    ``st.same_pick`` of an earlier grid's pick (``picked_paths``, extended here)."""
+    out = []
+    for rank, picked in enumerate(best_screened(grid, st.refine, st)):
+        g = fine_guess(problem, picked)
+        if not any(float(np.max(np.abs(g.x[:, :2] - e))) <= st.same_pick for e in picked_paths):
+            picked_paths.append(g.x[:, :2])
+            out.append((rank, g))
+    return out
+
+
+def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
+                       exact_local: SolveLocal | None, starts: int | None, executor: Any,
+                       st: SearchSettings) -> tuple[list[tuple[str, Result]], list[Screened], int, float]:
+    """Every start screened on every grid, the default guess solved, and each grid's best
+    ``st.refine`` paths refined as soon as that grid's chunks are in (by ``explore_local``, and by
+    ``exact_local`` too unless None) — one set of tasks, so no worker waits for a stage to end;
+    (finals: the default guess's first, then the refinements in grid, rank and variant order;
+    screened; starts; seconds until the screen was done)."""
+    t0 = time.perf_counter()
+    grids, n_starts = _screen_tasks(problem, starts, st)
+    run = Dynamic(executor)
+    chunk_of = {run.submit(_run_screen, t): (k, i) for k, tasks in enumerate(grids) for i, t in enumerate(tasks)}
+    default = starting_guesses(problem, limit=1)[0]
+    default_key = run.submit(_run, _Task(solve_local, problem, default))
+    chunks: list[list[list[Screened] | None]] = [[None] * len(tasks) for tasks in grids]
+    refined: dict[int, tuple[int, int, int, Guess]] = {}  # key: (grid, rank, variant, guess)
+    variants = [(explore_local, "")] + ([(exact_local, " (exact Hessian)")] if exact_local is not None else [])
+    results: dict[int, Result] = {}
+    t_screen = 0.0
+    next_grid = 0  # the grids' picks are made in grid order, so that they do not depend on the workers
+    picked_paths: list[Array] = []
+    picks = st.refine_exact_picks if problem.resolved else None
+    twins = st.refine if picks is None else min(st.refine, picks)
+    bar = progress_bar(len(chunk_of) + 1 + len(grids) * (st.refine + twins * (len(variants) - 1)), "searching",
+                       "task", enabled=st.progress)
+    try:
+        while run.busy:
+            for key, out in run.finished():
+                bar.update(1)
+                if key not in chunk_of:
+                    results[key] = out
+                    continue
+                k, i = chunk_of[key]
+                chunks[k][i] = out
+                if all(c is not None for grid_chunks in chunks for c in grid_chunks):
+                    t_screen = time.perf_counter() - t0  # (serially, the default guess's solve included)
+                while next_grid < len(grids) and all(c is not None for c in chunks[next_grid]):
+                    grid = [s for c in chunks[next_grid] if c is not None for s in c]
+                    for rank, g in _new_picks(problem, grid, picked_paths, st):
+                        for v, (local, suffix) in enumerate(variants):
+                            if v and picks is not None and rank >= picks:
+                                continue
+                            gv = replace(g, name=g.name + suffix) if suffix else g
+                            refined[run.submit(_run, _Task(local, problem, gv))] = (next_grid, rank, v, gv)
+                    next_grid += 1
+    finally:
+        bar.close()
+    finals = [(default.name, results[default_key])]
+    finals += [(g.name, results[key]) for key, (_, _, _, g) in sorted(refined.items(), key=lambda kv: kv[1][:3])]
+    screened = [s for grid_chunks in chunks for c in grid_chunks if c is not None for s in c]
+    return finals, screened, n_starts, t_screen
+
+
+def flow_gap(problem: Problem, r: Result, factor: int = 8) -> float:
+    """Largest gap [state units] between each node x_{k+1} of ``r`` and the flow from x_k under
+    u_k integrated by RK4 with ``factor`` times the problem's substeps: how far the transcription is
+    from resolving the motion (0 for acceleration control, whose steps are exact)."""
+    if problem.control is not ControlMode.TORQUE or r.x is None or r.u is None:
+        return 0.0
+    from ..problem.transcription import RK4
+
+    grid = r.problem.substeps if r.problem.N == problem.N else problem.substeps  # (the grid r was solved on)
+    fine = RK4(problem.model, r.T / problem.N, tuple(factor * np.broadcast_to(grid, (problem.N,))))(r.x[:-1], r.u)
+    gap = float(np.max(np.abs(fine - r.x[1:])))
+    return gap if math.isfinite(gap) else math.inf
+
+
+def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: int) -> list[Guess]:
+    """The raw guesses (on the problem's grid, not screened) of the ``count`` best-screened starts
+    other than the default guess: every grid's ranks interleaved (first of each grid, then second …),
+    each name once."""
+    by_name = {g.name: g for g in starting_guesses(problem)[1:]}
+    grids: dict[int, list[Screened]] = {}
+    for s in screened:
+        grids.setdefault(s.intervals, []).append(s)
+    ranked = [sorted(g, key=lambda s: s.cost) for _, g in sorted(grids.items())]
+    out: list[Guess] = []
+    for rank in range(max((len(g) for g in ranked), default=0)):
+        for g in ranked:
+            if rank < len(g) and g[rank].name in by_name and len(out) < count:
+                out.append(by_name.pop(g[rank].name))
+    return out
+
+
+def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local: SolveLocal,
+                      probe_local: Callable[[int], SolveLocal] | None, incumbent: float, executor: Any,
+                      st: SearchSettings) -> tuple[list[tuple[str, Result]], list[tuple[str, Result]], int]:
+    """SCP from the raw guesses of the best-screened starts, ``unscreened`` at a time; a further
+    batch (up to ``unscreened_batches``) while the last one lowered the best optimum by at least
+    ``unscreened_gain`` (relative): the raw guesses hold basins the screen cannot rank. Then, unless
+    ``probe_local`` (convex solves → the capped local solve) is None, the other raw guesses and
+    :func:`~scp_arm.methods.guesses.probe_guesses` are probed in ``probe_stages`` and the last stage's
+    survivors solved by ``raw_local``. (finals: the runs solved in full and the probes that
+    converged; the last probe of every other guess probed, for the records; the number of
+    further random guesses.)"""
+    out: list[tuple[str, Result]] = []
+    ranked = unscreened_guesses(problem, screened, 10**6)
+    done = 0
+    for b in range(st.unscreened_batches):
+        raw = ranked[b * st.unscreened:(b + 1) * st.unscreened]
+        if not raw:
+            break
+        done += len(raw)
+        fine = _explore(problem, raw_local, raw, executor, st)
+        out += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
+        found = min((r.objective for r in fine if r.status is Status.OPTIMAL), default=math.inf)
+        if not found < incumbent * (1.0 - st.unscreened_gain):
+            break
+        incumbent = found
+    if probe_local is None or not st.probe_stages:
+        return out, [], 0
+    extra = probe_guesses(problem, st.probe_random)
+    pool = ranked[done:] + extra
+    alive = list(range(len(pool)))
+    last: dict[int, Result] = {}  # each guess's last probe
+    for cap, keep in st.probe_stages:
+        probes = _explore(problem, probe_local(cap), [pool[k] for k in alive], executor, st)
+        last.update(zip(alive, probes))
+        out += [(f"{pool[k].name} (probe)", r) for k, r in zip(alive, probes) if r.status is Status.OPTIMAL]
+        running = sorted((_probe_cost(r), k) for k, r in zip(alive, probes) if r.status is Status.MAX_ITERATIONS)
+        alive = [k for _, k in running[:keep]]
+    full = _explore(problem, raw_local, [pool[k] for k in alive], executor, st)
+    out += [(f"{pool[k].name} (unscreened)", r) for k, r in zip(alive, full)]
+    return (out, [(f"{pool[k].name} (probe)", r) for k, r in sorted(last.items()) if r.status is not Status.OPTIMAL],
+            len(extra))
+
+
+def _probe_cost(r: Result) -> float:
+    """A probe's cost at its last iterate (inf when not finite): after some tens of convex solves
+    the cheaper probes are the likelier to end in cheap basins."""
+    c = r.history[-1].cost if r.history else math.inf
+    return c if math.isfinite(c) else math.inf
+
+
+def _explore(problem: Problem, explore_local: SolveLocal, guesses: Sequence[Guess], executor: Any,
+             st: SearchSettings) -> list[Result]:
+    """``explore_local`` from each guess, in order, on the executor."""
+    return run_tasks(_run, [_Task(explore_local, problem, g) for g in guesses], executor, st.jobs)
+
+
+def resumable(finals: Sequence[tuple[str, Result]], st: SearchSettings) -> list[Guess]:
+    """The last iterates of the runs that ran out of convex solves while cheaper than the best
+    optimum found (by more than ``same_objective``) and nearly feasible (dynamics defect at most
+    ``resume_defect``), the cheapest ``resume`` of them, as guesses to resume from: such a run was
+    converging into a cheaper basin when its budget ended."""
+    incumbent = min((r.objective for _, r in finals if r.status is Status.OPTIMAL), default=math.inf)
+    cut = incumbent - st.same_objective * (1.0 + abs(incumbent)) if math.isfinite(incumbent) else math.inf
+    todo = [(r.objective, name, r) for name, r in finals
+            if r.status is Status.MAX_ITERATIONS and r.history and r.history[-1].defect <= st.resume_defect
+            and r.objective < cut and np.all(np.isfinite(r.x)) and np.all(np.isfinite(r.u))]
+    todo.sort(key=lambda t: t[0])
+    return [Guess(f"{name} (resumed)", r.x, r.u, r.T, how="the last iterate of a run out of convex solves")
+            for _, name, r in todo[:st.resume]]
+
+
+def _best(finals: Sequence[tuple[str, Result]]) -> Result:
+    """The best result: optimal before anything else, then the lowest objective."""
+    return min((r for _, r in finals), key=lambda r: (r.status is not Status.OPTIMAL, r.objective))
+
+
+def resolve_candidates(finals: Sequence[tuple[str, Result]], st: SearchSettings) -> list[tuple[str, Result]]:
+    """The explored optima worth resolving: one run per distinct optimum (the cheapest of its
+    cluster), the ``st.resolve`` cheapest of those within ``st.resolve_within`` (relative) of the
+    cheapest, best first."""
+    groups = clusters(finals, st)
+    bound = groups[0][0].objective * (1.0 + st.resolve_within) + 1e-12 if groups else 0.0
+    return [(names[0], rep) for rep, names, _ in groups[:st.resolve] if rep.objective <= bound]
+
+
+def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
+           settings: SearchSettings | None = None, executor: Any = None,
+           exact_local: SolveLocal | None = None, probe_local: Callable[[int], SolveLocal] | None = None,
+           resolve: tuple[Problem, SolveLocal] | None = None) -> Result:
+    """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
+    solves the default start; ``explore_local`` the refined and other starts (with
+    ``explore_iterations`` convex solves at most); ``exact_local`` the same on the exact Hessian
+    from the first iterate, for the unscreened stage and each pick's second refinement (None:
+    neither); ``probe_local`` maps a number of convex solves to the same solve capped there, for
+    the unscreened stage's probes (None: no probes). ``resolve`` (the problem at its own accuracy,
+    its local solve): ``problem`` is then the exploring one (a looser ``flow_tol``), and the
+    candidates of :func:`resolve_candidates` are solved again on the resolved problem from their
+    explored answers; the best resolved one is returned and the local optima are the resolved ones."""
+    st = settings or SearchSettings()
+    t0 = time.perf_counter()
+    screened: list[Screened] = []
+    with workers(executor, st.jobs) as ex:  # one set of worker processes for every task
+        if screenable(problem) and st.screen_intervals and starts != 1:
+            twice = exact_local if st.refine_exact else None
+            finals, screened, n_starts, t_screen = _screen_and_refine(problem, solve_local, explore_local, twice,
+                                                                      starts, ex, st)
+        else:
+            todo = starting_guesses(problem, limit=starts)
+            tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
+            bar = progress_bar(len(tasks), "starts", "start", enabled=st.progress)
+            try:
+                fine = run_tasks(_run, tasks, ex, st.jobs, on_done=bar.update)
+            finally:
+                bar.close()
+            finals = [(g.name, r) for g, r in zip(todo, fine)]
+            n_starts, t_screen = len(todo), 0.0
+        probed: list[tuple[str, Result]] = []  # probes that did not converge: records only
+        if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
+                and (gap := flow_gap(problem, best)) > st.unresolved_flow):
+            raw_local = exact_local if exact_local is not None and st.unscreened_exact else explore_local
+            probe = probe_local if gap > st.probe_flow else None
+            # a caller's cap on the starts holds for the probes too: no random guesses of their own
+            pst = st if starts is None else replace(st, probe_random=0)
+            more, probed, n_extra = _unscreened_stage(problem, screened, raw_local, probe, best.objective, ex, pst)
+            finals += more
+            n_starts += n_extra
+        if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
+            finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
+        explored = finals
+        if resolve is not None:  # the candidates that can win, resolved to the problem's own accuracy
+            candidates = resolve_candidates(finals, st)
+            guesses = [Guess(f"{name} (resolved)", r.x, r.u, r.T, how=f"the explored optimum from {name}")
+                       for name, r in candidates]
+            final_problem, resolve_local = resolve
+            finals = [(g.name, r) for g, r in zip(guesses, _explore(final_problem, resolve_local, guesses, ex, st))]
+            if not any(r.status is Status.OPTIMAL for _, r in finals):  # nothing resolved: say so, keep the rest
+                finals = finals or explored
+    optima = distinct_optima(finals, st)
+    records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in explored + probed)
+    if resolve is not None:
+        records += tuple(start_record(n, r, stage="resolve") for n, r in finals)
+        # the explored optima not resolved, said so: their costs are of the looser accuracy
+        optima += [replace(o, resolved=False) for o in distinct_optima(explored, st)
+                   if not any(n.startswith(f"{s} (resolved)") or n == s for n, _ in finals for s in o.starts)]
+    best = _best(finals)
+    optimality = best.optimality
+    if best.status is Status.OPTIMAL and not optimality.startswith("global"):
+        optimality = f"local (best of {n_starts} starts)" if n_starts > 1 else "local (one start)"
+    elapsed = time.perf_counter() - t0
+    return replace(best, starts=records, local_optima=tuple(optima), optimality=optimality,
+                   iterations=sum(r.iterations for _, r in (finals + probed if resolve is None
+                                                             else finals + explored + probed)),
+                   solve_time_s=elapsed,
+                   timings={**best.timings, "screen": t_screen, "search": elapsed})
+
+
+def run_search(problem: Problem, scp_settings: SCPSettings, settings: SearchSettings, starts: int | None = None,
+               executor: Any = None) -> Result:
+    """:func:`search` with its local solves made from the engine's ``scp_settings``: the default
+    start and the resolving solves as given (on Clarabel unless a backend is named), the exploring
+    ones capped at ``explore_iterations`` convex solves on ``explore_flow_tol``, their exact-Hessian
+    twins and the probes' capped runs (see ``docs/search.md``). Not verified in continuous time:
+    the caller verifies the answer."""
+    st = settings
+    # the search's local solves on Clarabel unless the caller names a backend: on 240 seeded moves
+    # PIQP's refinements reached a worse optimum on 5 (hard moves whose refinements end at the
+    # iteration limit, where round-off picks the basin) and a better one on none, for 7 % less time
+    chosen = scp_settings if scp_settings.qp_backend != "auto" else replace(scp_settings, qp_backend="clarabel")
+    local = partial(solve_local, settings=chosen, verify_continuous=False)
+    exploring = replace(chosen, max_iterations=st.explore_iterations)
+    # free final time has 3 starts and flat singular arcs: its exploring solves keep the retry
+    retry = st.explore_retry or problem.free_time
+    explore = capped(exploring, st.explore_iterations, rounds=st.explore_rounds, retry=retry,
+                     safety=st.explore_safety)
+    # on the exact Hessian from the start: the unscreened stage's raw guesses and each pick's second
+    # refinement
+    exact = replace(exploring, exact_below=math.inf)
+    explored, resolve = problem, None
+    if problem.resolved and problem.flow_tol is not None and st.explore_flow_tol > problem.flow_tol:
+        # explore on a looser accuracy, resolve the candidates that can win
+        explored = problem.replace(flow_tol=st.explore_flow_tol)
+        resolve = (problem, local)
+    cap = partial(capped, rounds=st.explore_rounds, retry=retry, safety=st.explore_safety)
+    return search(explored, local, explore, starts, st, executor,
+                  exact_local=cap(exact, exploring.max_iterations), probe_local=partial(cap, exact), resolve=resolve)
