@@ -198,7 +198,7 @@ def _models(f: ReportFacts) -> str:
 
 Acceleration control, u = θ̈: ẋ = Ax + Bu, y = Cx + Du with A = {_mat(m.A)}, B = {_mat(m.B)},
 C = I4, D = 0 (linear). Torque control, u = τ: ẋ = [θ̇; M(θ)⁻¹(τ − c(θ, θ̇) − g(θ))] (nonlinear),
-M, c, g of point masses (`scp_arm/model.py`); the tests check M ≻ 0, Ṁ − 2C skew, energy
+M, c, g of point masses (`scp_arm/problem/arm.py`); the tests check M ≻ 0, Ṁ − 2C skew, energy
 conservation and every Jacobian against finite differences.
 
 ## Q4 — forward kinematics

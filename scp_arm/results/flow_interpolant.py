@@ -1,30 +1,28 @@
-"""States between the nodes of a result: the exact flow from each node under its held control."""
+"""States between the nodes of a trajectory: the exact flow from each node under its held control."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ..errors import InvalidParameterError
 from ..problem.arm import Array
-from ..problem.definition import ControlMode
-
-if TYPE_CHECKING:
-    from .result import Result
+from ..problem.definition import ControlMode, Problem
 
 __all__ = ["interpolant"]
 
 
-def interpolant(result: Result) -> Callable[[Any], Array]:
-    """``x(t)`` ``(M, 4)`` for times t [s] in [0, T] (see :meth:`scp_arm.results.result.Result.sample`)."""
-    x, u, n, T = np.asarray(result.x, float), np.asarray(result.u, float), result.N, float(result.T)
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
-        raise InvalidParameterError("result", result.status.value, "has no trajectory to sample")
+def interpolant(problem: Problem, x: Array, u: Array, T: float) -> Callable[[Any], Array]:
+    """``x(t)`` ``(M, 4)`` for times t [s] in [0, T] of the trajectory ``x`` ``(N+1, 4)`` under the
+    held controls ``u`` ``(N, 2)`` of ``problem``'s model (see :meth:`scp_arm.results.result.Result.sample`);
+    x and u finite."""
+    x, u, T = np.asarray(x, float), np.asarray(u, float), float(T)
+    n = u.shape[0]
     h = T / n
-    model = result.problem.model
-    accel = result.problem.control is ControlMode.ACCEL
+    model = problem.model
+    accel = problem.control is ControlMode.ACCEL
     dense = None
     if not accel:
         def rhs(_t: float, y: Array) -> Array:

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InvalidParameterError
 from ..problem.arm import Array
 from ..problem.definition import ControlMode, Problem
 from ..status import IterationRecord, Status
@@ -220,7 +221,9 @@ class Result:
         (dense output), for repeated use in a controller or a simulation."""
         from .flow_interpolant import interpolant
 
-        return interpolant(self)
+        if not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.u))):
+            raise InvalidParameterError("result", self.status.value, "has no trajectory to sample")
+        return interpolant(self.problem, self.x, self.u, self.T)
 
     def summary(self) -> str:
         """One line: status, objective, grid, effort, the verification's figures, the certificate."""

@@ -15,7 +15,7 @@ import numpy as np
 
 from .program import Evaluation
 from .state import Run
-from .subqp import Shift, Step
+from .step import Shift, Step
 
 __all__ = ["Prediction", "Verdict", "acceptable", "correction_shift", "judge", "update_filter",
            "update_radius"]

@@ -23,7 +23,8 @@ from .polish import newton_polish
 from .program import NLP, Evaluation, SCPOutcome, evaluate
 from .settings import SCPSettings
 from .state import Run, Variant
-from .subqp import Step, SubQP, Weights
+from .step import Step, Weights
+from .subqp import SubQP
 from .types import Array
 
 __all__ = ["solve_scp"]

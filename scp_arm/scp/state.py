@@ -13,7 +13,8 @@ import numpy as np
 from ..status import IterationRecord
 from .program import NLP, Evaluation, evaluate
 from .settings import SCPSettings
-from .subqp import SubQP, Weights
+from .step import Weights
+from .subqp import SubQP
 from .types import Array
 
 __all__ = ["Run", "Variant"]

@@ -13,7 +13,8 @@ from scp_arm import Constraints, JointBC, PoseBC, SCPSettings, Status, preset, s
 from scp_arm.methods.accel_qp import AccelQP
 from scp_arm.problem.nlp import build_nlp
 from scp_arm.scp import dynamics_hessian, inequality_hessian, reduced_hessian_positive, solve_scp
-from scp_arm.scp.subqp import Pattern, SubQP
+from scp_arm.scp.sparsity import Pattern
+from scp_arm.scp.subqp import SubQP
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +118,7 @@ def test_a_qp_from_the_cached_structure_is_the_freshly_built_one_with_its_own_va
     # the second SubQP of one structure comes from the per-process cache: the same matrices,
     # right-hand sides and solution as one built from scratch, and no values shared
     from scp_arm.scp import evaluate
-    from scp_arm.scp.subqp import Weights
+    from scp_arm.scp.step import Weights
 
     problem = preset("torque", N=14, constraints=Constraints(ground=True)).replace(flow_tol=None)
     nlp, st = build_nlp(problem), SCPSettings()
@@ -228,7 +229,8 @@ def test_a_backend_behind_the_qp_interface_is_used_for_every_solve():
     # with the fixed sparsity pattern, and the solutions are the backend's own
     from scp_arm.scp import evaluate
     from scp_arm.scp.backend import ClarabelBackend
-    from scp_arm.scp.subqp import SubQP, Weights
+    from scp_arm.scp.step import Weights
+    from scp_arm.scp.subqp import SubQP
 
     problem = preset("torque", N=12).replace(flow_tol=None)
     nlp = build_nlp(problem)
