@@ -2,7 +2,7 @@
 ``concurrent.futures.Executor``, or on a ``dask.distributed.Client`` (anything with ``submit``).
 
 Three primitives, used by the global search and by sweeps: :func:`run_tasks` (results in order),
-:func:`completed` (results as they finish, with their index) and :class:`Dynamic` (tasks
+:func:`completed` (results as they finish, with their index) and :class:`RollingTasks` (tasks
 submitted as earlier ones finish). The answers never depend on where the work ran: every task
 is a pure function of its argument.
 """
@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["Dynamic", "completed", "run_tasks", "workers"]
+__all__ = ["RollingTasks", "completed", "run_tasks", "workers"]
 
 
 def _is_dask(executor: Any) -> bool:
@@ -93,7 +93,7 @@ def completed(fn: Callable[[Any], Any], tasks: Sequence[Any], executor: Any = No
             ex.shutdown(wait=True, cancel_futures=True)
 
 
-class Dynamic:
+class RollingTasks:
     """Tasks submitted while others run, collected as they finish: on ``executor`` (a
     concurrent.futures Executor or a dask.distributed Client), or (None) run at submission."""
 

@@ -49,10 +49,8 @@ FREE_TIME_STARTS = 3
 
 
 #: below this grid the IK combinations of a one-start pose problem run one after the other unless
-#: ``jobs`` or ``executor`` is given: forking workers costs more than it saves there (measured, the
-#: relaxed ee-pose problem, two combinations: serial against side by side on 2 workers 105 / 170 ms
-#: and 148 / 188 ms at N = 50, 211 / 261 and 282 / 294 ms at N = 100, 519 / 454 and 678 / 571 ms at
-#: N = 200 — two bench runs; the processes run 1.5–1.7× slower side by side on this machine's 2 cores)
+#: ``jobs`` or ``executor`` is given: forking workers costs more than it saves there (the bench's
+#: ``ee-pose-1`` and ``ee-pose-1-serial`` rows: side by side wins from N = 200 on 2 cores)
 POSE_SIDE_BY_SIDE_MIN_N = 150
 
 
@@ -116,9 +114,9 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     with workers(executor, jobs) as ex:  # one pool for every IK combination
         if one_each:  # one local solve each: the combinations side by side
             one = replace(opts, executor=None, jobs=1)
-            res = solve_pose(problem, partial(_solve_joint, o=one, guess=None, verify_continuous=False), ex, jobs)
+            res = solve_pose(problem, partial(_solve_joint, options=one, guess=None, verify_continuous=False), ex, jobs)
         else:  # each combination's search runs its starts on the pool
-            res = solve_pose(problem, partial(_solve_joint, o=replace(opts, executor=ex), guess=None,
+            res = solve_pose(problem, partial(_solve_joint, options=replace(opts, executor=ex), guess=None,
                                               verify_continuous=False))
     return _verified(problem, res, verify_continuous)
 
@@ -166,30 +164,31 @@ def _verified(problem: Problem, res: Result, verify_continuous: bool) -> Result:
     """The continuous verification of an optimal answer (on the grid it was solved on) and the
     accuracy gate of a resolved problem."""
     if verify_continuous and res.status is Status.OPTIMAL:
-        return flow_gate(replace(res, verification=verify(res.problem, res.x, res.u, res.T, continuous=True)))
+        return flow_gate(replace(res, verification=verify(res.problem, res.x, res.u, res.T, continuous=True,
+                                                          known=res.verification)))
     return res
 
 
-def _solve_joint(problem: Problem, o: _Options, guess: tuple[Array, Array] | Result | None,
+def _solve_joint(problem: Problem, options: _Options, guess: tuple[Array, Array] | Result | None,
                  verify_continuous: bool) -> Result:
     if not problem.nonconvex_parts():  # one QP: its optimum is global
         from .methods.accel_qp import AccelQP
 
-        r = AccelQP(problem, o.qp_settings).solve(solver=o.solver, verify_continuous=verify_continuous)
+        r = AccelQP(problem, options.qp_settings).solve(solver=options.solver, verify_continuous=verify_continuous)
         return replace(r, starts=(start_record("qp", r),))
-    if problem.free_time and o.relaxation_first:  # a certificate does not depend on a guess
+    if problem.free_time and options.relaxation_first:  # a certificate does not depend on a guess
         certified = certified_by_relaxation(problem, verify_continuous)
         if certified is not None:
             return certified
-    starts = o.starts if o.starts is not None else (FREE_TIME_STARTS if problem.free_time else None)
+    starts = options.starts if options.starts is not None else (FREE_TIME_STARTS if problem.free_time else None)
     if guess is not None or starts == 1:
         g = _given(problem, guess) if guess is not None else None
-        r = solve_local(problem, g, settings=o.scp_settings, verify_continuous=verify_continuous, log=o.log)
+        r = solve_local(problem, g, settings=options.scp_settings, verify_continuous=verify_continuous, log=options.log)
         return replace(r, starts=(start_record("given" if g is not None else "direct", r),))
     from .search.global_search import run_search
 
-    return _verified(problem, run_search(problem, o.scp_settings, o.search_settings, starts, o.executor),
-                     verify_continuous)
+    found = run_search(problem, options.scp_settings, options.search_settings, starts, options.executor, options.log)
+    return _verified(problem, found, verify_continuous)
 
 
 def _given(problem: Problem, guess: tuple[Array, Array] | Result) -> Guess:

@@ -1,6 +1,6 @@
 """The ``scp-arm`` command line: :func:`main` parses (:mod:`.parser`), checks the inputs
 (:mod:`.inputs`) and runs one command (:mod:`.commands`); exit statuses in :mod:`.exits`.
-The problems are stated in ``scp-arm docs`` / the package docstring of :mod:`scp_arm`.
+The problems are stated in ``docs/problem.md``.
 """
 
 from __future__ import annotations
@@ -64,9 +64,8 @@ def run() -> NoReturn:
     """The console script: :func:`main` in a process that ends with it. Every object alive after
     the imports, and again after the command, is moved to the collector's permanent generation
     (``gc.freeze``): no collection passes over the modules during the run, and the interpreter's
-    last collections at exit skip them — measured on ``solve torque --starts 1``: the exit 61 →
-    15 ms, the process 577 → 523 ms (the bare numpy + scipy + clarabel import's own exit is 49 ms).
-    A one-shot process loses nothing by it: its memory goes back to the system at exit."""
+    last collections at exit skip them (the exit of ``solve torque --starts 1`` 61 → 15 ms). A
+    one-shot process loses nothing by it: its memory goes back to the system at exit."""
     import gc
 
     gc.freeze()

@@ -82,7 +82,8 @@ def solve_local(problem: Problem, guess: Guess | None = None, *, settings: SCPSe
             break  # gate judges its flow (the grids aim at a margin below flow_tol)
         grid, r = tried, again
     if verify_continuous:
-        r = replace(r, verification=verify(grid, r.x, r.u, r.T, continuous=True, kkt=r.status is Status.OPTIMAL))
+        r = replace(r, verification=verify(grid, r.x, r.u, r.T, continuous=True, kkt=r.status is Status.OPTIMAL,
+                                           known=r.verification))
         r = flow_gate(r)
     return replace(r, iterations=iterations, history=tuple(history), solve_time_s=time.perf_counter() - t0,
                    initial_guess=guess.how or guess.name)
@@ -139,7 +140,7 @@ def _solve_once(problem: Problem, guess: Guess | None, settings: SCPSettings | N
                     initial_guess=guess.how or guess.name,
                     timings={"nlp_build": t_nlp, "initial_guess": t_guess, **out.timings},
                     certificate=cert,
-                    verify_continuous=verify_continuous)
+                    verify_continuous=verify_continuous, nlp=None if dilated else nlp)
 
 
 def _solver_name(timings: dict[str, float]) -> str:

@@ -11,6 +11,7 @@ import numpy as np
 
 from ..problem.arm import Array
 from ..problem.definition import Problem
+from ..scp import NLP
 from .result import DEFECT_TOL, KKT_TOL, VIOLATION_TOL, Certificate, IterationRecord, Result, Status
 from .verify import energy_objective, verify
 
@@ -21,17 +22,18 @@ def finalize(problem: Problem, *, status: Status, message: str, x: Array, u: Arr
              solver: str, iterations: int, solve_time_s: float, history: tuple[IterationRecord, ...] = (),
              method: str = "", optimality: str = "", initial_guess: str = "",
              timings: Mapping[str, float] | None = None, certificate: Certificate | None = None,
-             verify_continuous: bool = True) -> Result:
+             verify_continuous: bool = True, nlp: NLP | None = None) -> Result:
     """Verify (x, u), compute the objective from them, and demote a failed ``optimal``.
 
     A solver's ``optimal`` whose defect or node violation exceeds 1e-8 becomes
     ``solver_error`` with the measured numbers in the message; ``optimality`` is kept only for
-    an ``optimal`` result.
+    an ``optimal`` result. ``nlp``: the transcription the run solved (for the KKT check; None:
+    built again).
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     n = u.shape[0]
-    ver = (verify(problem, x, u, T, continuous=verify_continuous, kkt=status is Status.OPTIMAL)
+    ver = (verify(problem, x, u, T, continuous=verify_continuous, kkt=status is Status.OPTIMAL, nlp=nlp)
            if np.all(np.isfinite(x)) else None)
     objective = float(T) if problem.free_time else energy_objective(u)
     if status is Status.OPTIMAL and ver is not None and ver.feasible and not ver.first_order:

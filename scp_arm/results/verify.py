@@ -19,6 +19,7 @@ from ..problem.arm import Array
 from ..problem.constraints import node_violations, path_violations
 from ..problem.definition import ControlMode, Problem
 from ..problem.transcription import RK4, double_integrator_rollout
+from ..scp import NLP
 from .result import Result, Status, Verification
 
 __all__ = ["ATOL", "RTOL", "energy_objective", "flow_gate", "verify"]
@@ -137,11 +138,15 @@ def _sequential(fine: RK4, x0: Array, u: Array, n: int) -> Array:
 
 
 def verify(problem: Problem, x: Array, u: Array, T: float | None = None, *, refine: int = 8,
-           continuous: bool = True, kkt: bool = True) -> Verification:
+           continuous: bool = True, kkt: bool = True, nlp: NLP | None = None,
+           known: Verification | None = None) -> Verification:
     """The verification block for states x ``(N+1, 4)`` and controls u ``(N, 2)`` over T [s].
 
     ``continuous=False`` skips the ``solve_ivp`` figures (left NaN); ``kkt=False`` the KKT
-    residual (left NaN: for results that claim no optimum).
+    residual (left NaN: for results that claim no optimum). The KKT check runs on ``nlp`` when
+    given (the transcription the run built: :func:`~scp_arm.problem.nlp.build_nlp` of
+    ``problem``), and is taken from ``known`` (a verification of the same x, u on the same
+    problem) when that has it.
     """
     t0 = time.perf_counter()
     T = problem.T if T is None else float(T)
@@ -163,8 +168,10 @@ def verify(problem: Problem, x: Array, u: Array, T: float | None = None, *, refi
         drift = float(np.max(err)) if np.all(np.isfinite(err)) else math.inf
         final = float(err[-1]) if np.isfinite(err[-1]) else math.inf
     residual, parts = math.nan, dict[str, float]()
-    if kkt and problem.joint_space and np.all(np.isfinite(x)) and np.all(np.isfinite(u)):
-        residual, parts = _kkt(problem, x, u, T)
+    if kkt and known is not None and not math.isnan(known.kkt_residual):
+        residual, parts = known.kkt_residual, dict(known.kkt)
+    elif kkt and problem.joint_space and np.all(np.isfinite(x)) and np.all(np.isfinite(u)):
+        residual, parts = _kkt(problem, x, u, T, nlp)
     return Verification(
         max_dynamics_defect=defect, max_constraint_violation=max_viol, max_flow_defect=flow_defect,
         max_refined_violation=refined, open_loop_drift=drift, open_loop_final_error=final,
@@ -172,13 +179,13 @@ def verify(problem: Problem, x: Array, u: Array, T: float | None = None, *, refi
         kkt_residual=residual, kkt=parts)
 
 
-def _kkt(problem: Problem, x: Array, u: Array, T: float) -> tuple[float, dict[str, float]]:
-    """The KKT fields of the verification (see :mod:`scp_arm.scp.kkt`)."""
+def _kkt(problem: Problem, x: Array, u: Array, T: float, nlp: NLP | None = None) -> tuple[float, dict[str, float]]:
+    """The KKT fields of the verification (see :mod:`scp_arm.scp.kkt`), on ``nlp`` (None: built)."""
     from ..problem.nlp import build_nlp
     from ..scp.kkt import kkt_check
 
     p = np.array([T / problem.N]) if problem.free_time else None
-    chk = kkt_check(build_nlp(problem), x, u, p)
+    chk = kkt_check(nlp if nlp is not None else build_nlp(problem), x, u, p)
     parts = {"stationarity": chk.stationarity, "sign": chk.sign, "complementarity": chk.complementarity,
              "gap": chk.gap, "active": float(chk.active)}
     return chk.residual, parts

@@ -43,7 +43,7 @@ def acceptable(run: Run, theta: float, cost: float, filt: list[tuple[float, floa
     """Is (θ, J) acceptable to the filter entries ``filt`` (and below θ_max)?"""
     if theta > run.theta_max:
         return False
-    st = run.st
+    st = run.settings
     return all(theta <= st.filter_beta * tj or cost <= fj - st.filter_gamma * theta for tj, fj in filt)
 
 
@@ -51,7 +51,7 @@ def judge(run: Run, pred: Prediction, trial: Evaluation) -> Verdict:
     """Acceptance of the point whose evaluation is ``trial``. The radius follows ρ, except that a
     cost step which multiplies θ by more than ``theta_growth`` (beyond ``theta_small``) counts as
     a poor model: the linearised dynamics were trusted too far."""
-    st = run.st
+    st = run.settings
     th_t, f_t = run.theta(trial), trial.cost
     ok = acceptable(run, th_t, f_t, run.filt)
     if pred.f_type:
@@ -87,7 +87,7 @@ def update_filter(run: Run, pred: Prediction) -> None:
 
 def update_radius(run: Run, verdict: Verdict, step_size: float) -> None:
     """Grow on a very good step, shrink (to below the step taken) on a poor or rejected one."""
-    st = run.st
+    st = run.settings
     if verdict.ok and verdict.rho_radius >= st.rho2:
         run.eta = min(run.eta * st.grow, st.trust_max)
     elif not verdict.ok or verdict.rho_radius < st.rho1:

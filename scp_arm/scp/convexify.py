@@ -90,7 +90,7 @@ def active_inequalities(run: Run, ev: Evaluation) -> tuple[Array, Array]:
 def _inequality_augmentation(run: Run, act_g: Array, act_c: Array, rho: float) -> Array:
     """ρ Σ GᵀG over the active inequality rows, per interval ``(N, nz, nz)`` (node N has no
     block: it is left out, as its curvature is)."""
-    ev, N, nx, nu = run.ev, run.nlp.N, run.nlp.nx, run.nlp.nu
+    ev, N, nx, nu = run.evaluation, run.nlp.N, run.nlp.nx, run.nlp.nu
     out = np.zeros_like(run.qp.cost_hess)
     if act_g.size and ev.G is not None:
         G = ev.G[:N] * act_g[:N, :, None]
@@ -112,21 +112,22 @@ def choose_hessian(run: Run) -> HessianChoice:
     """The QP Hessian for this iteration (see the module docstring); sets it on the SCvx QP."""
     qp = run.qp
     cost = HessianChoice(qp.cost_hess, qp.cost_hess)
-    if run.st.hessian != "exact" or run.duals is None or run.ev.infeasibility[0] > run.st.exact_below:
+    settings = run.settings
+    if settings.hessian != "exact" or run.duals is None or run.evaluation.infeasibility[0] > settings.exact_below:
         return cost
     t0 = time.perf_counter()
     hl = _exact_hessian(run)
-    rho = run.st.aug_factor * (1.0 + float(np.max(np.abs(hl))))
+    rho = run.settings.aug_factor * (1.0 + float(np.max(np.abs(hl))))
     zb, scale = run.zbar, run.scale
     on_bound = (run.nlp.z_hi - zb <= 1e-9 * scale) | (zb - run.nlp.z_lo <= 1e-9 * scale)
     if run.bound_hint is not None:  # only bounds the last QP held: ½ρd² on one about to be released slows it
         on_bound &= np.logical_or(*run.bound_hint)
-    act_g, act_c = active_inequalities(run, run.ev)
+    act_g, act_c = active_inequalities(run, run.evaluation)
     choice = cost
     for factor, ineq, bounds in hessian_tries(bool(act_g.any() or act_c.any()), bool(on_bound.any()), run.settled):
         rho_t = factor * rho
         blocks = hl + _inequality_augmentation(run, act_g, act_c, rho_t) if ineq else hl
-        trial = HessianChoice(hl, blocks, run.ev, rho_t, on_bound.astype(float) if bounds else None,
+        trial = HessianChoice(hl, blocks, run.evaluation, rho_t, on_bound.astype(float) if bounds else None,
                               (act_g, act_c) if ineq else None, exact=True)
         trial.apply(qp)
         if qp.box_hessian_positive():  # P on (dx, du, dp) is the same in every variant

@@ -44,16 +44,16 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
     """
     t_start = time.perf_counter()
     run = _start(nlp, x, u, p, settings, log)
-    status, message = Status.MAX_ITERATIONS, f"no convergence within {run.st.max_iterations} convex solves"
-    while run.solves < run.st.max_iterations:
+    status, message = Status.MAX_ITERATIONS, f"no convergence within {run.settings.max_iterations} convex solves"
+    while run.solves < run.settings.max_iterations:
         run.it += 1
         t_it = time.perf_counter()
         hess = choose_hessian(run)
         eta_used = run.eta
         cur, sol, qstatus = _solve_subproblem(run, hess)
         if sol is None:
-            status, message = ((Status.MAX_ITERATIONS, f"no convergence within {run.st.max_iterations} convex solves "
-                                f"(the last QP variant handed over)") if qstatus == _OUT_OF_SOLVES else
+            status, message = ((Status.MAX_ITERATIONS, f"no convergence within {run.settings.max_iterations} convex "
+                                f"solves (the last QP variant handed over)") if qstatus == _OUT_OF_SOLVES else
                                (Status.SOLVER_ERROR, f"convex subproblem {run.it}: QP status {qstatus}"))
             break
         step = cur.split(sol.y)
@@ -72,9 +72,9 @@ def solve_scp(nlp: NLP, x: Array, u: Array, p: Array | None = None, settings: SC
         if polished:
             status, message = Status.OPTIMAL, (
                 f"converged: Newton polish ({run.newton_steps} steps) on the active set after {run.solves} "
-                f"convex solves; defect {run.ev.infeasibility[0]:.2e}")
+                f"convex solves; defect {run.evaluation.infeasibility[0]:.2e}")
             break
-        if run.eta <= run.st.trust_min and not verdict.ok:
+        if run.eta <= run.settings.trust_min and not verdict.ok:
             status, message = Status.MAX_ITERATIONS, _stall_message(run)
             break
     return _outcome(run, status, message, t_start)
@@ -116,7 +116,7 @@ def _start(nlp: NLP, x: Array, u: Array, p: Array | None, settings: SCPSettings 
     run = Run(nlp, st, w, x, u, p, ev, eta=st.trust_radius, prox_w=prox_w, prox_min=1e-4 * prox_w,
               qps={"full": qp}, component_scale=np.concatenate([sx, su, spp]), log=log)
     run.timings.update(qp_build=t_build, jacobians=time.perf_counter() - t0)
-    run.theta_max = max(st.theta_max_factor * run.theta(run.ev), 1.0)
+    run.theta_max = max(st.theta_max_factor * run.theta(run.evaluation), 1.0)
     run.polish_below = st.polish_defect
     run.lean_next = "no_virtual" if st.lean_qp else None  # the guess is usually near-feasible
     return run
@@ -124,9 +124,9 @@ def _start(nlp: NLP, x: Array, u: Array, p: Array | None, settings: SCPSettings 
 
 def _fill(run: Run, qp: SubQP, hess: HessianChoice) -> None:
     t0 = time.perf_counter()
-    qp.set_jacobians(run.ev)
+    qp.set_jacobians(run.evaluation)
     hess.apply(qp)
-    qp.fill_rhs(run.ev, run.x, run.u, run.p, run.eta, run.w)
+    qp.fill_rhs(run.evaluation, run.x, run.u, run.p, run.eta, run.weights)
     run.tick("qp_build", t0)
 
 
@@ -144,7 +144,7 @@ def _solve_subproblem(run: Run, hess: HessianChoice) -> tuple[SubQP, QPSolution 
     smaller QP that fails, or whose step leaves the region, hands over to the next one.
     Returns (the variant used, its solution or None, the last status)."""
     kinds: list[Variant] = ["full"]
-    if run.st.lean_qp and run.lean_next is not None:
+    if run.settings.lean_qp and run.lean_next is not None:
         kinds = (["no_virtual", "full"] if run.lean_next == "no_virtual" or run.lean_failed
                  else ["lean", "no_virtual", "full"])
     cur, sol, qstatus = run.qp, None, "not solved"
@@ -162,7 +162,7 @@ def _solve_subproblem(run: Run, hess: HessianChoice) -> tuple[SubQP, QPSolution 
         elif kind == "lean":
             run.lean_failed = True  # numerically hard without the trust-region rows: not tried again
         run.say(f"     {kind} QP: {qstatus}, next")
-        if run.solves >= run.st.max_iterations and kind != kinds[-1]:
+        if run.solves >= run.settings.max_iterations and kind != kinds[-1]:
             qstatus = _OUT_OF_SOLVES  # not a failure: the budget ended before the next variant
             break
     run.lean_used[cur is not run.qp] += 1
@@ -179,13 +179,13 @@ def _ineq_hint(run: Run) -> Array | None:
 
 def _predict(run: Run, step: Step, hess: HessianChoice) -> Prediction:
     """The predicted decrease of J's quadratic model and θ of the linearised model."""
-    nlp, ev = run.nlp, run.ev
-    th_model = float(run.w.nu_weight @ np.abs(step.nu).ravel()) + step.slack
+    nlp, ev = run.nlp, run.evaluation
+    th_model = float(run.weights.nu_weight @ np.abs(step.nu).ravel()) + step.slack
     dz = np.concatenate([step.dx[:-1], step.du, np.broadcast_to(step.dp, (nlp.N, nlp.n_p))], axis=1)
     dq = -(float(nlp.cost_gradient(run.u) @ step.flat)
            + 0.5 * float(np.einsum("ka,kab,kb->", dz, hess.model, dz)))
     th0 = run.theta(ev)
-    return Prediction(th0, ev.cost, dq, th_model, dq > 0 and dq >= run.st.f_type_kappa * th0 * th0)
+    return Prediction(th0, ev.cost, dq, th_model, dq > 0 and dq >= run.settings.f_type_kappa * th0 * th0)
 
 
 def _record_multipliers(run: Run, cur: SubQP, sol: QPSolution, pred: Prediction) -> None:
@@ -206,9 +206,9 @@ def _stationary_stop(run: Run, step: Step, pred: Prediction, t_it: float) -> str
     """At a stationary, feasible z̄: the convergence message, or "proximal" when the proximal
     term rather than stationarity held a real step back (its weight is lowered: fixed points
     are unchanged). None otherwise. The answer is z̄ (the verified iterate), not z̄ + d."""
-    st = run.st
+    st = run.settings
     size = step.size(run.scale)
-    defect, viol = run.ev.infeasibility
+    defect, viol = run.evaluation.infeasibility
     stationary = abs(pred.decrease) <= st.predicted_tol * (1.0 + abs(pred.cost0)) or size <= st.step_tol
     if not (stationary and defect <= st.defect_tol and viol <= st.constraint_tol):
         return None
@@ -230,9 +230,10 @@ def _try_step(run: Run, cur: SubQP, step: Step, pred: Prediction
     cand = (run.x + step.dx, run.u + step.du, run.p + step.dp)
     trial = run.evaluate(*cand)
     verdict = judge(run, pred, trial)
-    if verdict.ok or not run.st.second_order_correction or run.solves >= run.st.max_iterations:
+    if verdict.ok or not run.settings.second_order_correction or run.solves >= run.settings.max_iterations:
         return verdict, cand, trial, False
-    cur.fill_rhs(run.ev, run.x, run.u, run.p, run.eta, run.w, correction_shift(run.ev, step, trial))
+    cur.fill_rhs(run.evaluation, run.x, run.u, run.p, run.eta, run.weights,
+                 correction_shift(run.evaluation, step, trial))
     sol = _qp_solve(run, cur)
     if not sol.solved:
         return verdict, cand, trial, False
@@ -255,7 +256,7 @@ def _accept(run: Run, pred: Prediction, verdict: Verdict, cand: tuple[Array, Arr
     if verdict.ok:
         update_filter(run, pred)
         run.x, run.u, run.p = cand
-        run.ev = trial
+        run.evaluation = trial
         polished = _polish(run, pred)
     update_radius(run, verdict, step_size)
     return polished
@@ -263,21 +264,22 @@ def _accept(run: Run, pred: Prediction, verdict: Verdict, cand: tuple[Array, Arr
 
 def _polish(run: Run, pred: Prediction) -> bool:
     """Newton steps on the active set once the QPs agree on it twice and the defect is small."""
-    st = run.st
+    st = run.settings
     if not (st.polish and run.duals is not None and pred.theta_model <= 1e-9 * (1.0 + pred.theta0)
-            and run.settled and run.ev.infeasibility[0] <= run.polish_below):
+            and run.settled and run.evaluation.infeasibility[0] <= run.polish_below):
         return False
     t0 = time.perf_counter()
     banded = run.variant("lean") if st.lean_qp and run.nlp.n_p == 0 and st.hessian == "exact" else None
     out = newton_polish(run.nlp, run.qp, run.x, run.u, run.p, run.duals, run.scale, st,
-                        run.say if st.verbose else None, run.bound_hint, active_inequalities(run, run.ev), banded)
+                        run.say if st.verbose else None, run.bound_hint, active_inequalities(run, run.evaluation),
+                        banded)
     run.tick("polish", t0)
     run.newton_steps += out.steps
     if out.ok:  # the polish's last check evaluated the NLP at its point (the same arrays' values)
         run.x, run.u, run.p = out.x, out.u, out.p
-        run.ev = out.ev if out.ev is not None else run.evaluate(run.x, run.u, run.p)
+        run.evaluation = out.ev if out.ev is not None else run.evaluate(run.x, run.u, run.p)
         return True
-    run.polish_below = run.ev.infeasibility[0] / 100.0
+    run.polish_below = run.evaluation.infeasibility[0] / 100.0
     run.say(f"     polish declined: {out.reason}")
     return False
 
@@ -285,14 +287,14 @@ def _polish(run: Run, pred: Prediction) -> bool:
 def _next_variant(run: Run, step: Step, pred: Prediction, eta_used: float) -> None:
     """Without ν next time if this step needed none; without trust rows too if it stayed inside
     (never for a flat cost: without the region only the proximal term bounds its QP)."""
-    nu_zero = float(run.w.nu_weight @ np.abs(step.nu).ravel()) <= 1e-9 * (1.0 + pred.theta0)
+    nu_zero = float(run.weights.nu_weight @ np.abs(step.nu).ravel()) <= 1e-9 * (1.0 + pred.theta0)
     inside = step.size(run.scale) < 0.999 * min(run.eta, eta_used) and not run.nlp.flat_cost
     run.lean_next = None if not nu_zero else ("lean" if inside else "no_virtual")
 
 
 def _record(run: Run, pred: Prediction, verdict: Verdict, hess: HessianChoice, cur: SubQP, t_it: float,
             used_soc: bool, polished: bool) -> None:
-    ev = run.ev
+    ev = run.evaluation
     defect = ev.infeasibility[0]
     run.history.append(IterationRecord(run.it, ev.cost, run.theta(ev), defect, run.eta, verdict.rho, verdict.ok,
                                        time.perf_counter() - t_it, run.solves))
@@ -304,9 +306,9 @@ def _record(run: Run, pred: Prediction, verdict: Verdict, hess: HessianChoice, c
 
 
 def _stall_message(run: Run) -> str:
-    d_now = run.ev.infeasibility[0]
+    d_now = run.evaluation.infeasibility[0]
     why = (" — the virtual controls do not vanish: no dynamically feasible trajectory was found near this "
-           "iterate (the constraints may admit none; this is not a proof)" if d_now > run.st.defect_tol else "")
+           "iterate (the constraints may admit none; this is not a proof)" if d_now > run.settings.defect_tol else "")
     return f"stalled: trust region collapsed to {run.eta:.1e} at defect {d_now:.2e}{why}"
 
 
@@ -316,5 +318,5 @@ def _outcome(run: Run, status: Status, message: str, t_start: float) -> SCPOutco
     run.timings["steps_from_smaller_qp"] = float(run.lean_used[1])
     for name, count in answered_by(qp.backend for qp in run.qps.values()).items():
         run.timings[count_key(name)] = float(count)  # QPs answered by each backend (a count)
-    return SCPOutcome(status=status, message=message, x=run.x, u=run.u, p=run.p, cost=run.ev.cost,
-                      iterations=run.solves, history=run.history, timings=run.timings, penalty=run.w.penalty)
+    return SCPOutcome(status=status, message=message, x=run.x, u=run.u, p=run.p, cost=run.evaluation.cost,
+                      iterations=run.solves, history=run.history, timings=run.timings, penalty=run.weights.penalty)

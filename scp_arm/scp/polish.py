@@ -89,7 +89,7 @@ def newton_polish(nlp: NLP, qp: SubQP, x: Array, u: Array, p: Array, mu: Array, 
 class _Polisher:
     def __init__(self, nlp: NLP, qp: SubQP, st: SCPSettings, scale: Array, say: Callable[[str], None],
                  z_start: Array) -> None:
-        self.nlp, self.qp, self.st, self.scale, self.say, self.z_start = nlp, qp, st, scale, say, z_start
+        self.nlp, self.qp, self.settings, self.scale, self.say, self.z_start = nlp, qp, st, scale, say, z_start
         self.lo, self.hi = nlp.z_lo, nlp.z_hi
         N, nx, nu = nlp.N, nlp.nx, nlp.nu
         self.bc_fixed = np.zeros(qp.n_box, dtype=bool)
@@ -256,7 +256,7 @@ class _Polisher:
     def run(self, act: _ActiveSet, mu: Array) -> tuple[bool, Array, str]:
         """Rounds of Newton runs and active-set corrections; (ok, z, reason)."""
         N, nx = self.nlp.N, self.nlp.nx
-        for rnd in range(self.st.polish_rounds):
+        for rnd in range(self.settings.polish_rounds):
             try:
                 z, lam, hess_mat, free = self._newton(act, mu)
                 verdict = self._check(act, z, lam, hess_mat, free, rnd)
@@ -265,7 +265,7 @@ class _Polisher:
             if verdict == "ok":
                 return True, z, "ok"
             mu = lam[: N * nx]
-        return False, self.z_start, f"the active set did not settle in {self.st.polish_rounds} rounds"
+        return False, self.z_start, f"the active set did not settle in {self.settings.polish_rounds} rounds"
 
     def _banded_check(self, band: SubQP, act: _ActiveSet, z: Array, lam: Array, free: Ints
                       ) -> tuple[float, bool, Array, Array] | None:
@@ -309,7 +309,7 @@ class _Polisher:
     def _check(self, act: _ActiveSet, z: Array, lam: Array, hess_mat: sp.csc_matrix | None, free: Ints,
                rnd: int) -> str:
         """"ok", or "retry" after correcting ``act`` in place; raises when the run fails."""
-        st, scale, N, nx = self.st, self.scale, self.nlp.N, self.nlp.nx
+        st, scale, N, nx = self.settings, self.scale, self.nlp.N, self.nlp.nx
         over, under = z > self.hi + 1e-12 * scale, z < self.lo - 1e-12 * scale
         self.say(f"     round {rnd}: {int(act.at_hi.sum() + act.at_lo.sum())} active bounds, "
                  f"{int(over.sum() + under.sum())} violated")
@@ -336,7 +336,7 @@ class _Polisher:
         return self._release_wrong_signs(act, lam, r, grad, rnd)
 
     def _add_violated_inequalities(self, act: _ActiveSet, z: Array, rnd: int) -> bool:
-        nlp, tol = self.nlp, 1e-2 * self.st.constraint_tol
+        nlp, tol = self.nlp, 1e-2 * self.settings.constraint_tol
         xx, uu, _ = self.unpack(z)
         viol_g, viol_c = np.zeros_like(act.g), np.zeros_like(act.c)
         if nlp.state_ineq is not None:
@@ -367,7 +367,7 @@ class _Polisher:
         if wrong_g.any() or wrong_c.any():  # the inequalities first
             act.g &= ~wrong_g
             act.c &= ~wrong_c
-        elif rnd < self.st.polish_rounds // 3:  # all wrong bounds in the first rounds ...
+        elif rnd < self.settings.polish_rounds // 3:  # all wrong bounds in the first rounds ...
             act.at_hi &= ~wrong_hi
             act.at_lo &= ~wrong_lo
         else:  # ... then the most wrong-signed one at a time (that avoids cycling)

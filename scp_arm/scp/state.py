@@ -29,12 +29,12 @@ class Run:
     radius, the filter, the last QP's multipliers, the QP variants and the bookkeeping."""
 
     nlp: NLP
-    st: SCPSettings  # resolved by SCPSettings.for_problem
-    w: Weights
+    settings: SCPSettings  # resolved by SCPSettings.for_problem
+    weights: Weights
     x: Array
     u: Array
     p: Array
-    ev: Evaluation
+    evaluation: Evaluation
     eta: float  # trust radius (scaled ∞-norm)
     prox_w: float  # proximal weight (0 unless the cost is flat)
     prox_min: float  # the proximal continuation lowers prox_w down to this
@@ -65,7 +65,7 @@ class Run:
 
     @property
     def scale(self) -> Array:
-        return self.w.scale
+        return self.weights.scale
 
     @property
     def zbar(self) -> Array:
@@ -74,13 +74,13 @@ class Run:
     @property
     def scale_eps(self) -> Array:
         """Forward-difference steps of the curvature model per component of (x_k, u_k, p)."""
-        return self.component_scale * self.st.hessian_eps
+        return self.component_scale * self.settings.hessian_eps
 
     def theta(self, ev: Evaluation) -> float:
-        return ev.theta(self.w.nu_weight)
+        return ev.theta(self.weights.nu_weight)
 
     def say(self, msg: str) -> None:
-        if self.st.verbose and self.log is not None:
+        if self.settings.verbose and self.log is not None:
             self.log(msg)
 
     def tick(self, key: str, t0: float) -> None:
@@ -97,7 +97,7 @@ class Run:
         """The QP variant ``kind``, built on first use with the SCvx QP's proximal diagonal."""
         if kind not in self.qps:
             t0 = time.perf_counter()
-            v = SubQP(self.nlp, self.st, virtual=False, trust=kind == "no_virtual")
+            v = SubQP(self.nlp, self.settings, virtual=False, trust=kind == "no_virtual")
             v.prox = self.qp.prox
             self.qps[kind] = v
             self.tick("qp_build", t0)

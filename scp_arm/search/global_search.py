@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..executors import Dynamic, run_tasks, workers
+from ..executors import RollingTasks, run_tasks, workers
 from ..methods.guesses import Guess, probe_guesses, starting_guesses
 from ..methods.local_solve import capped, solve_local
 from ..problem.arm import Array
@@ -133,10 +133,10 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
     screened; starts; seconds until the screen was done)."""
     t0 = time.perf_counter()
     grids, n_starts = _screen_tasks(problem, starts, st)
-    run = Dynamic(executor)
-    chunk_of = {run.submit(_run_screen, t): (k, i) for k, tasks in enumerate(grids) for i, t in enumerate(tasks)}
+    pool = RollingTasks(executor)
+    chunk_of = {pool.submit(_run_screen, t): (k, i) for k, tasks in enumerate(grids) for i, t in enumerate(tasks)}
     default = starting_guesses(problem, limit=1)[0]
-    default_key = run.submit(_run, _Task(solve_local, problem, default))
+    default_key = pool.submit(_run, _Task(solve_local, problem, default))
     chunks: list[list[list[Screened] | None]] = [[None] * len(tasks) for tasks in grids]
     refined: dict[int, tuple[int, int, int, Guess]] = {}  # key: (grid, rank, variant, guess)
     variants = [(explore_local, "")] + ([(exact_local, " (exact Hessian)")] if exact_local is not None else [])
@@ -149,8 +149,8 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
     bar = progress_bar(len(chunk_of) + 1 + len(grids) * (st.refine + twins * (len(variants) - 1)), "searching",
                        "task", enabled=st.progress)
     try:
-        while run.busy:
-            for key, out in run.finished():
+        while pool.busy:
+            for key, out in pool.finished():
                 bar.update(1)
                 if key not in chunk_of:
                     results[key] = out
@@ -166,7 +166,7 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
                             if v and picks is not None and rank >= picks:
                                 continue
                             gv = replace(g, name=g.name + suffix) if suffix else g
-                            refined[run.submit(_run, _Task(local, problem, gv))] = (next_grid, rank, v, gv)
+                            refined[pool.submit(_run, _Task(local, problem, gv))] = (next_grid, rank, v, gv)
                     next_grid += 1
     finally:
         bar.close()
@@ -295,7 +295,7 @@ def resolve_candidates(finals: Sequence[tuple[str, Result]], st: SearchSettings)
 def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None = None,
            settings: SearchSettings | None = None, executor: Any = None,
            exact_local: SolveLocal | None = None, probe_local: Callable[[int], SolveLocal] | None = None,
-           resolve: tuple[Problem, SolveLocal] | None = None) -> Result:
+           resolve: tuple[Problem, SolveLocal] | None = None, log: Callable[[str], None] | None = None) -> Result:
     """The best of up to ``starts`` starts (None: all), see the module docstring. ``solve_local``
     solves the default start; ``explore_local`` the refined and other starts (with
     ``explore_iterations`` convex solves at most); ``exact_local`` the same on the exact Hessian
@@ -304,8 +304,10 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
     the unscreened stage's probes (None: no probes). ``resolve`` (the problem at its own accuracy,
     its local solve): ``problem`` is then the exploring one (a looser ``flow_tol``), and the
     candidates of :func:`resolve_candidates` are solved again on the resolved problem from their
-    explored answers; the best resolved one is returned and the local optima are the resolved ones."""
+    explored answers; the best resolved one is returned and the local optima are the resolved ones.
+    ``log`` receives one line per stage and per start as each stage ends (None: silent)."""
     st = settings or SearchSettings()
+    say = _Log(log)
     t0 = time.perf_counter()
     screened: list[Screened] = []
     with workers(executor, st.jobs) as ex:  # one set of worker processes for every task
@@ -313,6 +315,9 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             twice = exact_local if st.refine_exact else None
             finals, screened, n_starts, t_screen = _screen_and_refine(problem, solve_local, explore_local, twice,
                                                                       starts, ex, st)
+            say(f"screened {len(screened)} starts on spline grids M = {', '.join(map(str, st.screen_intervals))} "
+                f"({t_screen:.2f} s); the default start and {len(finals) - 1} picks refined by SCP:")
+            say.starts(finals)
         else:
             todo = starting_guesses(problem, limit=starts)
             tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
@@ -323,18 +328,27 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
                 bar.close()
             finals = [(g.name, r) for g, r in zip(todo, fine)]
             n_starts, t_screen = len(todo), 0.0
+            say(f"{len(finals)} starts solved by SCP:")
+            say.starts(finals)
         probed: list[tuple[str, Result]] = []  # probes that did not converge: records only
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
                 and (gap := flow_gap(problem, best)) > st.unresolved_flow):
             raw_local = exact_local if exact_local is not None and st.unscreened_exact else explore_local
             probe = probe_local if gap > st.probe_flow else None
             # a caller's cap on the starts holds for the probes too: no random guesses of their own
-            pst = st if starts is None else replace(st, probe_random=0)
-            more, probed, n_extra = _unscreened_stage(problem, screened, raw_local, probe, best.objective, ex, pst)
+            probe_settings = st if starts is None else replace(st, probe_random=0)
+            more, probed, n_extra = _unscreened_stage(problem, screened, raw_local, probe, best.objective, ex,
+                                                      probe_settings)
+            say(f"the best optimum's flow gap {gap:.2g} > {st.unresolved_flow:g}: {n_extra} unscreened starts "
+                f"({len(probed)} probes stopped early), solved in full:")
+            say.starts(more)
             finals += more
             n_starts += n_extra
         if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
-            finals += [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
+            resumed = [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
+            say(f"{len(resumed)} runs out of convex solves resumed:")
+            say.starts(resumed)
+            finals += resumed
         explored = finals
         if resolve is not None:  # the candidates that can win, resolved to the problem's own accuracy
             candidates = resolve_candidates(finals, st)
@@ -342,6 +356,8 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
                        for name, r in candidates]
             final_problem, resolve_local = resolve
             finals = [(g.name, r) for g, r in zip(guesses, _explore(final_problem, resolve_local, guesses, ex, st))]
+            say(f"{len(finals)} candidates resolved to flow_tol {final_problem.flow_tol:g}:")
+            say.starts(finals)
             if not any(r.status is Status.OPTIMAL for _, r in finals):  # nothing resolved: say so, keep the rest
                 finals = finals or explored
     optima = distinct_optima(finals, st)
@@ -356,6 +372,8 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
     if best.status is Status.OPTIMAL and not optimality.startswith("global"):
         optimality = f"local (best of {n_starts} starts)" if n_starts > 1 else "local (one start)"
     elapsed = time.perf_counter() - t0
+    say(f"best: {best.status.value}, {say.value(best)} from {_winner(finals, best)} "
+        f"({best.iterations} convex solves of its own), {len(optima)} distinct optima, {elapsed:.2f} s")
     return replace(best, starts=records, local_optima=tuple(optima), optimality=optimality,
                    iterations=sum(r.iterations for _, r in (finals + probed if resolve is None
                                                              else finals + explored + probed)),
@@ -364,12 +382,13 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
 
 
 def run_search(problem: Problem, scp_settings: SCPSettings, settings: SearchSettings, starts: int | None = None,
-               executor: Any = None) -> Result:
+               executor: Any = None, log: Callable[[str], None] | None = None) -> Result:
     """:func:`search` with its local solves made from the engine's ``scp_settings``: the default
     start and the resolving solves as given (on Clarabel unless a backend is named), the exploring
     ones capped at ``explore_iterations`` convex solves on ``explore_flow_tol``, their exact-Hessian
     twins and the probes' capped runs (see ``docs/search.md``). Not verified in continuous time:
-    the caller verifies the answer."""
+    the caller verifies the answer. ``log``: the search's lines (:func:`search`) when
+    ``scp_settings.verbose`` is set."""
     st = settings
     # the search's local solves on Clarabel unless the caller names a backend: on 240 seeded moves
     # PIQP's refinements reached a worse optimum on 5 (hard moves whose refinements end at the
@@ -391,4 +410,33 @@ def run_search(problem: Problem, scp_settings: SCPSettings, settings: SearchSett
         resolve = (problem, local)
     cap = partial(capped, rounds=st.explore_rounds, retry=retry, safety=st.explore_safety)
     return search(explored, local, explore, starts, st, executor,
-                  exact_local=cap(exact, exploring.max_iterations), probe_local=partial(cap, exact), resolve=resolve)
+                  exact_local=cap(exact, exploring.max_iterations), probe_local=partial(cap, exact), resolve=resolve,
+                  log=log if scp_settings.verbose else None)
+
+
+class _Log:
+    """The search's lines for ``--verbose``: one per stage, one per start (``search: `` first)."""
+
+    def __init__(self, log: Callable[[str], None] | None) -> None:
+        self.log = log
+
+    def __call__(self, line: str) -> None:
+        if self.log is not None:
+            self.log(f"search: {line}")
+
+    @staticmethod
+    def value(r: Result) -> str:
+        if r.status is not Status.OPTIMAL:
+            return f"J at its last iterate {r.objective:.8g}" if math.isfinite(r.objective) else "no objective"
+        return f"T = {r.T:.10g} s" if r.problem.free_time else f"J = {r.objective:.10g}"
+
+    def starts(self, runs: Sequence[tuple[str, Result]]) -> None:
+        if self.log is None:
+            return
+        for name, r in runs:
+            self.log(f"search:   {name}: {r.status.value}, {self.value(r)}, {r.iterations} convex solves")
+
+
+def _winner(finals: Sequence[tuple[str, Result]], best: Result) -> str:
+    """The name of the start whose run is ``best``."""
+    return next((name for name, r in finals if r is best), "?")

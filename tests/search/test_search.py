@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import re
+
 import numpy as np
 import pytest
 
@@ -120,10 +123,10 @@ def _square(x: int) -> int:
 def test_dynamic_collects_tasks_submitted_while_others_run(threads):
     from concurrent.futures import ThreadPoolExecutor
 
-    from scp_arm.executors import Dynamic
+    from scp_arm.executors import RollingTasks
 
     pool = ThreadPoolExecutor(threads) if threads else None
-    run = Dynamic(pool)
+    run = RollingTasks(pool)
     assert [run.submit(_square, i) for i in range(3)] == [0, 1, 2]
     got: dict[int, int] = {}
     while run.busy:
@@ -463,3 +466,39 @@ def test_probing_the_raw_guesses_finds_what_the_screen_ranks_last():
     assert found.optimality == "local (best of 211 starts)"  # 121 screened, 90 more random ones probed
     before = solve(PROBED, verify_continuous=False, search_settings=SearchSettings(probe_stages=()))
     assert before.objective == pytest.approx(12.606215229, rel=1e-8)
+
+
+@pytest.mark.parametrize(("field", "value", "allowed"), [
+    ("refine", -1, "integer >= 0"), ("jobs", 0, "integer >= 1, or None"), ("explore_safety", 1.5, "<= 1"),
+    ("screen_intervals", (2, 32), "spline grids M >= 4"), ("probe_stages", ((10,),), "pairs"),
+    ("same_path", math.nan, "number >= 0"), ("progress", "yes", "True or False or None"),
+    ("explore_flow_tol", 0.0, "> 0"), ("refine_exact", 1, "True or False"),
+])
+def test_search_settings_refuse_a_bad_field_by_name(field, value, allowed):
+    from scp_arm.search.settings import SearchSettings
+
+    with pytest.raises(InvalidParameterError, match=rf"{field} = .* is invalid: .*{re.escape(allowed)}"):
+        SearchSettings(**{field: value})
+
+
+def test_search_settings_accept_their_documented_off_switches():
+    from scp_arm.search.settings import SearchSettings
+
+    st = SearchSettings(screen_intervals=(), probe_stages=(), unresolved_flow=math.inf, refine_exact_picks=None,
+                        unscreened=0, resume=0, jobs=None, progress=None)
+    assert st.screen_intervals == () and st.unresolved_flow == math.inf
+
+
+def test_verbose_reports_the_search_stage_by_stage():
+    # --verbose on the search path: a line per stage and per start, and the winner, in order
+    from scp_arm import SCPSettings
+    from scp_arm.search.settings import SearchSettings
+
+    lines: list[str] = []
+    r = solve(preset("torque", N=20), scp_settings=SCPSettings(verbose=True), log=lines.append,
+              search_settings=SearchSettings(jobs=1))
+    search = [ln for ln in lines if ln.startswith("search: ")]
+    assert search[0].startswith("search: screened ") and search[-1].startswith("search: best: optimal, J = ")
+    assert f"J = {r.objective:.10g}" in search[-1] and f"{len(r.local_optima)} distinct optima" in search[-1]
+    runs = [ln for ln in search if ln.startswith("search:   ")]
+    assert runs[0].startswith("search:   direct: ") and len(runs) >= len(r.local_solves)
