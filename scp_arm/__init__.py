@@ -21,6 +21,8 @@ from .problem.arm import Arm, IKResult, IKSolution
 from .problem.definition import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem
 from .problem.presets import preset
 from .problem.state_space import AccelModel, TorqueModel
+from .results.closed_loop import Simulation, simulate
+from .results.json_io import load
 from .results.result import (
     Branch,
     Certificate,
@@ -31,6 +33,7 @@ from .results.result import (
     Status,
     Verification,
 )
+from .results.tracking import TrackingController
 from .scp import SCPSettings
 from .solve import solve, solve_accel, solve_ee_pose, solve_time, solve_torque
 
@@ -73,13 +76,17 @@ __all__ = [
     "Result",
     "SCPSettings",
     "ScpArmError",
+    "Simulation",
     "StartRecord",
     "Status",
     "TorqueModel",
+    "TrackingController",
     "UnsupportedProblemError",
     "Verification",
+    "load",
     "pareto_front",
     "preset",
+    "simulate",
     "solve",
     "solve_accel",
     "solve_ee_pose",

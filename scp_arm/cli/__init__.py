@@ -34,7 +34,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         command = {"solve": commands.solve_command, "report": commands.report_command,
                    "bench": commands.bench_command, "sweep": commands.sweep_command,
-                   "pareto": commands.pareto_command}[args.command]
+                   "pareto": commands.pareto_command, "track": commands.track_command}[args.command]
         return command(args)
     except ScpArmError as exc:
         print(f"scp-arm: error: {exc}", file=sys.stderr)

@@ -16,7 +16,7 @@ from typing import Any
 from ..errors import InvalidParameterError
 from ..problem.definition import ControlMode
 from ..results.result import Branch, LocalOptimum, Status
-from .exits import EXIT_CODES, EXIT_OK
+from .exits import EXIT_CODES, EXIT_OK, EXIT_SOLVER
 from .inputs import build_problem, check_counts, check_distinct, check_output, dask_client, read_guess, sweep_points
 from .parser import BenchRows
 
@@ -201,3 +201,92 @@ def report_command(args: argparse.Namespace) -> int:
     summary = build_report(args.out, N=args.N, gif=not args.no_gif, progress=bar, log=log)
     print(f"report written to {summary.out} ({len(summary.files)} files, {summary.seconds:.1f} s)")
     return EXIT_OK
+
+
+def track_command(args: argparse.Namespace) -> int:
+    """``scp-arm track``: the result's motion open loop and closed loop, in the named cases and the
+    random trials; exit 0 when every closed-loop run arrives within --tol, 3 otherwise."""
+    import json
+
+    from ..outputs.following import given_cases, random_cases, run_cases, table
+    from ..results.json_io import load
+
+    check_output("--json", args.json, figure=False)
+    check_output("--plot", args.plot, figure=True)
+    check_distinct({"--json": args.json, "--plot": args.plot})
+    check_counts(args)
+    masses = mass_errors(args.mass_error)
+    for flag, value in (("--x0-error", args.x0_error), ("--torque-noise", args.torque_noise), ("--tol", args.tol)):
+        if not (math.isfinite(value) and value >= 0.0) or (flag == "--tol" and value == 0.0):
+            raise InvalidParameterError(flag, value, "must be a finite number " +
+                                        ("> 0" if flag == "--tol" else ">= 0"))
+    if args.trials < 0:
+        raise InvalidParameterError("--trials", args.trials, "must be an integer >= 0")
+    result = load(args.result) if Path(args.result).is_file() else None
+    if result is None:
+        raise InvalidParameterError("RESULT.json", args.result, "is not a file: give a result JSON of scp-arm solve")
+    controller = result.tracking(Q=args.Q, R=args.R)
+    cases = given_cases(masses, args.x0_error, args.torque_noise, args.seed)
+    cases += random_cases(args.trials, masses, args.x0_error, args.torque_noise, args.seed)
+    outcomes = run_cases(result, controller, cases, jobs=args.jobs)
+    arrived = all(o.closed_loop.arrived(args.tol) for o in outcomes)
+    out = sys.stderr if args.json == "-" else sys.stdout
+    within = sum(o.closed_loop.arrived(args.tol) for o in outcomes)
+    print(f"track: {result.name}, N = {result.N}, J = {result.objective:.10g}: the closed loop ends within "
+          f"{args.tol:g} of the goal state in {within} of {len(outcomes)} runs"
+          f"{'' if arrived else ' (exit 3)'}", file=out)
+    print(table(outcomes, result.objective), file=out)
+    if args.json:
+        text = json.dumps(_track_json(args, result, controller, outcomes, arrived), indent=2, allow_nan=False)
+        if args.json == "-":
+            sys.stdout.write(text + "\n")
+        else:
+            from .._io import atomic_write_text
+
+            atomic_write_text(args.json, text + "\n")
+    if args.plot:
+        from ..outputs.plotting import plot_tracking, save_figure
+
+        shown = outcomes[1] if len(outcomes) > 1 and not outcomes[1].case.random else outcomes[0]
+        title = (f"{result.name}, {shown.case.name}:\nfinal error open loop {shown.open_loop.final_error:.2g}, "
+                 f"closed loop {shown.closed_loop.final_error:.2g} [rad, rad/s]")
+        save_figure(plot_tracking(result, shown.open_loop, shown.closed_loop, title=title), args.plot)
+    return EXIT_OK if arrived else EXIT_SOLVER
+
+
+def mass_errors(items: list[str]) -> dict[str, float]:
+    """--mass-error NAME=E, each once, NAME m1 or m2, E a number > -1."""
+    from ..outputs.following import MASSES
+
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in MASSES:
+            raise InvalidParameterError("--mass-error", item, f"takes NAME=E with NAME one of {', '.join(MASSES)}")
+        if name in out:
+            raise InvalidParameterError("--mass-error", name, "is given twice")
+        try:
+            e = float(value)
+        except ValueError:
+            raise InvalidParameterError("--mass-error", item, "takes a number after =") from None
+        if not (math.isfinite(e) and -1.0 < e < 10.0):
+            raise InvalidParameterError("--mass-error", item, "must be a relative error in (-1, 10)")
+        out[name] = e
+    return out
+
+
+def _track_json(args: argparse.Namespace, result: Any, controller: Any, outcomes: list[Any],
+                arrived: bool) -> dict[str, Any]:
+    from ..results.result import jsonable
+
+    def run(s: Any) -> dict[str, Any]:
+        return {"final_error": s.final_error, "max_deviation": s.max_deviation, "objective": s.objective,
+                "violations": s.violations, "saturated": s.saturated, "x": s.x, "u": s.u}
+
+    return jsonable({
+        "result": args.result, "problem": result.name, "N": result.N, "objective": result.objective,
+        "tol": args.tol, "arrived": arrived, "Q": controller.Q, "R": controller.R, "Qf": controller.Qf,
+        "cases": [{"name": o.case.name, "mass_error": dict(o.case.mass_error), "x0_error": o.case.x0_error,
+                   "torque_noise": o.case.torque_noise, "seed": o.case.seed, "random": o.case.random,
+                   "open_loop": run(o.open_loop), "closed_loop": run(o.closed_loop)} for o in outcomes]})

@@ -152,6 +152,33 @@ def build_parser() -> argparse.ArgumentParser:
                    help="torque: starts per point (default 1: continuation from the previous point)")
     g.add_argument("--jobs", type=int, metavar="J", help="worker processes for the starts")
     g.add_argument("--out", default="pareto", metavar="DIR", help="folder for pareto.md, pareto.csv, pareto.png")
+    tp = sub.add_parser("track", help="run a result's motion on the arm: open loop against the time-varying LQR "
+                        "along it, on the nominal arm and under perturbations")
+    tp.add_argument("result", metavar="RESULT.json", help="an optimal result of scp-arm solve (its --json output)")
+    g = tp.add_argument_group("perturbations")
+    g.add_argument("--mass-error", action="append", default=[], metavar="NAME=E",
+                   help="a relative mass error, m1 or m2 (m2=0.05: 5 %% heavier); repeat for both; random trials "
+                        "draw within ± it")
+    g.add_argument("--x0-error", type=float, default=0.0, metavar="RAD",
+                   help="start error added to both joint angles [rad] (random trials: within ± it; default 0)")
+    g.add_argument("--torque-noise", type=float, default=0.0, metavar="S",
+                   help="torque noise per interval, standard deviation × the largest nominal |u| of each joint "
+                        "(default 0)")
+    g.add_argument("--trials", type=int, default=0, metavar="K",
+                   help="random trials besides the nominal and the given case (default 0)")
+    g.add_argument("--seed", type=int, default=0, help="seed of the random trials and the noise (default 0)")
+    g = tp.add_argument_group("controller and verdict")
+    g.add_argument("--Q", type=float, nargs=4, metavar=("QT1", "QT2", "QV1", "QV2"),
+                   help="state weights, diagonal [1/rad², 1/(rad/s)²] (default Bryson: 1/0.01², 1/0.1²)")
+    g.add_argument("--R", type=float, nargs=2, metavar=("R1", "R2"),
+                   help="control weights, diagonal [1/(N·m)² or 1/(rad/s²)²] (default 1/max|u_j|²)")
+    g.add_argument("--tol", type=float, default=0.05,
+                   help="exit 0 when every closed-loop run ends within this of the nominal end state "
+                        "[rad, rad/s] (default 0.05), 3 otherwise")
+    g.add_argument("--jobs", type=int, metavar="J", help="worker processes for the runs (default: all cores)")
+    g.add_argument("--json", metavar="FILE", help="write the runs as JSON ('-' for stdout)")
+    g.add_argument("--plot", metavar="FILE", help="write the nominal, open- and closed-loop paths and the "
+                   "controls of the given case (PNG, PDF, SVG)")
     bp = sub.add_parser("bench", help="time our solves against CasADi peers (IPOPT, SQP + qrqp, FATROP) on the same "
                                       "transcription")
     bp.add_argument("--N", type=int, nargs="+", default=None,

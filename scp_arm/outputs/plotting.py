@@ -24,6 +24,7 @@ __all__ = [
     "plot_convergence",
     "plot_pareto",
     "plot_sweep",
+    "plot_tracking",
     "plot_trajectory",
     "save_figure",
     "trajectory_panels",
@@ -300,4 +301,37 @@ def plot_bench(rows: list[Any], *, ax: Any = None) -> Figure:
         a.tick_params(labelsize=7)
     axes[0].legend(fontsize=7, loc="upper left")
     fig.suptitle("solve time against N (medians; > 1 in a title: we are faster)", fontsize=10)
+    return fig
+
+
+def plot_tracking(result: Result, open_loop: Any, closed_loop: Any, *, title: str | None = None,
+                  ax: Any = None) -> Figure:
+    """The motion run on the arm (:class:`~scp_arm.results.closed_loop.Simulation`\\ s): the joint
+    angles of the nominal motion (solid), open loop (dotted) and closed loop with the tracking
+    controller (dashed) [rad] against t [s], and the controls held over each interval, nominal
+    and closed loop (N·m or rad/s²). ``ax``: two stacked Axes."""
+    fig, (a_th, a_u) = _panels(ax, 2, (7.0, 5.2))
+    t = result.t
+    unit = _UNITS["tau"] if result.problem.control is ControlMode.TORQUE else _UNITS["ddtheta"]
+    usym = "tau" if result.problem.control is ControlMode.TORQUE else "ddtheta"
+    for i, col in enumerate(_JOINT_COLOURS):
+        a_th.plot(t, result.x[:, i], color=col, lw=1.6, label=f"{_sym('theta', i + 1)} nominal")
+        a_th.plot(t, open_loop.x[:, i], color=col, lw=1.0, ls=":", label=f"{_sym('theta', i + 1)} open loop")
+        a_th.plot(t, closed_loop.x[:, i], color=col, lw=1.2, ls="--", label=f"{_sym('theta', i + 1)} closed loop")
+        held = [np.append(u[:, i], u[-1, i]) for u in (result.u, closed_loop.u)]  # the last step to T
+        a_u.step(t, held[0], where="post", color=col, lw=1.6, label=f"{_sym(usym, i + 1)} nominal")
+        a_u.step(t, held[1], where="post", color=col, lw=1.0, ls="--", label=f"{_sym(usym, i + 1)} closed loop")
+    lo = min(float(np.min(result.x[:, :2])), float(np.min(closed_loop.x[:, :2])))
+    hi = max(float(np.max(result.x[:, :2])), float(np.max(closed_loop.x[:, :2])))
+    pad = 0.5 + 0.1 * (hi - lo)
+    a_th.set_ylim(lo - pad, hi + pad)  # the open loop leaves the plot: its final error is in the title
+    a_th.set_ylabel("joint angle [rad]")
+    a_th.legend(fontsize=7, ncol=2, loc="best")
+    a_th.grid(True, alpha=0.3)
+    a_u.set_ylabel(f"control [{unit}]")
+    a_u.set_xlabel("t [s]")
+    a_u.legend(fontsize=7, ncol=2, loc="best")
+    a_u.grid(True, alpha=0.3)
+    a_th.set_title(title or f"{result.name}: final error open loop {open_loop.final_error:.2g},\nclosed loop "
+                   f"{closed_loop.final_error:.2g} [rad, rad/s]", fontsize=9)
     return fig

@@ -25,6 +25,7 @@ from ..problem.presets import preset
 from ..results.result import Result, Status, jsonable
 from ..solve import solve
 from .convexity_verdicts import ConvexityVerdict, analyse
+from .following import ReportFollowing, following_numbers, measure_following, report_markdown
 from .report_figures import FEASIBLE_REGION, POSE_ANALYSIS, feasible_region_figure, pose_analysis_figure
 from .report_text import ReportFacts, markdown
 
@@ -32,6 +33,8 @@ __all__ = ["ReportSummary", "build_report"]
 
 #: the rows of the report: name → (problem, keyword arguments of solve)
 _Row = tuple[Problem, dict[str, object]]
+#: the figure of "Following the motion"
+FOLLOWING = "fig_following.png"
 _TRAJECTORY_FIGURES = {"accel": "fig_accel.png", "torque": "fig_torque.png", "torque-1": "fig_torque_straight.png",
                        "time": "fig_time.png",
                        "time-torque": "fig_time_torque.png", "ee-pose-relaxed": "fig_ee_relaxed.png"}
@@ -217,12 +220,17 @@ class _Lock:
 
 
 def _write(tmp: Path, results: dict[str, Result], verdicts: dict[str, ConvexityVerdict], elapsed: float,
-           figures: dict[str, str]) -> list[str]:
+           figures: dict[str, str], following: ReportFollowing | None = None) -> list[str]:
     facts = ReportFacts.measure(results, verdicts, elapsed)
-    (tmp / "report.md").write_text(markdown(facts, figures), encoding="utf-8")
+    text = markdown(facts, figures)
+    if following is not None:
+        text += "\n" + report_markdown(following, figures["following"])
+    (tmp / "report.md").write_text(text, encoding="utf-8")
     numbers = {k: {kk: vv for kk, vv in r.to_dict().items() if kk not in ("t", "x", "u", "history")}
                for k, r in results.items()}
     numbers["convexity"] = {k: v.to_dict() for k, v in verdicts.items()}
+    if following is not None:
+        numbers["following"] = following_numbers(following)
     (tmp / "results.json").write_text(json.dumps(jsonable(numbers), indent=1, allow_nan=False), encoding="utf-8")
     return ["report.md", "results.json"]
 
@@ -305,7 +313,7 @@ def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: fl
     tmp = Path(tempfile.mkdtemp(prefix=_debris_prefix(out), dir=out.parent))
     os.chmod(tmp, 0o755)
     (tmp / PARTIAL).touch()
-    bar = progress_bar(len(problems) + 2, "report", "step", enabled=progress)
+    bar = progress_bar(len(problems) + 3, "report", "step", enabled=progress)
     try:
         results: dict[str, Result] = {}
         for name, (problem, kwargs) in problems.items():
@@ -314,12 +322,28 @@ def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: fl
             results[name] = solve(problem, **kwargs)  # type: ignore[arg-type]
             bar.update(1)
         verdicts = {k: analyse(results[k].problem) for k in ("accel", "torque", "time", "ee-pose", "ee-pose-relaxed")}
+        following = None
+        if all(results[k].status is Status.OPTIMAL for k in ("torque", "torque-1")):
+            say("following the torque motions (time-varying LQR, random trials) ...")
+            bar.set_postfix_str("following the motions")
+            following = measure_following(results["torque"], results["torque-1"])
+        bar.update(1)
         say("drawing figures ...")
         bar.set_postfix_str("drawing figures")
         figures = _draw(tmp, results, gif)
+        if following is not None:
+            from .plotting import plot_tracking, save_figure
+
+            case = following.figure_case
+            save_figure(plot_tracking(following.best, case.open_loop, case.closed_loop,
+                                      title=f"the best torque motion, {case.case.name}:\nfinal error open loop "
+                                            f"{case.open_loop.final_error:.2g}, closed loop "
+                                            f"{case.closed_loop.final_error:.2g} [rad, rad/s]"), tmp / FOLLOWING)
+            figures["following"] = FOLLOWING
         bar.update(1)
         say("writing report.md ...")
-        files = list(figures.values()) + _write(tmp, results, verdicts, time.perf_counter() - t_start, figures)
+        files = list(figures.values()) + _write(tmp, results, verdicts, time.perf_counter() - t_start, figures,
+                                                following)
         files += _carry_bench(out, tmp)
         names = sorted({*files, *(p.name for p in tmp.iterdir() if p.name not in (MARKER, PARTIAL))})
         (tmp / MARKER).write_text("written by scp-arm report; the folder is replaced whole on the next run, and only "

@@ -225,6 +225,25 @@ class Result:
             raise InvalidParameterError("result", self.status.value, "has no trajectory to sample")
         return interpolant(self.problem, self.x, self.u, self.T)
 
+    def tracking(self, Q: Any = None, R: Any = None, Qf: Any = None) -> Any:
+        """The time-varying LQR that makes the arm follow this motion
+        (:class:`~scp_arm.results.tracking.TrackingController`: gains ``K`` ``(N, 2, 4)``, the control
+        u_k − K_k (x − x_k) held over interval k), from the transcription's exact Jacobians on this
+        result's grid. ``Q`` ``(4, 4)`` [1/rad², 1/(rad/s)²], ``R`` ``(2, 2)`` [1/(N·m)²] or
+        [1/(rad/s²)²], ``Qf`` ``(4, 4)``: matrices, diagonals or scalars; None: Bryson's rule
+        (:func:`~scp_arm.results.tracking.default_weights`). Only for an optimal joint-space
+        result; raises :class:`~scp_arm.errors.InvalidParameterError` otherwise or for bad weights.
+        Run it with :func:`scp_arm.simulate`."""
+        from .tracking import tvlqr
+
+        if self.status is not Status.OPTIMAL:
+            raise InvalidParameterError("result", self.status.value, "must be optimal to be tracked (a motion "
+                                        "that is not a verified optimum is not worth following)")
+        if not self.problem.joint_space:
+            raise InvalidParameterError("result", self.problem.name, "must be a joint-space problem's (a pose "
+                                        "problem's answer: track the result of its best branch)")
+        return tvlqr(self.problem, self.x, self.u, self.T, Q, R, Qf)
+
     def summary(self) -> str:
         """One line: status, objective, grid, effort, the verification's figures, the certificate."""
         if self.status is Status.INFEASIBLE and not np.all(np.isfinite(self.x)):

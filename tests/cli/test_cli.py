@@ -170,6 +170,12 @@ def test_report_command_regenerates_the_folder(tmp_path, capsys):
     assert data["ee-pose"]["status"] == "infeasible" and data["accel"]["status"] == "optimal"
     assert data["convexity"]["accel"]["convex"] is True and data["convexity"]["torque"]["convex"] is False
     assert not any(p.name.startswith(".rep.scp-arm-") for p in tmp_path.iterdir())  # no temporary folder left
+    # following the motion (issue 35): the five cases, the 100 trials of both motions, the figure
+    assert "## Following the motion" in text and "![the best motion" in text and "fig_following.png" in names
+    follow = data["following"]
+    assert [c["case"] for c in follow["named"]][:2] == ["nominal", "start 0.01 rad off in both joints"]
+    assert len(follow["trials_best"]) == len(follow["trials_straight"]) == 100
+    assert follow["named"][0]["closed_loop_final_error"] < 1e-6 < follow["named"][1]["open_loop_final_error"]
 
 
 

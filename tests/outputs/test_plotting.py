@@ -47,12 +47,14 @@ def test_every_plot_function_draws_into_given_axes():
 
     import scp_arm.outputs.plotting as pl
     import scp_arm.outputs.workspace_plots as ws
-    from scp_arm import Arm, preset, solve
+    from scp_arm import Arm, preset, simulate, solve
     from scp_arm.outputs.bench import BenchRow
     from scp_arm.outputs.pareto import pareto_front
     from scp_arm.problem.definition import Constraints
 
     r = solve(preset("torque", N=20), starts=1)
+    off = r.x[0] + [0.01, 0, 0, 0]
+    sim_open, sim_closed = simulate(r, x0=off), simulate(r, r.tracking(), x0=off)
     front = pareto_front(preset("accel", N=20, constraints=Constraints(amax=(10.0, 10.0))), points=3)
     rows = [{"vary_T": 2.0, "status": "optimal", "objective": r.objective,
              "problem": '{"objective": "energy"}'}]
@@ -66,6 +68,7 @@ def test_every_plot_function_draws_into_given_axes():
         "plot_sweep": (lambda ax: pl.plot_sweep(rows, ["T"], ax=ax), 1),
         "plot_pareto": (lambda ax: pl.plot_pareto(front, ax=ax), 1),
         "plot_bench": (lambda ax: pl.plot_bench(bench, ax=ax), 2),
+            "plot_tracking": (lambda ax: pl.plot_tracking(r, sim_open, sim_closed, ax=ax), 2),
     }
     public = {n for m in (pl, ws) for n, f in inspect.getmembers(m, inspect.isfunction)
               if n.startswith("plot_") and f.__module__ == m.__name__}
