@@ -281,7 +281,8 @@ def _track_json(args: argparse.Namespace, result: Any, controller: Any, outcomes
     from ..results.result import jsonable
 
     def run(s: Any) -> dict[str, Any]:
-        return {"final_error": s.final_error, "max_deviation": s.max_deviation, "objective": s.objective,
+        return {"final_error": s.final_error, "final_angle_error": s.final_angle_error,
+                "max_deviation": s.max_deviation, "objective": s.objective,
                 "violations": s.violations, "saturated": s.saturated, "x": s.x, "u": s.u}
 
     return jsonable({

@@ -107,13 +107,14 @@ def _worst_limit(s: Simulation) -> str:
 def table(outcomes: list[Outcome], nominal_objective: float) -> str:
     """A Markdown table: per named case the open- and closed-loop final errors [rad, rad/s], J and
     the limits along the way; the random trials summarised by their distribution."""
-    lines = ["| case | open loop: final error | closed loop: final error | J closed loop (nominal "
+    lines = ["| case | open loop: final error | closed loop: final error (angles) | J closed loop (nominal "
              f"{nominal_objective:.5g}) | limits along the way (closed loop) |", "|---|---|---|---|---|"]
     for o in outcomes:
         if o.case.random:
             continue
-        lines.append(f"| {o.case.name} | {o.open_loop.final_error:.3g} | {o.closed_loop.final_error:.3g} | "
-                     f"{o.closed_loop.objective:.5g} | {_worst_limit(o.closed_loop)} |")
+        lines.append(f"| {o.case.name} | {o.open_loop.final_error:.3g} | {o.closed_loop.final_error:.3g} "
+                     f"({o.closed_loop.final_angle_error:.3g}) | {o.closed_loop.objective:.5g} | "
+                     f"{_worst_limit(o.closed_loop)} |")
     for row in summary_rows(outcomes, nominal_objective):
         lines.append(row)
     return "\n".join(lines)
@@ -128,9 +129,10 @@ def summary_rows(outcomes: list[Outcome], nominal_objective: float) -> list[str]
     ol = np.array([o.open_loop.final_error for o in rnd])
     cl = np.array([o.closed_loop.final_error for o in rnd])
     j = np.array([o.closed_loop.objective for o in rnd])
+    angles = np.array([o.closed_loop.final_angle_error for o in rnd])
     worst = max((max(o.closed_loop.violations.values(), default=0.0) for o in rnd), default=0.0)
     return [f"| {len(rnd)} random trials: median / max | {np.median(ol):.3g} / {np.max(ol):.3g} | "
-            f"{np.median(cl):.3g} / {np.max(cl):.3g} | {np.median(j):.5g} / {np.max(j):.5g} | "
+            f"{np.median(cl):.3g} / {np.max(cl):.3g} ({np.max(angles):.3g}) | {np.median(j):.5g} / {np.max(j):.5g} | "
             f"{'held' if worst <= 1e-9 else f'{worst:.2g}'} |"]
 
 
@@ -144,7 +146,8 @@ def distribution(outcomes: list[Outcome]) -> dict[str, float]:
     nominal = next((o for o in outcomes if o.case.name == "nominal"), None)
     j0 = nominal.closed_loop.objective if nominal is not None else math.nan
     return {"trials": len(rnd), "median": float(np.median(cl)), "p95": float(np.percentile(cl, 95)),
-            "max": float(np.max(cl)), "J_ratio_max": float(max(o.closed_loop.objective for o in rnd) / j0)}
+            "max": float(np.max(cl)), "max_angle": float(max(o.closed_loop.final_angle_error for o in rnd)),
+            "J_ratio_max": float(max(o.closed_loop.objective for o in rnd) / j0)}
 
 
 #: the report's named cases on the best motion: (name, mass errors, start error [rad])
@@ -186,7 +189,8 @@ def measure_following(best: Result, straight: Result, jobs: int | None = None) -
                            straight_runs[1:], time.perf_counter() - t0)
 
 
-_TRIALS_HEAD = ("| motion | open loop: final error median / max | closed loop: median / 95 % / max | within 0.05 | "
+_TRIALS_HEAD = ("| motion | open loop: final error median / max | closed loop: median / 95 % / max (angles: max) | "
+                "within 0.05 | "
                 "J closed loop median / max |\n|---|---|---|---|---|")
 
 
@@ -194,15 +198,17 @@ def report_markdown(f: ReportFollowing, figure: str) -> str:
     """The report's section "Following the motion"."""
     count, masses, x0, noise, seed = REPORT_TRIALS
     c = f.best.tracking()
-    rows = [f"| {o.case.name} | {o.open_loop.final_error:.3g} | {o.closed_loop.final_error:.3g} | "
-            f"{o.closed_loop.objective:.5g} | {_worst_limit(o.closed_loop)} |" for o in f.named]
+    rows = [f"| {o.case.name} | {o.open_loop.final_error:.3g} | {o.closed_loop.final_error:.3g} "
+            f"({o.closed_loop.final_angle_error:.3g}) | {o.closed_loop.objective:.5g} | {_worst_limit(o.closed_loop)} |"
+            for o in f.named]
 
     def dist(runs: list[Outcome], r: Result, label: str) -> str:
         cl = np.array([o.closed_loop.final_error for o in runs])
         ol = np.array([o.open_loop.final_error for o in runs])
         j = np.array([o.closed_loop.objective for o in runs])
+        angles = np.array([o.closed_loop.final_angle_error for o in runs])
         return (f"| {label} (J = {r.objective:.6g}) | {np.median(ol):.3g} / {np.max(ol):.3g} | "
-                f"{np.median(cl):.3g} / {np.percentile(cl, 95):.3g} / {np.max(cl):.3g} | "
+                f"{np.median(cl):.3g} / {np.percentile(cl, 95):.3g} / {np.max(cl):.3g} ({np.max(angles):.3g}) | "
                 f"{int(np.sum(cl <= 0.05))} of {len(runs)} | {np.median(j):.5g} / {np.max(j):.5g} |")
 
     return f"""## Following the motion
@@ -212,11 +218,11 @@ Each row runs the held torques on the arm (the exact flow, DOP853, rtol 1e-12), 
 the time-varying LQR along the motion (`result.tracking()`: the Riccati recursion on the
 transcription's own exact Jacobians; default weights by Bryson's rule: Q = diag(1/{0.01:g}², 1/{0.01:g}²,
 1/{0.1:g}², 1/{0.1:g}²), R = diag(1/max|τ_j|²) = diag({c.R[0, 0]:.3g}, {c.R[1, 1]:.3g}) 1/(N·m)², Q_f = 10 Q;
-`u = u_k − K_k (x(t_k) − x_k)` held over interval k). Final error: max |x(T) − x_N| [rad, rad/s];
-limits: the largest θ2-limit or ground violation along the closed-loop flow (8 points per interval;
-"held": none). Best motion: J = {f.best.objective:.10g}, N = {f.best.N}.
+`u = u_k − K_k (x(t_k) − x_k)` held over interval k). Final error: max |x(T) − x_N| [rad, rad/s] (in
+brackets: over the angles alone [rad]); limits: the largest θ2-limit or ground violation along the
+closed-loop flow (8 points per interval; "held": none). Best motion: J = {f.best.objective:.10g}, N = {f.best.N}.
 
-| case | open loop: final error | closed loop: final error | J closed loop | limits along the way |
+| case | open loop: final error | closed loop: final error (angles) | J closed loop | limits along the way |
 |---|---|---|---|---|
 {chr(10).join(rows)}
 
@@ -242,7 +248,9 @@ def following_numbers(f: ReportFollowing) -> dict[str, Any]:
     def run(o: Outcome) -> dict[str, Any]:
         return {"case": o.case.name, "mass_error": dict(o.case.mass_error), "x0_error": list(o.case.x0_error),
                 "torque_noise": o.case.torque_noise, "open_loop_final_error": o.open_loop.final_error,
-                "closed_loop_final_error": o.closed_loop.final_error, "closed_loop_J": o.closed_loop.objective,
+                "closed_loop_final_error": o.closed_loop.final_error,
+                "closed_loop_final_angle_error": o.closed_loop.final_angle_error,
+                "closed_loop_J": o.closed_loop.objective,
                 "closed_loop_violations": o.closed_loop.violations}
 
     return {"best_J": f.best.objective, "straight_J": f.straight.objective, "named": [run(o) for o in f.named],

@@ -34,10 +34,11 @@ SAMPLES_PER_INTERVAL = 8
 class Simulation:
     """A simulated run: node times ``t`` ``(N+1,)`` [s], states ``x`` ``(N+1, 4)`` at the nodes,
     the applied controls ``u`` ``(N, 2)`` (after noise and saturation), ``final_error`` =
-    max |x(T) − x_N| [rad, rad/s] against the nominal end, ``max_deviation`` = the largest such
-    error at any node, ``objective`` J = (1/N) Σ‖u_k‖² of the applied controls, ``violations``
-    the largest violation of each of the problem's path limits along the flow (θ2, ground; 0:
-    held), ``saturated`` the fraction of interval-joint controls that hit a limit."""
+    max |x(T) − x_N| [rad, rad/s] against the nominal end (``final_angle_error`` the same over the
+    two angles alone [rad]), ``max_deviation`` = the largest such error at any node,
+    ``objective`` J = (1/N) Σ‖u_k‖² of the applied controls, ``violations`` the largest violation
+    of each of the problem's path limits along the flow (θ2, ground; 0: held), ``saturated`` the
+    fraction of interval-joint controls that hit a limit."""
 
     t: Array
     x: Array
@@ -45,6 +46,7 @@ class Simulation:
     final_error: float
     max_deviation: float
     objective: float
+    final_angle_error: float = float("nan")
     violations: dict[str, float] = field(default_factory=dict)
     saturated: float = 0.0
     closed_loop: bool = False
@@ -124,4 +126,6 @@ def simulate(result: Result, controller: TrackingController | None = None, *, ar
     return Simulation(result.t.copy(), xs, us, final_error=float(err[-1]) if np.isfinite(err[-1]) else np.inf,
                       max_deviation=float(np.max(err)) if np.all(np.isfinite(err)) else np.inf,
                       objective=float(np.sum(us * us) / n), violations=violations,
-                      saturated=clipped / (2 * n), closed_loop=controller is not None)
+                      saturated=clipped / (2 * n), closed_loop=controller is not None,
+                      final_angle_error=float(np.max(np.abs(xs[-1, :2] - result.x[-1, :2])))
+                      if np.all(np.isfinite(xs[-1])) else np.inf)

@@ -85,6 +85,10 @@ def test_open_loop_on_the_nominal_arm_reproduces_the_verifications_drift(torque2
                       atol=1e-14).y[:, -1]
         ref.append(x)
     drift = np.max(np.abs(np.array(ref) - torque20.x), axis=1)
+    # its first interval is the exact flow from node 0: the verification's flow defect of that interval
+    assert drift[1] <= v.max_flow_defect * (1 + 1e-6)
+    assert float(np.max(np.abs(run.x[1] - torque20.x[1]))) == pytest.approx(drift[1], rel=1e-6, abs=1e-12)
+    assert run.final_angle_error <= run.final_error
     assert run.max_deviation == pytest.approx(np.max(drift), rel=1e-4)
     assert run.final_error == pytest.approx(drift[-1], rel=1e-4)
     assert run.max_deviation == pytest.approx(v.open_loop_drift, rel=1e-2)
