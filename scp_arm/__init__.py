@@ -16,7 +16,7 @@ convex programming. The package is built in wings, each importing only those bel
 
 from typing import TYPE_CHECKING, Any
 
-from .errors import InvalidParameterError, ScpArmError, UnsupportedProblemError
+from .errors import AccuracyWarning, InvalidParameterError, MissingDependencyError, ScpArmError, UnsupportedProblemError
 from .problem.arm import Arm, IKResult, IKSolution
 from .problem.definition import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem
 from .problem.presets import preset
@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from .outputs.pareto import ParetoFront, pareto_front
     from .outputs.sweep import solve_many
 
-#: names whose modules load on first use (a solve needs neither: start-up time, issue 11)
+#: names whose modules load on first use (a solve needs neither: start-up time)
 _LAZY = {"ParetoFront": "outputs.pareto", "pareto_front": "outputs.pareto", "solve_many": "outputs.sweep"}
 
 
@@ -58,6 +58,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AccelModel",
+    "AccuracyWarning",
     "Arm",
     "Branch",
     "Certificate",
@@ -69,6 +70,7 @@ __all__ = [
     "InvalidParameterError",
     "IterationRecord",
     "JointBC",
+    "MissingDependencyError",
     "Objective",
     "ParetoFront",
     "PoseBC",

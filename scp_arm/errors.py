@@ -36,6 +36,24 @@ class UnsupportedProblemError(ScpArmError):
     """The problem is well posed but no solver of this version handles it."""
 
 
+class MissingDependencyError(ScpArmError, ImportError):
+    """An optional dependency a command needs is not installed; the message says what to install,
+    e.g. ``scp-arm bench needs CasADi: pip install 'scp_arm[bench]'``."""
+
+    def __init__(self, what: str, package: str, extra: str) -> None:
+        self.what, self.package, self.extra = what, package, extra
+        super().__init__(f"{what} needs {package}: pip install 'scp_arm[{extra}]'")
+
+    def __reduce__(self) -> tuple[Any, tuple[str, str, str]]:
+        return (type(self), (self.what, self.package, self.extra))
+
+
+class AccuracyWarning(UserWarning):
+    """An optimal result that is not the arm's motion to the accuracy one would assume: a raw-grid
+    torque optimum whose exact flow misses its nodes, or whose open-loop run drifts far (filter it
+    with ``warnings.filterwarnings("ignore", category=AccuracyWarning)``)."""
+
+
 def _fmt(value: Any) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_fmt(v) for v in value) + "]"

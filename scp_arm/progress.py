@@ -1,5 +1,6 @@
-"""Progress on stderr for the long commands (report, bench, the global search, sweeps): a tqdm
-bar when stderr is a terminal (a plain ETA line without tqdm), nothing in CI or when piped."""
+"""Progress on stderr for the long commands (report, bench, the global search, sweeps, the Pareto
+front, ``solve_many``): a tqdm bar when stderr is a terminal (a plain ETA line if tqdm is missing),
+nothing in CI or when piped."""
 
 from __future__ import annotations
 
@@ -34,6 +35,9 @@ class _Line:
     def set_postfix_str(self, text: str) -> None:
         pass
 
+    def set_total(self, total: int) -> None:
+        self.total = total
+
     def close(self) -> None:
         sys.stderr.write("\n")
 
@@ -47,12 +51,15 @@ class _Null:
     def set_postfix_str(self, text: str) -> None:
         pass
 
+    def set_total(self, total: int) -> None:
+        pass
+
     def close(self) -> None:
         pass
 
 
 def progress_bar(total: int, desc: str, unit: str = "step", *, initial: int = 0, enabled: bool | None = None) -> Any:
-    """An object with ``update(k)``, ``set_postfix_str(text)`` and ``close()``: a tqdm bar on stderr
+    """An object with ``update(k)``, ``set_postfix_str(text)``, ``set_total(n)`` and ``close()``: a tqdm bar on stderr
     when ``enabled`` (None: :func:`interactive`), else one that shows nothing."""
     if not (interactive() if enabled is None else enabled):
         return _Null()
@@ -60,4 +67,24 @@ def progress_bar(total: int, desc: str, unit: str = "step", *, initial: int = 0,
         from tqdm import tqdm
     except ImportError:
         return _Line(total, initial, desc, unit)
-    return tqdm(total=total, initial=initial, desc=desc, unit=unit, leave=False, file=sys.stderr)
+    return _Bar(tqdm(total=total, initial=initial, desc=desc, unit=unit, leave=False, file=sys.stderr))
+
+
+class _Bar:
+    """A tqdm bar whose total can change as a task learns how much work it has (``set_total``)."""
+
+    def __init__(self, bar: Any) -> None:
+        self.bar = bar
+
+    def update(self, k: int = 1) -> None:
+        self.bar.update(k)
+
+    def set_postfix_str(self, text: str) -> None:
+        self.bar.set_postfix_str(text)
+
+    def set_total(self, total: int) -> None:
+        self.bar.total = total
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()

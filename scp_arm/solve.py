@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import partial
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .errors import InvalidParameterError
+from .errors import AccuracyWarning, InvalidParameterError
 from .executors import workers
 from .methods.guesses import Guess
 from .methods.local_solve import solve_local
@@ -25,7 +26,7 @@ from .problem.arm import Arm, Array
 from .problem.definition import Constraints, ControlMode, JointBC, PoseBC, Problem
 from .problem.presets import PresetName, preset
 from .results.result import Result, Status, start_record
-from .results.verify import flow_gate, verify
+from .results.verify import accuracy_warning, flow_gate, verify
 from .scp import SCPSettings
 
 if TYPE_CHECKING:
@@ -80,7 +81,8 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     under torque control every returned motion is resolved — each interval integrated by the RK4
     substeps its error estimate asks for, the grid in ``result.problem.substeps`` — and ``optimal``
     only when the exact flow from each node lands within ``flow_tol`` of the next; None solves the
-    raw grid of ``problem.substeps`` RK4 steps per interval. ``log`` receives one line per SCP iteration when
+    raw grid of ``problem.substeps`` RK4 steps per interval (an optimal raw-grid answer that is not
+    the arm's motion warns: :class:`~scp_arm.errors.AccuracyWarning`). ``log`` receives one line per SCP iteration when
     ``scp_settings.verbose`` is set (serial solves only). Raises
     :class:`~scp_arm.errors.InvalidParameterError` for bad arguments.
     """
@@ -101,7 +103,11 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     opts = _Options(starts, relaxation_first, solver, qp_settings, scp_settings or SCPSettings(),
                     search_settings, jobs, executor, log)
     if problem.joint_space:
-        return _solve_joint(problem, opts, guess, verify_continuous)
+        result = _solve_joint(problem, opts, guess, verify_continuous)
+        why = accuracy_warning(result)
+        if why is not None:
+            warnings.warn(why, AccuracyWarning, stacklevel=2)
+        return result
     if guess is not None:
         raise InvalidParameterError("guess", "given", "applies to joint-space problems only")
     from .methods.poses import solve_pose

@@ -1,4 +1,4 @@
-"""Every combination class of the problem description is solved by the same engine (docs/problem.md)."""
+"""Every combination class of the problem description is solved by the same engine (scp_arm/docs/problem.md)."""
 
 from __future__ import annotations
 

@@ -144,7 +144,7 @@ PROBES = [
     (["report", "--out", "", "--N", "10"], 2, "not a previous scp-arm report"),
     (["report", "--out", ".", "--N", "10"], 2, "not a previous scp-arm report"),
     (["sweep", "accel", "--vary", "T=1e308", "--out", "sw"], 2, "T = 1e+308 is invalid"),
-    (["pareto", "torque", "--out", "pf"], 2, "--tau-max"),
+    (["pareto", "torque", "--objective", "time", "--out", "pf"], 2, "a time-optimal problem needs a bound"),
 ]
 
 
@@ -322,7 +322,7 @@ def test_result_json_describes_itself_and_repr_is_short() -> None:
     assert rebuilt == r.problem  # the definition is enough to rebuild the problem, its grid included
     assert d["verification"]["kkt_residual"] <= KKT_TOL and set(d["verification"]["kkt"]) >= {"stationarity"}
     assert len(repr(r)) < 200 and "optimal" in repr(r)
-    assert r.summary().startswith("torque: optimal  J = ")
+    assert r.summary().startswith("torque: optimal (local: one start)  J = ")
 
 
 def test_c_output_is_silenced_around_factorisations_and_nothing_else_is_lost(capfd) -> None:

@@ -11,11 +11,12 @@ import pytest
 import scp_arm
 
 PUBLIC = [
-    "AccelModel", "Arm", "Branch", "Certificate", "Constraints", "ControlMode", "IKResult", "IKSolution",
-    "Infeasibility", "InvalidParameterError", "IterationRecord", "JointBC", "Objective", "ParetoFront", "PoseBC",
-    "Problem", "Result", "SCPSettings", "ScpArmError", "Simulation", "StartRecord", "Status", "TorqueModel",
-    "TrackingController", "UnsupportedProblemError", "Verification", "load", "pareto_front", "preset", "simulate",
-    "solve", "solve_accel", "solve_ee_pose", "solve_many", "solve_time", "solve_torque",
+    "AccelModel", "AccuracyWarning", "Arm", "Branch", "Certificate", "Constraints", "ControlMode", "IKResult",
+    "IKSolution", "Infeasibility", "InvalidParameterError", "IterationRecord", "JointBC", "MissingDependencyError",
+    "Objective", "ParetoFront", "PoseBC", "Problem", "Result", "SCPSettings", "ScpArmError", "Simulation",
+    "StartRecord", "Status", "TorqueModel", "TrackingController", "UnsupportedProblemError", "Verification", "load",
+    "pareto_front", "preset", "simulate", "solve", "solve_accel", "solve_ee_pose", "solve_many", "solve_time",
+    "solve_torque",
 ]
 
 

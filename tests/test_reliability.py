@@ -5,7 +5,7 @@ Continuous-time verification here: the exact flow from every node (solve_ivp, rt
 meets the next node within the RK4 error the transcription promises — estimated independently
 by Richardson extrapolation, |F_s − F_2s|·16/15 with s and 2s substeps (factor 2 of slack) —,
 and the path constraints hold between the nodes (8 points per interval) within the bound
-below. Constraints are imposed at the nodes (docs/problem.md), so an active bound may be exceeded
+below. Constraints are imposed at the nodes (scp_arm/docs/problem.md), so an active bound may be exceeded
 between two nodes by at most the parabola bound h²/8 · max|q̈|, q the constrained quantity
 (θ2: |θ̈2|; heights y: ≤ (l1 + l2)(|θ̈|₁ + |θ̇|₁²)) — 1e-2 and more at N = 30. That is the
 transcription, reported in every result; the check asserts the excursion stays within that

@@ -1,6 +1,6 @@
 """The ``scp-arm`` command line: :func:`main` parses (:mod:`.parser`), checks the inputs
 (:mod:`.inputs`) and runs one command (:mod:`.commands`); exit statuses in :mod:`.exits`.
-The problems are stated in ``docs/problem.md``.
+The problems are stated in ``scp-arm docs problem``.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         command = {"solve": commands.solve_command, "report": commands.report_command,
                    "bench": commands.bench_command, "sweep": commands.sweep_command,
-                   "pareto": commands.pareto_command, "track": commands.track_command}[args.command]
+                   "pareto": commands.pareto_command, "track": commands.track_command,
+                   "docs": commands.docs_command}[args.command]
         return command(args)
     except ScpArmError as exc:
         print(f"scp-arm: error: {exc}", file=sys.stderr)

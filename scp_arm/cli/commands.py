@@ -1,4 +1,4 @@
-"""The ``scp-arm`` command line (``docs/problem.md`` states the problems).
+"""The commands of ``scp-arm`` (``scp-arm docs problem`` states the problems).
 
 Exit status: 0 optimal, 1 infeasible (reason on stderr), 2 bad input (one line,
 no traceback), 3 solver failure, 130 interrupted (Ctrl-C), 141 stdout closed by its reader,
@@ -10,15 +10,17 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from ..errors import InvalidParameterError
+from ..errors import AccuracyWarning, InvalidParameterError, MissingDependencyError
 from ..problem.definition import ControlMode
 from ..results.result import Branch, LocalOptimum, Status
 from .exits import EXIT_CODES, EXIT_OK, EXIT_SOLVER
 from .inputs import build_problem, check_counts, check_distinct, check_output, dask_client, read_guess, sweep_points
-from .parser import BenchRows
+from .parser import PARETO_DEFAULT_LIMITS, BenchRows
 
 
 def progress_or_log() -> tuple[bool, Any]:
@@ -29,10 +31,6 @@ def progress_or_log() -> tuple[bool, Any]:
     return bar, (None if bar else (lambda line: print(line, file=sys.stderr)))
 
 
-#: above this flow defect [state units] or open-loop drift [rad, rad/s] an optimal result gets a
-#: warning naming --flow-tol
-FLOW_WARNING = 1e-3
-DRIFT_WARNING = 0.1
 
 
 def _branch_line(b: Branch) -> str:
@@ -60,31 +58,30 @@ def solve_command(args: argparse.Namespace) -> int:
     check_distinct({"--json": args.json, "--plot": args.plot, "--convergence-plot": args.convergence_plot})
     check_counts(args)
     guess = read_guess(args.guess, problem) if args.guess else None
+    if args.single_start and args.starts not in (None, 1):
+        raise InvalidParameterError("--single-start", f"with --starts {args.starts}", "is --starts 1: give one of "
+                                    "the two")
+    if args.convergence_plot and not problem.nonconvex_parts():
+        raise InvalidParameterError("--convergence-plot", args.convergence_plot, "applies to problems solved by SCP; "
+                                    "this one is one convex QP (no iterations to plot)")
     starts = 1 if args.single_start else args.starts
     search_st = None
     if starts != 1 and guess is None:  # (one local solve loads no search module)
         from ..search.settings import SearchSettings
 
         search_st = SearchSettings(progress=None if not args.verbose else False)
-    result = solve(problem, starts=starts, jobs=args.jobs,
-                   relaxation_first=not args.no_shortcut,
-                   solver=args.solver, verify_continuous=not args.no_continuous_check, guess=guess,
-                   scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr),
-                   search_settings=search_st)
+    with warnings.catch_warnings(record=True) as caught:  # said once, after the summary line
+        warnings.simplefilter("always", AccuracyWarning)
+        result = solve(problem, starts=starts, jobs=args.jobs,
+                       relaxation_first=not args.no_shortcut,
+                       solver=args.solver, verify_continuous=not args.no_continuous_check, guess=guess,
+                       scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr),
+                       search_settings=search_st)
+    caught = [w for w in caught if issubclass(w.category, AccuracyWarning)]
     out = sys.stderr if args.json == "-" else sys.stdout
     print(result.summary(), file=out)
-    v = result.verification
-    if (result.status is Status.OPTIMAL and v is not None and not result.problem.resolved
-            and result.problem.control is ControlMode.TORQUE and not math.isnan(v.max_flow_defect)
-            and (v.max_flow_defect > FLOW_WARNING or v.open_loop_drift > DRIFT_WARNING)):
-        large = [what for what, value, limit in (
-            (f"the flow defect {v.max_flow_defect:.1e} (the exact flow against the RK4 step over one interval; "
-             f"above {FLOW_WARNING:g})", v.max_flow_defect, FLOW_WARNING),
-            (f"the open-loop drift {v.open_loop_drift:.2g} (above {DRIFT_WARNING:g})", v.open_loop_drift,
-             DRIFT_WARNING)) if value > limit]
-        print(f"scp-arm: warning: {' and '.join(large)} at N = {result.N}, {result.problem.substeps} RK4 step(s) per "
-              f"interval (the raw grid): this is the integrator's motion, not the arm's; without --flow-tol none "
-              f"the transcription is resolved to 1e-6", file=sys.stderr)
+    for w in caught:
+        print(f"scp-arm: warning: {w.message}", file=sys.stderr)
     if result.status is not Status.OPTIMAL:
         print(f"scp-arm: {result.status.value}: {result.message}", file=sys.stderr)
     if args.json == "-":
@@ -107,6 +104,9 @@ def solve_command(args: argparse.Namespace) -> int:
         from ..outputs.plotting import plot_convergence, save_figure
 
         save_figure(plot_convergence(result), args.convergence_plot)
+    elif args.convergence_plot:
+        print(f"scp-arm: note: no SCP iterations ({result.method or result.solver}): --convergence-plot "
+              f"{args.convergence_plot} not written", file=sys.stderr)
     return EXIT_CODES[result.status]
 
 
@@ -116,7 +116,7 @@ def bench_command(args: argparse.Namespace) -> int:
     try:
         import casadi  # noqa: F401
     except ImportError:
-        raise InvalidParameterError("bench", "casadi", "needs CasADi: pip install '.[bench]'") from None
+        raise MissingDependencyError("scp-arm bench", "CasADi", "bench") from None
     from ..outputs.bench import run_bench, table, write
     bar, log = progress_or_log()
     presets = tuple(args.presets) if args.presets else tuple(BenchRows())
@@ -174,8 +174,17 @@ def pareto_command(args: argparse.Namespace) -> int:
     if not parent.is_dir():
         raise InvalidParameterError("--out", args.out, f"its folder {str(parent)!r} does not exist")
     check_counts(args)
-    front = pareto_front(build_problem(args), points=args.points, T_max=args.T_max, starts=args.starts,
-                         jobs=args.jobs)
+    problem = build_problem(args)
+    c = problem.constraints
+    if c.amax is None and c.tau_max is None and c.vmax is None:  # a front needs a limit: the documented one
+        accel = problem.control is ControlMode.ACCEL
+        flag, value = ("--amax" if accel else "--tau-max"), PARETO_DEFAULT_LIMITS[problem.control.value]
+        problem = problem.replace(constraints=replace(c, amax=(value, value)) if accel
+                                  else replace(c, tau_max=(value, value)))
+        print(f"pareto: no limit given: {flag} {value:g} (the default; give {flag} for another)", file=sys.stderr)
+    bar, _ = progress_or_log()
+    front = pareto_front(problem, points=args.points, T_max=args.T_max, starts=args.starts, jobs=args.jobs,
+                         progress=bar)
     cert = ("certified globally minimal" if front.t_min_certified
             else "the best found, not certified")
     head = (f"# Time–energy front: {front.problem.name}\n\nMinimum time T* = {front.t_min:.10g} s ({cert}). "
@@ -291,3 +300,11 @@ def _track_json(args: argparse.Namespace, result: Any, controller: Any, outcomes
         "cases": [{"name": o.case.name, "mass_error": dict(o.case.mass_error), "x0_error": o.case.x0_error,
                    "torque_noise": o.case.torque_noise, "seed": o.case.seed, "random": o.case.random,
                    "open_loop": run(o.open_loop), "closed_loop": run(o.closed_loop)} for o in outcomes]})
+
+
+def docs_command(args: argparse.Namespace) -> int:
+    """``scp-arm docs [TOPIC]``: the package's own document on stdout."""
+    from importlib.resources import files
+
+    sys.stdout.write(files("scp_arm").joinpath("docs").joinpath(f"{args.topic}.md").read_text(encoding="utf-8"))
+    return EXIT_OK

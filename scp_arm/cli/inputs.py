@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InvalidParameterError, ScpArmError
+from ..errors import InvalidParameterError, MissingDependencyError, ScpArmError
 from ..problem.arm import Arm
 from ..problem.definition import ControlMode, JointBC, Objective, PoseBC, Problem
 from ..problem.presets import preset
@@ -220,7 +220,7 @@ def dask_client(address: str) -> Any:
     try:
         from distributed import Client
     except ImportError:
-        raise InvalidParameterError("--scheduler", address, "needs dask.distributed: pip install '.[sweep]'") from None
+        raise MissingDependencyError("--scheduler", "dask.distributed", "sweep") from None
     try:
         return Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as exc:

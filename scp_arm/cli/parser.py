@@ -12,7 +12,14 @@ from ..problem.definition import ControlMode, Objective
 from ..problem.presets import PRESETS
 from .exits import EXIT_BAD_INPUT
 
-__all__ = ["NOT_GIVEN", "build_parser", "vary_flags", "vary_tokens"]
+__all__ = ["DOCS", "NOT_GIVEN", "PARETO_DEFAULT_LIMITS", "build_parser", "vary_flags", "vary_tokens"]
+
+#: the limit ``scp-arm pareto`` takes when none is given (a front needs one: without it the move
+#: can be made arbitrarily fast): |θ̈| ≤ 10 rad/s² (the time preset's), |τ| ≤ 30 N·m
+PARETO_DEFAULT_LIMITS = {"accel": 10.0, "torque": 30.0}
+
+#: the documents ``scp-arm docs`` prints (files of scp_arm/docs)
+DOCS = ("problem", "search", "tracking")
 
 
 #: what a negative number looks like (argparse's own test misses -1e5, -inf and -nan, and then
@@ -20,10 +27,25 @@ __all__ = ["NOT_GIVEN", "build_parser", "vary_flags", "vary_tokens"]
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*([eE][-+]?\d+)?|\.\d+([eE][-+]?\d+)?|inf|infinity|nan)$", re.IGNORECASE)
 
 
+class _Formatter(argparse.HelpFormatter):
+    """Help that states every flag's default where it has one of its own (the problem flags'
+    defaults are the preset's, said by their group)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if ("%(default)" not in text and action.default not in (None, False, [], argparse.SUPPRESS)
+                and not isinstance(action.default, _NotGiven) and action.option_strings
+                and action.nargs != 0):
+            text += " (default: %(default)s)"
+        return text
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error and exit status 2; negative numbers are values."""
+    """argparse with a one-line error and exit status 2; negative numbers are values; help with
+    the defaults."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = _NEGATIVE_NUMBER
 
@@ -39,7 +61,8 @@ def _margin(text: str) -> float | None:
 
 def _add_problem_args(s: argparse.ArgumentParser) -> None:
     """The flags that define a problem (the preset's fields they override)."""
-    g = s.add_argument_group("grid and boundary conditions")
+    g = s.add_argument_group("grid and boundary conditions", "every problem flag defaults to the preset's value "
+                             "(scp-arm docs problem)")
     g.add_argument("--N", type=int, help="number of intervals (>= 2)")
     g.add_argument("--T", type=float, help="horizon [s] (> 0); initial guess for --objective time")
     g.add_argument("--theta0", type=float, nargs=2, metavar=("TH1", "TH2"), help="start angles [rad]")
@@ -47,8 +70,10 @@ def _add_problem_args(s: argparse.ArgumentParser) -> None:
     g.add_argument("--pose0", type=float, nargs="+", metavar="V", help="start pose x y [yaw] [m, m, rad]")
     g.add_argument("--posef", type=float, nargs="+", metavar="V", help="goal pose x y [yaw] [m, m, rad]")
     g = s.add_argument_group("problem structure")
-    g.add_argument("--control", choices=[m.value for m in ControlMode])
-    g.add_argument("--objective", choices=[m.value for m in Objective])
+    g.add_argument("--control", choices=[m.value for m in ControlMode],
+                   help="what the control is: the joint accelerations θ̈ or the joint torques τ")
+    g.add_argument("--objective", choices=[m.value for m in Objective],
+                   help="minimum energy (1/N) Σ‖u_k‖² over the fixed T, or minimum final time (T its first guess)")
     g.add_argument("--substeps", type=int, help="RK4 steps per interval for torque dynamics (>= 1)")
     g = s.add_argument_group("constraints")
     g.add_argument("--amax", type=float, nargs="+", metavar="A", help="|θ̈_i| <= A [rad/s²] (1 or 2 values)")
@@ -91,10 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
     p = _Parser(prog="scp-arm", description="Optimal control of a planar 2R arm by convex optimisation "
-                "(the problems: docs/problem.md).")
+                "(the problems: scp-arm docs problem).")
     p.add_argument("--version", action="version", version=f"scp-arm {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    s = sub.add_parser("solve", help="solve one problem (a preset of docs/problem.md; flags override it)")
+    s = sub.add_parser("solve", help="solve one problem (a preset of `scp-arm docs problem`; flags override it)")
     s.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
     _add_problem_args(s)
     g = s.add_argument_group("solver and output")
@@ -141,15 +166,19 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-progress", action="store_true",
                    help="no progress bar (shown only when stderr is a terminal, outside CI)")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder (new, empty, or this sweep's own)")
-    pf = sub.add_parser("pareto", help="the time-energy front: minimum energy against T from the minimum time")
+    pf = sub.add_parser("pareto", help="the time-energy front: minimum energy against T from the minimum time "
+                        f"(needs a limit; without one: --amax {PARETO_DEFAULT_LIMITS['accel']:g} or --tau-max "
+                        f"{PARETO_DEFAULT_LIMITS['torque']:g})")
     pf.add_argument("problem", choices=["accel", "torque"], help="the energy preset to start from")
     _add_problem_args(pf)
     g = pf.add_argument_group("front")
     g.add_argument("--points", type=int, default=10, metavar="K", help="horizons on the front (>= 1)")
     g.add_argument("--T-max", dest="T_max", type=float, metavar="S",
                    help="largest horizon [s] (default: the preset's T, or 3 T* when T <= T*)")
-    g.add_argument("--starts", type=int, default=1, metavar="K",
-                   help="torque: starts per point (default 1: continuation from the previous point)")
+    g.add_argument("--starts", type=int, metavar="K",
+                   help="torque: starts of each search (default: the global search at T-max, continuation "
+                        "towards T*, the search again where continuation loses the motion; 1: every point one "
+                        "local solve, continuation from T* upwards)")
     g.add_argument("--jobs", type=int, metavar="J", help="worker processes for the starts")
     g.add_argument("--out", default="pareto", metavar="DIR", help="folder for pareto.md, pareto.csv, pareto.png")
     tp = sub.add_parser("track", help="run a result's motion on the arm: open loop against the time-varying LQR "
@@ -179,6 +208,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", metavar="FILE", help="write the runs as JSON ('-' for stdout)")
     g.add_argument("--plot", metavar="FILE", help="write the nominal, open- and closed-loop paths and the "
                    "controls of the given case (PNG, PDF, SVG)")
+    dp = sub.add_parser("docs", help="print a document of the package: the problems, the global search, tracking")
+    dp.add_argument("topic", nargs="?", default="problem", choices=list(DOCS),
+                    help="problem: the problems, presets and transcription; search: what the global search does "
+                         "and why; tracking: the time-varying LQR and the closed loop")
     bp = sub.add_parser("bench", help="time our solves against CasADi peers (IPOPT, SQP + qrqp, FATROP) on the same "
                                       "transcription")
     bp.add_argument("--N", type=int, nargs="+", default=None,

@@ -179,7 +179,7 @@ def _objective_part(problem: Problem) -> PartVerdict:
 
 
 def analyse(problem: Problem) -> ConvexityVerdict:
-    """The convexity verdict of a problem as transcribed (``docs/problem.md``), with certificates."""
+    """The convexity verdict of a problem as transcribed (``scp_arm/docs/problem.md``), with certificates."""
     parts = [_objective_part(problem)]
     notes: list[str] = []
     arm, c = problem.arm, problem.constraints

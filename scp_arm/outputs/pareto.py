@@ -4,21 +4,25 @@ T* is the optimum of the same problem with the time objective (certified global 
 relaxation certifies it, see :mod:`scp_arm.methods.time_optimal`). The front is J at ``points``
 horizons spaced geometrically from T* to T_max (the energy falls roughly like T⁻³ for a double
 integrator, so the interesting part is near T*). Under acceleration control every point is one
-convex QP (global); under torque control each point is a local solve warm-started from the
-previous point's solution (continuation along T: the same nodes, the same controls), so the
-front follows one family of motions, or the default global search per point with ``starts``.
-A horizon below T* is infeasible, which is why the front starts there.
+convex QP (global). Under torque control the problem is not convex and the front is the lowest
+local optimum found: the global search at the anchor horizon (T_max, by default the problem's own
+T — so J there is ``solve(problem)``'s), then towards T* at each horizon the lower of continuation
+(a local solve warm-started from its neighbour's answer: the same nodes, the same controls) and
+the search (continuation alone loses the motion: at N = 50, |τ| ≤ 30 N·m, T = 0.94 s it stays
+at J = 278.7 where the search finds 253.4); each point says which it is. ``starts=1``
+makes every point one local solve by continuation from T* upwards. A horizon below T* is
+infeasible, which is why the front starts there.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
-import numpy as np
+from dataclasses import dataclass, replace
+from typing import Any
 
 from ..errors import InvalidParameterError
 from ..problem.definition import ControlMode, Objective, Problem
+from ..progress import progress_bar
 from ..results.result import Result, Status
 
 __all__ = ["ParetoFront", "ParetoPoint", "pareto_front"]
@@ -65,17 +69,62 @@ MAX_POINTS = 10_000
 
 
 def _horizons(t_min: float, t_max: float, points: int) -> list[float]:
+    """``points`` horizons from T* to T_max [s], geometric, the ends exact."""
     if points == 1:
         return [t_min]
-    return [float(t_min * (t_max / t_min) ** (i / (points - 1))) for i in range(points)]
+    inner = [float(t_min * (t_max / t_min) ** (i / (points - 1))) for i in range(1, points - 1)]
+    return [t_min, *inner, t_max]
 
 
-def pareto_front(problem: Problem, *, points: int = 10, T_max: float | None = None, starts: int | None = 1,
-                 jobs: int | None = None, verify_continuous: bool = True) -> ParetoFront:
+def _torque_front(problem: Problem, horizons: list[float], time_result: Result, starts: int | None,
+                  jobs: int | None, verify_continuous: bool, bar: Any) -> list[Result]:
+    """The torque points (module docstring), in the order of ``horizons``."""
+    from ..solve import solve
+
+    def search(T: float) -> Result:
+        r = solve(problem.replace(T=T), starts=starts, jobs=jobs, verify_continuous=verify_continuous)
+        return replace(r, optimality=r.optimality and f"{r.optimality}, search at this T")
+
+    def continued(T: float, prev: Result, T_prev: float) -> Result:
+        r = solve(problem.replace(T=T), starts=1, jobs=jobs, guess=(prev.x, prev.u),
+                  verify_continuous=verify_continuous)
+        return replace(r, optimality=r.optimality and f"local (continuation from T = {T_prev:.6g} s)")
+
+    out: dict[int, Result] = {}
+    if starts == 1:  # one local solve per point, from the minimum-time motion upwards
+        prev, t_prev = time_result, horizons[0]
+        for i, T in enumerate(horizons):
+            out[i] = continued(T, prev, t_prev)
+            bar.update(1)
+            if out[i].status is Status.OPTIMAL:
+                prev, t_prev = out[i], T
+        return [out[i] for i in range(len(horizons))]
+    anchor = len(horizons) - 1  # T_max: the problem's own T by default
+    out[anchor] = search(horizons[anchor])
+    bar.update(1)
+    prev, t_prev = out[anchor], horizons[anchor]
+    for i in range(anchor - 1, -1, -1):  # towards T*: continuation and the search, the lower kept
+        T = horizons[i]
+        found = [search(T)]
+        if prev.status is Status.OPTIMAL:
+            found.insert(0, continued(T, prev, t_prev))
+        optimal = [r for r in found if r.status is Status.OPTIMAL]
+        out[i] = min(optimal, key=lambda r: r.objective) if optimal else found[-1]
+        bar.update(1)
+        if out[i].status is Status.OPTIMAL:
+            prev, t_prev = out[i], T
+    return [out[i] for i in range(len(horizons))]
+
+
+def pareto_front(problem: Problem, *, points: int = 10, T_max: float | None = None, starts: int | None = None,
+                 jobs: int | None = None, verify_continuous: bool = True,
+                 progress: bool | None = False) -> ParetoFront:
     """The front of an energy problem with its limits (see the module docstring).
 
-    ``T_max`` [s] defaults to the problem's T when that exceeds T*, else 3 T*. ``starts`` as in
-    :func:`~scp_arm.solve.solve` for each torque point (1: continuation from the previous point).
+    ``T_max`` [s] defaults to the problem's T when that exceeds T*, else 3 T*. ``starts``: None
+    (torque: the search at the anchor and where continuation loses the motion), 1 (every torque
+    point one local solve, continuation from T* upwards) or K starts per search. ``progress``: a bar
+    over the points on stderr (None: when stderr is a terminal).
     Raises :class:`~scp_arm.errors.InvalidParameterError` when the problem has no finite minimum
     time (no acceleration or torque limit), when T* cannot be found, or when T_max ≤ T*.
     """
@@ -100,15 +149,18 @@ def pareto_front(problem: Problem, *, points: int = 10, T_max: float | None = No
     t_max = T_max if T_max is not None else (problem.T if problem.T > t_min else 3.0 * t_min)
     if not (isinstance(t_max, (int, float)) and math.isfinite(t_max)) or t_max <= t_min:
         raise InvalidParameterError("--T-max", t_max, f"must be a finite horizon above the minimum time {t_min:.6g} s")
-    results: list[Result] = []
-    torque = problem.control is ControlMode.TORQUE
-    guess: tuple[np.ndarray, np.ndarray] | None = (time_result.x, time_result.u) if torque else None
-    for T in _horizons(t_min, float(t_max), points):
-        r = solve(problem.replace(T=T), starts=starts, jobs=jobs, guess=guess if torque and starts == 1 else None,
-                  verify_continuous=verify_continuous)
-        results.append(r)
-        if torque and r.status is Status.OPTIMAL:
-            guess = (r.x, r.u)
+    horizons = _horizons(t_min, float(t_max), points)
+    bar = progress_bar(points, "pareto", "point", enabled=progress)
+    try:
+        if problem.control is ControlMode.TORQUE:
+            results = _torque_front(problem, horizons, time_result, starts, jobs, verify_continuous, bar)
+        else:
+            results = []
+            for T in horizons:
+                results.append(solve(problem.replace(T=T), verify_continuous=verify_continuous))
+                bar.update(1)
+    finally:
+        bar.close()
     pts = tuple(ParetoPoint(r.T, float(r.objective) if r.status is Status.OPTIMAL else math.nan, r.status,
                             r.optimality, r.iterations, bool(r.verification is not None and r.verification.passed))
                 for r in results)

@@ -55,6 +55,15 @@ def _panels(ax: Any, n: int, size: tuple[float, float]) -> tuple[Figure, Any]:
     return fig, fig.subplots(n, 1, sharex=True)
 
 
+def _title(fig: Figure, first: Any, given: Any, text: str, fontsize: float = 11) -> None:
+    """The figure's title on its own figure; on a caller's Axes the first panel's title instead
+    (the caller's figure keeps its suptitle)."""
+    if given is None:
+        fig.suptitle(text, fontsize=fontsize)
+    else:
+        first.set_title(text, fontsize=min(fontsize, 9))
+
+
 def _sym(name: str, i: int | None = None) -> str:
     """The mathtext label of a quantity (``theta``, ``dtheta``, ``ddtheta``, ``tau``), joint ``i``."""
     base = {"theta": r"\theta", "dtheta": r"\dot{\theta}", "ddtheta": r"\ddot{\theta}", "tau": r"\tau"}[name]
@@ -143,7 +152,7 @@ def plot_trajectory(result: Result, problem: Problem | None = None, *, title: st
         a.grid(True, alpha=0.3)
         a.legend(loc="best", fontsize=7)
     obj = f"T = {result.T:.6g} s" if problem.free_time else f"J = {result.objective:.6g}"
-    fig.suptitle(title or f"{result.name}: {obj}, N = {result.N}, status {result.status.value}")
+    _title(fig, axes[0], ax, title or f"{result.name}: {obj}, N = {result.N}, status {result.status.value}")
     return fig
 
 
@@ -190,8 +199,8 @@ def plot_convergence(result: Result, *, title: str | None = None, ax: Any = None
     what = "local solves" if result.starts else "IK combinations"
     runs = len(result.local_solves) or len(result.branches)
     total = f"\nthe whole solve made {result.iterations} over {runs} {what}" if result.iterations > n_run else ""
-    fig.suptitle(title or f"{result.name}: the returned run, {n_run} convex solves in {len(hist)} SCP iterations "
-                 f"({result.status.value}){total}\n{_run_label(result)}", fontsize=9)
+    _title(fig, axes[0], ax, title or f"{result.name}: the returned run, {n_run} convex solves in {len(hist)} SCP "
+           f"iterations ({result.status.value}){total}\n{_run_label(result)}", fontsize=9)
     return fig
 
 
@@ -250,7 +259,9 @@ def plot_pareto(front: Any, *, title: str | None = None, ax: Any = None) -> Figu
     fig, ax = panel(ax, (6.4, 4.2))
     T = np.array([p.T for p in front.points])
     J = np.array([p.objective for p in front.points])
-    ax.plot(T, J, "o-", color="tab:blue", label="minimum energy J(T)")
+    torque = front.problem.control is ControlMode.TORQUE
+    ax.plot(T, J, "o-", color="tab:blue", label="lowest J(T) found (local optima)" if torque
+            else "minimum energy J(T) (global: one convex QP each)")
     what = "certified minimum time" if front.t_min_certified else "minimum time found (local)"
     ax.axvline(front.t_min, color="tab:red", ls="--", label=f"{what} T* = {front.t_min:.4f} s")
     ax.axvspan(0.0, front.t_min, color="tab:red", alpha=0.08, label="T < T*: infeasible" if front.t_min_certified
@@ -300,7 +311,8 @@ def plot_bench(rows: list[Any], *, ax: Any = None) -> Figure:
         a.yaxis.set_minor_formatter(NullFormatter())
         a.tick_params(labelsize=7)
     axes[0].legend(fontsize=7, loc="upper left")
-    fig.suptitle("solve time against N (medians; > 1 in a title: we are faster)", fontsize=10)
+    if ax is None:  # (a caller's Axes keep their own titles: each panel has its own)
+        fig.suptitle("solve time against N (medians; > 1 in a title: we are faster)", fontsize=10)
     return fig
 
 

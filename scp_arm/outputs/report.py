@@ -109,24 +109,30 @@ def _carry_bench(out: Path, tmp: Path) -> list[str]:
     names = [n for n in CARRIED if (out / n).is_file()]
     for n in names:
         shutil.copy2(out / n, tmp / n)
+
+    def made(name: str, command: str) -> str:
+        day = time.strftime("%Y-%m-%d", time.gmtime((out / name).stat().st_mtime))
+        return f"carried over: made by `{command}`, last run {day}"
+
     with (tmp / "report.md").open("a", encoding="utf-8") as fh:
         if "resolved_study.md" in names:
             fh.write("\n## The default solve against IPOPT from 40 starts, on the resolved problem\n\n"
                      "36 seeded random torque moves (T 1.9–3 s, N 40–100), the arm's exact flow between the nodes "
-                     "(flow_tol 1e-6), carried over from the last run of `analysis/resolved_study.py`: "
-                     "[resolved_study.md](resolved_study.md).\n")
+                     f"(flow_tol 1e-6) ({made('resolved_study.md', 'python analysis/resolved_study.py --out report')})"
+                     ": [resolved_study.md](resolved_study.md).\n")
         if "global_search_study.md" in names:
             more = [f"{s}.md" for s in _STUDIES[1:] if f"{s}.md" in names]
+            study = made("global_search_study.md", "python analysis/global_search_study.py --out report")
             fh.write("\n## The global search against IPOPT from 40 starts, on the raw grid\n\n30 seeded random moves "
                      "on the raw grid (one RK4 step per interval, `flow_tol=None`: the transcription's optima, on "
-                     "fast swings partly the integrator's), carried over from the last run of "
-                     "`analysis/global_search_study.py`: [global_search_study.md](global_search_study.md)"
+                     f"fast swings partly the integrator's) ({study}): "
+                     "[global_search_study.md](global_search_study.md)"
                      + (" (and 30 more per seed: " + ", ".join(f"[{n}]({n})" for n in more) + ")" if more else "")
                      + ".\n")
         if "bench.md" in names:
             body = (out / "bench.md").read_text(encoding="utf-8").split("\n", 1)[1]
-            fh.write("\n## Speed (from `scp-arm bench`, carried over from its last run; on the raw grid, the "
-                     "peers' transcription)\n" + body)
+            fh.write(f"\n## Speed ({made('bench.md', 'scp-arm bench')}; on the raw grid, the peers' "
+                     "transcription)\n" + body)
     return names
 
 

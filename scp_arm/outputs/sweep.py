@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from .._io import atomic_write, atomic_write_text
-from ..errors import InvalidParameterError
+from ..errors import InvalidParameterError, MissingDependencyError
 from ..executors import completed
 from ..problem.definition import Problem
 from ..progress import progress_bar
@@ -70,18 +70,24 @@ def _solve_one(task: _SolveTask) -> tuple[Result, float]:
 
 
 def solve_many(problems: Sequence[Problem], *, executor: Any = None, jobs: int | None = None,
-               **solve_options: Any) -> list[Result]:
+               progress: bool | None = False, **solve_options: Any) -> list[Result]:
     """``[solve(p, **solve_options) for p in problems]``, in order, on ``executor`` (a
     concurrent.futures Executor or a dask.distributed Client) or ``jobs`` worker processes
     (None: all cores; 1: in this process). Each problem's own starts run serially in its
-    worker, so the results equal single solves. Raises
-    :class:`~scp_arm.errors.InvalidParameterError` for a ``jobs`` that is not an integer >= 1."""
+    worker, so the results equal single solves. ``progress``: a bar over the problems on stderr
+    (None: when stderr is a terminal). Raises :class:`~scp_arm.errors.InvalidParameterError` for
+    a ``jobs`` that is not an integer >= 1."""
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise InvalidParameterError("jobs", jobs, "must be an integer >= 1")
     opts = tuple(sorted(solve_options.items()))
     out: list[Result | None] = [None] * len(problems)
-    for i, (r, _) in completed(_solve_one, [_SolveTask(p, opts) for p in problems], executor, jobs):
-        out[i] = r
+    bar = progress_bar(len(problems), "solving", "problem", enabled=progress)
+    try:
+        for i, (r, _) in completed(_solve_one, [_SolveTask(p, opts) for p in problems], executor, jobs):
+            out[i] = r
+            bar.update(1)
+    finally:
+        bar.close()
     return [r for r in out if r is not None]
 
 
@@ -198,7 +204,7 @@ def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec
     try:
         import pyarrow  # noqa: F401
     except ImportError:
-        raise InvalidParameterError("sweep", "pyarrow", "needs pyarrow: pip install '.[sweep]'") from None
+        raise MissingDependencyError("a sweep", "pyarrow", "sweep") from None
     if not points:
         raise InvalidParameterError("points", 0, "a sweep needs at least one point")
     t0 = time.perf_counter()
@@ -233,7 +239,8 @@ def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec
         r["row"] = i
         rows.append(r)
     timings = [dict(saved[k]["timing"]) | {"row": i} for i, k in enumerate(keys) if saved[k]["timing"] is not None]
-    files = [_write_parquet(rows, out / "results.parquet")]
+    varied = [f"vary_{name}" for name in (points[0].params if points else {})]
+    files = [_write_parquet(rows, out / "results.parquet", first=["row", *varied, *_LEADING])]
     if timings or not (out / "timings.parquet").exists():
         files.append(_write_parquet(_merge_timings(out, timings, keys), out / "timings.parquet"))
     if figure is not None:
@@ -259,11 +266,25 @@ def _merge_timings(out: Path, new: list[dict[str, Any]], keys: Sequence[str]) ->
     return merged
 
 
-def _write_parquet(rows: Iterable[Mapping[str, Any]], path: Path) -> Path:
+#: the columns of results.parquet after the row number and the varied parameters, in a reader's
+#: order (the trajectories t, x, u last)
+_LEADING = ("status", "objective", "T", "N", "iterations", "optimality", "verified", "max_dynamics_defect",
+            "max_constraint_violation", "max_flow_defect", "open_loop_drift", "local_optima", "method", "solver",
+            "message", "key", "problem")
+
+
+def _write_parquet(rows: Iterable[Mapping[str, Any]], path: Path, first: Sequence[str] = ()) -> Path:
+    """``rows`` as a Parquet file; the columns named in ``first`` lead in that order, the rest follow
+    in their own (the rows' JSON lines keep their keys sorted)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.Table.from_pylist(list(rows))
+    rows = list(rows)
+    names = list(rows[0]) if rows else []
+    lead = [c for c in first if c in names]
+    order = lead + [c for c in names if c not in lead and c not in ("t", "x", "u")] + [
+        c for c in ("t", "x", "u") if c in names and c not in lead]
+    table = pa.Table.from_pylist([{c: r.get(c) for c in order} for r in rows])
 
     def write(tmp: str) -> None:
         pq.write_table(table, tmp)

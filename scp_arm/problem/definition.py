@@ -1,4 +1,4 @@
-"""What to solve: small frozen dataclasses, validated on construction (the problems: ``docs/problem.md``).
+"""What to solve: small frozen dataclasses, validated on construction (the problems: ``scp_arm/docs/problem.md``).
 
 A :class:`Problem` is control mode × objective × boundary conditions × constraints
 on a transcription grid (N intervals over a horizon T). The report's questions are
@@ -290,7 +290,7 @@ class Problem:
         return isinstance(self.start, JointBC) and isinstance(self.goal, JointBC)
 
     def step(self, h: float | None = None) -> LinearStep | RK4:
-        """The discrete map x_{k+1} = F(x_k, u_k) of the transcription (``docs/problem.md``):
+        """The discrete map x_{k+1} = F(x_k, u_k) of the transcription (``scp_arm/docs/problem.md``):
         exact ZOH for acceleration control, ``substeps`` RK4 steps for torque control."""
         h = self.h if h is None else h
         if self.control is ControlMode.ACCEL:

@@ -1,4 +1,4 @@
-"""The report's questions as presets of one problem description (``docs/problem.md``).
+"""The report's questions as presets of one problem description (``scp_arm/docs/problem.md``).
 
 ``accel`` and ``torque``: the minimum-energy move θ0 = [0.1, 0.5] → θf = [1.0, 1.9] rad, rest to
 rest in T = 2 s, under acceleration or torque control, with the θ2 self-collision margin 0.1 rad;
@@ -16,7 +16,7 @@ from ..errors import InvalidParameterError
 from .arm import Arm
 from .definition import BoundaryCondition, Constraints, ControlMode, Objective, PoseBC, Problem
 
-__all__ = ["PRESETS", "PresetName", "preset"]
+__all__ = ["PRESETS", "PresetName", "preset", "title"]
 
 PresetName = Literal["accel", "torque", "time", "ee-pose"]
 
@@ -67,3 +67,18 @@ def preset(name: PresetName, arm: Arm | None = None, *, control: ControlMode | s
              "constraints": constraints, "substeps": substeps}
     changes: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     return replace(base, **changes) if changes else base
+
+
+def title(problem: Problem) -> str:
+    """The problem's name, with what its flags changed from its preset: "accel (torque control)",
+    "time (minimum energy)"; a name that is no preset's as it is."""
+    make = PRESETS.get(problem.name)
+    if make is None:
+        return problem.name
+    base = make(problem.arm)
+    changed = []
+    if problem.control is not base.control:
+        changed.append(f"{problem.control.value} control")
+    if problem.objective is not base.objective:
+        changed.append("minimum time" if problem.objective is Objective.TIME else "minimum energy")
+    return f"{problem.name} ({', '.join(changed)})" if changed else problem.name

@@ -1,4 +1,4 @@
-"""Discrete transcriptions of a :class:`~scp_arm.problem.state_space.StateSpaceModel` (``docs/problem.md``).
+"""Discrete transcriptions of a :class:`~scp_arm.problem.state_space.StateSpaceModel` (``scp_arm/docs/problem.md``).
 
 N uniform intervals of length h, zero-order-hold controls u_0..u_{N−1}, states at
 the N+1 nodes: x_{k+1} = F(x_k, u_k).

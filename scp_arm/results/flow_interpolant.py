@@ -6,12 +6,13 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import InvalidParameterError
 from ..problem.arm import Array
 from ..problem.definition import ControlMode, Problem
 
-__all__ = ["interpolant"]
+__all__ = ["interpolant", "interval_of", "times"]
 
 
 def interpolant(problem: Problem, x: Array, u: Array, T: float) -> Callable[[Any], Array]:
@@ -35,22 +36,45 @@ def interpolant(problem: Problem, x: Array, u: Array, T: float) -> Callable[[Any
             raise RuntimeError(f"solve_ivp failed: {sol.message}")
         dense = sol.sol
 
+    nodes = np.linspace(0.0, T, n + 1)
+
     def x_of(t: Any) -> Array:
-        try:
-            ts = np.atleast_1d(np.asarray(t, dtype=float))
-        except (TypeError, ValueError):
-            raise InvalidParameterError("t", t, f"must be times in [0, T = {T:.6g}] s") from None
-        if ts.ndim != 1 or not np.all(np.isfinite(ts)) or np.any(ts < -1e-12 * T) or np.any(ts > T * (1 + 1e-12)):
-            raise InvalidParameterError("t", t, f"must be times in [0, T = {T:.6g}] s")
-        k = np.minimum((ts / h).astype(int), n - 1)
-        tau = np.clip(ts - k * h, 0.0, h)
+        scalar = np.ndim(t) == 0
+        ts = times(t, T)
+        k, tau, at_node = interval_of(ts, nodes)
         if accel:
             th, v, a = x[k, :2], x[k, 2:], u[k]
-            return np.hstack([th + v * tau[:, None] + 0.5 * a * tau[:, None] ** 2, v + a * tau[:, None]])
-        assert dense is not None
-        flows = dense(tau).reshape(n, 4, ts.size)  # every interval's flow at every τ, one evaluation
-        out = flows[k, :, np.arange(ts.size)]
-        out[tau == 0.0] = x[k[tau == 0.0]]  # at a node: the node itself
-        return out
+            out = np.hstack([th + v * tau[:, None] + 0.5 * a * tau[:, None] ** 2, v + a * tau[:, None]])
+        else:
+            assert dense is not None
+            flows = dense(tau).reshape(n, 4, ts.size)  # every interval's flow at every τ, one evaluation
+            out = flows[k, :, np.arange(ts.size)]
+        out[at_node >= 0] = x[at_node[at_node >= 0]]  # at a node: the node itself
+        return out[0] if scalar else out
 
     return x_of
+
+
+def times(t: Any, T: float) -> Array:
+    """``t`` as a 1-D float array of times in [0, T] [s]; raises
+    :class:`~scp_arm.errors.InvalidParameterError` otherwise."""
+    try:
+        ts = np.atleast_1d(np.asarray(t, dtype=float))
+    except (TypeError, ValueError):
+        raise InvalidParameterError("t", t, f"must be times in [0, T = {T:.6g}] s") from None
+    if ts.ndim != 1 or not np.all(np.isfinite(ts)) or np.any(ts < -1e-12 * T) or np.any(ts > T * (1 + 1e-12)):
+        raise InvalidParameterError("t", t, f"must be times in [0, T = {T:.6g}] s")
+    return ts
+
+
+def interval_of(ts: Array, nodes: Array) -> tuple[NDArray[np.intp], Array, NDArray[np.intp]]:
+    """For times ``ts`` and node times ``nodes`` ``(N+1,)``: the interval k of each (the last one for
+    t = T), the time into it τ = t − t_k, and the node each time is (within 1e-12 T of it; −1: none)."""
+    n = nodes.size - 1
+    span = nodes[-1]
+    k = np.clip(np.searchsorted(nodes, ts, side="right") - 1, 0, n - 1)
+    nearest = np.clip(np.rint(ts / span * n).astype(np.intp), 0, n)
+    at_node = np.where(np.abs(ts - nodes[nearest]) <= 1e-12 * span, nearest, -1)
+    k = np.where((at_node >= 0) & (at_node < n), at_node, k)
+    tau = np.clip(ts - nodes[k], 0.0, nodes[k + 1] - nodes[k])
+    return k, tau, at_node

@@ -26,7 +26,7 @@ from ..status import IterationRecord, Status
 
 __all__ = ["DEFECT_TOL", "KKT_TOL", "SCHEMA_VERSION", "VIOLATION_TOL", "Branch", "Certificate", "Infeasibility",
            "IterationRecord", "LocalOptimum", "Result", "StartRecord", "Status", "Verification", "jsonable",
-           "start_record"]
+           "optimality_tag", "start_record"]
 
 #: an ``optimal`` result has a discrete dynamics defect at most this [state units]
 DEFECT_TOL = 1e-8
@@ -191,8 +191,11 @@ class Result:
 
     @property
     def name(self) -> str:
-        """The problem's name (its preset)."""
-        return self.problem.name
+        """The problem solved: its preset's name, with the control or objective its flags changed
+        ("accel (torque control)")."""
+        from ..problem.presets import title
+
+        return title(self.problem)
 
     @property
     def local_solves(self) -> tuple[StartRecord, ...]:
@@ -210,11 +213,22 @@ class Result:
                 f"{self.optimality or self.message[:60]!r})")
 
     def sample(self, t: Any) -> Array:
-        """The states at times ``t`` [s] (scalar or ``(M,)``, within [0, T]), ``(M, 4)``: the exact flow
-        of the model from the node before each time under that interval's held control — closed form
-        under acceleration control, an accurate ODE solve (DOP853, rtol 1e-11) under torque control —
-        not an interpolation of the nodes. ``u`` is piecewise constant: ``u[min(⌊t/h⌋, N−1)]``."""
+        """The states at times ``t`` [s] (within [0, T]): ``(4,)`` for a scalar, ``(M, 4)`` for
+        ``(M,)`` — the exact flow of the model from the node before each time under that interval's
+        held control (closed form under acceleration control, an accurate ODE solve, DOP853 rtol
+        1e-11, under torque control), not an interpolation of the nodes; at a node time the node
+        itself (``sample(r.t) == r.x``)."""
         return self.interpolant()(t)
+
+    def sample_controls(self, t: Any) -> Array:
+        """The held controls at times ``t`` [s]: ``u_k`` on [t_k, t_{k+1}) (u_{N−1} at T); ``(2,)`` for
+        a scalar, ``(M, 2)`` for ``(M,)`` (θ̈ [rad/s²] or τ [N·m])."""
+        from .flow_interpolant import interval_of, times
+
+        ts = times(t, self.T)
+        k, _, _ = interval_of(ts, np.linspace(0.0, self.T, self.N + 1))
+        out = np.asarray(self.u, dtype=float)[k]
+        return out[0] if np.ndim(t) == 0 else out
 
     def interpolant(self) -> Any:
         """A callable ``x(t)`` as :meth:`sample`, with the flow of every interval computed once
@@ -251,7 +265,10 @@ class Result:
         v = self.verification
         head = ([f"T = {self.T:.10g} s"] if self.problem.free_time
                 else [f"J = {self.objective:.10g}", f"T = {self.T:.9g} s"])
-        parts = [f"{self.name}: {self.status.value}", *head, f"N = {self.N}"]
+        status = self.status.value
+        if self.status is Status.OPTIMAL and self.optimality:
+            status += f" ({optimality_tag(self.optimality)})"
+        parts = [f"{self.name}: {status}", *head, f"N = {self.N}"]
         p = self.problem
         if isinstance(p.substeps, tuple):
             parts.append(f"substeps {min(p.substeps)}–{max(p.substeps)} ({sum(p.substeps)} in all)")
@@ -332,3 +349,14 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, np.integer):
         return int(obj)
     return obj
+
+
+def optimality_tag(optimality: str) -> str:
+    """The summary line's short form of ``Result.optimality``: "local (best of 121 starts)" →
+    "local: best of 121 starts", "global (certified: …)" → "global: certified", "global (convex QP)"
+    → "global: convex QP"."""
+    kind, _, detail = optimality.partition(" (")
+    detail = detail[:-1] if detail.endswith(")") else detail
+    for stop in (":", ",", ";"):
+        detail = detail.split(stop, 1)[0]
+    return f"{kind}: {detail.strip()}" if detail else kind

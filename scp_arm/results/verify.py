@@ -22,7 +22,8 @@ from ..problem.transcription import RK4, double_integrator_rollout
 from ..scp import NLP
 from .result import Result, Status, Verification
 
-__all__ = ["ATOL", "RTOL", "energy_objective", "flow_gate", "verify"]
+__all__ = ["ATOL", "DRIFT_WARNING", "FLOW_WARNING", "RTOL", "accuracy_warning", "energy_objective", "flow_gate",
+           "verify"]
 
 RTOL = 1e-10
 ATOL = 1e-12
@@ -208,3 +209,28 @@ def flow_gate(result: Result) -> Result:
     return replace(result, status=Status.SOLVER_ERROR, optimality="",
                    message=(f"not resolved: the exact flow misses a node by {v.max_flow_defect:.3g} > flow_tol = "
                             f"{p.flow_tol:g} on up to {p.max_substeps} RK4 substeps per interval"))
+
+
+#: above this flow defect [state units] or open-loop drift [rad, rad/s] an optimal raw-grid torque
+#: result gets an :class:`~scp_arm.errors.AccuracyWarning`
+FLOW_WARNING = 1e-3
+DRIFT_WARNING = 0.1
+
+
+def accuracy_warning(result: Result) -> str | None:
+    """Why an optimal raw-grid torque result is not the arm's motion (its flow defect above
+    :data:`FLOW_WARNING` or its open-loop drift above :data:`DRIFT_WARNING`), or None."""
+    v, p = result.verification, result.problem
+    if (result.status is not Status.OPTIMAL or v is None or p.resolved or p.control is not ControlMode.TORQUE
+            or math.isnan(v.max_flow_defect)):
+        return None
+    large = [what for what, value, limit in (
+        (f"the flow defect {v.max_flow_defect:.1e} (the exact flow against the RK4 step over one interval; "
+         f"above {FLOW_WARNING:g})", v.max_flow_defect, FLOW_WARNING),
+        (f"the open-loop drift {v.open_loop_drift:.2g} (above {DRIFT_WARNING:g})", v.open_loop_drift,
+         DRIFT_WARNING)) if value > limit]
+    if not large:
+        return None
+    return (f"{' and '.join(large)} at N = {result.N}, {p.substeps} RK4 step(s) per interval (the raw grid): "
+            f"this is the integrator's motion, not the arm's; with flow_tol (the default 1e-6; CLI: without "
+            f"--flow-tol none) the transcription is resolved")

@@ -1,7 +1,7 @@
 """Options of the SCP engine (the engine reads every one; orchestration lives in ``scp_arm.solve``).
 
 Units are scaled: each component of (x, u, p) is divided by its scale before norms are taken.
-The measurements behind the defaults are in the closing notes of the issues that set them.
+Each field's comment gives its meaning and its range; the engine's tests hold its defaults' effect.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The global search above the local solver: many deterministic starts, screened at once on
 smooth coarse paths, the best few refined by the SCP engine, distinct local optima merged and kept,
 the best returned as "local (best of K starts)". What each stage does and the measurements behind
-its settings: ``docs/search.md``; the settings: :class:`~scp_arm.search.settings.SearchSettings`.
+its settings: ``scp_arm/docs/search.md``; the settings: :class:`~scp_arm.search.settings.SearchSettings`.
 """
 
 from __future__ import annotations
@@ -146,7 +146,8 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
     picked_paths: list[Array] = []
     picks = st.refine_exact_picks if problem.resolved else None
     twins = st.refine if picks is None else min(st.refine, picks)
-    bar = progress_bar(len(chunk_of) + 1 + len(grids) * (st.refine + twins * (len(variants) - 1)), "searching",
+    per_grid = st.refine + twins * (len(variants) - 1)
+    bar = progress_bar(len(chunk_of) + 1 + len(grids) * per_grid, "searching",
                        "task", enabled=st.progress)
     try:
         while pool.busy:
@@ -168,6 +169,8 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
                             gv = replace(g, name=g.name + suffix) if suffix else g
                             refined[pool.submit(_run, _Task(local, problem, gv))] = (next_grid, rank, v, gv)
                     next_grid += 1
+                    # the refinements now known, the grids left at their most
+                    bar.set_total(len(chunk_of) + 1 + len(refined) + (len(grids) - next_grid) * per_grid)
     finally:
         bar.close()
     finals = [(default.name, results[default_key])]
@@ -386,7 +389,7 @@ def run_search(problem: Problem, scp_settings: SCPSettings, settings: SearchSett
     """:func:`search` with its local solves made from the engine's ``scp_settings``: the default
     start and the resolving solves as given (on Clarabel unless a backend is named), the exploring
     ones capped at ``explore_iterations`` convex solves on ``explore_flow_tol``, their exact-Hessian
-    twins and the probes' capped runs (see ``docs/search.md``). Not verified in continuous time:
+    twins and the probes' capped runs (see ``scp_arm/docs/search.md``). Not verified in continuous time:
     the caller verifies the answer. ``log``: the search's lines (:func:`search`) when
     ``scp_settings.verbose`` is set."""
     st = settings

@@ -1,6 +1,6 @@
 """The global search's settings: one validated object (the engine's own settings are the
 :class:`~scp_arm.scp.SCPSettings` given to :func:`~scp_arm.solve`; the exploring solves derive
-theirs from it). Why each default is what it is: ``docs/search.md``."""
+theirs from it). Why each default is what it is: ``scp_arm/docs/search.md``."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ __all__ = ["SearchSettings"]
 class SearchSettings:
     """Options of the global search, validated when made (a bad value raises
     :class:`~scp_arm.errors.InvalidParameterError` naming the field and its range). Each field's
-    comment says what it does and its unit; ``docs/search.md`` the measurements behind the
+    comment says what it does and its unit; ``scp_arm/docs/search.md`` the measurements behind the
     defaults. The engine's own settings are not here: the search's local solves take the
     :class:`~scp_arm.scp.SCPSettings` given to :func:`~scp_arm.solve` (on Clarabel unless a
     backend is named), the exploring ones capped at ``explore_iterations`` convex solves."""

@@ -157,6 +157,8 @@ def test_report_command_regenerates_the_folder(tmp_path, capsys):
     assert main(["report", "--out", str(out), "--N", "16", "--no-gif"]) == 0
     assert (out / "resolved_study.md").read_text() == "# the resolved study"
     assert "[resolved_study.md](resolved_study.md)" in (out / "report.md").read_text()
+    assert "(carried over: made by `python analysis/resolved_study.py --out report`, last run 20" \
+        in (out / "report.md").read_text()
     assert (out / "global_search_study.md").read_text() == "# the study's table"
     assert (out / "global_search_study_seed2.md").read_text() == "# more moves"
     assert "[global_search_study.md](global_search_study.md) (and 30 more per seed: " \

@@ -1,4 +1,4 @@
-"""The acceleration-controlled minimum-energy QP against its closed form (docs/problem.md)."""
+"""The acceleration-controlled minimum-energy QP against its closed form (scp_arm/docs/problem.md)."""
 
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scp_arm import JointBC, preset, solve, solve_many
+from scp_arm import InvalidParameterError, JointBC, preset, solve, solve_many
 from scp_arm.cli import main
 from scp_arm.outputs.sweep import ROWS_DIR, SweepPoint, read_rows, run_sweep
 
@@ -48,6 +48,10 @@ def test_sweep_rows_are_verified_and_equal_single_solves(local_sweep: Path) -> N
         assert r["T"] == r["vary_T"] and r["N"] == r["vary_N"] == len(r["u"]) == len(r["x"]) - 1
         assert json.loads(r["problem"])["N"] == r["N"]
     assert (local_sweep / "summary.png").stat().st_size > 1000
+    import pyarrow.parquet as pq
+
+    names = pq.read_schema(local_sweep / "results.parquet").names  # a reader's order: what varied, then the answer
+    assert names[:6] == ["row", "vary_T", "vary_N", "status", "objective", "T"] and names[-3:] == ["t", "x", "u"]
     assert not (local_sweep / ROWS_DIR).exists()  # the pieces are merged and removed
     timings = read_rows(local_sweep / "timings.parquet")
     assert [t["row"] for t in timings] == [0, 1, 2, 3] and all(t["solve_time_s"] > 0 for t in timings)
@@ -179,17 +183,40 @@ def test_pareto_accel_starts_at_the_certified_minimum_time(tmp_path: Path) -> No
     assert "certified globally minimal" in text and (tmp_path / "pareto.png").stat().st_size > 1000
 
 
-def test_pareto_torque_needs_a_torque_limit(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    assert main(["pareto", "torque", "--out", str(tmp_path / "t")]) == 2
-    assert "--tau-max" in capsys.readouterr().err
+def test_pareto_without_a_limit_takes_the_documented_one(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    from scp_arm import pareto_front
+    from scp_arm.cli.parser import PARETO_DEFAULT_LIMITS
+
+    with pytest.raises(InvalidParameterError, match="--tau-max = None is invalid: the front needs a limit"):
+        pareto_front(preset("torque", N=16))  # the API says what to give ...
+    assert main(["pareto", "accel", "--N", "16", "--points", "2", "--out", str(tmp_path / "a")]) == 0
+    err = capsys.readouterr().err  # ... the command takes the documented default and says so
+    assert f"no limit given: --amax {PARETO_DEFAULT_LIMITS['accel']:g} (the default" in err
+    assert "0.7483314774" in (tmp_path / "a" / "pareto.md").read_text()  # T* of |θ̈| <= 10
 
 
 def test_pareto_torque_continuation(tmp_path: Path) -> None:
     from scp_arm import pareto_front
     from scp_arm.problem.definition import Constraints
 
-    front = pareto_front(preset("torque", N=30, constraints=Constraints(tau_max=(40.0, 15.0))), points=4)
+    front = pareto_front(preset("torque", N=30, constraints=Constraints(tau_max=(40.0, 15.0))), points=4,
+                         starts=1)
     assert all(p.verified for p in front.points) and not front.t_min_certified
+    assert all(p.optimality.startswith("local (continuation from T = ") for p in front.points)
     J = [p.objective for p in front.points]
     assert all(a > b for a, b in itertools.pairwise(J))
     assert front.points[0].T == front.t_min
+
+
+@pytest.mark.slow
+def test_pareto_torque_is_built_on_the_search() -> None:
+    # issue 34: J at the problem's own T is solve()'s, and towards T* each point is the lower of
+    # continuation and the search (here continuation alone would stay in a 10 % dearer basin at 0.94 s)
+    from scp_arm import Constraints, pareto_front, solve
+
+    problem = preset("torque", N=50, constraints=Constraints(tau_max=30.0))
+    front = pareto_front(problem, points=5)
+    assert front.points[-1].T == problem.T and front.points[-1].objective == solve(problem).objective
+    last = front.points[-1].optimality
+    assert last.startswith("local (best of ") and "search at this T" in last
+    assert front.points[2].objective == pytest.approx(253.354, rel=1e-4)

@@ -35,7 +35,8 @@ def test_accel_sample_is_the_closed_form_and_the_interpolant_is_reusable() -> No
     k = int(t / r.problem.h)
     tau = t - k * r.problem.h
     th = r.x[k, :2] + r.x[k, 2:] * tau + 0.5 * r.u[k] * tau**2
-    np.testing.assert_allclose(x_of(t)[0, :2], th, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(x_of(t)[:2], th, rtol=0, atol=1e-15)
+    assert x_of(t).shape == (4,) and x_of([t]).shape == (1, 4)  # a scalar time is one state
     with pytest.raises(InvalidParameterError):
         r.sample(2.5)
     with pytest.raises(InvalidParameterError):

@@ -502,3 +502,32 @@ def test_verbose_reports_the_search_stage_by_stage():
     assert f"J = {r.objective:.10g}" in search[-1] and f"{len(r.local_optima)} distinct optima" in search[-1]
     runs = [ln for ln in search if ln.startswith("search:   ")]
     assert runs[0].startswith("search:   direct: ") and len(runs) >= len(r.local_solves)
+
+
+def test_the_search_progress_bar_ends_at_its_total(monkeypatch):
+    # issue 34: the bar stopped at 9/15 before clearing: its total now follows the picks made
+    import scp_arm.search.global_search as gs
+    from scp_arm.search.settings import SearchSettings
+
+    bars = []
+
+    class Recorder:
+        def __init__(self, total, *_args, **_kwargs):
+            self.total, self.n = total, 0
+            bars.append(self)
+
+        def update(self, k=1):
+            self.n += k
+
+        def set_total(self, total):
+            self.total = total
+
+        def set_postfix_str(self, text):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(gs, "progress_bar", Recorder)
+    solve(preset("torque", N=20), search_settings=SearchSettings(jobs=1, progress=True))
+    assert bars and all(b.n == b.total for b in bars), [(b.n, b.total) for b in bars]
