@@ -327,4 +327,4 @@ def ipopt_multistart(problem: Problem, starts: int = 40, seed: int = 0, tol: flo
 
 #: how the tables and figures name the peers
 PEER_NAMES = {"ipopt": "IPOPT", "sqpmethod": "SQP + qrqp", "fatrop": "FATROP",
-              "imports": "python -c 'import numpy, scipy.sparse, scipy.linalg, clarabel'"}
+              "imports": "bare imports (numpy, scipy, clarabel)"}

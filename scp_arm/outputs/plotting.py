@@ -55,6 +55,17 @@ def _panels(ax: Any, n: int, size: tuple[float, float]) -> tuple[Figure, Any]:
     return fig, fig.subplots(n, 1, sharex=True)
 
 
+def _plain_log_ticks(ax: Any) -> None:
+    """Decades only on a log axis (no "2×10⁰, 3×10⁰" minor labels when it spans less than one)."""
+    from matplotlib.ticker import LogLocator, NullFormatter
+
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    lo, hi = ax.get_ylim()
+    if hi / lo < 10:  # less than a decade: widen to the enclosing decades, so a labelled tick shows
+        ax.set_ylim(10 ** np.floor(np.log10(lo)), 10 ** np.ceil(np.log10(hi)))
+    ax.yaxis.set_major_locator(LogLocator(base=10))
+
+
 def _title(fig: Figure, first: Any, given: Any, text: str, fontsize: float = 11) -> None:
     """The figure's title on its own figure; on a caller's Axes the first panel's title instead
     (the caller's figure keeps its suptitle)."""
@@ -79,7 +90,15 @@ def _attained(values: Array, limit: float) -> bool:
 
 
 def _limit_lines(ax: Any, values: Array, limit: tuple[float, float], sym: str, unit: str) -> None:
-    """Dashed ±limit_i per joint, each with a legend entry that says whether it is attained."""
+    """Dashed ±limit_i per joint, each with a legend entry that says whether it is attained; one
+    line for both joints when their limits are equal (two would draw over each other)."""
+    if limit[0] == limit[1]:
+        active = [i + 1 for i in range(2) if _attained(values[:, i], limit[0])]
+        tag = f" (active: joint {' and '.join(map(str, active))})" if active else ""
+        for sgn in (-1, 1):
+            ax.axhline(sgn * limit[0], color="0.35", ls="--", lw=0.9,
+                       label=f"$|{sym}_i| \\leq$ {limit[0]:g} {unit}, both joints{tag}" if sgn > 0 else None)
+        return
     for i, lim in enumerate(limit):
         tag = " (active)" if _attained(values[:, i], lim) else ""
         for sgn in (-1, 1):
@@ -140,9 +159,13 @@ def plot_trajectory(result: Result, problem: Problem | None = None, *, title: st
         k += 1
     if c.ground:
         arm = problem.arm
-        axes[k].plot(t, arm.elbow_position(x[:, :2])[:, 1], color="tab:green", label="elbow height")
-        axes[k].plot(t, arm.ee_position(x[:, :2])[:, 1], color="tab:red", label="end-effector height")
-        axes[k].axhline(c.ground_margin, color="saddlebrown", lw=1.5, label=f"ground: y $\\geq$ {c.ground_margin:g} m")
+        heights = {"elbow": arm.elbow_position(x[:, :2])[:, 1], "end effector": arm.ee_position(x[:, :2])[:, 1]}
+        axes[k].plot(t, heights["elbow"], color="tab:green", label="elbow height")
+        axes[k].plot(t, heights["end effector"], color="tab:red", label="end-effector height")
+        on = [name for name, y in heights.items() if np.min(y) <= c.ground_margin + 1e-6]
+        tag = f" (active: {' and '.join(on)})" if on else ""
+        axes[k].axhline(c.ground_margin, color="saddlebrown", lw=1.5,
+                        label=f"ground: y $\\geq$ {c.ground_margin:g} m{tag}")
         axes[k].set_ylabel("y [m]")
     axes[0].set_ylabel(f"{_sym('theta')} [rad]")
     axes[1].set_ylabel(f"{_sym('dtheta')} [rad/s]")
@@ -185,12 +208,23 @@ def plot_convergence(result: Result, *, title: str | None = None, ax: Any = None
     axes[0].plot(it, cost, "o-", ms=3, label="iterate")
     if (~acc).any():
         axes[0].plot(it[~acc], cost[~acc], "x", color="tab:red", ms=8, label="rejected step")
-    axes[0].set_ylabel("T [s]" if result.problem.free_time else "J")
+    if result.problem.free_time and "dilated" in result.method:  # the dilated NLP's cost is σ = T²
+        axes[0].set_ylabel(r"$\sigma = T^2$ [s$^2$]")
+    elif result.problem.free_time:
+        axes[0].set_ylabel("T [s]")
+    else:
+        unit = _UNITS["tau"] if result.problem.control is ControlMode.TORQUE else _UNITS["ddtheta"]
+        axes[0].set_ylabel(f"J [({unit})$^2$]")
     axes[1].semilogy(it, defect, "o-", ms=3, color="tab:purple", label="dynamics defect")
     axes[1].axhline(1e-8, color="k", ls="--", lw=0.8, label="tolerance 1e-8")
     axes[1].set_ylabel(r"max $|F(x_k,u_k) - x_{k+1}|$")
     axes[2].semilogy(it, radius, "o-", ms=3, color="tab:green", label="trust radius")
     axes[2].set_ylabel("trust radius (scaled)")
+    _plain_log_ticks(axes[1])
+    _plain_log_ticks(axes[2])
+    from matplotlib.ticker import MaxNLocator
+
+    axes[2].xaxis.set_major_locator(MaxNLocator(integer=True))  # convex solves are counted
     axes[2].set_xlabel("convex solves of the returned run")
     for a in axes:
         a.grid(True, alpha=0.3)
@@ -208,6 +242,13 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, dpi: int = 110) ->
     """Write a figure atomically (temporary file in the same folder, then rename)."""
     fmt = Path(path).suffix.lstrip(".") or "png"
     return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=fmt), suffix=f".{fmt}")
+
+
+#: the unit of each problem flag a sweep may vary (its axis label); flags without one: none
+SWEEP_UNITS = {"T": "s", "N": "intervals", "theta0": "rad", "thetaf": "rad", "pose0": "m, m, rad", "posef": "m, m, rad",
+               "amax": "rad/s²", "tau_max": "N·m", "vmax": "rad/s", "ground_margin": "m", "theta2_margin": "rad",
+               "m1": "kg", "m2": "kg", "l1": "m", "l2": "m", "g": "m/s²", "substeps": "RK4 steps per interval",
+               "flow_tol": "rad, rad/s"}
 
 
 def plot_sweep(rows: list[dict[str, Any]], names: list[str], *, title: str | None = None,
@@ -238,9 +279,13 @@ def plot_sweep(rows: list[dict[str, Any]], names: list[str], *, title: str | Non
                     color=line.get_color(), ms=9, label=f"not optimal{' (' + name + ')' if name else ''}")
     if not numeric:
         ax.set_xticks(list(ticks.values()), list(ticks.keys()), rotation=30, ha="right")
-    ax.set_xlabel(first)
-    objective = "T [s]" if rows and json.loads(rows[0]["problem"])["objective"] == "time" else "J"
-    ax.set_ylabel(objective)
+    ax.set_xlabel(f"{first} [{SWEEP_UNITS[first]}]" if SWEEP_UNITS.get(first) else first)
+    definition = json.loads(rows[0]["problem"]) if rows else {}
+    if definition.get("objective") == "time":
+        ax.set_ylabel("minimum time T [s]")
+    else:
+        unit = "N·m" if definition.get("control") == "torque" else "rad/s²"
+        ax.set_ylabel(f"J = (1/N) Σ‖u_k‖² [({unit})²]")
     if any(r["status"] == "optimal" and r["objective"] > 0 for r in rows):
         vals = [r["objective"] for r in rows if r["status"] == "optimal" and r["objective"] > 0]
         if max(vals) / min(vals) > 100:
@@ -302,13 +347,13 @@ def plot_bench(rows: list[Any], *, ax: Any = None) -> Figure:
         a.loglog(n, [r.ours_cold_s for r in sel], "o-", color="tab:blue", label="ours (build + solve)")
         peer = PEER_NAMES.get(sel[-1].peer, sel[-1].peer)
         a.loglog(n, [r.peer_own_s for r in sel], "s--", color="tab:red", label="the peer's own time")
-        a.set_title(f"{name}: {peer}/ours at N = {n[-1]}: {sel[-1].ratio_own:.2g}", fontsize=9)
+        a.set_title(f"{name}\n{peer}/ours at N = {n[-1]}: {sel[-1].ratio_own:.2g}", fontsize=8)
         a.grid(True, which="both", alpha=0.3)
         a.set_xlabel("N (intervals)", fontsize=8)
         a.set_ylabel("time [s]", fontsize=8)
         a.set_xticks(n, [str(v) for v in n])
         a.xaxis.set_minor_formatter(NullFormatter())
-        a.yaxis.set_minor_formatter(NullFormatter())
+        _plain_log_ticks(a)  # labelled decades on every panel, also one that spans less than a decade
         a.tick_params(labelsize=7)
     axes[0].legend(fontsize=7, loc="upper left")
     if ax is None:  # (a caller's Axes keep their own titles: each panel has its own)

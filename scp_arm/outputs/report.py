@@ -77,9 +77,9 @@ def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
     save_figure(feasible_region_figure(results["time"].problem, results["time"].x), tmp / FEASIBLE_REGION)
     save_figure(pose_analysis_figure(results["ee-pose"].problem), tmp / POSE_ANALYSIS)
     files.update({"region": FEASIBLE_REGION, "pose": POSE_ANALYSIS})
-    for k in ("torque-1", "time-scp", "time-torque", "ee-pose-relaxed"):
-        if results[k].history:
-            key = {"time-scp": "time", "torque-1": "torque"}.get(k, k)
+    for k in ("torque", "torque-1", "time-scp", "time-torque", "ee-pose-relaxed"):
+        if results[k].history:  # (the search's answer: the run that gave it)
+            key = {"time-scp": "time", "torque-1": "torque_straight"}.get(k, k)
             save_figure(plot_convergence(results[k]), tmp / f"fig_convergence_{key}.png")
             files[f"conv:{key}"] = f"fig_convergence_{key}.png"
     for k in ("accel", "torque", "torque-1", "time", "ee-pose-relaxed"):

@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 
 from .._io import atomic_write
 from ..problem.arm import Arm, Array
+from ..problem.definition import PoseBC
 from ..results.result import Result
 from .plotting import panel
 
@@ -47,6 +48,15 @@ def plot_feasible_region(arm: Arm, theta2_bounds: tuple[float, float] | None, ce
         ax.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=2, label="time-optimal path")
         ax.plot(path[0, 0], path[0, 1], "s", color="tab:blue")
         ax.plot(path[-1, 0], path[-1, 1], "*", color="tab:blue", ms=12)
+    shown = [np.array([[-np.pi, -np.pi], [np.pi, np.pi]])]
+    if certificate is not None:
+        shown.append(np.array([certificate[k] for k in ("a", "b", "midpoint")], dtype=float))
+    if path is not None:
+        shown.append(np.asarray(path, dtype=float)[:, :2])
+    pts = np.vstack(shown)
+    pad = 0.12  # [rad]: a marker on the square's edge is drawn whole
+    ax.set_xlim(pts[:, 0].min() - pad, pts[:, 0].max() + pad)
+    ax.set_ylim(pts[:, 1].min() - pad, pts[:, 1].max() + pad)
     ax.set_xlabel(r"$\theta_1$ [rad]")
     ax.set_ylabel(r"$\theta_2$ [rad]")
     ax.set_title(f"feasible region (green): elbow and end effector y $\\geq$ {margin:g} m, "
@@ -99,10 +109,15 @@ def _yaw_gap_inset(ax: Any, yaws: list[float], colours: tuple[str, ...], request
     ins.set_yticks([])
     ins.axvline(requested, color="tab:red", ls="--", lw=1.5)
     ins.text(requested, 0.55, " requested", color="tab:red", fontsize=7, ha="left")
-    for dd, col in zip(d, colours):
+    for dd, col, y in zip(d, colours, yaws):
         if abs(dd) <= half:
             ins.plot([requested + dd], [0.0], "o", color=col, ms=7)
             ins.text(requested + dd, -0.75, f"reachable {requested + dd:.4f}", color=col, fontsize=7, ha="center")
+        else:  # off the zoom: its value at the edge on its side, pointing out
+            left = dd < 0
+            text = f"← {float(wrap_angle(y)):.4f} (off)" if left else f"(off) {float(wrap_angle(y)):.4f} →"
+            ins.text(requested + (-0.96 if left else 0.96) * half, -0.4, text, color=col, fontsize=6,
+                     ha="left" if left else "right", va="center")
     ins.annotate("", xy=(requested + d[j], 0.0), xytext=(requested, 0.0),
                  arrowprops={"arrowstyle": "<->", "color": "k", "lw": 1.2})
     ins.text(requested + d[j] / 2, 0.2, f"gap {gap:.4f} rad", fontsize=8, ha="center")
@@ -135,11 +150,16 @@ def plot_pose_analysis(arm: Arm, start: tuple[float, float, float | None],
         th = np.array(s.theta)
         _draw_arm(ax, arm, th, color=col, lw=2.5, label=f"goal branch θ = [{th[0]:.4f}, {th[1]:.4f}], yaw {s.yaw:.4f}")
         ee = arm.ee_position(th)
-        ax.annotate("", xy=(ee[0] + 0.12 * np.cos(s.yaw), ee[1] + 0.12 * np.sin(s.yaw)), xytext=tuple(ee),
-                    arrowprops={"arrowstyle": "->", "color": col, "lw": 2})
+        # the branch's yaw: a short arrow, its value at the tip (the requested one is drawn longer:
+        # 0.065 rad apart, two arrows of one length lie on top of each other)
+        tip = (ee[0] + 0.10 * np.cos(s.yaw), ee[1] + 0.10 * np.sin(s.yaw))
+        ax.annotate("", xy=tip, xytext=tuple(ee), arrowprops={"arrowstyle": "->", "color": col, "lw": 2})
+        ax.text(tip[0] + 0.02, tip[1] - 0.03, f"{s.yaw:.4f}", color=col, fontsize=7, ha="left", va="top")
     if goal[2] is not None:
-        ax.annotate("", xy=(goal[0] + 0.15 * np.cos(goal[2]), goal[1] + 0.15 * np.sin(goal[2])),
-                    xytext=(goal[0], goal[1]), arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2, "ls": "--"})
+        tip = (goal[0] + 0.22 * np.cos(goal[2]), goal[1] + 0.22 * np.sin(goal[2]))
+        ax.annotate("", xy=tip, xytext=(goal[0], goal[1]),
+                    arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2, "ls": "--"})
+        ax.text(tip[0] - 0.02, tip[1], f"{goal[2]:g} requested", color="tab:red", fontsize=7, ha="right", va="bottom")
         ax.plot([], [], "--", color="tab:red", label=f"requested yaw {goal[2]:g} rad")
         if ik.solutions:
             _yaw_gap_inset(ax, [s.yaw for s in ik.solutions], colours, goal[2])
@@ -162,8 +182,15 @@ def plot_snapshots(result: Result, arm: Arm | None = None, *, frames: int = 12, 
     for j, k in enumerate(idx):
         shade = 0.2 + 0.8 * j / max(len(idx) - 1, 1)
         _draw_arm(ax, arm, result.x[k, :2], color=(0.1, 0.3, 0.7, shade), lw=2, ms=4)
+        tip = arm.ee_position(result.x[k, :2])
+        ax.text(tip[0], tip[1], f" {result.t[k]:.2g} s", fontsize=6, color=(0.1, 0.3, 0.7, max(shade, 0.5)),
+                ha="left", va="bottom")  # the time cue: each snapshot's t
     ee = arm.ee_position(result.x[:, :2])
     ax.plot(ee[:, 0], ee[:, 1], ":", color="tab:orange", label="end-effector path")
+    ax.plot(*ee[0], "s", color="tab:gray", ms=7, label="start (t = 0, light)")
+    g = result.problem.goal
+    goal = (g.x, g.y) if isinstance(g, PoseBC) else tuple(arm.ee_position(np.asarray(g.theta, dtype=float)))
+    ax.plot(*goal, "*", color="tab:red", ms=13, label=f"goal (t = {result.T:.3g} s, dark)")
     _ground(ax, result.problem.constraints.ground_height)
     _workspace_view(ax, arm, result.x[:, :2])
     ax.legend(fontsize=8, loc="lower left")

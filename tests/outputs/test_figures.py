@@ -45,9 +45,10 @@ def test_trajectory_draws_the_problems_limits_and_only_those(results):
     assert trajectory_panels(r.problem) == 4
     labels = _labels(plot_trajectory(r))
     # the longer joint (Δθ2 = 1.4 rad) is bang-bang at T* = 2√(1.4/10): its bound is attained
-    assert any("\\ddot{\\theta}_2|" in s and "10" in s and "(active)" in s for s in labels)
+    # both joints share the limit: one line, saying which joint is on it (two would draw over each other)
     u1_active = bool(np.max(np.abs(r.u[:, 0])) >= 10 * (1 - 1e-6))
-    assert any("\\ddot{\\theta}_1|" in s and ("(active)" in s) == u1_active for s in labels)
+    on = "joint 1 and 2" if u1_active else "joint 2"
+    assert any("\\ddot{\\theta}_i|" in s and "10" in s and f"both joints (active: {on})" in s for s in labels)
     assert any(s.startswith("ground") for s in labels)
     assert any("elbow height" in s for s in labels)
     torque = plot_trajectory(results["torque"])  # no ground, no torque limit, no vmax
@@ -143,7 +144,7 @@ def test_bench_figure_has_one_panel_per_row_kind(tmp_path):
     shown = [a for a in fig.axes if a.get_visible()]
     assert len(shown) == 4
     assert sum("IPOPT/ours at N = 100: 2" in a.get_title() for a in shown) == 3
-    assert any(a.get_title() == "torque-fatrop: FATROP/ours at N = 100: 0.5" for a in shown)
+    assert any(a.get_title() == "torque-fatrop\nFATROP/ours at N = 100: 0.5" for a in shown)
     files = write(rows, tmp_path)
     import json
 
