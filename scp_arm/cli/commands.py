@@ -36,7 +36,7 @@ def progress_or_log() -> tuple[bool, Any]:
 def _branch_line(b: Branch) -> str:
     obj = "—" if b.objective is None else f"{b.objective:.10g}"
     return (f"  branch start {b.start_branch:>8} → goal {b.goal_branch:>8}: {b.status.value}, J = {obj}, "
-            f"{len({s.guess for s in b.starts})} starts, {b.reason or b.path_class}")
+            f"{b.start_count} starts ({b.solved_count} solved by SCP), {b.reason or b.path_class}")
 
 
 def _optimum_line(k: int, o: LocalOptimum, free_time: bool) -> str:

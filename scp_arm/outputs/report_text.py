@@ -285,10 +285,9 @@ limits). {_other_optima(rTq, "T", "s")}
 
 
 def _branch_row(b: Any) -> str:
-    solved = [s for s in b.starts if s.stage == "scp"]
-    screened = len({s.guess for s in b.starts if s.stage == "screen"})
+    solved = [s for s in b.starts if s.stage != "screen"]
     starts = ", ".join(f"{s.guess} {_fmt(s.objective, 12)}" for s in solved)
-    head = f"{screened} screened, {len(solved)} solved" if screened else f"{len(solved)}"
+    head = f"{b.start_count} starts ({b.solved_count} solved by SCP)"  # as the CLI's branch lines count them
     return (f"| {b.start_branch} → {b.goal_branch} | θf = {_vec(b.thetaf)} | {b.status.value} | {_fmt(b.objective)} "
             f"| {head}: {starts} | {_cell(b.reason or b.path_class)} |")
 

@@ -139,6 +139,17 @@ class Branch:
     reason: str = ""  # why it is not optimal
     optimality: str = ""  # what its optimum is: "global (...)" or "local (...)"
 
+    @property
+    def start_count(self) -> int:
+        """The distinct initial guesses of this combination (each screened on every grid), as
+        :attr:`Result.start_count` counts them."""
+        return _start_count(self.starts)
+
+    @property
+    def solved_count(self) -> int:
+        """Its SCP runs (the screen's records left out)."""
+        return sum(s.stage != "screen" for s in self.starts)
+
 
 @dataclass(frozen=True)
 class Infeasibility:
@@ -205,7 +216,7 @@ class Result:
     @property
     def start_count(self) -> int:
         """The distinct initial guesses behind this result (each screened on every grid)."""
-        return len({s.guess for s in self.starts if s.stage == "screen"}) or len(self.starts)
+        return _start_count(self.starts)
 
     def __repr__(self) -> str:
         what = f"T = {self.T:.6g} s" if self.problem.free_time else f"J = {self.objective:.6g}"
@@ -349,6 +360,11 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, np.integer):
         return int(obj)
     return obj
+
+
+def _start_count(starts: tuple[StartRecord, ...]) -> int:
+    """Distinct initial guesses: the screened ones when there was a screen, else the runs."""
+    return len({s.guess for s in starts if s.stage == "screen"}) or len(starts)
 
 
 def optimality_tag(optimality: str) -> str:
