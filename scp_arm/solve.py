@@ -180,7 +180,9 @@ def _solve_joint(problem: Problem, options: _Options, guess: tuple[Array, Array]
     if not problem.nonconvex_parts():  # one QP: its optimum is global
         from .methods.accel_qp import AccelQP
 
-        r = AccelQP(problem, options.qp_settings).solve(solver=options.solver, verify_continuous=verify_continuous)
+        # the closed form first where no inequality binds (O(N)); a named OSQP solves the QP itself
+        r = AccelQP(problem, options.qp_settings).solve(solver=options.solver, verify_continuous=verify_continuous,
+                                                        structured=options.solver == "clarabel")
         return replace(r, starts=(start_record("qp", r),))
     if problem.free_time and options.relaxation_first:  # a certificate does not depend on a guess
         certified = certified_by_relaxation(problem, verify_continuous)

@@ -34,9 +34,13 @@ def test_one_local_solve_from_the_cli_loads_no_module_of_other_commands():
     assert not others & loaded, others & loaded
 
 
-def test_a_qp_loads_cvxpy_and_no_plotting():
-    loaded = _loaded("import scp_arm\nscp_arm.solve(scp_arm.preset('accel', N=10))")
-    assert "cvxpy" in loaded and not {"matplotlib", "casadi", "dask", "pyarrow"} & set(loaded)
+def test_a_qp_loads_cvxpy_only_when_a_bound_binds_and_no_plotting():
+    # no inequality binds: the closed form, no QP solver loaded; a binding bound: CVXPY
+    free = _loaded("import scp_arm\nscp_arm.solve(scp_arm.preset('accel', N=10))")
+    assert "cvxpy" not in free and not {"matplotlib", "casadi", "dask", "pyarrow"} & set(free)
+    bound = _loaded("import scp_arm\nscp_arm.solve(scp_arm.preset('accel', N=10, "
+                    "constraints=scp_arm.Constraints(amax=1.5)))")
+    assert "cvxpy" in bound and not {"matplotlib", "casadi", "dask", "pyarrow"} & set(bound)
 
 
 def test_a_verified_torque_solve_loads_no_ode_solver_cvxpy_or_plotting():

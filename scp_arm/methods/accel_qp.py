@@ -34,6 +34,7 @@ from ..problem.arm import Array
 from ..problem.definition import ControlMode, JointBC, Objective, Problem
 from ..results.finalize import finalize
 from ..results.result import Result, Status
+from .closed_form import min_energy_closed_form
 
 if TYPE_CHECKING:
     import cvxpy as cp
@@ -93,12 +94,26 @@ class AccelQP:
     """The compiled QP for one problem's grid and constraints; re-solve with new end states."""
 
     def __init__(self, problem: Problem, settings: QPSettings | None = None) -> None:
-        import cvxpy as cp
-
         check_convex_qp(problem)
-        t0 = time.perf_counter()
         self.problem = problem
         self.settings = settings or QPSettings()
+        self.build_time_s = 0.0  # the CVXPY build: on the first solve that needs it
+        self._cvx: cp.Problem | None = None
+        self._solved_once: set[str] = set()
+
+    @property
+    def cvx(self) -> cp.Problem:
+        """The CVXPY problem (built, and checked DCP/QP/DPP, on first use)."""
+        if self._cvx is None:
+            self._build()
+        assert self._cvx is not None
+        return self._cvx
+
+    def _build(self) -> None:
+        import cvxpy as cp
+
+        t0 = time.perf_counter()
+        problem = self.problem
         n, T = problem.N, problem.T
         self.TH = cp.Variable((n + 1, 2), name="theta")
         self.V = cp.Variable((n + 1, 2), name="v")  # T θ̇
@@ -118,21 +133,22 @@ class AccelQP:
         if c.vmax is not None:
             v = np.asarray(c.vmax) * T
             cons += [V <= v[None, :], V >= -v[None, :]]
-        self.cvx = cp.Problem(cp.Minimize(cp.sum_squares(W) / n), cons)
-        if not (self.cvx.is_dcp() and self.cvx.is_qp() and self.cvx.is_dpp()):  # pragma: no cover
+        self._cvx = cp.Problem(cp.Minimize(cp.sum_squares(W) / n), cons)
+        if not (self._cvx.is_dcp() and self._cvx.is_qp() and self._cvx.is_dpp()):  # pragma: no cover
             raise UnsupportedProblemError("internal: the accel problem failed CVXPY's DCP/QP/DPP check")
         self.build_time_s = time.perf_counter() - t0
-        self._solved_once: set[str] = set()
 
     def solve(self, start: JointBC | None = None, goal: JointBC | None = None, *,
-              solver: str = "clarabel", verify_continuous: bool = True) -> Result:
-        """Solve for the problem's end states (or new ones); the first call per solver compiles.
+              solver: str = "clarabel", verify_continuous: bool = True, structured: bool = True) -> Result:
+        """Solve for the problem's end states (or new ones). With ``structured`` (the default) the
+        closed-form optimum without inequalities (:func:`~scp_arm.methods.closed_form.min_energy_closed_form`,
+        O(N)) is tried first: where it meets every inequality at the nodes it is the QP's unique
+        optimum and no QP solver runs (``solver`` "closed form"); otherwise, or with
+        ``structured=False``, ``solver`` solves the compiled QP (the first call per solver compiles).
 
         ``solve_time_s`` is the build time plus this call's time (solver and active-set polish,
         verification excluded) for the first solve, this call's time alone for later ones.
         """
-        from cvxpy.error import SolverError
-
         if solver not in SOLVERS:
             raise InvalidParameterError("solver", solver, f"must be one of {', '.join(SOLVERS)}")
         prob = self.problem
@@ -140,6 +156,18 @@ class AccelQP:
             prob = prob.replace(start=start or prob.start, goal=goal or prob.goal)
         assert isinstance(prob.start, JointBC) and isinstance(prob.goal, JointBC)
         t0 = time.perf_counter()
+        if structured:
+            closed = min_energy_closed_form(prob)
+            if closed is not None:  # no inequality binds: the relaxation's optimum is feasible, hence optimal
+                return finalize(prob, status=Status.OPTIMAL, message="closed form: no inequality binds",
+                                x=closed[0], u=closed[1], T=prob.T, solver="closed form", iterations=0,
+                                solve_time_s=time.perf_counter() - t0, verify_continuous=verify_continuous,
+                                method="convex QP", optimality="global (convex QP)",
+                                timings={"closed_form": time.perf_counter() - t0})
+        from cvxpy.error import SolverError
+
+        cvx = self.cvx  # (built here when first needed)
+        t0 = time.perf_counter() - (self.build_time_s if solver not in self._solved_once else 0.0)
         T = prob.T
         self.x0.value = np.concatenate([prob.start.theta, T * np.asarray(prob.start.dtheta)])
         self.xf.value = np.concatenate([prob.goal.theta, T * np.asarray(prob.goal.dtheta)])
@@ -148,9 +176,9 @@ class AccelQP:
             try:
                 with warnings.catch_warnings():  # an inaccurate solve is reported as a status instead
                     warnings.simplefilter("ignore", UserWarning)
-                    self.cvx.solve(**self.settings.options(solver, attempt))
-                status = _CVXPY_STATUS.get(self.cvx.status, Status.SOLVER_ERROR)
-                message = f"{solver}: {self.cvx.status}" + (f" (attempt {attempt + 1})" if attempt else "")
+                    cvx.solve(**self.settings.options(solver, attempt))
+                status = _CVXPY_STATUS.get(cvx.status, Status.SOLVER_ERROR)
+                message = f"{solver}: {cvx.status}" + (f" (attempt {attempt + 1})" if attempt else "")
             except SolverError as exc:
                 status, message = Status.SOLVER_ERROR, f"{solver} failed: {exc}"
             if status is not Status.SOLVER_ERROR:
@@ -173,14 +201,12 @@ class AccelQP:
                 message = (f"{solver}: the QP is infeasible (the constraints admit no trajectory "
                            f"between the boundary conditions on this grid)")
         done = time.perf_counter()
-        elapsed = done - t0  # the polish is part of the answer: in the solve time
-        if not self._solved_once:
-            elapsed += self.build_time_s
+        elapsed = done - t0  # the polish is part of the answer, and the first call's build: in the solve time
         self._solved_once.add(solver)
         return finalize(prob, status=status, message=message, x=x, u=u, T=prob.T, solver=solver,
                         iterations=1, solve_time_s=elapsed, verify_continuous=verify_continuous,
                         method="convex QP", optimality="global (convex QP)",
-                        timings={"solver": _solver_time(self.cvx), "polish": done - t_polish})
+                        timings={"solver": _solver_time(cvx), "polish": done - t_polish})
 
 
 def polish_active_set(problem: Problem, th: Array, v: Array, w: Array,

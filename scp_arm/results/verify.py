@@ -185,11 +185,45 @@ def _kkt(problem: Problem, x: Array, u: Array, T: float, nlp: NLP | None = None)
     from ..problem.nlp import build_nlp
     from ..scp.kkt import kkt_check
 
+    chk_free = _double_integrator_kkt(problem, x, u, T) if nlp is None else None
+    if chk_free is not None:
+        return chk_free
     p = np.array([T / problem.N]) if problem.free_time else None
     chk = kkt_check(nlp if nlp is not None else build_nlp(problem), x, u, p)
     parts = {"stationarity": chk.stationarity, "sign": chk.sign, "complementarity": chk.complementarity,
              "gap": chk.gap, "active": float(chk.active)}
     return chk.residual, parts
+
+
+def _double_integrator_kkt(problem: Problem, x: Array, u: Array, T: float) -> tuple[float, dict[str, float]] | None:
+    """The KKT residual of an acceleration-controlled energy problem at a point where no
+    inequality is active (every slack above 1e-6 of its bound's scale), O(N); None elsewhere.
+
+    Only the equalities then carry multipliers, and for min (1/N) Σ‖u_k‖² subject to the double
+    integrator from x_0 to x_N the stationarity says u lies in the row space of the end-state map
+    G (per joint, v_N − v_0 = h Σu_k, θ_N − θ_0 − N h v_0 = h² Σ (N − k − ½) u_k): the residual
+    is the part of u off that space, relative to max |u| (no inequality multipliers: sign,
+    complementarity and gap are 0)."""
+    c = problem.constraints
+    if (problem.control is not ControlMode.ACCEL or problem.free_time or not problem.joint_space
+            or c.ground or c.tau_max is not None):
+        return None
+    # inactive: a margin at every node (the same relative 1e-6 as the generic check's active set)
+    if c.theta2_bounds is not None and (np.min(x[:, 1] - c.theta2_bounds[0]) <= 1e-6
+                                        or np.max(x[:, 1] - c.theta2_bounds[1]) >= -1e-6):
+        return None
+    if c.amax is not None and np.any(np.abs(u) >= np.asarray(c.amax) * (1 - 1e-6)):
+        return None
+    if c.vmax is not None and np.any(np.abs(x[:, 2:]) >= np.asarray(c.vmax) * (1 - 1e-6)):
+        return None
+    n, h = problem.N, T / problem.N
+    k = np.arange(n)
+    G = np.stack([np.full(n, h), h * h * (n - k - 0.5)])  # (2, N)
+    y, *_ = np.linalg.lstsq(G.T, u, rcond=None)  # the nearest u in the row space, per joint
+    scale = max(float(np.max(np.abs(u))), 1e-300)
+    stationarity = float(np.max(np.abs(u - G.T @ y))) / scale
+    return stationarity, {"stationarity": stationarity, "sign": 0.0, "complementarity": 0.0, "gap": 0.0,
+                          "active": 0.0}
 
 
 def energy_objective(u: Array) -> float:

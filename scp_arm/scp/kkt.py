@@ -91,6 +91,9 @@ def kkt_check(nlp: NLP, x: Array, u: Array, p: Array | None = None, *, active_to
     return KKTCheck(stationarity, sign, complementarity, gap, m - ineq_start)
 
 
+#: refinement steps of the multipliers' least squares (each one more solve with the same factors)
+_REFINE_STEPS = 3
+
 #: the floor of a component's scale where the NLP gives no characteristic size (as the engine's default)
 _SCALE_FLOOR = 1e-2
 
@@ -186,9 +189,21 @@ def _least_squares(Ms: sp.csr_matrix, g: Array, keep: np.ndarray) -> Array | Non
     K = sp.csc_matrix((np.concatenate([np.ones(nz), np.full(m, -1e-13), A.data, A.data]),
                        (np.concatenate([d, nz + A.row, A.col]), np.concatenate([d, A.col, nz + A.row]))),
                       shape=(nz + m, nz + m))
+    rhs = np.concatenate([g, np.zeros(m)])
     try:
         with c_output_silenced():
-            sol = spla.splu(K).solve(np.concatenate([g, np.zeros(m)]))
+            lu = spla.splu(K)
+        sol = lu.solve(rhs)
+        # refined towards the unregularised system with the regularised factors: δ biases the
+        # multipliers by δ·ν, and they grow along a long dynamics chain (the closed-form optimum of
+        # the accel QP showed a stationarity residual of 2e-6 at N = 5000 and 8e-4 at N = 100000
+        # from δ alone; refined: 3e-13 and 5e-12); dependent rows keep the regularised answer's size
+        exact = K + sp.csc_matrix((np.full(m, 1e-13), (nz + np.arange(m), nz + np.arange(m))), shape=K.shape)
+        for _ in range(_REFINE_STEPS):
+            step = lu.solve(rhs - exact @ sol)
+            if not np.all(np.isfinite(step)):  # pragma: no cover
+                break
+            sol = sol + step
     except RuntimeError:  # pragma: no cover
         return None
     nu = np.zeros(Ms.shape[0])

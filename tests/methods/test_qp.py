@@ -108,7 +108,7 @@ def test_bang_bang_time_is_infeasible_on_an_odd_grid():
 
 def test_solver_failure_is_a_status_not_optimal():
     qp = AccelQP(preset("accel", N=100), QPSettings(osqp_max_iter=10))
-    r = qp.solve(solver="osqp")
+    r = qp.solve(solver="osqp", structured=False)  # (the QP itself: no closed form first)
     assert r.status is Status.SOLVER_ERROR
     assert "osqp" in r.message
 
@@ -146,3 +146,41 @@ def test_guess_in_closed_form_declines_when_a_bound_binds():
     assert min_energy_closed_form(p) is None
     x = initial_guess(p).x
     assert x[:, 1].max() <= math.pi - 0.1 + 1e-8  # the QP was solved, with the bound
+
+
+@pytest.mark.parametrize("n", [5000, 20000, 100000])
+def test_large_grids_meet_the_closed_form_exactly(n):
+    # issue 33 #8: N = 5000 was exit 3 (defect 5.4e-8), N = 20000 defect 1.5e-4 through CVXPY; the
+    # closed form where no inequality binds is O(N), and its KKT check too
+    r = solve(preset("accel", N=n))
+    assert r.status is Status.OPTIMAL and r.solver == "closed form"
+    assert r.objective == pytest.approx(closed_form(n)[1], rel=1e-12)
+    v = r.verification
+    assert v.max_dynamics_defect < 1e-12 and v.kkt_residual < 1e-10 and v.max_flow_defect < 1e-12
+
+
+def test_the_closed_form_is_the_qp_optimum_and_gives_way_when_a_bound_binds():
+    problem = preset("accel", N=40)
+    fast, qp = AccelQP(problem).solve(), AccelQP(problem).solve(structured=False)
+    assert fast.solver == "closed form" and qp.solver == "clarabel"
+    assert fast.objective == pytest.approx(qp.objective, rel=1e-12) and np.allclose(fast.x, qp.x, atol=1e-9)
+    peak = float(np.max(np.abs(fast.u)))
+    bound = preset("accel", N=40, constraints=Constraints(amax=0.95 * peak))
+    r = AccelQP(bound).solve()
+    assert r.status is Status.OPTIMAL and r.solver == "clarabel"  # the closed form breaks |θ̈| <= 2.2
+
+
+def test_the_structured_kkt_check_refuses_a_feasible_point_that_is_not_optimal():
+    from scp_arm.problem.transcription import double_integrator_rollout
+    from scp_arm.results.verify import verify
+
+    r = solve(preset("accel", N=50))
+    p, n, h = r.problem, r.problem.N, r.problem.h
+    k = np.arange(n)
+    G = np.stack([np.full(n, h), h * h * (n - k - 0.5)])
+    d = np.random.default_rng(0).standard_normal((n, 2))
+    d -= G.T @ np.linalg.lstsq(G.T, d, rcond=None)[0]  # along the null space of the end-state map
+    u = r.u + 1e-3 * d
+    x = double_integrator_rollout(np.array(p.start.theta), np.array(p.start.dtheta), u, h)
+    v = verify(p, x, u, p.T, continuous=False)
+    assert v.feasible and v.kkt_residual > 1e-4 and not v.passed
