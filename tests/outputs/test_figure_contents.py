@@ -104,3 +104,13 @@ def test_bench_panels_label_a_decade_even_within_one(span):
     lo, hi = ax.get_ylim()
     assert any(lo <= t <= hi for t in ax.get_yticks())
     assert "\n" in ax.get_title()  # two lines: the row, then the ratio (no overlap with the next panel)
+
+
+@pytest.mark.slow
+def test_the_front_says_whether_its_points_are_global():
+    from scp_arm import pareto_front
+
+    front = pareto_front(preset("accel", N=20, constraints=Constraints(amax=10.0)), points=3)
+    assert _labels(pl.plot_pareto(front).axes[0])[0] == "minimum energy J(T) (global: one convex QP each)"
+    torque = pareto_front(preset("torque", N=16, constraints=Constraints(tau_max=40.0)), points=2, starts=1)
+    assert _labels(pl.plot_pareto(torque).axes[0])[0] == "lowest J(T) found (local optima)"
