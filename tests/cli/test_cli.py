@@ -85,7 +85,7 @@ def test_bench_runs_at_a_tiny_size(tmp_path, capsys, monkeypatch):
     for row in ("accel", "torque", "torque-sqp", "torque-fatrop", "time", "time-scp", "ee-pose", "ee-pose-1",
                 "ee-pose-1-serial", "cli"):
         assert f"| {row} | 10 |" in out
-    assert "| cli | 10 |" in out and "| python -c 'import numpy" in out
+    assert "| cli | 10 |" in out and "| bare imports (numpy, scipy, clarabel) |" in out
     assert (tmp_path / "bench.md").exists() and (tmp_path / "bench_scaling.png").exists()
     rows = {r["preset"]: r for r in json.loads((tmp_path / "bench.json").read_text())}
     assert rows["torque-fatrop"]["peer"] == "fatrop" and rows["torque-sqp"]["peer"] == "sqpmethod"
