@@ -231,9 +231,9 @@ def track_command(args: argparse.Namespace) -> int:
                                         ("> 0" if flag == "--tol" else ">= 0"))
     if args.trials < 0:
         raise InvalidParameterError("--trials", args.trials, "must be an integer >= 0")
-    result = load(args.result) if Path(args.result).is_file() else None
-    if result is None:
+    if not Path(args.result).is_file():
         raise InvalidParameterError("RESULT.json", args.result, "is not a file: give a result JSON of scp-arm solve")
+    result = load(args.result)
     controller = result.tracking(Q=args.Q, R=args.R)
     cases = given_cases(masses, args.x0_error, args.torque_noise, args.seed)
     cases += random_cases(args.trials, masses, args.x0_error, args.torque_noise, args.seed)

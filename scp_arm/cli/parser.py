@@ -119,6 +119,18 @@ def build_parser() -> argparse.ArgumentParser:
                 "(the problems: scp-arm docs problem).")
     p.add_argument("--version", action="version", version=f"scp-arm {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_solve(sub)
+    _add_report(sub)
+    _add_sweep(sub)
+    _add_pareto(sub)
+    _add_track(sub)
+    _add_docs(sub)
+    _add_bench(sub)
+    return p
+
+
+def _add_solve(sub: Any) -> None:
+    """``scp-arm solve``: one problem, a preset with flags over it."""
     s = sub.add_parser("solve", help="solve one problem (a preset of `scp-arm docs problem`; flags override it)")
     s.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
     _add_problem_args(s)
@@ -143,10 +155,18 @@ def build_parser() -> argparse.ArgumentParser:
                         "'none': the raw grid of --substeps RK4 steps per interval")
     g.add_argument("--guess", metavar="RESULT.json",
                    help="start one local solve from a previous result's trajectory (its --json output)")
+
+
+def _add_report(sub: Any) -> None:
+    """``scp-arm report``: the report folder."""
     rp = sub.add_parser("report", help="regenerate the report folder: every figure, table and number")
     rp.add_argument("--out", default="report", help="output folder (replaced atomically at the end)")
     rp.add_argument("--N", type=int, default=100, help="intervals of the presets (>= 2)")
     rp.add_argument("--no-gif", action="store_true", help="skip the animations")
+
+
+def _add_sweep(sub: Any) -> None:
+    """``scp-arm sweep``: the cartesian product of varied flags."""
     sw = sub.add_parser("sweep", help="solve the cartesian product of varied parameters into DIR/results.parquet "
                         "(resumable)")
     sw.add_argument("problem", choices=sorted(PRESETS), help="the preset to start from")
@@ -166,6 +186,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-progress", action="store_true",
                    help="no progress bar (shown only when stderr is a terminal, outside CI)")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder (new, empty, or this sweep's own)")
+
+
+def _add_pareto(sub: Any) -> None:
+    """``scp-arm pareto``: the time–energy front."""
     pf = sub.add_parser("pareto", help="the time-energy front: minimum energy against T from the minimum time "
                         f"(needs a limit; without one: --amax {PARETO_DEFAULT_LIMITS['accel']:g} or --tau-max "
                         f"{PARETO_DEFAULT_LIMITS['torque']:g})")
@@ -181,6 +205,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "local solve, continuation from T* upwards)")
     g.add_argument("--jobs", type=int, metavar="J", help="worker processes for the starts")
     g.add_argument("--out", default="pareto", metavar="DIR", help="folder for pareto.md, pareto.csv, pareto.png")
+
+
+def _add_track(sub: Any) -> None:
+    """``scp-arm track``: a result's motion run on the arm, open and closed loop."""
     tp = sub.add_parser("track", help="run a result's motion on the arm: open loop against the time-varying LQR "
                         "along it, on the nominal arm and under perturbations")
     tp.add_argument("result", metavar="RESULT.json", help="an optimal result of scp-arm solve (its --json output)")
@@ -208,10 +236,18 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", metavar="FILE", help="write the runs as JSON ('-' for stdout)")
     g.add_argument("--plot", metavar="FILE", help="write the nominal, open- and closed-loop paths and the "
                    "controls of the given case (PNG, PDF, SVG)")
+
+
+def _add_docs(sub: Any) -> None:
+    """``scp-arm docs``: the package's documents."""
     dp = sub.add_parser("docs", help="print a document of the package: the problems, the global search, tracking")
     dp.add_argument("topic", nargs="?", default="problem", choices=list(DOCS),
                     help="problem: the problems, presets and transcription; search: what the global search does "
                          "and why; tracking: the time-varying LQR and the closed loop")
+
+
+def _add_bench(sub: Any) -> None:
+    """``scp-arm bench``: our solves against the CasADi peers."""
     bp = sub.add_parser("bench", help="time our solves against CasADi peers (IPOPT, SQP + qrqp, FATROP) on the same "
                                       "transcription")
     bp.add_argument("--N", type=int, nargs="+", default=None,
@@ -223,7 +259,6 @@ def build_parser() -> argparse.ArgumentParser:
                          "time-scp (SCP without the relaxation shortcut), ee-pose-1 (one guess per IK branch; "
                          "-serial: one branch after the other)")
     bp.add_argument("--out", default="report", help="folder for bench.md and bench_scaling.png")
-    return p
 
 
 class _NotGiven:

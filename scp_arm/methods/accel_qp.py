@@ -99,7 +99,6 @@ class AccelQP:
         self.settings = settings or QPSettings()
         self.build_time_s = 0.0  # the CVXPY build: on the first solve that needs it
         self._cvx: cp.Problem | None = None
-        self._solved_once: set[str] = set()
 
     @property
     def cvx(self) -> cp.Problem:
@@ -166,8 +165,9 @@ class AccelQP:
                                 timings={"closed_form": time.perf_counter() - t0})
         from cvxpy.error import SolverError
 
-        cvx = self.cvx  # (built here when first needed)
-        t0 = time.perf_counter() - (self.build_time_s if solver not in self._solved_once else 0.0)
+        built_now = self._cvx is None
+        cvx = self.cvx  # (built here when first needed: its time is this call's)
+        t0 = time.perf_counter() - (self.build_time_s if built_now else 0.0)
         T = prob.T
         self.x0.value = np.concatenate([prob.start.theta, T * np.asarray(prob.start.dtheta)])
         self.xf.value = np.concatenate([prob.goal.theta, T * np.asarray(prob.goal.dtheta)])
@@ -201,8 +201,7 @@ class AccelQP:
                 message = (f"{solver}: the QP is infeasible (the constraints admit no trajectory "
                            f"between the boundary conditions on this grid)")
         done = time.perf_counter()
-        elapsed = done - t0  # the polish is part of the answer, and the first call's build: in the solve time
-        self._solved_once.add(solver)
+        elapsed = done - t0  # the polish is part of the answer, and a build made by this call: in the solve time
         return finalize(prob, status=status, message=message, x=x, u=u, T=prob.T, solver=solver,
                         iterations=1, solve_time_s=elapsed, verify_continuous=verify_continuous,
                         method="convex QP", optimality="global (convex QP)",

@@ -8,7 +8,7 @@ import numpy as np
 from ..problem.arm import Array
 from ..problem.constraints import node_violations
 from ..problem.definition import JointBC, Problem
-from ..problem.transcription import double_integrator_rollout
+from ..problem.transcription import double_integrator_rollout, end_state_map
 
 __all__ = ["min_energy_closed_form"]
 
@@ -23,8 +23,7 @@ def min_energy_closed_form(problem: Problem) -> tuple[Array, Array] | None:
     """
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
     n, h = problem.N, problem.h
-    k = np.arange(n)
-    G = np.stack([np.full(n, h), h * h * (n - k - 0.5)])  # (2, N), the same for both joints
+    G = end_state_map(n, h)  # (2, N), the same for both joints
     th0, v0 = np.asarray(problem.start.theta), np.asarray(problem.start.dtheta)
     r = np.stack([np.asarray(problem.goal.dtheta) - v0, np.asarray(problem.goal.theta) - th0 - n * h * v0])
     u = G.T @ np.linalg.solve(G @ G.T, r)  # (N, 2)

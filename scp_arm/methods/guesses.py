@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import InvalidParameterError, UnsupportedProblemError
 from ..problem.arm import Array
 from ..problem.definition import Constraints, ControlMode, JointBC, Objective, Problem
-from ..problem.transcription import double_integrator_rollout
+from ..problem.transcription import double_integrator_rollout, end_state_map
 from ..results.result import Status
 from .closed_form import min_energy_closed_form
 from .time_optimal import time_lower_bound
@@ -65,7 +65,7 @@ def via_point_guess(problem: Problem, vias: list[tuple[float, tuple[float, float
     n, h = problem.N, problem.h
     th0, v0 = np.asarray(problem.start.theta), np.asarray(problem.start.dtheta)
     k = np.arange(n)
-    rows = [np.full(n, h), h * h * (n - k - 0.5)]
+    rows = list(end_state_map(n, h))
     rhs = [np.asarray(problem.goal.dtheta) - v0, np.asarray(problem.goal.theta) - th0 - n * h * v0]
     for frac, theta in vias:
         m = min(max(round(frac * n), 1), n - 1)

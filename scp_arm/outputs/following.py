@@ -104,36 +104,54 @@ def _worst_limit(s: Simulation) -> str:
     return "held" if worst <= 1e-9 else f"{worst:.2g}"
 
 
+def _case_row(o: Outcome) -> str:
+    """A named case as a table row: open- and closed-loop final errors (the angles'), J, the limits."""
+    return (f"| {o.case.name} | {o.open_loop.final_error:.3g} | {o.closed_loop.final_error:.3g} "
+            f"({o.closed_loop.final_angle_error:.3g}) | {o.closed_loop.objective:.5g} | "
+            f"{_worst_limit(o.closed_loop)} |")
+
+
+@dataclass(frozen=True)
+class _Trials:
+    """The random runs' figures, each ``(trials,)``: final errors open and closed loop, the closed
+    loop's angles alone and J, and the worst limit violation over all of them."""
+
+    open_loop: np.ndarray
+    closed_loop: np.ndarray
+    angles: np.ndarray
+    objective: np.ndarray
+    worst: float
+
+    @classmethod
+    def of(cls, runs: list[Outcome]) -> _Trials:
+        return cls(np.array([o.open_loop.final_error for o in runs]),
+                   np.array([o.closed_loop.final_error for o in runs]),
+                   np.array([o.closed_loop.final_angle_error for o in runs]),
+                   np.array([o.closed_loop.objective for o in runs]),
+                   max((max(o.closed_loop.violations.values(), default=0.0) for o in runs), default=0.0))
+
+
 def table(outcomes: list[Outcome], nominal_objective: float) -> str:
     """A Markdown table: per named case the open- and closed-loop final errors [rad, rad/s], J and
     the limits along the way; the random trials summarised by their distribution."""
     lines = ["| case | open loop: final error | closed loop: final error (angles) | J closed loop (nominal "
              f"{nominal_objective:.5g}) | limits along the way (closed loop) |", "|---|---|---|---|---|"]
-    for o in outcomes:
-        if o.case.random:
-            continue
-        lines.append(f"| {o.case.name} | {o.open_loop.final_error:.3g} | {o.closed_loop.final_error:.3g} "
-                     f"({o.closed_loop.final_angle_error:.3g}) | {o.closed_loop.objective:.5g} | "
-                     f"{_worst_limit(o.closed_loop)} |")
-    for row in summary_rows(outcomes, nominal_objective):
-        lines.append(row)
-    return "\n".join(lines)
+    lines += [_case_row(o) for o in outcomes if not o.case.random]
+    return "\n".join(lines + summary_rows(outcomes))
 
 
-def summary_rows(outcomes: list[Outcome], nominal_objective: float) -> list[str]:
+def summary_rows(outcomes: list[Outcome]) -> list[str]:
     """The random trials as table rows: median and largest final error, open and closed loop,
     J's median and largest, the limits' worst violation."""
     rnd = [o for o in outcomes if o.case.random]
     if not rnd:
         return []
-    ol = np.array([o.open_loop.final_error for o in rnd])
-    cl = np.array([o.closed_loop.final_error for o in rnd])
-    j = np.array([o.closed_loop.objective for o in rnd])
-    angles = np.array([o.closed_loop.final_angle_error for o in rnd])
-    worst = max((max(o.closed_loop.violations.values(), default=0.0) for o in rnd), default=0.0)
-    return [f"| {len(rnd)} random trials: median / max | {np.median(ol):.3g} / {np.max(ol):.3g} | "
-            f"{np.median(cl):.3g} / {np.max(cl):.3g} ({np.max(angles):.3g}) | {np.median(j):.5g} / {np.max(j):.5g} | "
-            f"{'held' if worst <= 1e-9 else f'{worst:.2g}'} |"]
+    s = _Trials.of(rnd)
+    return [f"| {len(rnd)} random trials: median / max | "
+            f"{np.median(s.open_loop):.3g} / {np.max(s.open_loop):.3g} | "
+            f"{np.median(s.closed_loop):.3g} / {np.max(s.closed_loop):.3g} ({np.max(s.angles):.3g}) | "
+            f"{np.median(s.objective):.5g} / {np.max(s.objective):.5g} | "
+            f"{'held' if s.worst <= 1e-9 else f'{s.worst:.2g}'} |"]
 
 
 def distribution(outcomes: list[Outcome]) -> dict[str, float]:
@@ -142,12 +160,12 @@ def distribution(outcomes: list[Outcome]) -> dict[str, float]:
     rnd = [o for o in outcomes if o.case.random]
     if not rnd:
         return {"trials": 0}
-    cl = np.array([o.closed_loop.final_error for o in rnd])
+    s = _Trials.of(rnd)
     nominal = next((o for o in outcomes if o.case.name == "nominal"), None)
     j0 = nominal.closed_loop.objective if nominal is not None else math.nan
-    return {"trials": len(rnd), "median": float(np.median(cl)), "p95": float(np.percentile(cl, 95)),
-            "max": float(np.max(cl)), "max_angle": float(max(o.closed_loop.final_angle_error for o in rnd)),
-            "J_ratio_max": float(max(o.closed_loop.objective for o in rnd) / j0)}
+    return {"trials": len(rnd), "median": float(np.median(s.closed_loop)),
+            "p95": float(np.percentile(s.closed_loop, 95)), "max": float(np.max(s.closed_loop)),
+            "max_angle": float(np.max(s.angles)), "J_ratio_max": float(np.max(s.objective) / j0)}
 
 
 #: the report's named cases on the best motion: (name, mass errors, start error [rad])
@@ -165,6 +183,7 @@ class ReportFollowing:
 
     best: Result
     straight: Result
+    controller: TrackingController  # the best motion's (default gains)
     named: list[Outcome]
     trials_best: list[Outcome]
     trials_straight: list[Outcome]
@@ -183,10 +202,11 @@ def measure_following(best: Result, straight: Result, jobs: int | None = None) -
     count, masses, x0, noise, seed = REPORT_TRIALS
     named_cases = [Case(name, m, (e, e)) for name, m, e in REPORT_CASES]
     rnd = random_cases(count, masses, x0, noise, seed)
-    best_runs = run_cases(best, best.tracking(), named_cases + rnd, jobs=jobs)
-    straight_runs = run_cases(straight, straight.tracking(), [Case("nominal"), *rnd], jobs=jobs)
-    return ReportFollowing(best, straight, best_runs[:len(named_cases)], best_runs[len(named_cases):],
-                           straight_runs[1:], time.perf_counter() - t0)
+    controller = best.tracking()
+    best_runs = run_cases(best, controller, named_cases + rnd, jobs=jobs)
+    straight_runs = run_cases(straight, straight.tracking(), rnd, jobs=jobs)
+    return ReportFollowing(best, straight, controller, best_runs[:len(named_cases)], best_runs[len(named_cases):],
+                           straight_runs, time.perf_counter() - t0)
 
 
 _TRIALS_HEAD = ("| motion | open loop: final error median / max | closed loop: median / 95 % / max (angles: max) | "
@@ -197,19 +217,16 @@ _TRIALS_HEAD = ("| motion | open loop: final error median / max | closed loop: m
 def report_markdown(f: ReportFollowing, figure: str) -> str:
     """The report's section "Following the motion"."""
     count, masses, x0, noise, seed = REPORT_TRIALS
-    c = f.best.tracking()
-    rows = [f"| {o.case.name} | {o.open_loop.final_error:.3g} | {o.closed_loop.final_error:.3g} "
-            f"({o.closed_loop.final_angle_error:.3g}) | {o.closed_loop.objective:.5g} | {_worst_limit(o.closed_loop)} |"
-            for o in f.named]
+    c = f.controller
+    rows = [_case_row(o) for o in f.named]
 
     def dist(runs: list[Outcome], r: Result, label: str) -> str:
-        cl = np.array([o.closed_loop.final_error for o in runs])
-        ol = np.array([o.open_loop.final_error for o in runs])
-        j = np.array([o.closed_loop.objective for o in runs])
-        angles = np.array([o.closed_loop.final_angle_error for o in runs])
-        return (f"| {label} (J = {r.objective:.6g}) | {np.median(ol):.3g} / {np.max(ol):.3g} | "
-                f"{np.median(cl):.3g} / {np.percentile(cl, 95):.3g} / {np.max(cl):.3g} ({np.max(angles):.3g}) | "
-                f"{int(np.sum(cl <= 0.05))} of {len(runs)} | {np.median(j):.5g} / {np.max(j):.5g} |")
+        s = _Trials.of(runs)
+        cl = s.closed_loop
+        return (f"| {label} (J = {r.objective:.6g}) | {np.median(s.open_loop):.3g} / {np.max(s.open_loop):.3g} | "
+                f"{np.median(cl):.3g} / {np.percentile(cl, 95):.3g} / {np.max(cl):.3g} ({np.max(s.angles):.3g}) | "
+                f"{int(np.sum(cl <= 0.05))} of {len(runs)} | {np.median(s.objective):.5g} / "
+                f"{np.max(s.objective):.5g} |")
 
     return f"""## Following the motion
 

@@ -63,9 +63,9 @@ def _problems(N: int) -> dict[str, _Row]:
     }
 
 
-def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
+def _draw(tmp: Path, results: dict[str, Result], gif: bool, following: ReportFollowing | None = None) -> dict[str, str]:
     """Every figure into ``tmp``; returns {role: file name}."""
-    from .plotting import plot_convergence, plot_trajectory, save_figure
+    from .plotting import plot_convergence, plot_tracking, plot_trajectory, save_figure
     from .workspace_plots import plot_snapshots, save_animation
 
     files: dict[str, str] = {}
@@ -90,6 +90,13 @@ def _draw(tmp: Path, results: dict[str, Result], gif: bool) -> dict[str, str]:
             if gif:
                 save_animation(r, r.problem.arm, tmp / f"anim_{k}.gif")
                 files[f"anim:{k}"] = f"anim_{k}.gif"
+    if following is not None:
+        case = following.figure_case
+        save_figure(plot_tracking(following.best, case.open_loop, case.closed_loop,
+                                  title=f"the best torque motion, {case.case.name}:\nfinal error open loop "
+                                        f"{case.open_loop.final_error:.2g}, closed loop "
+                                        f"{case.closed_loop.final_error:.2g} [rad, rad/s]"), tmp / FOLLOWING)
+        files["following"] = FOLLOWING
     return files
 
 
@@ -336,16 +343,7 @@ def _build(out: Path, N: int, gif: bool, say: Callable[[str], None], t_start: fl
         bar.update(1)
         say("drawing figures ...")
         bar.set_postfix_str("drawing figures")
-        figures = _draw(tmp, results, gif)
-        if following is not None:
-            from .plotting import plot_tracking, save_figure
-
-            case = following.figure_case
-            save_figure(plot_tracking(following.best, case.open_loop, case.closed_loop,
-                                      title=f"the best torque motion, {case.case.name}:\nfinal error open loop "
-                                            f"{case.open_loop.final_error:.2g}, closed loop "
-                                            f"{case.closed_loop.final_error:.2g} [rad, rad/s]"), tmp / FOLLOWING)
-            figures["following"] = FOLLOWING
+        figures = _draw(tmp, results, gif, following)
         bar.update(1)
         say("writing report.md ...")
         files = list(figures.values()) + _write(tmp, results, verdicts, time.perf_counter() - t_start, figures,

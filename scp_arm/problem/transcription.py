@@ -23,7 +23,7 @@ from ..errors import InvalidParameterError
 from .arm import Array
 from .state_space import StateSpaceModel
 
-__all__ = ["RK4", "LinearStep", "double_integrator_rollout", "zoh"]
+__all__ = ["RK4", "LinearStep", "double_integrator_rollout", "end_state_map", "zoh"]
 
 
 def double_integrator_rollout(theta0: ArrayLike, v0: ArrayLike, u: Array, h: float) -> Array:
@@ -32,6 +32,13 @@ def double_integrator_rollout(theta0: ArrayLike, v0: ArrayLike, u: Array, h: flo
     v = np.concatenate([v0[None], v0 + h * np.cumsum(u, axis=0)])
     th = np.concatenate([np.zeros((1, 2)), np.cumsum(h * v[:-1] + 0.5 * h * h * u, axis=0)])
     return np.concatenate([np.asarray(theta0, dtype=float) + th, v], axis=1)
+
+
+def end_state_map(n: int, h: float) -> Array:
+    """G ``(2, N)`` of the double integrator's end state under ZOH controls u ``(N, ·)`` over step h
+    [s], per joint: v_N − v_0 = (G u)_0 = h Σ u_k and θ_N − θ_0 − N h v_0 = (G u)_1 = h² Σ (N − k − ½) u_k."""
+    k = np.arange(n)
+    return np.stack([np.full(n, h), h * h * (n - k - 0.5)])
 
 
 class _Sweep(NamedTuple):

@@ -18,7 +18,7 @@ import numpy as np
 from ..problem.arm import Array
 from ..problem.constraints import node_violations, path_violations
 from ..problem.definition import ControlMode, Problem
-from ..problem.transcription import RK4, double_integrator_rollout
+from ..problem.transcription import RK4, double_integrator_rollout, end_state_map
 from ..scp import NLP
 from .result import Result, Status, Verification
 
@@ -185,9 +185,9 @@ def _kkt(problem: Problem, x: Array, u: Array, T: float, nlp: NLP | None = None)
     from ..problem.nlp import build_nlp
     from ..scp.kkt import kkt_check
 
-    chk_free = _double_integrator_kkt(problem, x, u, T) if nlp is None else None
-    if chk_free is not None:
-        return chk_free
+    structured = _double_integrator_kkt(problem, x, u, T)
+    if structured is not None:
+        return structured
     p = np.array([T / problem.N]) if problem.free_time else None
     chk = kkt_check(nlp if nlp is not None else build_nlp(problem), x, u, p)
     parts = {"stationarity": chk.stationarity, "sign": chk.sign, "complementarity": chk.complementarity,
@@ -216,9 +216,7 @@ def _double_integrator_kkt(problem: Problem, x: Array, u: Array, T: float) -> tu
         return None
     if c.vmax is not None and np.any(np.abs(x[:, 2:]) >= np.asarray(c.vmax) * (1 - 1e-6)):
         return None
-    n, h = problem.N, T / problem.N
-    k = np.arange(n)
-    G = np.stack([np.full(n, h), h * h * (n - k - 0.5)])  # (2, N)
+    G = end_state_map(problem.N, T / problem.N)  # (2, N)
     y, *_ = np.linalg.lstsq(G.T, u, rcond=None)  # the nearest u in the row space, per joint
     scale = max(float(np.max(np.abs(u))), 1e-300)
     stationarity = float(np.max(np.abs(u - G.T @ y))) / scale

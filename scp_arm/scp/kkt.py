@@ -185,20 +185,20 @@ def _least_squares(Ms: sp.csr_matrix, g: Array, keep: np.ndarray) -> Array | Non
     [[I, Aᵀ], [A, −δI]] [r; −ν] = [g; 0] with A the kept rows (δ = 1e-13 regularises dependent rows)."""
     nz, m = Ms.shape[1], int(np.sum(keep))
     A = Ms[np.flatnonzero(keep)].tocoo()
-    d = np.arange(nz + m)
-    K = sp.csc_matrix((np.concatenate([np.ones(nz), np.full(m, -1e-13), A.data, A.data]),
-                       (np.concatenate([d, nz + A.row, A.col]), np.concatenate([d, A.col, nz + A.row]))),
-                      shape=(nz + m, nz + m))
+    d = np.arange(nz)
+    exact = sp.csc_matrix((np.concatenate([np.ones(nz), A.data, A.data]),
+                           (np.concatenate([d, nz + A.row, A.col]), np.concatenate([d, A.col, nz + A.row]))),
+                          shape=(nz + m, nz + m))
+    delta = sp.csc_matrix((np.full(m, 1e-13), (nz + np.arange(m), nz + np.arange(m))), shape=exact.shape)
     rhs = np.concatenate([g, np.zeros(m)])
     try:
         with c_output_silenced():
-            lu = spla.splu(K)
+            lu = spla.splu((exact - delta).tocsc())
         sol = lu.solve(rhs)
         # refined towards the unregularised system with the regularised factors: δ biases the
         # multipliers by δ·ν, and they grow along a long dynamics chain (the closed-form optimum of
         # the accel QP showed a stationarity residual of 2e-6 at N = 5000 and 8e-4 at N = 100000
         # from δ alone; refined: 3e-13 and 5e-12); dependent rows keep the regularised answer's size
-        exact = K + sp.csc_matrix((np.full(m, 1e-13), (nz + np.arange(m), nz + np.arange(m))), shape=K.shape)
         for _ in range(_REFINE_STEPS):
             step = lu.solve(rhs - exact @ sol)
             if not np.all(np.isfinite(step)):  # pragma: no cover

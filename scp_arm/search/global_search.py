@@ -322,15 +322,8 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
                 f"({t_screen:.2f} s); the default start and {len(finals) - 1} picks refined by SCP:")
             say.starts(finals)
         else:
-            todo = starting_guesses(problem, limit=starts)
-            tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
-            bar = progress_bar(len(tasks), "starts", "start", enabled=st.progress)
-            try:
-                fine = run_tasks(_run, tasks, ex, st.jobs, on_done=bar.update)
-            finally:
-                bar.close()
-            finals = [(g.name, r) for g, r in zip(todo, fine)]
-            n_starts, t_screen = len(todo), 0.0
+            finals = _unscreened_starts(problem, solve_local, explore_local, starts, ex, st)
+            n_starts, t_screen = len(finals), 0.0
             say(f"{len(finals)} starts solved by SCP:")
             say.starts(finals)
         probed: list[tuple[str, Result]] = []  # probes that did not converge: records only
@@ -354,15 +347,7 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             finals += resumed
         explored = finals
         if resolve is not None:  # the candidates that can win, resolved to the problem's own accuracy
-            candidates = resolve_candidates(finals, st)
-            guesses = [Guess(f"{name} (resolved)", r.x, r.u, r.T, how=f"the explored optimum from {name}")
-                       for name, r in candidates]
-            final_problem, resolve_local = resolve
-            finals = [(g.name, r) for g, r in zip(guesses, _explore(final_problem, resolve_local, guesses, ex, st))]
-            say(f"{len(finals)} candidates resolved to flow_tol {final_problem.flow_tol:g}:")
-            say.starts(finals)
-            if not any(r.status is Status.OPTIMAL for _, r in finals):  # nothing resolved: say so, keep the rest
-                finals = finals or explored
+            finals = _resolve_stage(finals, resolve, ex, st, say)
     optima = distinct_optima(finals, st)
     records = tuple(screen_record(s) for s in screened) + tuple(start_record(n, r) for n, r in explored + probed)
     if resolve is not None:
@@ -382,6 +367,34 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
                                                              else finals + explored + probed)),
                    solve_time_s=elapsed,
                    timings={**best.timings, "screen": t_screen, "search": elapsed})
+
+
+def _unscreened_starts(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal, starts: int | None,
+                       executor: Any, st: SearchSettings) -> list[tuple[str, Result]]:
+    """Without a screen: every starting guess solved by SCP (the default one by ``solve_local``)."""
+    todo = starting_guesses(problem, limit=starts)
+    tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
+    bar = progress_bar(len(tasks), "starts", "start", enabled=st.progress)
+    try:
+        fine = run_tasks(_run, tasks, executor, st.jobs, on_done=bar.update)
+    finally:
+        bar.close()
+    return [(g.name, r) for g, r in zip(todo, fine)]
+
+
+def _resolve_stage(explored: list[tuple[str, Result]], resolve: tuple[Problem, SolveLocal], executor: Any,
+                   st: SearchSettings, say: _Log) -> list[tuple[str, Result]]:
+    """The candidates of :func:`resolve_candidates` solved again on the resolved problem from their
+    explored answers; when none of them is optimal, the explored runs stand (said so)."""
+    guesses = [Guess(f"{name} (resolved)", r.x, r.u, r.T, how=f"the explored optimum from {name}")
+               for name, r in resolve_candidates(explored, st)]
+    final_problem, resolve_local = resolve
+    finals = [(g.name, r) for g, r in zip(guesses, _explore(final_problem, resolve_local, guesses, executor, st))]
+    say(f"{len(finals)} candidates resolved to flow_tol {final_problem.flow_tol:g}:")
+    say.starts(finals)
+    if not any(r.status is Status.OPTIMAL for _, r in finals):  # nothing resolved: keep the rest
+        return finals or explored
+    return finals
 
 
 def run_search(problem: Problem, scp_settings: SCPSettings, settings: SearchSettings, starts: int | None = None,
