@@ -11,6 +11,7 @@ import pytest
 
 from scp_arm import Constraints, JointBC, Status, preset, solve
 from scp_arm.methods.accel_qp import AccelQP, QPSettings, _equality_qp, polish_active_set
+from scp_arm.problem.units import torque_unit
 from scp_arm.results.finalize import finalize
 from scp_arm.results.result import KKT_TOL
 
@@ -485,3 +486,61 @@ def test_io_failures_exit_4_with_one_line(tmp_path) -> None:
     r = run(["sweep", "accel", "--vary", "T=1.5,2.0", "--jobs", "1", "--out", "sw"])
     assert r.returncode == 4 and "results.parquet" in r.stderr and "Traceback" not in r.stderr
     assert (tmp_path / "sw" / "results.parquet").read_bytes() == b"PAR1 truncated"
+
+
+def _mass_scaled(problem, k: float):
+    """``problem`` with both masses and its torque limits times ``k``: the same motions, torques × k."""
+    from dataclasses import replace
+
+    c = problem.constraints
+    if c.tau_max is not None:
+        c = replace(c, tau_max=(c.tau_max[0] * k, c.tau_max[1] * k))
+    return problem.replace(arm=replace(problem.arm, m1=problem.arm.m1 * k, m2=problem.arm.m2 * k), constraints=c)
+
+
+SCALES = [1e-4, 1e-3, 1e-2, 1e-1, 1e1, 1e2, 1e3, 1e4, 1e5]
+
+
+@pytest.mark.parametrize("k", SCALES)
+def test_a_mass_scaled_arm_has_the_same_optimum_times_k_squared(k: float) -> None:
+    """Issue 33 #12: ``--m1 3e-4 --m2 1e-4`` (the default arm × 1e-4) was exit 3 after 100 convex
+    solves, × 1e-3 another optimum, × 1e4 a dual-infeasible QP: the engine's floors (1 N·m of
+    control scale, 1 + |J| in its penalty and stopping test) are absolute. It now solves in a torque
+    unit of 2^p N·m outside the range it is tuned for (scp_arm.problem.units)."""
+    base = preset("torque", N=40)
+    ref = solve(base, starts=1)
+    r = solve(_mass_scaled(base, k), starts=1)
+    assert r.status is Status.OPTIMAL, r.message
+    assert r.objective / k**2 == pytest.approx(ref.objective, rel=1e-9)
+    # the same motion: to rounding outside the tuned range (the same numbers in another unit), to the
+    # stopping test's resolution inside it (J flat to 1e-10: the iterate to a few 1e-4, measured at 0.1)
+    tol = 1e-3 if torque_unit(r.problem) == 1.0 else 1e-9
+    assert np.max(np.abs(r.x - ref.x)) <= tol and np.max(np.abs(r.u / k - ref.u)) <= tol * np.max(np.abs(ref.u))
+    assert r.verification.max_dynamics_defect <= 1e-8
+
+
+@pytest.mark.parametrize("k", [1e-4, 1e5])
+def test_a_mass_scaled_time_optimal_move_has_the_same_minimum_time(k: float) -> None:
+    """The free-time problem under torque limits scaled with the masses: T* is unchanged."""
+    base = preset("time", N=40, control="torque", constraints=Constraints(tau_max=(30.0, 10.0)))
+    ref = solve(base, starts=1)
+    r = solve(_mass_scaled(base, k), starts=1)
+    assert ref.status is Status.OPTIMAL and r.status is Status.OPTIMAL, r.message
+    assert r.T == pytest.approx(ref.T, rel=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("k", [1e-4, 1e4])
+def test_the_search_on_a_mass_scaled_arm_finds_the_same_optima(k: float) -> None:
+    """The search's thresholds (one optimum or two, the screen's penalties) in the problem's cost unit:
+    the same optima, J × k² each."""
+    base = preset("torque", N=40)
+    ref, r = solve(base), solve(_mass_scaled(base, k))
+    assert r.objective / k**2 == pytest.approx(ref.objective, rel=1e-9)
+    assert [o.objective / k**2 for o in r.local_optima] == pytest.approx([o.objective for o in ref.local_optima],
+                                                                         rel=1e-6)
+
+
+def test_the_probe_of_a_tiny_arm_exits_0(capsys) -> None:
+    """The reproduction as given: ``scp-arm solve torque --starts 1 --N 40 --m1 3e-4 --m2 1e-4``."""
+    assert _run(["solve", "torque", "--starts", "1", "--N", "40", "--m1", "3e-4", "--m2", "1e-4"]) == 0

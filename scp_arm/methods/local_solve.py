@@ -17,6 +17,7 @@ from ..problem.arm import Array
 from ..problem.definition import RANGES, Problem
 from ..problem.nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, horizon_bounds, undilate
 from ..problem.transcription import choose_substeps
+from ..problem.units import control_unit, cost_unit, in_torque_unit, torque_unit
 from ..results.finalize import finalize
 from ..results.result import Result, Status
 from ..results.verify import flow_gate, verify
@@ -112,18 +113,25 @@ def _solve_once(problem: Problem, guess: Guess | None, settings: SCPSettings | N
     """One SCP run on the problem's grid as it is (see :func:`solve_local`)."""
     t0 = time.perf_counter()
     dilated = dilation_applies(problem) if dilated is None else dilated
-    nlp = build_dilated_nlp(problem) if dilated else build_nlp(problem)
+    unit = torque_unit(problem)  # the engine solves in torques of `unit` N·m (1 for most arms)
+    scaled = in_torque_unit(problem, unit)
+    nlp = build_dilated_nlp(scaled) if dilated else build_nlp(scaled)
     t_nlp = time.perf_counter() - t0
     guess = initial_guess(problem) if guess is None else guess
     t_guess = time.perf_counter() - t0 - t_nlp
+    cu = control_unit(problem, unit)
     if dilated:
-        out = solve_scp(nlp, *dilate(guess.x, guess.u, guess.T), settings=settings, log=log)
+        out = solve_scp(nlp, *dilate(guess.x, guess.u / cu, guess.T), settings=settings, log=log)
         x, u, T = undilate(out.x, out.u)
     else:
         p0 = np.array([guess.T / problem.N]) if problem.free_time else None
-        out = solve_scp(nlp, guess.x, guess.u, p0, settings=settings, log=log)
+        out = solve_scp(nlp, guess.x, guess.u / cu, p0, settings=settings, log=log)
         x, u = out.x, out.u
         T = float(out.p[0]) * problem.N if problem.free_time else problem.T
+    u = u * cu
+    history = tuple(out.history)
+    if unit != 1.0:  # the engine's costs in the problem's units
+        history = tuple(replace(h, cost=h.cost * cost_unit(problem)) for h in history)
     status, message = out.status, out.message
     if problem.free_time and status is Status.OPTIMAL:
         t_lo, t_hi, certified = horizon_bounds(problem)
@@ -135,12 +143,12 @@ def _solve_once(problem: Problem, guess: Guess | None, settings: SCPSettings | N
     proved = cert is not None and cert.globally_optimal
     return finalize(problem, status=status, message=message, x=x, u=u, T=T,
                     solver=_solver_name(out.timings), iterations=out.iterations, solve_time_s=time.perf_counter() - t0,
-                    history=tuple(out.history), method="scp in dilated time" if dilated else "scp",
+                    history=history, method="scp in dilated time" if dilated else "scp",
                     optimality="global (certified: T attains the lower bound)" if proved else "local (one start)",
                     initial_guess=guess.how or guess.name,
                     timings={"nlp_build": t_nlp, "initial_guess": t_guess, **out.timings},
                     certificate=cert,
-                    verify_continuous=verify_continuous, nlp=None if dilated else nlp)
+                    verify_continuous=verify_continuous, nlp=None if dilated or unit != 1.0 else nlp)
 
 
 def _solver_name(timings: dict[str, float]) -> str:

@@ -20,6 +20,7 @@ from ..methods.guesses import Guess, probe_guesses, starting_guesses
 from ..methods.local_solve import capped, solve_local
 from ..problem.arm import Array
 from ..problem.definition import ControlMode, Objective, Problem
+from ..problem.units import cost_unit, in_torque_unit, torque_unit
 from ..progress import progress_bar
 from ..results.result import Result, StartRecord, Status, start_record
 from ..scp import SCPSettings
@@ -65,13 +66,15 @@ def _run(task: _Task) -> Result:
 
 @dataclass(frozen=True)
 class _ScreenTask:
-    problem: Problem
+    problem: Problem  # in the solvers' torque unit (scp_arm.problem.units)
     paths: list[tuple[str, Array]]
     settings: ScreenSettings
+    cost_unit: float = 1.0  # the screened costs times this are the problem's
 
 
 def _run_screen(task: _ScreenTask) -> list[Screened]:
-    return screen(task.problem, task.paths, task.settings)
+    out = screen(task.problem, task.paths, task.settings)
+    return out if task.cost_unit == 1.0 else [replace(s, cost=s.cost * task.cost_unit) for s in out]
 
 
 def screenable(problem: Problem) -> bool:
@@ -79,17 +82,18 @@ def screenable(problem: Problem) -> bool:
     return problem.joint_space and problem.objective is Objective.ENERGY
 
 
-def best_screened(screened: Sequence[Screened], count: int, st: SearchSettings) -> list[Screened]:
+def best_screened(screened: Sequence[Screened], count: int, st: SearchSettings, unit: float = 1.0) -> list[Screened]:
     """The ``count`` cheapest distinct screened paths: a start that stopped near a cheaper one
     (merged into its basin) is left out, and surrogate costs within ``same_objective`` ×100 with
-    control points within ``same_path`` are one."""
+    control points within ``same_path`` are one (``unit``: the problem's cost unit,
+    :func:`~scp_arm.problem.units.cost_unit`)."""
     out: list[Screened] = []
     for s in sorted(screened, key=lambda s: s.cost):
         if len(out) >= count:
             break
         if s.merged:
             continue
-        if not any(abs(s.cost - o.cost) <= 100 * st.same_objective * (1 + o.cost)
+        if not any(abs(s.cost - o.cost) <= 100 * st.same_objective * (unit + o.cost)
                    and float(np.max(np.abs(s.control_points - o.control_points))) <= st.same_path for o in out):
             out.append(s)
     return out
@@ -100,12 +104,13 @@ def _screen_tasks(problem: Problem, starts: int | None, st: SearchSettings) -> t
     seeded random starts on the first grid only, unless ``st.random_on_every_grid``); (tasks per
     grid, starts of the largest grid)."""
     out, n_starts = [], 0
+    in_unit = in_torque_unit(problem, torque_unit(problem))  # the screen's penalties are tuned in it
     for k, M in enumerate(st.screen_intervals):
         guesses = starting_guesses(problem.replace(N=M), limit=starts, random=k == 0 or st.random_on_every_grid)
         paths = [(g.name, g.x[:, :2]) for g in guesses]
         n_starts = max(n_starts, len(paths))
         size = max(1, math.ceil(len(paths) / st.screen_chunks))
-        out.append([_ScreenTask(problem, paths[i:i + size], replace(st.screen, intervals=M))
+        out.append([_ScreenTask(in_unit, paths[i:i + size], replace(st.screen, intervals=M), cost_unit(problem))
                     for i in range(0, len(paths), size)])
     return out, n_starts
 
@@ -115,7 +120,7 @@ def _new_picks(problem: Problem, grid: list[Screened], picked_paths: list[Array]
     """(rank, fine guess) of a grid's best screened paths, leaving out a path within
     ``st.same_pick`` of an earlier grid's pick (``picked_paths``, extended here)."""
     out = []
-    for rank, picked in enumerate(best_screened(grid, st.refine, st)):
+    for rank, picked in enumerate(best_screened(grid, st.refine, st, cost_unit(problem))):
         g = fine_guess(problem, picked)
         if not any(float(np.max(np.abs(g.x[:, :2] - e))) <= st.same_pick for e in picked_paths):
             picked_paths.append(g.x[:, :2])
@@ -272,7 +277,8 @@ def resumable(finals: Sequence[tuple[str, Result]], st: SearchSettings) -> list[
     ``resume_defect``), the cheapest ``resume`` of them, as guesses to resume from: such a run was
     converging into a cheaper basin when its budget ended."""
     incumbent = min((r.objective for _, r in finals if r.status is Status.OPTIMAL), default=math.inf)
-    cut = incumbent - st.same_objective * (1.0 + abs(incumbent)) if math.isfinite(incumbent) else math.inf
+    unit = cost_unit(finals[0][1].problem) if finals else 1.0
+    cut = incumbent - st.same_objective * (unit + abs(incumbent)) if math.isfinite(incumbent) else math.inf
     todo = [(r.objective, name, r) for name, r in finals
             if r.status is Status.MAX_ITERATIONS and r.history and r.history[-1].defect <= st.resume_defect
             and r.objective < cut and np.all(np.isfinite(r.x)) and np.all(np.isfinite(r.u))]
@@ -291,7 +297,8 @@ def resolve_candidates(finals: Sequence[tuple[str, Result]], st: SearchSettings)
     cluster), the ``st.resolve`` cheapest of those within ``st.resolve_within`` (relative) of the
     cheapest, best first."""
     groups = clusters(finals, st)
-    bound = groups[0][0].objective * (1.0 + st.resolve_within) + 1e-12 if groups else 0.0
+    unit = cost_unit(groups[0][0].problem) if groups else 1.0
+    bound = groups[0][0].objective * (1.0 + st.resolve_within) + 1e-12 * unit if groups else 0.0
     return [(names[0], rep) for rep, names, _ in groups[:st.resolve] if rep.objective <= bound]
 
 

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..problem.arm import Array
+from ..problem.units import cost_unit
 from ..results.result import LocalOptimum, Result, Status
 from .settings import SearchSettings
 
@@ -49,7 +50,8 @@ def clusters(results: Sequence[tuple[str, Result]], st: SearchSettings) -> list[
     groups: list[tuple[Result, list[str], int]] = []
     for name, r in sorted((nr for nr in results if nr[1].status is Status.OPTIMAL), key=lambda nr: nr[1].objective):
         for i, (rep, names, its) in enumerate(groups):
-            same_j = abs(r.objective - rep.objective) <= st.same_objective * (1.0 + abs(rep.objective))
+            same_j = abs(r.objective - rep.objective) <= st.same_objective * (cost_unit(rep.problem)
+                                                                             + abs(rep.objective))
             if same_j and r.N == rep.N and float(np.max(np.abs(r.x[:, :2] - rep.x[:, :2]))) <= st.same_path:
                 groups[i] = (rep, [*names, name], its + r.iterations)
                 break
