@@ -10,7 +10,7 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from functools import partial
 from typing import TYPE_CHECKING, Any
@@ -33,8 +33,8 @@ if TYPE_CHECKING:
     from .methods.accel_qp import QPSettings
     from .search.settings import SearchSettings
 
-__all__ = ["FREE_TIME_STARTS", "POSE_SIDE_BY_SIDE_MIN_N", "check_solver", "solve", "solve_accel", "solve_ee_pose",
-           "solve_time", "solve_torque"]
+__all__ = ["FREE_TIME_STARTS", "POSE_SIDE_BY_SIDE_MIN_N", "check_solver", "convex_batch", "solve", "solve_accel",
+           "solve_convex_many", "solve_ee_pose", "solve_time", "solve_torque"]
 
 class _ProblemFlowTol:
     """The default of :func:`solve`'s ``flow_tol``: the problem's own."""
@@ -125,6 +125,47 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
             res = solve_pose(problem, partial(_solve_joint, options=replace(opts, executor=ex), guess=None,
                                               verify_continuous=False))
     return _verified(problem, res, verify_continuous)
+
+
+def convex_batch(problem: Problem) -> tuple[Any, ...] | None:
+    """The key under which convex problems are solved together by :func:`solve_convex_many`
+    (acceleration control without a nonconvex part, joint space: grid, horizon, constraints),
+    None for every other problem."""
+    if not problem.joint_space or problem.nonconvex_parts():
+        return None
+    return (problem.N, problem.T, problem.constraints)
+
+
+def solve_convex_many(problems: Sequence[Problem], *, solver: str = "clarabel", qp_settings: QPSettings | None = None,
+                      verify_continuous: bool = True) -> list[Result]:
+    """``[solve(p, solver=…, qp_settings=…, verify_continuous=…) for p in problems]`` for convex
+    problems (:func:`convex_batch` not None), in order, equal to the single solves: the moves that
+    share a grid, horizon and constraints are solved together
+    (:meth:`~scp_arm.methods.accel_qp.AccelQP.solve_many`: one closed-form factorisation for all,
+    the canonical QP where a bound binds). Raises
+    :class:`~scp_arm.errors.InvalidParameterError` for a problem that is not convex."""
+    from .methods.accel_qp import AccelQP
+
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, p in enumerate(problems):
+        if not isinstance(p, Problem):
+            raise InvalidParameterError("problems", p, "must be Problems")
+        key = convex_batch(p)
+        if key is None:
+            raise InvalidParameterError("problems", p.name, "must be convex (acceleration control, energy, convex "
+                                        "bounds, joint-space ends) to be solved together")
+        check_solver(p, solver)
+        groups.setdefault(key, []).append(i)
+    out: list[Result | None] = [None] * len(problems)
+    for idx in groups.values():
+        first = problems[idx[0]]
+        moves = [(problems[i].start, problems[i].goal) for i in idx]
+        results = AccelQP(first, qp_settings).solve_many(moves, solver=solver,  # type: ignore[arg-type]
+                                                         verify_continuous=verify_continuous,
+                                                         structured=solver == "clarabel")
+        for i, r in zip(idx, results):
+            out[i] = replace(r, problem=problems[i], starts=(start_record("qp", r),))
+    return [r for r in out if r is not None]
 
 
 def check_solver(problem: Problem, solver: str) -> None:

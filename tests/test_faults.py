@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from scp_arm import Constraints, JointBC, Status, preset, solve
-from scp_arm.methods.accel_qp import AccelQP, QPSettings, _equality_qp, polish_active_set
+from scp_arm.methods.accel_qp import AccelQP, QPSettings, polish_active_set
 from scp_arm.problem.units import torque_unit
 from scp_arm.results.finalize import finalize
 from scp_arm.results.result import KKT_TOL
@@ -30,38 +30,27 @@ def test_accel_qp_equals_the_closed_form_at_any_horizon(solver: str, T: float) -
     assert r.verification.kkt_residual <= KKT_TOL
 
 
-def _rows(problem):  # the polish's equality rows, rebuilt to make a point that is feasible but not optimal
-    import scp_arm.methods.accel_qp as cv
-
-    captured = {}
-    real = cv._equality_qp
-
-    def spy(eq, act_idx, act_val, nz, iW, n):
-        captured.update(eq=eq, nz=nz, iW=iW, n=n)
-        return real(eq, act_idx, act_val, nz, iW, n)
-
-    cv._equality_qp = spy
-    try:
-        qp = AccelQP(problem)
-        r = qp.solve(verify_continuous=False)
-    finally:
-        cv._equality_qp = real
-    return r, captured
-
-
 def test_kkt_gate_refuses_a_feasible_point_that_is_not_optimal() -> None:
+    from scp_arm.problem.accel_kkt import active_set_solve, equality_solve, joint_qps
+
     problem = preset("accel", constraints=Constraints(amax=(2.2, 2.2)), goal=JointBC((1.0, 2.0), label="thetaf"))
-    good, cap = _rows(problem)
+    good = AccelQP(problem).solve(verify_continuous=False)
     assert good.status is Status.OPTIMAL and good.verification.kkt_residual <= KKT_TOL
     # hold θ̈2 on its bound at the first and last seven nodes (the optimum touches it at the ends only):
     # feasible, but its multipliers have the wrong sign — J is higher than the optimum
-    n, nT = problem.N, 2 * (problem.N + 1)
-    a = 2.2 * problem.h**2  # the bound in the polish's per-interval units: amax h²
-    held = [(2 * nT + 2 * k + 1, a) for k in range(7)] + [(2 * nT + 2 * k + 1, -a) for k in range(n - 7, n)]
-    idx, val = np.array([i for i, _ in held]), np.array([b for _, b in held])
-    y, _ = _equality_qp(cap["eq"], idx, val, cap["nz"], cap["iW"], cap["n"])
-    th, v, w = y[:nT].reshape(n + 1, 2), y[nT:2 * nT].reshape(n + 1, 2), y[2 * nT:].reshape(n, 2)
-    x, u = np.hstack([th, v / problem.h]), w / problem.h**2
+    n, h = problem.N, problem.h
+    q1, q2 = joint_qps(problem)
+    a = 2.2 * h**2  # the bound in the per-interval units: amax h²
+    fixed, values = np.zeros(q2.size, dtype=bool), np.zeros(q2.size)
+    ends, end_values = q2.ends()
+    fixed[ends], values[ends] = True, end_values
+    first, last = 2 * n + 2 + np.arange(7), 2 * n + 2 + np.arange(n - 7, n)
+    fixed[first], values[first] = True, a
+    fixed[last], values[last] = True, -a
+    y2 = equality_solve(q2, fixed, values)[0]
+    y1 = active_set_solve(q1)
+    ys = np.stack([y1, y2], axis=1)
+    x, u = np.hstack([ys[:n + 1], ys[n + 1:2 * n + 2] / h]), ys[2 * n + 2:] / h**2
     assert np.max(np.abs(u)) <= 2.2 + 1e-12  # feasible ...
     bad = finalize(problem, status=Status.OPTIMAL, message="claimed", x=x, u=u, T=problem.T, solver="test",
                    iterations=1, solve_time_s=0.0, verify_continuous=False)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib.metadata import version as _osqp_version
 from typing import TYPE_CHECKING, Any
@@ -30,11 +31,13 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import InvalidParameterError, UnsupportedProblemError
+from ..problem.accel_kkt import active_set_solve, joint_qps
 from ..problem.arm import Array
 from ..problem.definition import ControlMode, JointBC, Objective, Problem
 from ..results.finalize import finalize
 from ..results.result import Result, Status
-from .closed_form import min_energy_closed_form
+from .accel_canonical import _CACHE, Canonical, CanonicalSolve, canonical, parameter_values, structure_of
+from .closed_form import min_energy_closed_form, min_energy_closed_forms
 
 if TYPE_CHECKING:
     import cvxpy as cp
@@ -91,51 +94,33 @@ def check_convex_qp(problem: Problem) -> None:
 
 
 class AccelQP:
-    """The compiled QP for one problem's grid and constraints; re-solve with new end states."""
+    """The QP of one problem's grid and constraints; re-solve with new end states.
+
+    The canonical QP is compiled once per structure and process
+    (:func:`~scp_arm.methods.accel_canonical.canonical`): a new ``AccelQP`` of a structure already
+    seen, or a re-solve, maps its parameters to the solver's b and updates Clarabel in place."""
 
     def __init__(self, problem: Problem, settings: QPSettings | None = None) -> None:
         check_convex_qp(problem)
         self.problem = problem
         self.settings = settings or QPSettings()
-        self.build_time_s = 0.0  # the CVXPY build: on the first solve that needs it
-        self._cvx: cp.Problem | None = None
+        self.build_time_s = 0.0  # the structure's CVXPY build, when this object's first solve made it
 
     @property
     def cvx(self) -> cp.Problem:
-        """The CVXPY problem (built, and checked DCP/QP/DPP, on first use)."""
-        if self._cvx is None:
-            self._build()
-        assert self._cvx is not None
-        return self._cvx
+        """The CVXPY problem of the structure (built, and checked DCP/QP/DPP, on first use), its
+        parameters set to this problem's values."""
+        canon = self._canonical()
+        for name, value in parameter_values(self.problem).items():
+            canon.params[name].value = value
+        return canon.cvx
 
-    def _build(self) -> None:
-        import cvxpy as cp
-
-        t0 = time.perf_counter()
-        problem = self.problem
-        n, T = problem.N, problem.T
-        self.TH = cp.Variable((n + 1, 2), name="theta")
-        self.V = cp.Variable((n + 1, 2), name="v")  # T θ̇
-        self.W = cp.Variable((n, 2), name="w")  # T² θ̈
-        self.x0 = cp.Parameter(4, name="x0")  # (θ, T θ̇) at t = 0
-        self.xf = cp.Parameter(4, name="xf")
-        TH, V, W = self.TH, self.V, self.W
-        cons = [TH[1:] == TH[:-1] + V[:-1] / n + W / (2.0 * n * n), V[1:] == V[:-1] + W / n,
-                TH[0] == self.x0[:2], V[0] == self.x0[2:], TH[n] == self.xf[:2], V[n] == self.xf[2:]]
-        c = problem.constraints
-        if c.theta2_bounds is not None:
-            lo, hi = c.theta2_bounds
-            cons += [TH[:, 1] >= lo, TH[:, 1] <= hi]
-        if c.amax is not None:
-            a = np.asarray(c.amax) * T * T
-            cons += [W <= a[None, :], W >= -a[None, :]]
-        if c.vmax is not None:
-            v = np.asarray(c.vmax) * T
-            cons += [V <= v[None, :], V >= -v[None, :]]
-        self._cvx = cp.Problem(cp.Minimize(cp.sum_squares(W) / n), cons)
-        if not (self._cvx.is_dcp() and self._cvx.is_qp() and self._cvx.is_dpp()):  # pragma: no cover
-            raise UnsupportedProblemError("internal: the accel problem failed CVXPY's DCP/QP/DPP check")
-        self.build_time_s = time.perf_counter() - t0
+    def _canonical(self) -> Canonical:
+        fresh = structure_of(self.problem) not in _CACHE
+        canon = canonical(self.problem)
+        if fresh:
+            self.build_time_s = canon.build_time_s
+        return canon
 
     def solve(self, start: JointBC | None = None, goal: JointBC | None = None, *,
               solver: str = "clarabel", verify_continuous: bool = True, structured: bool = True) -> Result:
@@ -143,10 +128,11 @@ class AccelQP:
         closed-form optimum without inequalities (:func:`~scp_arm.methods.closed_form.min_energy_closed_form`,
         O(N)) is tried first: where it meets every inequality at the nodes it is the QP's unique
         optimum and no QP solver runs (``solver`` "closed form"); otherwise, or with
-        ``structured=False``, ``solver`` solves the compiled QP (the first call per solver compiles).
+        ``structured=False``, ``solver`` solves the canonical QP (Clarabel directly, updated in
+        place; OSQP through CVXPY's parameter cache).
 
-        ``solve_time_s`` is the build time plus this call's time (solver and active-set polish,
-        verification excluded) for the first solve, this call's time alone for later ones.
+        ``solve_time_s`` is this call's time (solver and active-set polish, verification excluded),
+        a structure's first compilation in this process included.
         """
         if solver not in SOLVERS:
             raise InvalidParameterError("solver", solver, f"must be one of {', '.join(SOLVERS)}")
@@ -158,36 +144,42 @@ class AccelQP:
         if structured:
             closed = min_energy_closed_form(prob)
             if closed is not None:  # no inequality binds: the relaxation's optimum is feasible, hence optimal
-                return finalize(prob, status=Status.OPTIMAL, message="closed form: no inequality binds",
-                                x=closed[0], u=closed[1], T=prob.T, solver="closed form", iterations=0,
-                                solve_time_s=time.perf_counter() - t0, verify_continuous=verify_continuous,
-                                method="convex QP", optimality="global (convex QP)",
-                                timings={"closed_form": time.perf_counter() - t0})
-        from cvxpy.error import SolverError
+                return _closed_result(prob, closed, time.perf_counter() - t0, verify_continuous)
+        return self._solve_qp(prob, solver, verify_continuous, t0)
 
-        built_now = self._cvx is None
-        cvx = self.cvx  # (built here when first needed: its time is this call's)
-        t0 = time.perf_counter() - (self.build_time_s if built_now else 0.0)
-        T = prob.T
-        self.x0.value = np.concatenate([prob.start.theta, T * np.asarray(prob.start.dtheta)])
-        self.xf.value = np.concatenate([prob.goal.theta, T * np.asarray(prob.goal.dtheta)])
-        message = ""
-        for attempt in range(self.settings.attempts(solver)):  # OSQP: another step size when ADMM stalls
-            try:
-                with warnings.catch_warnings():  # an inaccurate solve is reported as a status instead
-                    warnings.simplefilter("ignore", UserWarning)
-                    cvx.solve(**self.settings.options(solver, attempt))
-                status = _CVXPY_STATUS.get(cvx.status, Status.SOLVER_ERROR)
-                message = f"{solver}: {cvx.status}" + (f" (attempt {attempt + 1})" if attempt else "")
-            except SolverError as exc:
-                status, message = Status.SOLVER_ERROR, f"{solver} failed: {exc}"
-            if status is not Status.SOLVER_ERROR:
-                break
+    def solve_many(self, moves: Sequence[tuple[JointBC, JointBC]], *, solver: str = "clarabel",
+                   verify_continuous: bool = True, structured: bool = True) -> list[Result]:
+        """:meth:`solve` for many (start, goal) pairs on this grid and these constraints, in
+        order, each equal to its own :meth:`solve`: the closed forms of all of them from one
+        factorisation (one end-state map, 2 × len(moves) right-hand sides), the canonical QP
+        (compiled once, Clarabel updated in place) for those where a bound binds. Each result's
+        ``solve_time_s`` is its share of the batch's closed form plus its own QP, if any."""
+        if solver not in SOLVERS:
+            raise InvalidParameterError("solver", solver, f"must be one of {', '.join(SOLVERS)}")
+        t0 = time.perf_counter()
+        probs = [self.problem.replace(start=a, goal=b) for a, b in moves]
+        closed = min_energy_closed_forms(self.problem, moves) if structured else [None] * len(probs)
+        share = (time.perf_counter() - t0) / max(len(probs), 1)
+        out = []
+        for prob, c in zip(probs, closed):
+            t1 = time.perf_counter()
+            out.append(_closed_result(prob, c, share, verify_continuous) if c is not None
+                       else self._solve_qp(prob, solver, verify_continuous, t1 - share))
+        return out
+
+    def _solve_qp(self, prob: Problem, solver: str, verify_continuous: bool, t0: float) -> Result:
+        """The canonical QP for ``prob`` (this object's structure), polished and verified."""
+        canon = self._canonical()
+        values = parameter_values(prob)
+        if solver == "clarabel":
+            out = canon.solve(canon.b(values), self.settings.clarabel_tol)
+        else:
+            out = _osqp(canon, values, self.settings)
+        status, message = out.status, out.message
         t_polish = time.perf_counter()
         n = prob.N
-        if self.W.value is not None and status is Status.OPTIMAL:
-            n = prob.N  # the polish works per interval: h θ̇ = V/N, h² θ̈ = W/N²
-            th, v, w = np.asarray(self.TH.value), np.asarray(self.V.value) / n, np.asarray(self.W.value) / (n * n)
+        if status is Status.OPTIMAL:  # the polish works per interval: h θ̇ = V/N, h² θ̈ = W/N²
+            th, v, w = out.theta, out.v / n, out.w / (n * n)
             polished = polish_active_set(prob, th, v, w)
             if polished is not None:
                 th, v, w = polished
@@ -201,11 +193,48 @@ class AccelQP:
                 message = (f"{solver}: the QP is infeasible (the constraints admit no trajectory "
                            f"between the boundary conditions on this grid)")
         done = time.perf_counter()
-        elapsed = done - t0  # the polish is part of the answer, and a build made by this call: in the solve time
         return finalize(prob, status=status, message=message, x=x, u=u, T=prob.T, solver=solver,
-                        iterations=1, solve_time_s=elapsed, verify_continuous=verify_continuous,
+                        iterations=out.iterations, solve_time_s=done - t0, verify_continuous=verify_continuous,
                         method="convex QP", optimality="global (convex QP)",
-                        timings={"solver": _solver_time(cvx), "polish": done - t_polish})
+                        timings={"solver": out.solver_time_s, "polish": done - t_polish,
+                                 "canonical_build": self.build_time_s})
+
+
+def _closed_result(prob: Problem, closed: tuple[Array, Array], seconds: float, verify_continuous: bool) -> Result:
+    """The Result of a closed-form optimum (:func:`~scp_arm.methods.closed_form.min_energy_closed_form`)."""
+    return finalize(prob, status=Status.OPTIMAL, message="closed form: no inequality binds", x=closed[0],
+                    u=closed[1], T=prob.T, solver="closed form", iterations=0, solve_time_s=seconds,
+                    verify_continuous=verify_continuous, method="convex QP", optimality="global (convex QP)",
+                    timings={"closed_form": seconds})
+
+
+def _osqp(canon: Canonical, values: dict[str, Array], settings: QPSettings) -> CanonicalSolve:
+    """OSQP on the structure's CVXPY problem (its parameter cache: no re-canonicalisation), another
+    ADMM step size while it stalls."""
+    from cvxpy.error import SolverError
+
+    for name, value in values.items():
+        canon.params[name].value = value
+    cvx, n = canon.cvx, canon.structure.N
+    status, message = Status.SOLVER_ERROR, ""
+    for attempt in range(settings.attempts("osqp")):
+        try:
+            with warnings.catch_warnings():  # an inaccurate solve is reported as a status instead
+                warnings.simplefilter("ignore", UserWarning)
+                cvx.solve(**settings.options("osqp", attempt))
+            status = _CVXPY_STATUS.get(cvx.status, Status.SOLVER_ERROR)
+            message = f"osqp: {cvx.status}" + (f" (attempt {attempt + 1})" if attempt else "")
+        except SolverError as exc:
+            status, message = Status.SOLVER_ERROR, f"osqp failed: {exc}"
+        if status is not Status.SOLVER_ERROR:
+            break
+    th, v, w = (canon.variables[k].value for k in ("theta", "v", "w"))
+    if status is not Status.OPTIMAL or w is None:
+        status = Status.INFEASIBLE if status is Status.INFEASIBLE else (
+            Status.SOLVER_ERROR if status is Status.OPTIMAL else status)
+        th = v = np.full((n + 1, 2), np.nan)
+        w = np.full((n, 2), np.nan)
+    return CanonicalSolve(status, np.asarray(th), np.asarray(v), np.asarray(w), message, _solver_time(cvx), 1)
 
 
 def polish_active_set(problem: Problem, th: Array, v: Array, w: Array,
@@ -222,6 +251,9 @@ def polish_active_set(problem: Problem, th: Array, v: Array, w: Array,
     it independently.
     """
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    banded = _polish_banded(problem, th, v, w, tol)
+    if banded is not None:
+        return banded
     n = problem.N
     nT = 2 * (n + 1)
     iT = np.arange(nT).reshape(n + 1, 2)
@@ -261,6 +293,21 @@ def polish_active_set(problem: Problem, th: Array, v: Array, w: Array,
     if solved is not None and not violated(solved[0]).any():
         return shaped(solved[0])
     return None
+
+
+def _polish_banded(problem: Problem, th: Array, v: Array, w: Array, tol: float) -> tuple[Array, Array, Array] | None:
+    """The polish per joint on its banded KKT system (:func:`~scp_arm.problem.accel_kkt.active_set_solve`
+    from the solver's active set, O(N)); None when a joint's active set does not settle or is
+    singular (then the general polish below)."""
+    n = problem.N
+    out = []
+    for j, qp in enumerate(joint_qps(problem)):
+        y = active_set_solve(qp, np.concatenate([th[:, j], v[:, j], w[:, j]]), tol=tol)
+        if y is None:
+            return None
+        out.append(y)
+    ys = np.stack(out, axis=1)  # (3N + 2, 2)
+    return ys[:n + 1], ys[n + 1:2 * n + 2], ys[2 * n + 2:]
 
 
 def _equality_rows(problem: Problem, iT: np.ndarray, iV: np.ndarray, iW: np.ndarray) -> _Rows:

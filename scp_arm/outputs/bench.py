@@ -42,8 +42,13 @@ class Row:
     default_N: tuple[int, ...] | None = None  # noqa: N815 - its grids unless the caller names grids
 
 
+#: the bounds of the ``accel-bound`` row: both limits bind on the default move (a QP to solve, not
+#: the closed form): J 2.12389 against 2.07771 without them, 52 active bounds at N = 100
+ACCEL_BOUNDS = {"amax": (2.0, 2.0), "vmax": (0.6, 1.0)}
+
 ROWS: dict[str, Row] = {
-    "accel": Row("accel", {}),
+    "accel": Row("accel", {}),  # no bound binds: the closed form
+    "accel-bound": Row("accel", {}),  # the QP itself (ACCEL_BOUNDS), beside the raw solver on it
     "torque": Row("torque", {"starts": 1}),  # one local solve from the default guess, as IPOPT gets
     "torque-sqp": Row("torque", {"starts": 1}, peer="sqpmethod"),  # the same against SQP + qrqp ...
     "torque-fatrop": Row("torque", {"starts": 1}, peer="fatrop"),  # ... and against FATROP
@@ -77,6 +82,8 @@ class BenchRow:
     peer_objective: float
     ours_iterations: int
     peer: str = "ipopt"
+    raw_solver_s: float = math.nan  # accel rows: Clarabel's own setup + solve on the canonical QP (a fresh solver)
+    compile_s: float = math.nan  # accel rows: the structure's first compilation (CVXPY, once per process)
 
     @property
     def rel_diff(self) -> float:
@@ -89,6 +96,11 @@ class BenchRow:
 
 
 def _problem(name: str, n: int) -> Problem:
+    if name == "accel-bound":
+        from ..problem.definition import Constraints
+
+        return preset("accel", N=n, constraints=Constraints(theta2_margin=0.1, amax=ACCEL_BOUNDS["amax"],
+                                                            vmax=ACCEL_BOUNDS["vmax"]))
     if name == "ee-pose":
         return preset("ee-pose", N=n, goal=PoseBC(0.4, 0.4, None, label="posef"))
     return preset(cast(PresetName, name), N=n).replace(flow_tol=None)  # the peers' (raw) transcription
@@ -165,7 +177,8 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
     row = ROWS[name]
     if row.peer == "imports":
         return _measure_process(name, row, n, reps)
-    problem, kwargs = _problem(row.preset, n), row.kwargs
+    problem, kwargs = _problem(name if name == "accel-bound" else row.preset, n), row.kwargs
+    compile_s = _compile_time(problem) if row.preset == "accel" else math.nan
     peer = _peer_runner(problem, row.peer_starts, row.peer)
 
     def cold_solve() -> Any:
@@ -182,8 +195,28 @@ def _measure(name: str, n: int, reps: int) -> BenchRow:
         wall, own, its, obj = peer()
         walls.append(wall)
         owns.append(own)
-    return BenchRow(name, n, float(np.median(ours_t)), _resolve_time(name, problem, res, kwargs, reps),
-                    float(np.median(walls)), float(np.median(owns)), its, res.objective, obj, res.iterations, row.peer)
+    raw = _raw_solver_time(problem, reps) if row.preset == "accel" else math.nan
+    return BenchRow(name, n, float(np.median(ours_t)), _resolve_time(row.preset, problem, res, kwargs, reps),
+                    float(np.median(walls)), float(np.median(owns)), its, res.objective, obj, res.iterations, row.peer,
+                    raw, compile_s)
+
+
+def _compile_time(problem: Problem) -> float:
+    """The structure's first compilation in this process [s] (the cache emptied first)."""
+    from ..methods import accel_canonical
+
+    accel_canonical._CACHE.pop(accel_canonical.structure_of(problem), None)
+    return accel_canonical.canonical(problem).build_time_s
+
+
+def _raw_solver_time(problem: Problem, reps: int) -> float:
+    """The limit: Clarabel's own setup + solve of the canonical QP [s] (median), its tolerances ours."""
+    from ..methods import accel_canonical
+    from ..methods.accel_qp import QPSettings
+
+    canon = accel_canonical.canonical(problem)
+    b = canon.b(accel_canonical.parameter_values(problem))
+    return _median(lambda: canon.solve_raw(b, QPSettings().clarabel_tol), reps)[0]
 
 
 #: repetitions of a process row at least: a process's wall time varies by ±5 % from one start to the
@@ -279,12 +312,16 @@ def run_bench(Ns: tuple[int, ...] | None = None, reps: int = 5,
 
 def table(rows: list[BenchRow]) -> str:
     """The Markdown table of the measurements."""
-    out = ["| row | N | ours cold [ms] | ours re-solve [ms] | peer | peer build+solve [ms] | peer own [ms] | "
-           "peer it | own / ours | J ours | J peer | rel. diff |", "|---" * 12 + "|"]
+    out = ["| row | N | ours cold [ms] | ours re-solve [ms] | raw QP solver [ms] | peer | peer build+solve [ms] | "
+           "peer own [ms] | peer it | own / ours | J ours | J peer | rel. diff |", "|---" * 13 + "|"]
+
+    def ms(t: float) -> str:
+        return "—" if math.isnan(t) else f"{1e3 * t:.1f}"
+
     for r in rows:
-        out.append(f"| {r.preset} | {r.N} | {1e3 * r.ours_cold_s:.1f} | "
-                   f"{'—' if math.isnan(r.ours_resolve_s) else f'{1e3 * r.ours_resolve_s:.1f}'} | "
-                   f"{PEER_NAMES.get(r.peer, r.peer)} | {1e3 * r.peer_wall_s:.1f} | {1e3 * r.peer_own_s:.1f} | "
+        out.append(f"| {r.preset} | {r.N} | {1e3 * r.ours_cold_s:.1f} | {ms(r.ours_resolve_s)} | "
+                   f"{ms(r.raw_solver_s)} | {PEER_NAMES.get(r.peer, r.peer)} | {1e3 * r.peer_wall_s:.1f} | "
+                   f"{1e3 * r.peer_own_s:.1f} | "
                    f"{r.peer_iterations} | {r.ratio_own:.2f} | {r.ours_objective:.10g} | {r.peer_objective:.10g} | "
                    f"{r.rel_diff:.1e} |")
     return "\n".join(out)
@@ -299,6 +336,17 @@ def _different_optima(rows: list[BenchRow]) -> str:
             "neither is wrong): " + ", ".join(f"{r.preset} N = {r.N} (ours {r.ours_objective:.8g}, "
                                               f"{PEER_NAMES.get(r.peer, r.peer)} {r.peer_objective:.8g})"
                                               for r in diff) + ".")
+
+
+def _accel_sentence(rows: list[BenchRow]) -> str:
+    """Our accel re-solve against the raw solver, and the compilation a structure costs once."""
+    sel = [r for r in rows if not math.isnan(r.raw_solver_s)]
+    if not sel:
+        return ""
+    return ("\n\nAccel rows, ours re-solve / raw QP solver: " + ", ".join(
+        f"{r.preset} N = {r.N}: {r.ours_resolve_s / r.raw_solver_s:.2f}" for r in sel)
+        + ". A structure's first compilation (CVXPY build, DCP/QP/DPP check, canonical data; once per process): "
+        + ", ".join(f"{r.preset} N = {r.N}: {1e3 * r.compile_s:.0f} ms" for r in sel) + ".")
 
 
 def exponents(rows: list[BenchRow], lo: int = 100) -> dict[str, tuple[float, float]]:
@@ -336,7 +384,12 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
             "FATROP (`structure_detection: auto`, row `torque-fatrop`), both on the stage-wise form [x0, u0, "
             "x1, …], gap-closing constraints in stage order, the boundary conditions as bounds (on it qrqp "
             "is 2.9× faster at N = 800 than on [vec(X), vec(U)]); for the pose "
-            "problem summed over its IK branches (one guess each). Rows: `torque`, `torque-sqp` and "
+            "problem summed over its IK branches (one guess each). Rows: `accel` is the preset, where no bound "
+            "binds (our closed form answers, no QP solver runs); `accel-bound` the same move with "
+            f"amax = {ACCEL_BOUNDS['amax'][0]:g} rad/s² and vmax = {ACCEL_BOUNDS['vmax']} rad/s, which bind: the "
+            "QP itself (Clarabel on CVXPY's canonical data, compiled once per structure, updated in place), "
+            "polished on its banded KKT system; `raw QP solver` is Clarabel's own setup + solve of that "
+            "canonical QP with a fresh solver — the least any caller of the QP pays. `torque`, `torque-sqp` and "
             "`torque-fatrop` are one local solve of ours (`starts=1`) against each peer; `time` is our "
             "default, which returns the convex relaxation's optimum when it satisfies every constraint "
             "(then globally optimal, no SCP); `time-scp` forces one SCP run for the same problem from the "
@@ -350,7 +403,8 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
             "and `ee-pose-1-serial` the same one branch after the other in this process (IPOPT's own time "
             "is summed over the branches, one core). `own / ours` > 1 means we are faster than the peer's "
             "own solver time.\n\n"
-            + table(rows) + "\n\n" + _different_optima(rows) + "\n\nFitted exponent of time against N (N ≥ 100): "
+            + table(rows) + "\n\n" + _different_optima(rows) + _accel_sentence(rows)
+            + "\n\nFitted exponent of time against N (N ≥ 100): "
             + ", ".join(f"{k}: ours {a:.2f}, peer {b:.2f}" for k, (a, b) in exps.items())
             + "\n\n![scaling](bench_scaling.png)\n")
     md = atomic_write_text(out / "bench.md", text)

@@ -17,6 +17,7 @@ infeasible, which is why the front starts there.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -66,6 +67,23 @@ class ParetoFront:
 
 #: the most horizons a front takes (each is a solve; a front of 1e8 points ran for ever)
 MAX_POINTS = 10_000
+
+
+def _accel_front(problem: Problem, horizons: Sequence[float], verify_continuous: bool, bar: Any) -> list[Result]:
+    """The acceleration front: ``solve`` at each horizon — convex ones through
+    :func:`~scp_arm.solve.solve_convex_many` (one canonical QP for the whole front, updated in place)."""
+    from ..solve import convex_batch, solve, solve_convex_many
+
+    problems = [problem.replace(T=T) for T in horizons]
+    if convex_batch(problem) is None:
+        out = []
+        for p in problems:
+            out.append(solve(p, verify_continuous=verify_continuous))
+            bar.update(1)
+        return out
+    out = solve_convex_many(problems, verify_continuous=verify_continuous)
+    bar.update(len(out))
+    return out
 
 
 def _horizons(t_min: float, t_max: float, points: int) -> list[float]:
@@ -155,10 +173,7 @@ def pareto_front(problem: Problem, *, points: int = 10, T_max: float | None = No
         if problem.control is ControlMode.TORQUE:
             results = _torque_front(problem, horizons, time_result, starts, jobs, verify_continuous, bar)
         else:
-            results = []
-            for T in horizons:
-                results.append(solve(problem.replace(T=T), verify_continuous=verify_continuous))
-                bar.update(1)
+            results = _accel_front(problem, horizons, verify_continuous, bar)
     finally:
         bar.close()
     pts = tuple(ParetoPoint(r.T, float(r.objective) if r.status is Status.OPTIMAL else math.nan, r.status,

@@ -7,6 +7,7 @@ then returns that Axes' Figure."""
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -347,6 +348,9 @@ def plot_bench(rows: list[Any], *, ax: Any = None) -> Figure:
         a.loglog(n, [r.ours_cold_s for r in sel], "o-", color="tab:blue", label="ours (build + solve)")
         peer = PEER_NAMES.get(sel[-1].peer, sel[-1].peer)
         a.loglog(n, [r.peer_own_s for r in sel], "s--", color="tab:red", label="the peer's own time")
+        raw = [getattr(r, "raw_solver_s", math.nan) for r in sel]
+        if any(math.isfinite(t) for t in raw):  # the accel rows: the raw QP solver on our canonical QP
+            a.loglog(n, raw, "^:", color="0.4", label="raw QP solver (setup + solve)")
         a.set_title(f"{name}\n{peer}/ours at N = {n[-1]}: {sel[-1].ratio_own:.2g}", fontsize=8)
         a.grid(True, which="both", alpha=0.3)
         a.set_xlabel("N (intervals)", fontsize=8)

@@ -74,7 +74,10 @@ def solve_many(problems: Sequence[Problem], *, executor: Any = None, jobs: int |
     """``[solve(p, **solve_options) for p in problems]``, in order, on ``executor`` (a
     concurrent.futures Executor or a dask.distributed Client) or ``jobs`` worker processes
     (None: all cores; 1: in this process). Each problem's own starts run serially in its
-    worker, so the results equal single solves. ``progress``: a bar over the problems on stderr
+    worker, so the results equal single solves; convex acceleration problems (with no option but
+    ``solver``, ``qp_settings``, ``verify_continuous``) are solved together in this process by
+    :func:`~scp_arm.solve.solve_convex_many` (equal to single solves, one factorisation for the
+    moves of a grid). ``progress``: a bar over the problems on stderr
     (None: when stderr is a terminal). Raises :class:`~scp_arm.errors.InvalidParameterError` for
     a ``jobs`` that is not an integer >= 1."""
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
@@ -82,13 +85,39 @@ def solve_many(problems: Sequence[Problem], *, executor: Any = None, jobs: int |
     opts = tuple(sorted(solve_options.items()))
     out: list[Result | None] = [None] * len(problems)
     bar = progress_bar(len(problems), "solving", "problem", enabled=progress)
+    from ..solve import solve_convex_many
+
     try:
-        for i, (r, _) in completed(_solve_one, [_SolveTask(p, opts) for p in problems], executor, jobs):
-            out[i] = r
+        convex, rest = _convex_batches(problems, solve_options)
+        if convex:
+            for i, r in zip(convex, solve_convex_many([problems[i] for i in convex], **solve_options)):
+                out[i] = r
+            bar.update(len(convex))
+        tasks = [_SolveTask(problems[i], opts) for i in rest]
+        for k, (r, _) in completed(_solve_one, tasks, executor, jobs):
+            out[rest[k]] = r
             bar.update(1)
     finally:
         bar.close()
     return [r for r in out if r is not None]
+
+
+#: convex points solved together between two saves of their rows
+CONVEX_CHUNK = 64
+#: the options of solve() that the batched convex path takes
+_CONVEX_OPTIONS = frozenset({"solver", "qp_settings", "verify_continuous"})
+
+
+def _convex_batches(problems: Sequence[Problem], options: Mapping[str, Any]) -> tuple[list[int], list[int]]:
+    """(the indices solved together in this process by :func:`~scp_arm.solve.solve_convex_many`, the
+    rest): convex acceleration problems, unless an option only :func:`~scp_arm.solve.solve` takes is given."""
+    from ..solve import convex_batch
+
+    if not set(options) <= _CONVEX_OPTIONS:
+        return [], list(range(len(problems)))
+    convex = [i for i, p in enumerate(problems) if isinstance(p, Problem) and convex_batch(p) is not None]
+    chosen = set(convex)
+    return convex, [i for i in range(len(problems)) if i not in chosen]
 
 
 @dataclass(frozen=True)
@@ -221,16 +250,29 @@ def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec
     todo = [i for i, k in enumerate(keys) if k not in saved]
     opts = tuple(sorted(options.items()))
     bar = progress_bar(len(points), "sweep", "row", initial=len(points) - len(todo), enabled=progress)
+
+    def save(i: int, result: Result, wall: float) -> None:
+        row = _row(i, points[i], keys[i], result)
+        piece = {"row": row, "timing": {"row": i, "key": keys[i], "solve_time_s": float(result.solve_time_s),
+                                        "wall_s": wall}}
+        atomic_write_text(out / ROWS_DIR / f"{keys[i]}.json", _dump(piece))
+        saved[keys[i]] = json.loads(_dump(piece))  # every row goes through the same JSON round trip
+        bar.update(1)
+
+    from ..solve import solve_convex_many
+
     try:
-        tasks = [_SolveTask(points[i].problem, opts) for i in todo]
+        convex, rest = _convex_batches([points[i].problem for i in todo], options)
+        for start in range(0, len(convex), CONVEX_CHUNK):  # in this process, saved chunk by chunk
+            chunk = [todo[k] for k in convex[start:start + CONVEX_CHUNK]]
+            t1 = time.perf_counter()
+            results = solve_convex_many([points[i].problem for i in chunk], **options)
+            wall = (time.perf_counter() - t1) / len(chunk)
+            for i, result in zip(chunk, results):
+                save(i, result, wall)
+        tasks = [_SolveTask(points[todo[k]].problem, opts) for k in rest]
         for j, (result, wall) in completed(_solve_one, tasks, executor, jobs):
-            i = todo[j]
-            row = _row(i, points[i], keys[i], result)
-            piece = {"row": row, "timing": {"row": i, "key": keys[i], "solve_time_s": float(result.solve_time_s),
-                                            "wall_s": wall}}
-            atomic_write_text(out / ROWS_DIR / f"{keys[i]}.json", _dump(piece))
-            saved[keys[i]] = json.loads(_dump(piece))  # every row goes through the same JSON round trip
-            bar.update(1)
+            save(todo[rest[j]], result, wall)
     finally:
         bar.close()
     rows = []

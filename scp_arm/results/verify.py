@@ -15,12 +15,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..problem.accel_kkt import joint_qps, kkt_residual
 from ..problem.arm import Array
 from ..problem.constraints import node_violations, path_violations
 from ..problem.definition import ControlMode, Problem
 from ..problem.transcription import RK4, double_integrator_rollout, end_state_map
 from ..scp import NLP
-from .result import Result, Status, Verification
+from .result import KKT_TOL, Result, Status, Verification
 
 __all__ = ["ATOL", "DRIFT_WARNING", "FLOW_WARNING", "RTOL", "accuracy_warning", "energy_objective", "flow_gate",
            "verify"]
@@ -186,8 +187,11 @@ def _kkt(problem: Problem, x: Array, u: Array, T: float, nlp: NLP | None = None)
     from ..scp.kkt import kkt_check
 
     structured = _double_integrator_kkt(problem, x, u, T)
-    if structured is not None:
+    if structured is not None and (structured[0] <= KKT_TOL or structured[1]["active"] == 0.0):
         return structured
+    # (a failed structured check with active bounds: its least-squares multipliers are not unique
+    # where the active rows are dependent — every bound active at the minimum time — and the
+    # general check, which releases wrong-signed rows and falls back to bounded least squares, decides)
     p = np.array([T / problem.N]) if problem.free_time else None
     chk = kkt_check(nlp if nlp is not None else build_nlp(problem), x, u, p)
     parts = {"stationarity": chk.stationarity, "sign": chk.sign, "complementarity": chk.complementarity,
@@ -196,32 +200,45 @@ def _kkt(problem: Problem, x: Array, u: Array, T: float, nlp: NLP | None = None)
 
 
 def _double_integrator_kkt(problem: Problem, x: Array, u: Array, T: float) -> tuple[float, dict[str, float]] | None:
-    """The KKT residual of an acceleration-controlled energy problem at a point where no
-    inequality is active (every slack above 1e-6 of its bound's scale), O(N); None elsewhere.
+    """The KKT residual of an acceleration-controlled energy problem with convex bounds, O(N);
+    None for other problems.
 
-    Only the equalities then carry multipliers, and for min (1/N) Σ‖u_k‖² subject to the double
-    integrator from x_0 to x_N the stationarity says u lies in the row space of the end-state map
-    G (per joint, v_N − v_0 = h Σu_k, θ_N − θ_0 − N h v_0 = h² Σ (N − k − ½) u_k): the residual
-    is the part of u off that space, relative to max |u| (no inequality multipliers: sign,
-    complementarity and gap are 0)."""
+    Where no inequality is active (every slack above 1e-6 of its bound's scale) only the equalities
+    carry multipliers, and for min (1/N) Σ‖u_k‖² subject to the double integrator from x_0 to x_N
+    the stationarity says u lies in the row space of the end-state map G (per joint, v_N − v_0 =
+    h Σu_k, θ_N − θ_0 − N h v_0 = h² Σ (N − k − ½) u_k): the residual is the part of u off that
+    space, relative to max |u|. Elsewhere each joint's QP is checked on its banded KKT system
+    (:func:`~scp_arm.problem.accel_kkt.kkt_residual`: least-squares multipliers of the free
+    variables' stationarity rows, the bound multipliers' signs, complementarity and gap)."""
     c = problem.constraints
     if (problem.control is not ControlMode.ACCEL or problem.free_time or not problem.joint_space
             or c.ground or c.tau_max is not None):
         return None
     # inactive: a margin at every node (the same relative 1e-6 as the generic check's active set)
-    if c.theta2_bounds is not None and (np.min(x[:, 1] - c.theta2_bounds[0]) <= 1e-6
-                                        or np.max(x[:, 1] - c.theta2_bounds[1]) >= -1e-6):
-        return None
-    if c.amax is not None and np.any(np.abs(u) >= np.asarray(c.amax) * (1 - 1e-6)):
-        return None
-    if c.vmax is not None and np.any(np.abs(x[:, 2:]) >= np.asarray(c.vmax) * (1 - 1e-6)):
-        return None
+    inactive = not ((c.theta2_bounds is not None and (np.min(x[:, 1] - c.theta2_bounds[0]) <= 1e-6
+                                                       or np.max(x[:, 1] - c.theta2_bounds[1]) >= -1e-6))
+                    or (c.amax is not None and np.any(np.abs(u) >= np.asarray(c.amax) * (1 - 1e-6)))
+                    or (c.vmax is not None and np.any(np.abs(x[:, 2:]) >= np.asarray(c.vmax) * (1 - 1e-6))))
+    if not inactive:
+        return _banded_kkt(problem, x, u, T)
     G = end_state_map(problem.N, T / problem.N)  # (2, N)
     y, *_ = np.linalg.lstsq(G.T, u, rcond=None)  # the nearest u in the row space, per joint
-    scale = max(float(np.max(np.abs(u))), 1e-300)
+    # relative to max |u|, floored at 1e-9 rad over T² (a move of zero length has u = 0 up to noise)
+    scale = max(float(np.max(np.abs(u))), 1e-9 / (T * T))
     stationarity = float(np.max(np.abs(u - G.T @ y))) / scale
     return stationarity, {"stationarity": stationarity, "sign": 0.0, "complementarity": 0.0, "gap": 0.0,
                           "active": 0.0}
+
+
+def _banded_kkt(problem: Problem, x: Array, u: Array, T: float) -> tuple[float, dict[str, float]]:
+    """The KKT fields from each joint's banded check, the worse joint's figures."""
+    h = T / problem.N
+    checks = [kkt_residual(qp, np.concatenate([x[:, j], h * x[:, 2 + j], h * h * u[:, j]]))
+              for j, qp in enumerate(joint_qps(problem.replace(T=T)))]
+    names = ("stationarity", "sign", "complementarity", "gap")
+    parts = {name: max(getattr(ch, name) for ch in checks) for name in names}
+    parts["active"] = float(sum(ch.active for ch in checks))
+    return max(parts[k] for k in names), parts
 
 
 def energy_objective(u: Array) -> float:

@@ -107,7 +107,8 @@ def test_bang_bang_time_is_infeasible_on_an_odd_grid():
 
 
 def test_solver_failure_is_a_status_not_optimal():
-    qp = AccelQP(preset("accel", N=100), QPSettings(osqp_max_iter=10))
+    # a structure no other test compiles: OSQP warm-starts from the structure's last solution
+    qp = AccelQP(preset("accel", N=103), QPSettings(osqp_max_iter=10))
     r = qp.solve(solver="osqp", structured=False)  # (the QP itself: no closed form first)
     assert r.status is Status.SOLVER_ERROR
     assert "osqp" in r.message

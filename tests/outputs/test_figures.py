@@ -152,7 +152,7 @@ def test_bench_figure_has_one_panel_per_row_kind(tmp_path):
     key = [(b.preset, b.N, b.peer, b.ours_cold_s, b.peer_own_s, b.peer_iterations) for b in back]
     assert key == [(r.preset, r.N, r.peer, r.ours_cold_s, r.peer_own_s, r.peer_iterations) for r in rows]
     assert len(files) == 3
-    assert "| torque-fatrop | 100 | 1000.0 | — | FATROP |" in files[0].read_text()
+    assert "| torque-fatrop | 100 | 1000.0 | — | — | FATROP |" in files[0].read_text()
 
 
 def test_solver_is_refused_where_no_convex_qp_is_solved():
