@@ -302,7 +302,12 @@ def _polish_banded(problem: Problem, th: Array, v: Array, w: Array, tol: float) 
     n = problem.N
     out = []
     for j, qp in enumerate(joint_qps(problem)):
-        y = active_set_solve(qp, np.concatenate([th[:, j], v[:, j], w[:, j]]), tol=tol)
+        y0 = np.concatenate([th[:, j], v[:, j], w[:, j]])
+        # the active set read at 1e-8 first (an interior point's actives are that close: 1–2 rounds at
+        # N = 20000, where 1e-4 takes in near-active bounds and 40 rounds do not settle), then looser
+        # (an ADMM point's, OSQP at eps 1e-4)
+        y = next((y for t, rounds in ((1e-8, 12), (1e-6, 12), (tol, 40)) if t <= tol
+                  and (y := active_set_solve(qp, y0, tol=t, rounds=rounds)) is not None), None)
         if y is None:
             return None
         out.append(y)

@@ -361,8 +361,9 @@ def exponents(rows: list[BenchRow], lo: int = 100) -> dict[str, tuple[float, flo
     return out
 
 
-def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
-    """bench.md, bench_scaling.png and bench.json (the rows) into ``out`` (atomically each)."""
+def write(rows: list[BenchRow], out: str | Path, note: str = "") -> list[Path]:
+    """bench.md, bench_scaling.png and bench.json (the rows) into ``out`` (atomically each);
+    ``note``: a paragraph after the description (e.g. which rows come from which run)."""
     import json
     from dataclasses import asdict
 
@@ -402,7 +403,7 @@ def write(rows: list[BenchRow], out: str | Path) -> list[Path]:
             f"{POSE_SIDE_BY_SIDE_MIN_N}, one after the other below it), "
             "and `ee-pose-1-serial` the same one branch after the other in this process (IPOPT's own time "
             "is summed over the branches, one core). `own / ours` > 1 means we are faster than the peer's "
-            "own solver time.\n\n"
+            "own solver time.\n\n" + (note.strip() + "\n\n" if note.strip() else "")
             + table(rows) + "\n\n" + _different_optima(rows) + _accel_sentence(rows)
             + "\n\nFitted exponent of time against N (N ≥ 100): "
             + ", ".join(f"{k}: ours {a:.2f}, peer {b:.2f}" for k, (a, b) in exps.items())

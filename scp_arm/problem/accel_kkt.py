@@ -23,8 +23,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy.linalg import lapack
 
 from .arm import Array
@@ -304,6 +302,9 @@ def kkt_residual(qp: JointQP, y: Array, active_tol: float = 1e-6, grad_floor: fl
     rhs = -np.bincount(fc[ok], weights=(fvals * g0[free][:, None])[ok], minlength=m)
     _chol, lam, info = lapack.dpbsv(normal.reshape(3, m), rhs, lower=0)
     if info != 0:  # a rank-deficient free part (most variables fixed): least squares in general
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spla
+
         keep = free[r]
         ef = sp.csr_matrix((v[keep], (r[keep], c[keep])), shape=(size, m))
         lam = spla.lsqr(ef, -g0, atol=1e-15, btol=1e-15)[0]

@@ -37,6 +37,7 @@ def test_the_bounds_bind_and_the_qp_runs() -> None:
     assert r.verification.kkt["active"] > 0 and r.verification.kkt_residual <= 1e-10
     free = solve(preset("accel"))
     assert r.objective > free.objective * 1.01  # the limits cost something
+    assert r.objective == pytest.approx(2.123886623, rel=1e-8)  # IPOPT's, from its interior (the bench: 7.8e-9)
 
 
 def test_a_resolve_with_new_boundary_conditions_equals_a_cold_solve() -> None:
@@ -206,3 +207,16 @@ def test_a_thousand_moves_equal_their_single_solves() -> None:
         assert r.status is single.status
         if single.status is Status.OPTIMAL:
             assert r.objective == pytest.approx(single.objective, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_binding_limits_on_long_grids_are_polished_and_certified() -> None:
+    """N = 5000 and 20000 with both limits binding: Clarabel, then the banded polish from its
+    active set read at 1e-8 (at 1e-4 it took in near-active bounds and did not settle at N = 20000)."""
+    out = {}
+    for n in (5000, 20000):
+        r = solve(preset("accel", N=n, constraints=BOUND))
+        assert r.status is Status.OPTIMAL and "polished" in r.message, r.message
+        assert r.verification.kkt_residual <= 1e-9 and r.verification.max_dynamics_defect <= 1e-12
+        out[n] = r.objective
+    assert out[5000] > out[20000] > 2.1236  # towards the continuous limit from above, as the grid refines
