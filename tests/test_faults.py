@@ -475,6 +475,9 @@ def test_io_failures_exit_4_with_one_line(tmp_path) -> None:
     r = run(["sweep", "accel", "--vary", "T=1.5,2.0", "--jobs", "1", "--out", "sw"])
     assert r.returncode == 4 and "results.parquet" in r.stderr and "Traceback" not in r.stderr
     assert (tmp_path / "sw" / "results.parquet").read_bytes() == b"PAR1 truncated"
+    assert "--restart" in r.stderr
+    r = run(["sweep", "accel", "--vary", "T=1.5,2.0", "--jobs", "1", "--out", "sw", "--restart"])
+    assert r.returncode == 0 and "2 solved now" in r.stdout, r.stderr
 
 
 def _mass_scaled(problem, k: float):

@@ -147,7 +147,7 @@ def sweep_command(args: argparse.Namespace) -> int:
         outcome = run_sweep(points, args.out, spec=spec, executor=client, jobs=args.jobs,
                             solve_options={"starts": args.starts, "solver": args.solver,
                                            "verify_continuous": not args.no_continuous_check},
-                            progress=None if not args.no_progress else False, figure=figure)
+                            progress=None if not args.no_progress else False, figure=figure, restart=args.restart)
     finally:
         if client is not None:
             client.close()

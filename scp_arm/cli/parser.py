@@ -186,6 +186,8 @@ def _add_sweep(sub: Any) -> None:
     g.add_argument("--no-progress", action="store_true",
                    help="no progress bar (shown only when stderr is a terminal, outside CI)")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder (new, empty, or this sweep's own)")
+    g.add_argument("--restart", action="store_true",
+                   help="discard this sweep's saved rows and files in DIR and solve every point again")
 
 
 def _add_pareto(sub: Any) -> None:

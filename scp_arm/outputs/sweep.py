@@ -90,7 +90,8 @@ def solve_many(problems: Sequence[Problem], *, executor: Any = None, jobs: int |
     try:
         convex, rest = _convex_batches(problems, solve_options)
         if convex:
-            for i, r in zip(convex, solve_convex_many([problems[i] for i in convex], **solve_options)):
+            together = solve_convex_many([problems[i] for i in convex], **_convex_options(solve_options))
+            for i, r in zip(convex, together):
                 out[i] = r
             bar.update(len(convex))
         tasks = [_SolveTask(problems[i], opts) for i in rest]
@@ -104,8 +105,14 @@ def solve_many(problems: Sequence[Problem], *, executor: Any = None, jobs: int |
 
 #: convex points solved together between two saves of their rows
 CONVEX_CHUNK = 64
-#: the options of solve() that the batched convex path takes
+#: the options of solve() that the batched convex path takes ...
 _CONVEX_OPTIONS = frozenset({"solver", "qp_settings", "verify_continuous"})
+#: ... and those that do not change a convex problem's answer (one QP, one optimum: no starts)
+_CONVEX_IGNORES = frozenset({"starts", "jobs"})
+
+
+def _convex_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in options.items() if k in _CONVEX_OPTIONS}
 
 
 def _convex_batches(problems: Sequence[Problem], options: Mapping[str, Any]) -> tuple[list[int], list[int]]:
@@ -113,7 +120,7 @@ def _convex_batches(problems: Sequence[Problem], options: Mapping[str, Any]) -> 
     rest): convex acceleration problems, unless an option only :func:`~scp_arm.solve.solve` takes is given."""
     from ..solve import convex_batch
 
-    if not set(options) <= _CONVEX_OPTIONS:
+    if not set(options) <= _CONVEX_OPTIONS | _CONVEX_IGNORES:
         return [], list(range(len(problems)))
     convex = [i for i, p in enumerate(problems) if isinstance(p, Problem) and convex_batch(p) is not None]
     chosen = set(convex)
@@ -217,19 +224,20 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     try:
         return list(pq.read_table(path).to_pylist())
     except (pa.ArrowInvalid, pa.ArrowIOError) as exc:
-        raise OSError(f"{path} is not a readable Parquet file ({exc}); move it away to solve the sweep again") \
-            from None
+        raise OSError(f"{path} is not a readable Parquet file ({exc}); solve the sweep again with --restart "
+                      "(or move it away)") from None
 
 
 def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec: Mapping[str, Any] | None = None,
               executor: Any = None, jobs: int | None = None, solve_options: Mapping[str, Any] | None = None,
               progress: bool | None = False, figure: Callable[[list[dict[str, Any]], Path], Path | None] | None = None,
-              ) -> SweepOutcome:
+              restart: bool = False) -> SweepOutcome:
     """Solve every point not already saved in ``out``, save each row as it finishes, then write
     ``results.parquet`` and ``timings.parquet`` (see the module docstring) and, if ``figure`` is
     given, ``figure(rows, out)``. ``spec`` names the sweep (kept in ``sweep.json``; a folder of
     another sweep is refused). ``progress``: a progress bar on stderr (tqdm; None: when stderr is
-    a terminal outside CI)."""
+    a terminal outside CI). ``restart``: this sweep's saved rows and files are discarded first (only
+    in its own folder) and every point is solved again — the way past a truncated ``results.parquet``."""
     try:
         import pyarrow  # noqa: F401
     except ImportError:
@@ -241,6 +249,10 @@ def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec
     options = dict(solve_options or {})
     spec = dict(spec or {}) | {"solve_options": jsonable(options)}
     _check_folder(out, spec)
+    if restart and out.is_dir():  # (the folder is this sweep's own or empty: _check_folder)
+        for name in ("results.parquet", "timings.parquet", "summary.png"):
+            (out / name).unlink(missing_ok=True)
+        shutil.rmtree(out / ROWS_DIR, ignore_errors=True)
     keys = [_key(p.problem, options) for p in points]
     if len(set(keys)) != len(keys):
         raise InvalidParameterError("--vary", "duplicate values", "two points of the sweep are the same problem")
@@ -266,7 +278,7 @@ def run_sweep(points: Sequence[SweepPoint], out: str | os.PathLike[str], *, spec
         for start in range(0, len(convex), CONVEX_CHUNK):  # in this process, saved chunk by chunk
             chunk = [todo[k] for k in convex[start:start + CONVEX_CHUNK]]
             t1 = time.perf_counter()
-            results = solve_convex_many([points[i].problem for i in chunk], **options)
+            results = solve_convex_many([points[i].problem for i in chunk], **_convex_options(options))
             wall = (time.perf_counter() - t1) / len(chunk)
             for i, result in zip(chunk, results):
                 save(i, result, wall)
