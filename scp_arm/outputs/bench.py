@@ -376,7 +376,7 @@ def write(rows: list[BenchRow], out: str | Path, note: str = "") -> list[Path]:
     png = save_figure(fig, out / "bench_scaling.png")
     exps = exponents(rows)
     text = ("# Benchmark: scp_arm against CasADi peers on the same transcription\n\n"
-            "Medians after a warm-up, one process, one run; our cold solves and the peer's runs alternate "
+            "Medians after a warm-up, one process per run; our cold solves and the peer's runs alternate "
             "repetition by repetition (the machine's speed drifts by tens of percent between runs). "
             "Ours cold: build + solve. Re-solve: new "
             "boundary conditions, reusing the compiled QP (accel) or the previous solution as the guess "
