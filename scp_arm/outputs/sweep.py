@@ -120,8 +120,10 @@ def _convex_batches(problems: Sequence[Problem], options: Mapping[str, Any]) -> 
     rest): convex acceleration problems, unless an option only :func:`~scp_arm.solve.solve` takes is given."""
     from ..solve import convex_batch
 
-    if not set(options) <= _CONVEX_OPTIONS | _CONVEX_IGNORES:
-        return [], list(range(len(problems)))
+    starts = options.get("starts")
+    valid_starts = starts is None or (isinstance(starts, int) and not isinstance(starts, bool) and starts >= 1)
+    if not set(options) <= _CONVEX_OPTIONS | _CONVEX_IGNORES or not valid_starts:
+        return [], list(range(len(problems)))  # (solve() refuses a bad value, by name, for every problem)
     convex = [i for i, p in enumerate(problems) if isinstance(p, Problem) and convex_batch(p) is not None]
     chosen = set(convex)
     return convex, [i for i in range(len(problems)) if i not in chosen]
