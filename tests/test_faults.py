@@ -490,7 +490,10 @@ def _mass_scaled(problem, k: float):
     return problem.replace(arm=replace(problem.arm, m1=problem.arm.m1 * k, m2=problem.arm.m2 * k), constraints=c)
 
 
-SCALES = [1e-4, 1e-3, 1e-2, 1e-1, 1e1, 1e2, 1e3, 1e4, 1e5]
+#: the ends and one inside the tuned range in plain pytest, the others in the slow set
+SCALES = [1e-4, pytest.param(1e-3, marks=pytest.mark.slow), pytest.param(1e-2, marks=pytest.mark.slow), 1e-1,
+          pytest.param(1e1, marks=pytest.mark.slow), pytest.param(1e2, marks=pytest.mark.slow),
+          pytest.param(1e3, marks=pytest.mark.slow), pytest.param(1e4, marks=pytest.mark.slow), 1e5]
 
 
 @pytest.mark.parametrize("k", SCALES)

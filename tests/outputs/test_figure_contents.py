@@ -44,6 +44,7 @@ def test_equal_limits_of_both_joints_are_one_line_saying_which_joint_is_on_it():
     assert ground == [r"ground: y $\geq$ 0 m"]  # inactive on this move: no "(active)"
 
 
+@pytest.mark.slow  # (a time-optimal torque solve along the ground: 9.5 s)
 def test_an_active_ground_is_said_in_the_legend():
     r = solve(preset("time", N=20, control="torque", constraints=Constraints(theta2_margin=0.01, ground=True,
                                                                               tau_max=30.0)), starts=1)
