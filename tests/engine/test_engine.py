@@ -297,12 +297,16 @@ def test_hessian_tries_hold_bounds_late_while_they_change_and_skip_repeats():
     assert hessian_tries(True, False, True) == plain + [(1.0, True, False), (1e2, True, False), (1e4, True, False)]
 
 
-def test_running_out_of_solves_while_a_qp_variant_hands_over_is_max_iterations_not_a_qp_failure():
-    # seed 7's move 26 of the study from its guess "random single 5": the 40th convex solve is a
-    # smaller QP whose step left the trust region; the full QP that would follow has no solve left
+def test_running_out_of_solves_while_a_qp_variant_hands_over_is_max_iterations_not_a_qp_failure(monkeypatch):
+    # seed 7's move 26 of the study from its guess "random single 5": a run whose smaller QPs hand
+    # over (fail, or step out of the trust region) now and then; capped at a solve that hands over,
+    # the full QP that would follow has no solve left. Which solves hand over depends on round-off
+    # (the machine's BLAS: on one machine this run ends optimal at J 14.53, on another out of solves),
+    # so the run itself says where: its verbose log names each handover.
     from scp_arm import Arm
     from scp_arm.methods.guesses import starting_guesses
     from scp_arm.methods.local_solve import solve_local
+    from scp_arm.scp import loop
 
     problem = preset("torque", Arm(m1=1.4580868773890263, m2=2.763300311946943, l1=0.7200844085791949,
                                    l2=0.24496229659703161), N=50,
@@ -310,9 +314,21 @@ def test_running_out_of_solves_while_a_qp_variant_hands_over_is_max_iterations_n
                      goal=JointBC((1.962942490815252, 0.891940037010754), label="thetaf")).replace(flow_tol=None)
     guess = next(g for g in starting_guesses(problem) if g.name == "random single 5")
     st = SCPSettings(exact_below=float("inf"), qp_backend="clarabel")
-    capped = solve_local(problem, guess, settings=replace(st, max_iterations=40), verify_continuous=False)
+    solves: list[int] = []
+    real = loop._qp_solve
+
+    def counting(run, qp):
+        sol = real(run, qp)
+        solves.append(run.solves)
+        return sol
+
+    monkeypatch.setattr(loop, "_qp_solve", counting)
+    handovers: list[int] = []
+    full = solve_local(problem, guess, settings=replace(st, verbose=True), verify_continuous=False,
+                       log=lambda line: handovers.append(solves[-1]) if line.endswith(", next") else None)
+    assert handovers, "the run never handed over: pick another start"
+    cap = handovers[0]
+    capped = solve_local(problem, guess, settings=replace(st, max_iterations=cap), verify_continuous=False)
     assert capped.status is Status.MAX_ITERATIONS and "handed over" in capped.message
-    assert capped.iterations == 40 and capped.history[-1].solves == 39
-    full = solve_local(problem, guess, settings=st, verify_continuous=False)  # the same run, not capped
-    assert full.status is Status.OPTIMAL and full.objective == pytest.approx(14.530066956, rel=1e-8)
-    assert [h.cost for h in full.history if h.solves <= 39] == [h.cost for h in capped.history]
+    assert capped.iterations == cap and capped.history[-1].solves < cap < full.iterations
+    assert [h.cost for h in full.history if h.solves <= capped.history[-1].solves] == [h.cost for h in capped.history]
