@@ -1,6 +1,6 @@
 """The README's console blocks are what the commands print: each `$ scp-arm …` line is run in a
 scratch folder, its exit code checked (`; echo "exit $?"` lines) and every line shown matched
-against its output — the numbers to the digits shown, wall times masked, a `...` standing for
+against its output — the numbers to the digits shown, wall times and round-off (below 1e-12) masked, a `...` standing for
 what the README leaves out (within a line, or a line of its own for lines left out). Commands
 that need a running Dask cluster are not run."""
 
@@ -17,7 +17,9 @@ import pytest
 README = Path(__file__).resolve().parents[1] / "README.md"
 #: wall times differ from run to run: masked on both sides
 _TIMES = [(re.compile(r"solve [0-9.]+ ms"), "solve <ms> ms"), (re.compile(r"\(ik, [0-9.]+ ms\)"), "(ik, <ms> ms)"),
-          (re.compile(r"; [0-9.]+ s$"), "; <s> s")]
+          (re.compile(r"; [0-9.]+ s$"), "; <s> s"),
+          # ... and so does round-off (below 1e-12: a defect of 2.50e-15 on one machine is 3.01e-15 on another)
+          (re.compile(r"\b\d(\.\d+)?e-(1[2-9]|[2-9]\d)\b"), "<round-off>")]
 
 
 @dataclass(frozen=True)

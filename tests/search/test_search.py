@@ -209,7 +209,7 @@ def test_an_unresolved_move_gets_the_unscreened_stage():
 # a heavy forearm at a coarse grid (seed 5's move 26 of the study, flow defect 0.4): on the cost Hessian
 # until their defect is small, the refinements and the unscreened runs end at 6.21595 at best (IPOPT×40's
 # best is 11.73); the unscreened stage's runs on the exact Hessian from the start find 5.66374 ("random
-# single 5", 44 convex solves), and a pick refined on the exact Hessian 2.64952
+# single 5", 44–45 convex solves), a pick refined on the exact Hessian 2.64952, the probes 2.7059 or 1.3858
 HEAVY_FOREARM = preset("torque", Arm(m1=0.5905517806065239, m2=1.7592746699553408, l1=0.5453185521742412,
                                      l2=0.439198855020263), N=42,
                        start=JointBC((2.5216174699035334, 0.13854740929846), label="theta0"),
@@ -222,22 +222,29 @@ def _best_run(r):
 
 @pytest.mark.slow
 def test_the_unscreened_runs_take_the_exact_hessian_from_the_start():
+    # on an unresolved transcription (flow defect 0.4) which basin a stage ends in past the first is
+    # partly round-off (on one machine the probes end at 2.7059 and the default at the twins' 2.6495,
+    # on another both at 1.3858): the pins are what the stages reproduce across machines, the rest
+    # what each stage must give
     from scp_arm.search.settings import SearchSettings
 
-    found = solve(HEAVY_FOREARM, verify_continuous=False)
-    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(2.649523397, rel=1e-8)
-    assert _best_run(found).guess == "θ1 via +4.53, elbow flips − to + (spline M = 32) (exact Hessian)"
+    twins = solve(HEAVY_FOREARM, verify_continuous=False, search_settings=SearchSettings(unscreened=0))
+    assert twins.objective == pytest.approx(2.649523397, rel=1e-8)
+    assert _best_run(twins).guess == "θ1 via +4.53, elbow flips − to + (spline M = 32) (exact Hessian)"
     # the unscreened batches alone (no twin refinements, no probes): exact Hessian against the cost one
     raw = solve(HEAVY_FOREARM, verify_continuous=False,
                 search_settings=SearchSettings(refine_exact=False, probe_stages=()))
     assert raw.objective == pytest.approx(5.663741800, rel=1e-8)
-    assert _best_run(raw).guess == "random single 5 (unscreened)" and _best_run(raw).iterations == 44
+    assert _best_run(raw).guess == "random single 5 (unscreened)" and 40 <= _best_run(raw).iterations <= 50
     old = solve(HEAVY_FOREARM, verify_continuous=False,
                 search_settings=SearchSettings(refine_exact=False, unscreened_exact=False, probe_stages=()))
     assert old.objective == pytest.approx(6.215950, rel=1e-6)
-    # the probes instead of the twins: the raw path-class guess of the twins' best basin, 2.7059
+    # the probes instead of the twins: below the unscreened batches' best; every stage together: no
+    # worse than the twins
     probed = solve(HEAVY_FOREARM, verify_continuous=False, search_settings=SearchSettings(refine_exact=False))
-    assert probed.objective == pytest.approx(2.705857594, rel=1e-8)
+    assert probed.status is Status.OPTIMAL and probed.objective < 0.5 * raw.objective
+    found = solve(HEAVY_FOREARM, verify_continuous=False)
+    assert found.status is Status.OPTIMAL and found.objective <= twins.objective * (1 + 1e-9)
 
 
 # a light arm at N = 99 (seed 5's move 20 of the study): the refinements on the cost Hessian until the
@@ -443,8 +450,8 @@ def test_probe_guesses_are_seeded_admissible_and_new():
 
 # a heavy forearm at N = 42 (seed 0's move 20 of the study), unresolved by one RK4 step (flow gap 16):
 # every pick, the first batch of raw guesses and its resumptions end at 12.606 or above (IPOPT×40's best
-# is 4.666); the probes find 5.3502 from "random pair 0" (rank 48 of the screen) and 2.3412 from one of
-# their own random guesses, "probe single 3"
+# is 4.666); the probes find 5.35–5.61 from "random pair 0" (rank 48 of the screen) and 2.34–4.91 from one
+# of their own random guesses, "probe single 3"
 PROBED = preset("torque", Arm(m1=0.5719627828560738, m2=2.322262806597999, l1=0.5563793616310391,
                               l2=0.5716416883188025), N=42,
                 start=JointBC((-0.2263132170367005, 1.9113767658293463), label="theta0"),
@@ -453,19 +460,20 @@ PROBED = preset("torque", Arm(m1=0.5719627828560738, m2=2.322262806597999, l1=0.
 
 @pytest.mark.slow
 def test_probing_the_raw_guesses_finds_what_the_screen_ranks_last():
+    # which basin the probes' survivors end in is partly round-off on this unresolved grid (2.3412 on
+    # one machine, 4.9069 on another, both from "probe single 3"): the test asks for what the stage must
+    # give, well below everything before it
     from scp_arm.search.settings import SearchSettings
 
     found = solve(PROBED, verify_continuous=False)
-    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(2.341185504, rel=1e-8)
-    assert _best_run(found).guess == "probe single 3 (unscreened)"
-    assert any(o.objective == pytest.approx(5.350194641, rel=1e-8) and o.starts == ("random pair 0 (unscreened)",)
-               for o in found.local_optima)
+    before = solve(PROBED, verify_continuous=False, search_settings=SearchSettings(probe_stages=()))
+    assert before.objective == pytest.approx(12.606215229, rel=1e-8)
+    assert found.status is Status.OPTIMAL and found.objective < 0.5 * before.objective
+    assert _best_run(found).guess.endswith("(unscreened)")  # a probe's survivor, solved in full
     probes = [s for s in found.starts if s.guess.endswith("(probe)")]
     assert len(probes) >= 150 and {s.iterations for s in probes if s.status is Status.MAX_ITERATIONS} <= {10, 40}
     assert found.iterations == sum(s.iterations for s in found.starts if s.stage == "scp")
     assert found.optimality == "local (best of 211 starts)"  # 121 screened, 90 more random ones probed
-    before = solve(PROBED, verify_continuous=False, search_settings=SearchSettings(probe_stages=()))
-    assert before.objective == pytest.approx(12.606215229, rel=1e-8)
 
 
 @pytest.mark.parametrize(("field", "value", "allowed"), [
