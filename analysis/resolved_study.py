@@ -7,11 +7,12 @@ problem is N held torques under the arm's exact flow: our default ``solve`` (``f
 per-interval RK4 substeps from the error estimate) against IPOPT from 40 starts of its own
 (``peer_guesses``) on RK4 with ``--peer-substeps`` (16) uniform substeps, every IPOPT answer's
 exact-flow defect measured. "Best" is the lowest J among the answers whose flow defect is at most
-1e-6 (ours, IPOPT's, and ours warm-started from IPOPT's best when it is not resolved); a result is
-"at the best" within 1e-5 relative.
+1e-6 (ours, IPOPT's, ours warm-started from IPOPT's best when it is not resolved, and, run with
+``--peer-from``, every answer of the earlier run); a result is "at the best" within 1e-5 relative.
 
 Run:  python analysis/resolved_study.py --out report [--per-group 12] [--seed 11] [--peer-cache FILE]
       [--ours-cache FILE] (--peer-only / --ours-only fill one cache: the two can run side by side)
+      [--peer-from report/resolved_study.json] (an earlier run's IPOPT figures: ours re-run alone)
 Writes DIR/resolved_study.md and DIR/resolved_study.json.
 """
 
@@ -118,7 +119,10 @@ def cli_wall(p: Problem) -> tuple[float, float]:
 def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: dict,
         with_ours: bool = True, cache_file: Path | None = None, ours_cache: dict | None = None,
         ours_file: Path | None = None, with_peer: bool = True, only: range | None = None,
-        ground_peer_starts: int | None = None) -> list[dict]:
+        ground_peer_starts: int | None = None, earlier: dict[int, dict] | None = None) -> list[dict]:
+    """The study's rows; ``earlier`` (move → a row of an earlier run's resolved_study.json) replaces the
+    peer by that run's IPOPT figures (its J, flow defect, own time and starts, ours warm-started from
+    IPOPT's best then) and keeps its best resolved J among the references."""
     rows = []
     for i, (group, p) in enumerate(moves(seed, per_group)):
         if only is not None and i not in only:
@@ -129,7 +133,15 @@ def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: 
                   f"flow {o['flow']:.1e}, {o['status']}; CLI {o['cli_s']:.1f} s, J {o['cli_J']:.8g})", flush=True)
             continue
         k_starts = ground_peer_starts if group == "ground" and ground_peer_starts else peer_starts
-        ip = peer(p, i, k_starts, peer_substeps, cache, cache_file)
+        old = earlier.get(i) if earlier is not None else None
+        if old is not None:
+            if (old["N"], old["T"], tuple(old["theta0"]), tuple(old["thetaf"])) != (
+                    p.N, p.T, tuple(p.start.theta), tuple(p.goal.theta)):  # type: ignore[union-attr]
+                raise SystemExit(f"--peer-from: move {i} is another move there")
+            k_starts = old["ipopt_starts"]
+            ip = dict(J=old["ipopt"], flow_defect=old["ipopt_flow"], own_s=old["ipopt_own_s"], x=None, u=None)
+        else:
+            ip = peer(p, i, k_starts, peer_substeps, cache, cache_file)
         row = dict(move=i, group=group, N=p.N, T=p.T, theta0=p.start.theta, thetaf=p.goal.theta,  # type: ignore[union-attr]
                    arm=[p.arm.m1, p.arm.m2, p.arm.l1, p.arm.l2], ipopt=ip["J"], ipopt_flow=ip["flow_defect"],
                    ipopt_own_s=ip["own_s"], ipopt_starts=k_starts)
@@ -137,11 +149,13 @@ def run(per_group: int, seed: int, peer_starts: int, peer_substeps: int, cache: 
             o = ours_default(p, i, {} if ours_cache is None else ours_cache, ours_file)
             t_ours, fd, j_ours = o["wall_s"], o["flow"], o["J"]
             j_warm = math.inf  # ours from IPOPT's best, resolved: a second resolved value of its basin
-            if ip["x"] is not None:
+            if old is not None:
+                j_warm = old["ours_warm_from_ipopt"]
+            elif ip["x"] is not None:
                 w = solve(p, guess=(np.asarray(ip["x"]), np.asarray(ip["u"])))
                 j_warm = w.objective if w.status is Status.OPTIMAL else math.inf
             ipopt_resolved = ip["J"] if ip["flow_defect"] <= FLOW_TOL else math.inf
-            best = min(j_ours, j_warm, ipopt_resolved)
+            best = min(j_ours, j_warm, ipopt_resolved, old["best"] if old is not None else math.inf)
             row.update(ours=j_ours, ours_status=o["status"], ours_flow=fd, ours_s=t_ours, ours_drift=o["drift"],
                        cli_s=o["cli_s"], cli_J=o["cli_J"],
                        ours_warm_from_ipopt=j_warm, ipopt_resolved=ipopt_resolved, best=best,
@@ -219,7 +233,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--ours-only", action="store_true", help="fill our cache only")
     ap.add_argument("--moves", help="A:B, only the moves A..B-1 (to fill caches in parallel)")
     ap.add_argument("--ground-peer-starts", type=int, help="IPOPT starts for the ground group (default: --peer-starts)")
+    ap.add_argument("--peer-from", help="an earlier run's resolved_study.json: its IPOPT figures instead of running "
+                    "the peer again, its best resolved J kept among the references")
     args = ap.parse_args(argv)
+    earlier = None
+    if args.peer_from:
+        earlier = {r["move"]: r for r in json.loads(Path(args.peer_from).read_text(encoding="utf-8"))}
     cache_path = Path(args.peer_cache) if args.peer_cache else None
     cache = json.loads(cache_path.read_text()) if cache_path is not None and cache_path.exists() else {}
     ours_path = Path(args.ours_cache) if args.ours_cache else None
@@ -228,7 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows = run(args.per_group, args.seed, args.peer_starts, args.peer_substeps, cache, not args.peer_only,
                    cache_path, ours_cache, ours_path, with_peer=not args.ours_only,
                    only=range(*map(int, args.moves.split(":"))) if args.moves else None,
-                   ground_peer_starts=args.ground_peer_starts)
+                   ground_peer_starts=args.ground_peer_starts, earlier=earlier)
     finally:
         if cache_path is not None and not args.ours_only:
             cache_path.write_text(json.dumps(cache, default=float), encoding="utf-8")

@@ -37,6 +37,7 @@ __all__ = [
     "run_search",
     "run_tasks",
     "screen_record",
+    "screen_trust",
     "screenable",
     "search",
     "start_record",
@@ -198,6 +199,32 @@ def flow_gap(problem: Problem, r: Result, factor: int = 8) -> float:
     return gap if math.isfinite(gap) else math.inf
 
 
+def screen_trust(best: Result, screened: Sequence[Screened]) -> float:
+    """The best optimum's objective over the cheapest screened cost (inf when nothing was screened):
+    the screen's quadrature lets a smooth path look somewhat cheaper than it is, so on a move whose
+    optima the splines can follow this is about 1 or above; well below 1, the cheapest optima move
+    faster than the spline grids can follow, and the screen's ranking of the starts is not to be
+    trusted."""
+    cheapest = min((s.cost for s in screened if math.isfinite(s.cost)), default=math.inf)
+    return best.objective / cheapest if cheapest > 0 and math.isfinite(cheapest) else math.inf
+
+
+def _screen_distrusted(problem: Problem, best: Result, screened: Sequence[Screened],
+                       st: SearchSettings) -> tuple[str, bool, bool] | None:
+    """Why the screen's ranking is not to be trusted on this move, whether to probe as well, and
+    whether by the lighter ``distrust_probe_stages`` — the best optimum's flow gap (an unresolved
+    transcription, :func:`flow_gap`) above ``unresolved_flow`` (probes above ``probe_flow``), or, on
+    a resolved problem, the best optimum below ``screen_trust`` × the cheapest screened cost
+    (:func:`screen_trust`; the lighter probes too) — or None."""
+    gap = flow_gap(problem, best)
+    if gap > st.unresolved_flow:
+        return f"the best optimum's flow gap {gap:.2g} > {st.unresolved_flow:g}", gap > st.probe_flow, False
+    if problem.resolved and (ratio := screen_trust(best, screened)) < st.screen_trust:
+        return (f"the best optimum at {ratio:.3g} × the cheapest screened cost (< {st.screen_trust:g}): the "
+                f"screen's splines do not follow its optima"), bool(st.distrust_probe_stages), True
+    return None
+
+
 def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: int) -> list[Guess]:
     """The raw guesses (on the problem's grid, not screened) of the ``count`` best-screened starts
     other than the default guess: every grid's ranks interleaved (first of each grid, then second …),
@@ -335,15 +362,16 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             say.starts(finals)
         probed: list[tuple[str, Result]] = []  # probes that did not converge: records only
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
-                and (gap := flow_gap(problem, best)) > st.unresolved_flow):
+                and (why := _screen_distrusted(problem, best, screened, st))):
             raw_local = exact_local if exact_local is not None and st.unscreened_exact else explore_local
-            probe = probe_local if gap > st.probe_flow else None
+            probe = probe_local if why[1] else None
             # a caller's cap on the starts holds for the probes too: no random guesses of their own
             probe_settings = st if starts is None else replace(st, probe_random=0)
+            if why[2]:  # the screen distrusted on a resolved problem: no batches, the lighter probes of every guess
+                probe_settings = replace(probe_settings, unscreened=0, probe_stages=st.distrust_probe_stages)
             more, probed, n_extra = _unscreened_stage(problem, screened, raw_local, probe, best.objective, ex,
                                                       probe_settings)
-            say(f"the best optimum's flow gap {gap:.2g} > {st.unresolved_flow:g}: {n_extra} unscreened starts "
-                f"({len(probed)} probes stopped early), solved in full:")
+            say(f"{why[0]}: {n_extra} unscreened starts ({len(probed)} probes stopped early), solved in full:")
             say.starts(more)
             finals += more
             n_starts += n_extra

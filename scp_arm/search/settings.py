@@ -37,6 +37,9 @@ class SearchSettings:
     unresolved_flow: float = 0.02  # [rad, rad/s] a best optimum whose interval flow (RK4 with 8× the
     # substeps) is this far from its next node is not resolved by the transcription: its cheapest optima
     # may exploit the integrator, which the screen's smooth paths do not see — the unscreened stage runs
+    screen_trust: float = 0.95  # on a resolved problem, a best optimum below this × the cheapest screened
+    # cost says the cheapest optima move faster than the spline grids follow: the screen's ranking is not
+    # trusted, the unscreened stage and its probes run (0: never)
     unscreened: int = 6  # unscreened starts then (the raw guesses of the best-screened starts, every grid's
     # ranks interleaved), each solved by SCP on the problem's grid from the guess itself
     unscreened_batches: int = 3  # at most this many batches of ``unscreened`` starts, the next one only
@@ -53,6 +56,9 @@ class SearchSettings:
     probe_stages: tuple[tuple[int, int], ...] = ((10, 60), (40, 6))  # ... by their exact-Hessian runs: each
     # (convex solves, keep) runs the guesses left for that many solves and keeps the ``keep`` cheapest still
     # running (cost at the last iterate) for the next; those left after the last are solved in full (): none)
+    distrust_probe_stages: tuple[tuple[int, int], ...] = ((5, 40), (20, 4))  # the probes' stages when the
+    # screen is distrusted on a resolved problem (``screen_trust``): lighter, as the probes there are only
+    # looking for the basins the splines cannot follow, not a lottery of integrator artifacts
     resume: int = 2  # runs out of convex solves that are cheaper than the best optimum and nearly feasible
     # (dynamics defect <= resume_defect) are resumed from their last iterate, the cheapest this many
     resume_defect: float = 0.1  # [state units]
@@ -126,10 +132,11 @@ _CHECKS: dict[str, _Check] = {
     "screen_intervals": (_grids, "must be a tuple of spline grids M >= 4, e.g. (24, 32), or () for none"),
     "refine": _count(0), "same_pick": _number(0.0), "random_on_every_grid": _flag(), "screen_chunks": _count(1),
     "explore_iterations": _count(1), "same_objective": _number(0.0), "same_path": _number(0.0),
-    "unresolved_flow": _number(0.0, inf=True), "unscreened": _count(0), "unscreened_batches": _count(1),
+    "unresolved_flow": _number(0.0, inf=True), "screen_trust": _number(0.0), "unscreened": _count(0), "unscreened_batches": _count(1),
     "unscreened_gain": _number(0.0), "unscreened_exact": _flag(), "refine_exact": _flag(),
     "refine_exact_picks": _optional(_count(0)), "probe_flow": _number(0.0, inf=True), "probe_random": _count(0),
     "probe_stages": (_stages, "must be a tuple of (convex solves >= 1, keep >= 1) pairs, or ()"),
+    "distrust_probe_stages": (_stages, "must be a tuple of (convex solves >= 1, keep >= 1) pairs, or ()"),
     "resume": _count(0), "resume_defect": _number(0.0), "explore_flow_tol": _number(0.0, strict=True),
     "resolve": _count(1), "resolve_within": _number(0.0, inf=True), "explore_rounds": _count(0),
     "explore_safety": _number(0.0, strict=True, high=1.0), "explore_retry": _flag(),

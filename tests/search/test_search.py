@@ -41,7 +41,8 @@ def test_best_of_starts_keeps_the_best_and_records_every_start():
     plain = [s.guess for s in refined if not s.guess.endswith(" (exact Hessian)")]
     assert solved[0].guess == "direct" and 2 <= len(refined) <= 12 and 1 <= len(twins) <= 4
     assert all(t.guess.removesuffix(" (exact Hessian)") in plain for t in twins)
-    assert all(s.N == 30 for s in solved) and all(s in refined or s.guess.endswith("(unscreened)") for s in solved[1:])
+    assert all(s.N == 30 for s in solved) and all(s in refined or s.guess.endswith(("(unscreened)", "(probe)"))
+                                                  for s in solved[1:])
     assert three.optimality == "local (best of 3 starts)"
     resolved = [s for s in three.starts if s.stage == "resolve"]  # explored at flow_tol 1e-3, then resolved
     found = [s.objective for s in resolved if s.status is Status.OPTIMAL]
@@ -539,3 +540,58 @@ def test_the_search_progress_bar_ends_at_its_total(monkeypatch):
     monkeypatch.setattr(gs, "progress_bar", Recorder)
     solve(preset("torque", N=20), search_settings=SearchSettings(jobs=1, progress=True))
     assert bars and all(b.n == b.total for b in bars), [(b.n, b.total) for b in bars]
+
+
+def test_a_resolved_move_whose_optimum_the_screen_cannot_follow_is_probed():
+    # the screen's quadrature lets a smooth path look somewhat cheaper than it is: a best optimum well
+    # below the cheapest screened cost says the splines do not follow the cheapest optima
+    from dataclasses import replace
+
+    from scp_arm.search.global_search import _screen_distrusted, screen_trust
+    from scp_arm.search.screen import Screened
+    from scp_arm.search.settings import SearchSettings
+
+    problem = preset("torque", N=60)
+    best = solve(problem, starts=1, verify_continuous=False)
+    cp = np.zeros((27, 2))
+
+    def screened(cheapest):
+        return [Screened("a", cheapest, cp, 0.0, 1, True), Screened("b", 2 * cheapest, cp, 0.0, 1, True),
+                Screened("c", math.inf, cp, 0.0, 150, False)]
+
+    st = SearchSettings()
+    assert screen_trust(best, screened(best.objective / 0.9)) == pytest.approx(0.9, rel=1e-12)
+    assert screen_trust(best, []) == math.inf
+    why = _screen_distrusted(problem, best, screened(best.objective / 0.9), st)
+    assert why is not None and why[1:] == (True, True) and "0.9 × the cheapest screened cost" in why[0]
+    assert _screen_distrusted(problem, best, screened(best.objective / 0.96), st) is None  # above 0.95
+    assert _screen_distrusted(problem, best, screened(best.objective / 0.9), replace(st, screen_trust=0.0)) is None
+    lone = _screen_distrusted(problem, best, screened(best.objective / 0.9), replace(st, distrust_probe_stages=()))
+    assert lone is not None and lone[1:] == (False, True)
+    # the raw grid's trigger is its flow gap alone (the seed's move at N = 60: 0.009, resolved enough)
+    raw = problem.replace(flow_tol=None)
+    raw_best = solve(raw, starts=1, verify_continuous=False)
+    assert _screen_distrusted(raw, raw_best, screened(raw_best.objective / 0.5), st) is None
+
+
+# the resolved study's move 4 (the default arm, N = 58, T = 2.432 s): the screen's cheapest path costs
+# 0.986, the picks refine to 0.8674 — the optimum at 0.88 × the cheapest screened cost; every one of the
+# 121 raw guesses solved as it is finds 0.43679 from two of them (screen ranks 17 and 29, where they had
+# joined cheaper basins), IPOPT×40 from three of its 40
+SWING_BELOW = preset("torque", N=58, T=2.4319871666157264,
+                     start=JointBC((0.9631205444163509, 0.5129337021146436), label="theta0"),
+                     goal=JointBC((0.4745218524550816, 1.6923350291595076), label="thetaf"))
+
+
+@pytest.mark.slow
+def test_the_probes_find_the_resolved_optimum_the_screen_ranks_low():
+    from scp_arm.search.settings import SearchSettings
+
+    found = solve(SWING_BELOW)
+    assert found.status is Status.OPTIMAL and found.objective == pytest.approx(0.436790563, rel=1e-7)
+    assert found.verification.max_flow_defect <= 1e-6
+    probes = [s for s in found.starts if s.guess.endswith("(probe)") and s.status is Status.MAX_ITERATIONS]
+    assert probes and {s.iterations for s in probes} <= {5, 20}  # the lighter stages
+    trusted = solve(SWING_BELOW, search_settings=SearchSettings(screen_trust=0.0))
+    assert trusted.objective == pytest.approx(0.867417686, rel=1e-7)
+    assert not any(s.guess.endswith("(probe)") for s in trusted.starts)
