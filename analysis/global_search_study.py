@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Problem, Status, preset, solve
+from scp_arm._io import run_stamp
 from scp_arm.outputs.peers import ipopt_multistart
 
 
@@ -162,7 +163,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     text = (f"# The global search against IPOPT from {args.peer_starts} starts"
             + (f" (moves of seed {args.seed})" if args.seed else "") + "\n\n"
             + (__doc__ or "").split("\n\nRun:")[0].split("\n", 2)[2] + "\n\n" + summary(rows, args.peer_starts) + "\n")
-    (out / f"{stem}.md").write_text(text, encoding="utf-8")
+    (out / f"{stem}.md").write_text(text.rstrip("\n") + "\n\n" + run_stamp() + "\n", encoding="utf-8")
     print(f"wrote {out / f'{stem}.md'}")
     return 0
 

@@ -29,6 +29,7 @@ import global_search_study  # (the same move generator; analysis/ is on sys.path
 import numpy as np
 
 from scp_arm import Problem, Status, solve
+from scp_arm._io import run_stamp
 from scp_arm.results.verify import verify
 
 FLOW_TOL = 1e-6
@@ -261,7 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{args.peer_starts} starts on {args.peer_substeps} RK4 substeps\n\n"
             + (__doc__ or "").split("\n\nRun:")[0].split("\n", 2)[2] + "\n\n"
             + summary(rows, args.peer_starts, args.peer_substeps) + "\n")
-    (out / "resolved_study.md").write_text(text, encoding="utf-8")
+    (out / "resolved_study.md").write_text(text.rstrip("\n") + "\n\n" + run_stamp() + "\n", encoding="utf-8")
     print(f"wrote {out / 'resolved_study.md'}")
     return 0
 

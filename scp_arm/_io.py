@@ -1,12 +1,15 @@
-"""Atomic file writes (a run that fails leaves no half-written file behind), and C-level stderr
-silenced around sparse factorisations that may print."""
+"""Atomic file writes (a run that fails leaves no half-written file behind), C-level stderr
+silenced around sparse factorisations that may print, and the run-day stamp of the slow commands'
+Markdown outputs."""
 
 from __future__ import annotations
 
 import functools
 import os
+import re
 import sys
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -115,3 +118,21 @@ def c_output_silenced() -> Iterator[None]:
         os.dup2(saved[1], 2)
         for fd in (*saved, devnull):
             os.close(fd)
+
+
+#: the line a slow command's Markdown output ends with: the day it ran (a file's time is the day it was
+#: copied or checked out, not the day it was made)
+RUN_STAMP = "<!-- run {day} -->"
+_STAMP = re.compile(r"<!-- run (\d{4}-\d{2}-\d{2}) -->")
+
+
+def run_stamp() -> str:
+    """:data:`RUN_STAMP` for today (UTC), for a slow command's Markdown output."""
+    return RUN_STAMP.format(day=time.strftime("%Y-%m-%d", time.gmtime()))
+
+
+def run_day(path: Path) -> str:
+    """The day ``path`` (a slow command's Markdown output) was made: its last :data:`RUN_STAMP`, else
+    "on an unknown day" (never the file's time)."""
+    days = _STAMP.findall(path.read_text(encoding="utf-8", errors="replace"))
+    return days[-1] if days else "on an unknown day"

@@ -1,8 +1,8 @@
 """The README's console blocks are what the commands print: each `$ scp-arm …` line is run in a
 scratch folder, its exit code checked (`; echo "exit $?"` lines) and every line shown matched
-against its output — the numbers to the digits shown, wall times and round-off (below 1e-12) masked, a `...` standing for
-what the README leaves out (within a line, or a line of its own for lines left out). Commands
-that need a running Dask cluster are not run."""
+against its output — the numbers to the digits shown, wall times and round-off (below 1e-12)
+masked, a `...` standing for what the README leaves out (within a line, or a line of its own for
+lines left out). Commands that need a running Dask cluster are not run."""
 
 from __future__ import annotations
 

@@ -367,7 +367,7 @@ def write(rows: list[BenchRow], out: str | Path, note: str = "") -> list[Path]:
     import json
     from dataclasses import asdict
 
-    from .._io import atomic_write_text
+    from .._io import atomic_write_text, run_stamp
     from ..solve import POSE_SIDE_BY_SIDE_MIN_N
     from .plotting import plot_bench, save_figure
 
@@ -408,6 +408,6 @@ def write(rows: list[BenchRow], out: str | Path, note: str = "") -> list[Path]:
             + "\n\nFitted exponent of time against N (N ≥ 100): "
             + ", ".join(f"{k}: ours {a:.2f}, peer {b:.2f}" for k, (a, b) in exps.items())
             + "\n\n![scaling](bench_scaling.png)\n")
-    md = atomic_write_text(out / "bench.md", text)
+    md = atomic_write_text(out / "bench.md", text.rstrip("\n") + "\n\n" + run_stamp() + "\n")
     data = atomic_write_text(out / "bench.json", json.dumps([asdict(r) for r in rows], indent=1) + "\n")
     return [md, png, data]

@@ -117,9 +117,10 @@ def _carry_bench(out: Path, tmp: Path) -> list[str]:
     for n in names:
         shutil.copy2(out / n, tmp / n)
 
+    from .._io import run_day
+
     def made(name: str, command: str) -> str:
-        day = time.strftime("%Y-%m-%d", time.gmtime((out / name).stat().st_mtime))
-        return f"carried over: made by `{command}`, last run {day}"
+        return f"carried over: made by `{command}`, last run {run_day(out / name)}"
 
     with (tmp / "report.md").open("a", encoding="utf-8") as fh:
         if "resolved_study.md" in names:

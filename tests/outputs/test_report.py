@@ -41,3 +41,31 @@ def test_report_facts_are_computed_from_the_results():
     other = solve(preset("time", N=20, constraints=Constraints(amax=(10.0, 1.0), ground=True, theta2_margin=0.01)))
     facts2 = ReportFacts.measure({**results, "time": other}, verdicts, 0.0)
     assert facts2.bang_bang == [2] and facts2.accel_fraction[0] == pytest.approx(0.9 / 1.4 / 10.0, rel=1e-12)
+
+
+def test_a_carried_files_day_is_its_run_stamp_not_its_file_time(tmp_path):
+    # a clone or a copy gives every file today's time: the day a slow command ran is in its output
+    import os
+    import time
+
+    from scp_arm._io import run_day, run_stamp
+
+    stamped = tmp_path / "study.md"
+    stamped.write_text("# A study\n\n<!-- run 2026-12-22 -->\n\nmore\n\n<!-- run 2026-12-23 -->\n", encoding="utf-8")
+    os.utime(stamped, (0, 0))  # 1970: the file's time is not what is read
+    assert run_day(stamped) == "2026-12-23"  # the last stamp
+    bare = tmp_path / "bare.md"
+    bare.write_text("# no stamp\n", encoding="utf-8")
+    assert run_day(bare) == "on an unknown day"
+    today = tmp_path / "today.md"
+    today.write_text(run_stamp(), encoding="utf-8")
+    assert run_day(today) == time.strftime("%Y-%m-%d", time.gmtime())
+    # every carried study in the committed report is stamped
+    from pathlib import Path
+
+    from scp_arm.outputs.report import CARRIED
+
+    report = Path(__file__).resolve().parents[2] / "report"
+    for name in CARRIED:
+        if name.endswith(".md") and (report / name).is_file():
+            assert run_day(report / name) != "on an unknown day", name
