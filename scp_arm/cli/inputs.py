@@ -172,14 +172,11 @@ def read_guess(path: str, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
                                     f"{problem.control.value}-controlled")
     if x.ndim != 2 or x.shape[1] != 4 or u.shape != (x.shape[0] - 1, 2) or not np.all(np.isfinite(x)):
         raise InvalidParameterError("--guess", path, "has no finite trajectory (x (N+1, 4), u (N, 2))")
-    n_old, n = u.shape[0], problem.N
-    if n_old == n:
+    from ..methods.guesses import resampled
+
+    if u.shape[0] == problem.N:
         return x, u
-    s_old, s_new = np.linspace(0.0, 1.0, n_old + 1), np.linspace(0.0, 1.0, n + 1)
-    xi = np.stack([np.interp(s_new, s_old, x[:, i]) for i in range(4)], axis=1)
-    xi[:, 2:] *= T / problem.T if problem.T > 0 else 1.0  # the same path over the new horizon
-    k = np.minimum((s_new[:-1] * n_old).astype(int), n_old - 1)
-    return xi, u[k]
+    return resampled(x, u, problem.N, T / problem.T if problem.T > 0 else 1.0)  # the same path over the new horizon
 
 
 def sweep_points(args: argparse.Namespace) -> tuple[list[Any], dict[str, Any]]:

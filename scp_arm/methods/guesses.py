@@ -22,7 +22,7 @@ from .closed_form import min_energy_closed_form
 from .time_optimal import time_lower_bound
 
 __all__ = ["Guess", "guess_horizon", "initial_guess", "min_energy_closed_form", "path_class_guesses",
-           "probe_guesses", "starting_guesses", "via_point_guess"]
+           "probe_guesses", "resampled", "starting_guesses", "via_point_guess"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +40,21 @@ class Guess:
 #: path in closed form then keeps the acceleration limits (its peak is 6|Δθ|/T², the bound's
 #: bang-bang 4|Δθ|/T²: above √1.5 = 1.2247×), so no acceleration QP (CVXPY) is needed for it
 GUESS_HORIZON_FACTOR = 1.25
+
+
+def resampled(x: Array, u: Array, n: int, scale: float = 1.0) -> tuple[Array, Array]:
+    """A trajectory of ``len(u)`` intervals on ``n`` uniform intervals of the same horizon: the
+    states linearly interpolated at the new nodes (velocities times ``scale``: the old horizon over
+    the new one, for the same path over another T), each new interval holding the control of the
+    old interval it starts in. x ``(n+1, 4)``, u ``(n, 2)``."""
+    n_old = u.shape[0]
+    if n_old == n and scale == 1.0:
+        return x, u
+    s_old, s_new = np.linspace(0.0, 1.0, n_old + 1), np.linspace(0.0, 1.0, n + 1)
+    xi = np.stack([np.interp(s_new, s_old, x[:, i]) for i in range(x.shape[1])], axis=1)
+    xi[:, 2:] *= scale
+    k = np.minimum((s_new[:-1] * n_old).astype(int), n_old - 1)
+    return xi, u[k]
 
 
 def guess_horizon(problem: Problem) -> float:

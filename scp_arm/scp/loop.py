@@ -228,7 +228,8 @@ def _try_step(run: Run, cur: SubQP, step: Step, pred: Prediction
     """Judge z̄ + d; when rejected, the second-order correction (same QP, right-hand side shifted
     by the error just measured). Returns (verdict, candidate, its evaluation, correction used)."""
     cand = (run.x + step.dx, run.u + step.du, run.p + step.dp)
-    trial = run.evaluate(*cand)
+    with np.errstate(over="ignore", invalid="ignore"):  # a step into a diverging flow is rejected, not warned about
+        trial = run.evaluate(*cand)
     verdict = judge(run, pred, trial)
     if verdict.ok or not run.settings.second_order_correction or run.solves >= run.settings.max_iterations:
         return verdict, cand, trial, False
@@ -241,7 +242,8 @@ def _try_step(run: Run, cur: SubQP, step: Step, pred: Prediction
     if not cur.trust and s2.size(run.scale) > run.eta:
         return verdict, cand, trial, False
     cand2 = (run.x + s2.dx, run.u + s2.du, run.p + s2.dp)
-    trial2 = run.evaluate(*cand2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        trial2 = run.evaluate(*cand2)
     verdict2 = judge(run, pred, trial2)
     if verdict2.ok:
         return verdict2, cand2, trial2, True

@@ -374,10 +374,11 @@ class SubQP:
         self.q[self.o_sg:] = w.penalty
         if self.aug_rho > 0.0:  # the linear part of ½ρ‖C d − r‖² + ½ρ‖E d − e‖² (+ active inequalities)
             nb = self.n_box
-            self.q[:nb] -= self.aug_rho * (self.A[: self.m_eq, :nb].T @ self.b[: self.m_eq])
-            idx = self._augmented_rows()
-            if idx.size:
-                self.q[:nb] -= self.aug_rho * (self.A[idx, :nb].T @ self.b[idx])
+            with np.errstate(over="ignore", invalid="ignore"):  # a diverging iterate's QP fails, not warns
+                self.q[:nb] -= self.aug_rho * (self.A[: self.m_eq, :nb].T @ self.b[: self.m_eq])
+                idx = self._augmented_rows()
+                if idx.size:
+                    self.q[:nb] -= self.aug_rho * (self.A[idx, :nb].T @ self.b[idx])
 
     def _augmented_rows(self) -> Ints:
         if self.aug_ineq is None:

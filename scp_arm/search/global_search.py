@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..executors import RollingTasks, run_tasks, workers
-from ..methods.guesses import Guess, probe_guesses, starting_guesses
+from ..methods.guesses import Guess, probe_guesses, resampled, starting_guesses
 from ..methods.local_solve import capped, solve_local
 from ..problem.arm import Array
 from ..problem.definition import ControlMode, Objective, Problem
@@ -269,20 +269,47 @@ def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local:
         incumbent = found
     if probe_local is None or not st.probe_stages:
         return out, [], 0
-    extra = probe_guesses(problem, st.probe_random)
-    pool = ranked[done:] + extra
+    coarse = _probe_problem(problem, st)
+    probed_on = problem if coarse is None else coarse
+    extra = probe_guesses(probed_on, st.probe_random)
+    if coarse is None:
+        pool = ranked[done:] + extra
+    else:  # the same guesses, made on the coarse grid
+        by_name = {g.name: g for g in starting_guesses(coarse)}
+        pool = [by_name[g.name] for g in ranked[done:] if g.name in by_name] + extra
     alive = list(range(len(pool)))
     last: dict[int, Result] = {}  # each guess's last probe
+    converged: list[tuple[float, int, Result]] = []
     for cap, keep in st.probe_stages:
-        probes = _explore(problem, probe_local(cap), [pool[k] for k in alive], executor, st)
+        probes = _explore(probed_on, probe_local(cap), [pool[k] for k in alive], executor, st)
         last.update(zip(alive, probes))
-        out += [(f"{pool[k].name} (probe)", r) for k, r in zip(alive, probes) if r.status is Status.OPTIMAL]
+        done_now = [(k, r) for k, r in zip(alive, probes) if r.status is Status.OPTIMAL]
+        if coarse is None:
+            out += [(f"{pool[k].name} (probe)", r) for k, r in done_now]
+        converged += [(r.objective, k, r) for k, r in done_now]
         running = sorted((_probe_cost(r), k) for k, r in zip(alive, probes) if r.status is Status.MAX_ITERATIONS)
         alive = [k for _, k in running[:keep]]
-    full = _explore(problem, raw_local, [pool[k] for k in alive], executor, st)
-    out += [(f"{pool[k].name} (unscreened)", r) for k, r in zip(alive, full)]
+    if coarse is None:
+        full = _explore(problem, raw_local, [pool[k] for k in alive], executor, st)
+        out += [(f"{pool[k].name} (unscreened)", r) for k, r in zip(alive, full)]
+    else:  # the cheapest converged probes and the survivors, from their last iterates on the problem's grid
+        keep = st.probe_stages[-1][1]
+        picks = [k for _, k, _ in sorted(converged, key=lambda c: c[:2])[:keep]] + alive
+        warm = [Guess(pool[k].name, *resampled(last[k].x, last[k].u, problem.N), problem.T,
+                      how=f"a probe's last iterate on {coarse.N} intervals") for k in picks]
+        full = _explore(problem, raw_local, warm, executor, st)
+        out += [(f"{g.name} (probe)", r) for g, r in zip(warm, full)]
     return (out, [(f"{pool[k].name} (probe)", r) for k, r in sorted(last.items()) if r.status is not Status.OPTIMAL],
             len(extra))
+
+
+def _probe_problem(problem: Problem, st: SearchSettings) -> Problem | None:
+    """The coarser grid the probes run on (``probe_intervals`` intervals over the same horizon), or
+    None: on the problem's own grid (``probe_intervals`` None, or not below ``problem.N``)."""
+    m = st.probe_intervals
+    if m is None or m >= problem.N:
+        return None
+    return problem.replace(N=m)
 
 
 def _probe_cost(r: Result) -> float:

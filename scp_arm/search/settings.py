@@ -59,6 +59,9 @@ class SearchSettings:
     distrust_probe_stages: tuple[tuple[int, int], ...] = ((5, 40), (20, 4))  # the probes' stages when the
     # screen is distrusted on a resolved problem (``screen_trust``): lighter, as the probes there are only
     # looking for the basins the splines cannot follow, not a lottery of integrator artifacts
+    probe_intervals: int | None = None  # the probes on this many intervals (the same horizon; None or not
+    # below N: on the problem's grid), the cheapest converged and surviving ones then solved on the
+    # problem's grid from their last iterates
     resume: int = 2  # runs out of convex solves that are cheaper than the best optimum and nearly feasible
     # (dynamics defect <= resume_defect) are resumed from their last iterate, the cheapest this many
     resume_defect: float = 0.1  # [state units]
@@ -137,6 +140,7 @@ _CHECKS: dict[str, _Check] = {
     "unscreened_gain": _number(0.0), "unscreened_exact": _flag(), "refine_exact": _flag(),
     "refine_exact_picks": _optional(_count(0)), "probe_flow": _number(0.0, inf=True), "probe_random": _count(0),
     "probe_stages": (_stages, "must be a tuple of (convex solves >= 1, keep >= 1) pairs, or ()"),
+    "probe_intervals": _optional(_count(2)),
     "distrust_probe_stages": (_stages, "must be a tuple of (convex solves >= 1, keep >= 1) pairs, or ()"),
     "resume": _count(0), "resume_defect": _number(0.0), "explore_flow_tol": _number(0.0, strict=True),
     "resolve": _count(1), "resolve_within": _number(0.0, inf=True), "explore_rounds": _count(0),

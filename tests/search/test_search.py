@@ -595,3 +595,63 @@ def test_the_probes_find_the_resolved_optimum_the_screen_ranks_low():
     trusted = solve(SWING_BELOW, search_settings=SearchSettings(screen_trust=0.0))
     assert trusted.objective == pytest.approx(0.867417686, rel=1e-7)
     assert not any(s.guess.endswith("(probe)") for s in trusted.starts)
+
+
+def test_probes_on_a_coarser_grid_hand_their_best_to_the_problems_grid():
+    # probe_intervals: the probes run on fewer intervals over the same horizon; the cheapest
+    # converged probes and the survivors are then solved on the problem's grid from their last
+    # iterates, resampled (a coarse optimum is not an answer)
+    from dataclasses import replace
+
+    from scp_arm.search.global_search import _unscreened_stage
+    from scp_arm.search.screen import Screened
+    from scp_arm.search.settings import SearchSettings
+    from scp_arm.status import IterationRecord
+
+    problem = preset("torque", N=40)
+    coarse_base = solve(problem.replace(N=20), starts=1, verify_continuous=False)
+    fine_base = solve(problem, starts=1, verify_continuous=False)
+    names = [g.name for g in starting_guesses(problem)][1:9]
+    screened = [Screened(n, float(k), np.zeros((27, 2)), 0.0, 1, True) for k, n in enumerate(names)]
+    probed_n: list[int] = []
+    full: list[tuple[int, str, tuple[int, ...]]] = []
+
+    def probe_local(cap):
+        def probe(p, g):  # guess k converges when k is 1 or 3 (J = 10 − k), else runs at a cost 100 + k
+            probed_n.append(p.N)
+            k = names.index(g.name)
+            rec = IterationRecord(cap, 100.0 + k, 1.0, 0.5, 1.0, 0.5, True, 0.0, cap)
+            status = Status.OPTIMAL if k in (1, 3) else Status.MAX_ITERATIONS
+            return replace(coarse_base, status=status, objective=10.0 - k, history=(rec,))
+        return probe
+
+    def explore(p, g):
+        full.append((p.N, g.name, g.x.shape))
+        return replace(fine_base, objective=50.0 + names.index(g.name))
+
+    st = SearchSettings(unscreened=0, unscreened_batches=1, probe_random=0, probe_stages=((10, 3),),
+                        probe_intervals=20, jobs=1)
+    out, probed, extra = _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, st)
+    assert set(probed_n) == {20} and len(probed_n) == len(names)
+    # the two converged (cheapest first), then the three cheapest still running, on N = 40
+    assert full == [(40, names[k], (41, 4)) for k in (3, 1, 0, 2, 4)]
+    assert [n for n, _ in out] == [f"{names[k]} (probe)" for k in (3, 1, 0, 2, 4)]
+    assert all(r.problem.N == 40 for _, r in out) and extra == 0
+    assert len(probed) == len(names) - 2  # the records: every probe that did not converge
+    # not below the problem's N: on the problem's grid, as before
+    probed_n.clear()
+    _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, replace(st, probe_intervals=40))
+    assert set(probed_n) == {40}
+
+
+def test_resampled_keeps_the_path_and_holds_each_control():
+    from scp_arm.methods.guesses import resampled
+
+    x = np.stack([np.linspace(0, 1, 5)] * 4, axis=1)
+    u = np.arange(8.0).reshape(4, 2)
+    xi, ui = resampled(x, u, 8)
+    np.testing.assert_allclose(xi[:, 0], np.linspace(0, 1, 9))
+    np.testing.assert_array_equal(ui, np.repeat(u, 2, axis=0))
+    xs, _ = resampled(x, u, 4, scale=2.0)  # the same path over half the horizon: twice the speed
+    np.testing.assert_allclose(xs[:, 2:], 2 * x[:, 2:])
+    np.testing.assert_allclose(xs[:, :2], x[:, :2])
