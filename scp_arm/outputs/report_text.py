@@ -227,7 +227,7 @@ alone (`--starts 1`, the seed report's method) SCP finds J = {r1.objective:.12g}
 solves). The global search over the arm's path classes screens {rt.start_count} starts at once on smooth
 spline paths (Newton on the inverse dynamics, two spline grids, {rt.timings.get("screen", 0.0):.2f} s), refines the
 best few and the straight line by SCP ({len(rt.local_solves)} local solves, {rt.iterations} convex solves in all,
-{rt.solve_time_s:.1f} s in all) and finds J = {rt.objective:.12g}
+{rt.solve_time_s:.1f} s in all){_probed_text(rt)}, and finds J = {rt.objective:.12g}
 ({rt.optimality or rt.status.value}): {f.torque_path} — {r1.objective / rt.objective:.0f}× less torque energy,
 gravity doing the work. It is resolved: {_grid_text(rt)}, the exact flow from every node lands
 within {flow:.2e} of the next (flow_tol {rt.problem.flow_tol:g}), and the torques run open loop on the
@@ -239,8 +239,8 @@ The distinct local optima the search found (best first):
 Columns: *J* — the objective of the optimum [(N·m)²], resolved to the problem's flow_tol, or "≈ … (not
 resolved)" for an optimum the search explored on its looser grid (flow_tol 1e-3) and did not resolve,
 being far above the best; *path class* — where the upper arm goes relative to hanging and what the
-elbow does; *local solves* — how many of the search's SCP runs (the straight line and the refined
-screened paths) ended there.
+elbow does; *local solves* — how many of the search's SCP runs (the straight line, the refined
+screened paths and, where they ran, the probes) ended there.
 
 | J | path class | local solves that reached it |
 |---|---|---|
@@ -295,6 +295,16 @@ def _branch_row(b: Any) -> str:
 def _optimum_value(o: Any) -> str:
     """A local optimum's objective as the report's table shows it (an unresolved one says so)."""
     return f"{o.objective:.10g}" if o.resolved else f"≈ {o.objective:.5g} (not resolved)"
+
+
+def _probed_text(r: Result) -> str:
+    """What the search's probes did, for the Q2 paragraph ("" when they did not run)."""
+    probes = [x for x in r.starts if x.guess.endswith("(probe)")]
+    if not probes:
+        return ""
+    return (f"; its best refined optimum came out below the cheapest screened cost (the splines do not follow "
+            f"the fastest optima), so it did not trust the screen's ranking and probed every start as well "
+            f"({len(probes)} probe runs, the cheapest solved in full)")
 
 
 def _grid_text(r: Any) -> str:
