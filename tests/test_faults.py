@@ -532,8 +532,12 @@ def test_the_search_on_a_mass_scaled_arm_finds_the_same_optima(k: float) -> None
     base = preset("torque", N=40)
     ref, r = solve(base), solve(_mass_scaled(base, k))
     assert r.objective / k**2 == pytest.approx(ref.objective, rel=1e-9)
-    assert [o.objective / k**2 for o in r.local_optima] == pytest.approx([o.objective for o in ref.local_optima],
-                                                                         rel=1e-6)
+    resolved = [o.objective / k**2 for o in r.local_optima if o.resolved]
+    assert resolved == pytest.approx([o.objective for o in ref.local_optima if o.resolved], rel=1e-6)
+    # the explored ones too, to 4 digits: which of two optima 1e-5 apart the probes' capped runs
+    # stop at is round-off (the scaled problem is the same in the torque unit only up to it)
+    assert ({f"{o.objective / k**2:.4g}" for o in r.local_optima}
+            == {f"{o.objective:.4g}" for o in ref.local_optima})
 
 
 def test_the_probe_of_a_tiny_arm_exits_0(capsys) -> None:

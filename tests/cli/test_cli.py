@@ -153,11 +153,11 @@ def test_report_command_regenerates_the_folder(tmp_path, capsys):
     (out / "fig_old.png").write_text("old")  # a file of the previous report (its manifest lists it)
     (out / "global_search_study.md").write_text("# the study's table")  # a slow command's output: kept
     (out / "global_search_study_seed2.md").write_text("# more moves")
-    (out / "resolved_study.md").write_text("# the resolved study")
+    (out / "resolved_study.md").write_text("# the resolved study\n\n<!-- run 2026-12-20 -->\n")
     assert main(["report", "--out", str(out), "--N", "16", "--no-gif"]) == 0
-    assert (out / "resolved_study.md").read_text() == "# the resolved study"
+    assert (out / "resolved_study.md").read_text() == "# the resolved study\n\n<!-- run 2026-12-20 -->\n"
     assert "[resolved_study.md](resolved_study.md)" in (out / "report.md").read_text()
-    assert "(carried over: made by `python analysis/resolved_study.py --out report`, last run 20" \
+    assert "(carried over: made by `python analysis/resolved_study.py --out report`, last run 2026-12-20)" \
         in (out / "report.md").read_text()
     assert (out / "global_search_study.md").read_text() == "# the study's table"
     assert (out / "global_search_study_seed2.md").read_text() == "# more moves"

@@ -140,13 +140,15 @@ def test_the_gate_demotes_an_optimal_motion_that_misses_the_flow() -> None:
 @pytest.mark.slow
 def test_a_swing_where_the_one_step_optimum_is_an_artifact() -> None:
     """A fast swing of another arm (issue 32's example): the one-step grid's best motion misses
-    the arm's flow by rad; the default answer is the resolved optimum (IPOPT from 40 starts at 16
-    substeps found nothing lower) and its listed optima carry resolved values or say they are not."""
+    the arm's flow by rad; the default answer is resolved — 0.7477487, below the 0.7536 that IPOPT
+    from 40 starts at 16 substeps did not beat (the probes run here: the best refined optimum is
+    below the cheapest screened cost), and 0.74774873 again on 32 uniform substeps — and its listed
+    optima carry resolved values or say they are not."""
     p = preset("torque", Arm(m1=1.4085, m2=1.9973, l1=0.3248, l2=0.3566), N=60, T=2.877,
                start=JointBC((0.9715, 0.6559), label="theta0"), goal=JointBC((0.0034, -1.4747), label="thetaf"))
     r = solve(p)
     assert r.status is Status.OPTIMAL and r.verification.max_flow_defect <= 1e-6
-    assert r.objective == pytest.approx(0.75364, rel=1e-5)
+    assert r.objective == pytest.approx(0.7477487, rel=1e-6)
     best = r.local_optima[0]
     assert best.resolved and best.objective == pytest.approx(r.objective, rel=1e-12)
     assert all(o.objective >= r.objective * (1 - 1e-9) for o in r.local_optima if o.resolved)
