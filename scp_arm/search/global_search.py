@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 
 from ..executors import RollingTasks, run_tasks, workers
-from ..methods.guesses import Guess, probe_guesses, resampled, starting_guesses
+from ..methods.guesses import Guess, starting_guesses
 from ..methods.local_solve import capped, solve_local
 from ..problem.arm import Array
-from ..problem.definition import ControlMode, Objective, Problem
+from ..problem.definition import Objective, Problem
 from ..problem.units import cost_unit, in_torque_unit, torque_unit
 from ..progress import progress_bar
 from ..results.result import Result, StartRecord, Status, start_record
@@ -27,6 +27,8 @@ from ..scp import SCPSettings
 from .optima import clusters, distinct_optima
 from .screen import Screened, ScreenSettings, fine_guess, screen
 from .settings import SearchSettings
+from .tasks import SolveLocal, Task, explore, run_task
+from .unscreened import flow_gap, screen_distrusted, screen_trust, unscreened_guesses, unscreened_stage
 
 __all__ = [
     "SolveLocal",
@@ -44,25 +46,11 @@ __all__ = [
     "unscreened_guesses",
 ]
 
-#: one local solve of a joint-space problem from a guess (picklable for worker processes)
-SolveLocal = Callable[[Problem, Guess], Result]
-
 
 def screen_record(s: Screened) -> StartRecord:
     """A screened start: its surrogate cost, Newton iterations and spline grid (not a convex solve)."""
     return StartRecord(s.name, Status.OPTIMAL if s.converged else Status.MAX_ITERATIONS, s.cost,
                        s.iterations, s.intervals, stage="screen")
-
-
-@dataclass(frozen=True)
-class _Task:
-    solve_local: SolveLocal
-    problem: Problem
-    guess: Guess
-
-
-def _run(task: _Task) -> Result:
-    return task.solve_local(task.problem, task.guess)
 
 
 @dataclass(frozen=True)
@@ -142,7 +130,7 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
     pool = RollingTasks(executor)
     chunk_of = {pool.submit(_run_screen, t): (k, i) for k, tasks in enumerate(grids) for i, t in enumerate(tasks)}
     default = starting_guesses(problem, limit=1)[0]
-    default_key = pool.submit(_run, _Task(solve_local, problem, default))
+    default_key = pool.submit(run_task, Task(solve_local, problem, default))
     chunks: list[list[list[Screened] | None]] = [[None] * len(tasks) for tasks in grids]
     refined: dict[int, tuple[int, int, int, Guess]] = {}  # key: (grid, rank, variant, guess)
     variants = [(explore_local, "")] + ([(exact_local, " (exact Hessian)")] if exact_local is not None else [])
@@ -173,7 +161,7 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
                             if v and picks is not None and rank >= picks:
                                 continue
                             gv = replace(g, name=g.name + suffix) if suffix else g
-                            refined[pool.submit(_run, _Task(local, problem, gv))] = (next_grid, rank, v, gv)
+                            refined[pool.submit(run_task, Task(local, problem, gv))] = (next_grid, rank, v, gv)
                     next_grid += 1
                     # the refinements now known, the grids left at their most
                     bar.set_total(len(chunk_of) + 1 + len(refined) + (len(grids) - next_grid) * per_grid)
@@ -183,146 +171,6 @@ def _screen_and_refine(problem: Problem, solve_local: SolveLocal, explore_local:
     finals += [(g.name, results[key]) for key, (_, _, _, g) in sorted(refined.items(), key=lambda kv: kv[1][:3])]
     screened = [s for grid_chunks in chunks for c in grid_chunks if c is not None for s in c]
     return finals, screened, n_starts, t_screen
-
-
-def flow_gap(problem: Problem, r: Result, factor: int = 8) -> float:
-    """Largest gap [state units] between each node x_{k+1} of ``r`` and the flow from x_k under
-    u_k integrated by RK4 with ``factor`` times the problem's substeps: how far the transcription is
-    from resolving the motion (0 for acceleration control, whose steps are exact)."""
-    if problem.control is not ControlMode.TORQUE or r.x is None or r.u is None:
-        return 0.0
-    from ..problem.transcription import RK4
-
-    grid = r.problem.substeps if r.problem.N == problem.N else problem.substeps  # (the grid r was solved on)
-    fine = RK4(problem.model, r.T / problem.N, tuple(factor * np.broadcast_to(grid, (problem.N,))))(r.x[:-1], r.u)
-    gap = float(np.max(np.abs(fine - r.x[1:])))
-    return gap if math.isfinite(gap) else math.inf
-
-
-def screen_trust(best: Result, screened: Sequence[Screened]) -> float:
-    """The best optimum's objective over the cheapest screened cost (inf when nothing was screened):
-    the screen's quadrature lets a smooth path look somewhat cheaper than it is, so on a move whose
-    optima the splines can follow this is about 1 or above; well below 1, the cheapest optima move
-    faster than the spline grids can follow, and the screen's ranking of the starts is not to be
-    trusted."""
-    cheapest = min((s.cost for s in screened if math.isfinite(s.cost)), default=math.inf)
-    return best.objective / cheapest if cheapest > 0 and math.isfinite(cheapest) else math.inf
-
-
-def _screen_distrusted(problem: Problem, best: Result, screened: Sequence[Screened],
-                       st: SearchSettings) -> tuple[str, bool, bool] | None:
-    """Why the screen's ranking is not to be trusted on this move, whether to probe as well, and
-    whether by the lighter ``distrust_probe_stages`` — the best optimum's flow gap (an unresolved
-    transcription, :func:`flow_gap`) above ``unresolved_flow`` (probes above ``probe_flow``), or, on
-    a resolved problem, the best optimum below ``screen_trust`` × the cheapest screened cost
-    (:func:`screen_trust`; the lighter probes too) — or None."""
-    gap = flow_gap(problem, best)
-    if gap > st.unresolved_flow:
-        return f"the best optimum's flow gap {gap:.2g} > {st.unresolved_flow:g}", gap > st.probe_flow, False
-    if problem.resolved and (ratio := screen_trust(best, screened)) < st.screen_trust:
-        return (f"the best optimum at {ratio:.3g} × the cheapest screened cost (< {st.screen_trust:g}): the "
-                f"screen's splines do not follow its optima"), bool(st.distrust_probe_stages), True
-    return None
-
-
-def unscreened_guesses(problem: Problem, screened: Sequence[Screened], count: int) -> list[Guess]:
-    """The raw guesses (on the problem's grid, not screened) of the ``count`` best-screened starts
-    other than the default guess: every grid's ranks interleaved (first of each grid, then second …),
-    each name once."""
-    by_name = {g.name: g for g in starting_guesses(problem)[1:]}
-    grids: dict[int, list[Screened]] = {}
-    for s in screened:
-        grids.setdefault(s.intervals, []).append(s)
-    ranked = [sorted(g, key=lambda s: s.cost) for _, g in sorted(grids.items())]
-    out: list[Guess] = []
-    for rank in range(max((len(g) for g in ranked), default=0)):
-        for g in ranked:
-            if rank < len(g) and g[rank].name in by_name and len(out) < count:
-                out.append(by_name.pop(g[rank].name))
-    return out
-
-
-def _unscreened_stage(problem: Problem, screened: Sequence[Screened], raw_local: SolveLocal,
-                      probe_local: Callable[[int], SolveLocal] | None, incumbent: float, executor: Any,
-                      st: SearchSettings) -> tuple[list[tuple[str, Result]], list[tuple[str, Result]], int]:
-    """SCP from the raw guesses of the best-screened starts, ``unscreened`` at a time; a further
-    batch (up to ``unscreened_batches``) while the last one lowered the best optimum by at least
-    ``unscreened_gain`` (relative): the raw guesses hold basins the screen cannot rank. Then, unless
-    ``probe_local`` (convex solves → the capped local solve) is None, the other raw guesses and
-    :func:`~scp_arm.methods.guesses.probe_guesses` are probed in ``probe_stages`` and the last stage's
-    survivors solved by ``raw_local``. (finals: the runs solved in full and the probes that
-    converged; the last probe of every other guess probed, for the records; the number of
-    further random guesses.)"""
-    out: list[tuple[str, Result]] = []
-    ranked = unscreened_guesses(problem, screened, 10**6)
-    done = 0
-    for b in range(st.unscreened_batches):
-        raw = ranked[b * st.unscreened:(b + 1) * st.unscreened]
-        if not raw:
-            break
-        done += len(raw)
-        fine = _explore(problem, raw_local, raw, executor, st)
-        out += [(f"{g.name} (unscreened)", r) for g, r in zip(raw, fine)]
-        found = min((r.objective for r in fine if r.status is Status.OPTIMAL), default=math.inf)
-        if not found < incumbent * (1.0 - st.unscreened_gain):
-            break
-        incumbent = found
-    if probe_local is None or not st.probe_stages:
-        return out, [], 0
-    coarse = _probe_problem(problem, st)
-    probed_on = problem if coarse is None else coarse
-    extra = probe_guesses(probed_on, st.probe_random)
-    if coarse is None:
-        pool = ranked[done:] + extra
-    else:  # the same guesses, made on the coarse grid
-        by_name = {g.name: g for g in starting_guesses(coarse)}
-        pool = [by_name[g.name] for g in ranked[done:] if g.name in by_name] + extra
-    alive = list(range(len(pool)))
-    last: dict[int, Result] = {}  # each guess's last probe
-    converged: list[tuple[float, int, Result]] = []
-    for cap, keep in st.probe_stages:
-        probes = _explore(probed_on, probe_local(cap), [pool[k] for k in alive], executor, st)
-        last.update(zip(alive, probes))
-        done_now = [(k, r) for k, r in zip(alive, probes) if r.status is Status.OPTIMAL]
-        if coarse is None:
-            out += [(f"{pool[k].name} (probe)", r) for k, r in done_now]
-        converged += [(r.objective, k, r) for k, r in done_now]
-        running = sorted((_probe_cost(r), k) for k, r in zip(alive, probes) if r.status is Status.MAX_ITERATIONS)
-        alive = [k for _, k in running[:keep]]
-    if coarse is None:
-        full = _explore(problem, raw_local, [pool[k] for k in alive], executor, st)
-        out += [(f"{pool[k].name} (unscreened)", r) for k, r in zip(alive, full)]
-    else:  # the cheapest converged probes and the survivors, from their last iterates on the problem's grid
-        keep = st.probe_stages[-1][1]
-        picks = [k for _, k, _ in sorted(converged, key=lambda c: c[:2])[:keep]] + alive
-        warm = [Guess(pool[k].name, *resampled(last[k].x, last[k].u, problem.N), problem.T,
-                      how=f"a probe's last iterate on {coarse.N} intervals") for k in picks]
-        full = _explore(problem, raw_local, warm, executor, st)
-        out += [(f"{g.name} (probe)", r) for g, r in zip(warm, full)]
-    return (out, [(f"{pool[k].name} (probe)", r) for k, r in sorted(last.items()) if r.status is not Status.OPTIMAL],
-            len(extra))
-
-
-def _probe_problem(problem: Problem, st: SearchSettings) -> Problem | None:
-    """The coarser grid the probes run on (``probe_intervals`` intervals over the same horizon), or
-    None: on the problem's own grid (``probe_intervals`` None, or not below ``problem.N``)."""
-    m = st.probe_intervals
-    if m is None or m >= problem.N:
-        return None
-    return problem.replace(N=m)
-
-
-def _probe_cost(r: Result) -> float:
-    """A probe's cost at its last iterate (inf when not finite): after some tens of convex solves
-    the cheaper probes are the likelier to end in cheap basins."""
-    c = r.history[-1].cost if r.history else math.inf
-    return c if math.isfinite(c) else math.inf
-
-
-def _explore(problem: Problem, explore_local: SolveLocal, guesses: Sequence[Guess], executor: Any,
-             st: SearchSettings) -> list[Result]:
-    """``explore_local`` from each guess, in order, on the executor."""
-    return run_tasks(_run, [_Task(explore_local, problem, g) for g in guesses], executor, st.jobs)
 
 
 def resumable(finals: Sequence[tuple[str, Result]], st: SearchSettings) -> list[Guess]:
@@ -389,21 +237,21 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
             say.starts(finals)
         probed: list[tuple[str, Result]] = []  # probes that did not converge: records only
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
-                and (why := _screen_distrusted(problem, best, screened, st))):
+                and (why := screen_distrusted(problem, best, screened, st))):
             raw_local = exact_local if exact_local is not None and st.unscreened_exact else explore_local
             probe = probe_local if why[1] else None
             # a caller's cap on the starts holds for the probes too: no random guesses of their own
             probe_settings = st if starts is None else replace(st, probe_random=0)
             if why[2]:  # the screen distrusted on a resolved problem: no batches, the lighter probes of every guess
                 probe_settings = replace(probe_settings, unscreened=0, probe_stages=st.distrust_probe_stages)
-            more, probed, n_extra = _unscreened_stage(problem, screened, raw_local, probe, best.objective, ex,
+            more, probed, n_extra = unscreened_stage(problem, screened, raw_local, probe, best.objective, ex,
                                                       probe_settings)
             say(f"{why[0]}: {n_extra} unscreened starts ({len(probed)} probes stopped early), solved in full:")
             say.starts(more)
             finals += more
             n_starts += n_extra
         if len(finals) > 1 and st.resume > 0 and (again := resumable(finals, st)):
-            resumed = [(g.name, r) for g, r in zip(again, _explore(problem, explore_local, again, ex, st))]
+            resumed = [(g.name, r) for g, r in zip(again, explore(problem, explore_local, again, ex, st))]
             say(f"{len(resumed)} runs out of convex solves resumed:")
             say.starts(resumed)
             finals += resumed
@@ -435,10 +283,10 @@ def _unscreened_starts(problem: Problem, solve_local: SolveLocal, explore_local:
                        executor: Any, st: SearchSettings) -> list[tuple[str, Result]]:
     """Without a screen: every starting guess solved by SCP (the default one by ``solve_local``)."""
     todo = starting_guesses(problem, limit=starts)
-    tasks = [_Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
+    tasks = [Task(solve_local if k == 0 else explore_local, problem, g) for k, g in enumerate(todo)]
     bar = progress_bar(len(tasks), "starts", "start", enabled=st.progress)
     try:
-        fine = run_tasks(_run, tasks, executor, st.jobs, on_done=bar.update)
+        fine = run_tasks(run_task, tasks, executor, st.jobs, on_done=bar.update)
     finally:
         bar.close()
     return [(g.name, r) for g, r in zip(todo, fine)]
@@ -451,7 +299,7 @@ def _resolve_stage(explored: list[tuple[str, Result]], resolve: tuple[Problem, S
     guesses = [Guess(f"{name} (resolved)", r.x, r.u, r.T, how=f"the explored optimum from {name}")
                for name, r in resolve_candidates(explored, st)]
     final_problem, resolve_local = resolve
-    finals = [(g.name, r) for g, r in zip(guesses, _explore(final_problem, resolve_local, guesses, executor, st))]
+    finals = [(g.name, r) for g, r in zip(guesses, explore(final_problem, resolve_local, guesses, executor, st))]
     say(f"{len(finals)} candidates resolved to flow_tol {final_problem.flow_tol:g}:")
     say.starts(finals)
     if not any(r.status is Status.OPTIMAL for _, r in finals):  # nothing resolved: keep the rest

@@ -190,7 +190,7 @@ UNRESOLVED = preset("torque", Arm(m1=2.4957179446767146, m2=0.9320279525384421, 
 
 
 @pytest.mark.slow
-def test_an_unresolved_move_gets_the_unscreened_stage():
+def test_an_unresolved_move_gets_theunscreened_stage():
     from scp_arm.search.settings import SearchSettings
 
     found = solve(UNRESOLVED)
@@ -352,9 +352,9 @@ def test_resumable_runs_are_cheaper_than_the_best_optimum_and_nearly_feasible():
 def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
     from dataclasses import replace
 
-    from scp_arm.search.global_search import _unscreened_stage, unscreened_guesses
     from scp_arm.search.screen import Screened
     from scp_arm.search.settings import SearchSettings
+    from scp_arm.search.unscreened import unscreened_guesses, unscreened_stage
 
     problem = preset("torque", N=30)
     base = solve(problem, starts=1, verify_continuous=False)
@@ -370,7 +370,7 @@ def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
             calls.append(g.name)
             return replace(base, objective=objectives.get(order.index(g.name), 100.0))
 
-        out, probed, _ = _unscreened_stage(problem, screened, explore, None, 100.0, None, replace(st, jobs=1))
+        out, probed, _ = unscreened_stage(problem, screened, explore, None, 100.0, None, replace(st, jobs=1))
         assert [n for n, _ in out] == [f"{c} (unscreened)" for c in calls] and probed == []
         return calls
 
@@ -385,9 +385,9 @@ def test_unscreened_batches_go_on_while_they_lower_the_best_by_one_percent():
 def test_the_other_raw_guesses_are_probed_in_stages_and_the_survivors_solved_in_full():
     from dataclasses import replace
 
-    from scp_arm.search.global_search import _unscreened_stage, unscreened_guesses
     from scp_arm.search.screen import Screened
     from scp_arm.search.settings import SearchSettings
+    from scp_arm.search.unscreened import unscreened_guesses, unscreened_stage
     from scp_arm.status import IterationRecord
 
     problem = preset("torque", N=30)
@@ -415,7 +415,7 @@ def test_the_other_raw_guesses_are_probed_in_stages_and_the_survivors_solved_in_
         return probe
 
     st = SearchSettings(unscreened=2, unscreened_batches=1, probe_random=0, probe_stages=((10, 4), (40, 2)), jobs=1)
-    out, probed, extra = _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, st)
+    out, probed, extra = unscreened_stage(problem, screened, explore, probe_local, 100.0, None, st)
     # the first batch in full; all 9 others probed by 10 solves; the converged one is a final, the
     # failed one only recorded; the 4 cheapest still running (guesses 10, 9, 8, 7) probed by 40
     # solves, where 7 and 8 are the cheapest: those two solved in full
@@ -426,10 +426,10 @@ def test_the_other_raw_guesses_are_probed_in_stages_and_the_survivors_solved_in_
     assert [n for n, _ in probed] == [f"{order[k]} (probe)" for k in range(2, 11) if k != 4]
     assert [r.history[-1].solves for _, r in probed] == [10, 10, 10, 10, 40, 40, 40, 40]
     assert out[2][1].objective == 7.0 and extra == 0
-    none, none_probed, none_extra = _unscreened_stage(problem, screened, explore, None, 100.0, None, st)
+    none, none_probed, none_extra = unscreened_stage(problem, screened, explore, None, 100.0, None, st)
     assert len(none) == 2 and none_probed == [] and none_extra == 0
     caps.clear()
-    _, _, extra = _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, replace(st, probe_random=2))
+    _, _, extra = unscreened_stage(problem, screened, explore, probe_local, 100.0, None, replace(st, probe_random=2))
     assert extra == 6 and [n for c, n in caps if c == 10][-6:] == [
         f"probe {kind} {k}" for kind in ("single", "pair", "triple") for k in range(2)]
 
@@ -547,9 +547,9 @@ def test_a_resolved_move_whose_optimum_the_screen_cannot_follow_is_probed():
     # below the cheapest screened cost says the splines do not follow the cheapest optima
     from dataclasses import replace
 
-    from scp_arm.search.global_search import _screen_distrusted, screen_trust
     from scp_arm.search.screen import Screened
     from scp_arm.search.settings import SearchSettings
+    from scp_arm.search.unscreened import screen_distrusted, screen_trust
 
     problem = preset("torque", N=60)
     best = solve(problem, starts=1, verify_continuous=False)
@@ -562,16 +562,16 @@ def test_a_resolved_move_whose_optimum_the_screen_cannot_follow_is_probed():
     st = SearchSettings()
     assert screen_trust(best, screened(best.objective / 0.9)) == pytest.approx(0.9, rel=1e-12)
     assert screen_trust(best, []) == math.inf
-    why = _screen_distrusted(problem, best, screened(best.objective / 0.9), st)
+    why = screen_distrusted(problem, best, screened(best.objective / 0.9), st)
     assert why is not None and why[1:] == (True, True) and "0.9 × the cheapest screened cost" in why[0]
-    assert _screen_distrusted(problem, best, screened(best.objective / 0.96), st) is None  # above 0.95
-    assert _screen_distrusted(problem, best, screened(best.objective / 0.9), replace(st, screen_trust=0.0)) is None
-    lone = _screen_distrusted(problem, best, screened(best.objective / 0.9), replace(st, distrust_probe_stages=()))
+    assert screen_distrusted(problem, best, screened(best.objective / 0.96), st) is None  # above 0.95
+    assert screen_distrusted(problem, best, screened(best.objective / 0.9), replace(st, screen_trust=0.0)) is None
+    lone = screen_distrusted(problem, best, screened(best.objective / 0.9), replace(st, distrust_probe_stages=()))
     assert lone is not None and lone[1:] == (False, True)
     # the raw grid's trigger is its flow gap alone (the seed's move at N = 60: 0.009, resolved enough)
     raw = problem.replace(flow_tol=None)
     raw_best = solve(raw, starts=1, verify_continuous=False)
-    assert _screen_distrusted(raw, raw_best, screened(raw_best.objective / 0.5), st) is None
+    assert screen_distrusted(raw, raw_best, screened(raw_best.objective / 0.5), st) is None
 
 
 # the resolved study's move 4 (the default arm, N = 58, T = 2.432 s): the screen's cheapest path costs
@@ -603,9 +603,9 @@ def test_probes_on_a_coarser_grid_hand_their_best_to_the_problems_grid():
     # iterates, resampled (a coarse optimum is not an answer)
     from dataclasses import replace
 
-    from scp_arm.search.global_search import _unscreened_stage
     from scp_arm.search.screen import Screened
     from scp_arm.search.settings import SearchSettings
+    from scp_arm.search.unscreened import unscreened_stage
     from scp_arm.status import IterationRecord
 
     problem = preset("torque", N=40)
@@ -631,7 +631,7 @@ def test_probes_on_a_coarser_grid_hand_their_best_to_the_problems_grid():
 
     st = SearchSettings(unscreened=0, unscreened_batches=1, probe_random=0, probe_stages=((10, 3),),
                         probe_intervals=20, jobs=1)
-    out, probed, extra = _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, st)
+    out, probed, extra = unscreened_stage(problem, screened, explore, probe_local, 100.0, None, st)
     assert set(probed_n) == {20} and len(probed_n) == len(names)
     # the two converged (cheapest first), then the three cheapest still running, on N = 40
     assert full == [(40, names[k], (41, 4)) for k in (3, 1, 0, 2, 4)]
@@ -640,7 +640,7 @@ def test_probes_on_a_coarser_grid_hand_their_best_to_the_problems_grid():
     assert len(probed) == len(names) - 2  # the records: every probe that did not converge
     # not below the problem's N: on the problem's grid, as before
     probed_n.clear()
-    _unscreened_stage(problem, screened, explore, probe_local, 100.0, None, replace(st, probe_intervals=40))
+    unscreened_stage(problem, screened, explore, probe_local, 100.0, None, replace(st, probe_intervals=40))
     assert set(probed_n) == {40}
 
 
