@@ -239,14 +239,14 @@ def search(problem: Problem, solve_local: SolveLocal, explore_local: SolveLocal,
         if (screened and st.unscreened > 0 and (best := _best(finals)).status is Status.OPTIMAL
                 and (why := screen_distrusted(problem, best, screened, st))):
             raw_local = exact_local if exact_local is not None and st.unscreened_exact else explore_local
-            probe = probe_local if why[1] else None
+            probe = probe_local if why.probe else None
             # a caller's cap on the starts holds for the probes too: no random guesses of their own
             probe_settings = st if starts is None else replace(st, probe_random=0)
-            if why[2]:  # the screen distrusted on a resolved problem: no batches, the lighter probes of every guess
+            if why.light:  # the screen distrusted on a resolved problem: no batches, the lighter probes of every guess
                 probe_settings = replace(probe_settings, unscreened=0, probe_stages=st.distrust_probe_stages)
             more, probed, n_extra = unscreened_stage(problem, screened, raw_local, probe, best.objective, ex,
                                                       probe_settings)
-            say(f"{why[0]}: {n_extra} unscreened starts ({len(probed)} probes stopped early), solved in full:")
+            say(f"{why.reason}: {n_extra} unscreened starts ({len(probed)} probes stopped early), solved in full:")
             say.starts(more)
             finals += more
             n_starts += n_extra

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -18,7 +18,15 @@ from .screen import Screened
 from .settings import SearchSettings
 from .tasks import SolveLocal, explore
 
-__all__ = ["flow_gap", "screen_distrusted", "screen_trust", "unscreened_guesses", "unscreened_stage"]
+__all__ = ["Distrust", "flow_gap", "screen_distrusted", "screen_trust", "unscreened_guesses", "unscreened_stage"]
+
+
+class Distrust(NamedTuple):
+    """Why the screen's ranking is not trusted on a move, and what the unscreened stage does then."""
+
+    reason: str  # for the search's log
+    probe: bool  # the probes run too
+    light: bool  # ... by ``distrust_probe_stages``, with no unscreened batches (a resolved problem)
 
 
 def flow_gap(problem: Problem, r: Result, factor: int = 8) -> float:
@@ -46,7 +54,7 @@ def screen_trust(best: Result, screened: Sequence[Screened]) -> float:
 
 
 def screen_distrusted(problem: Problem, best: Result, screened: Sequence[Screened],
-                       st: SearchSettings) -> tuple[str, bool, bool] | None:
+                       st: SearchSettings) -> Distrust | None:
     """Why the screen's ranking is not to be trusted on this move, whether to probe as well, and
     whether by the lighter ``distrust_probe_stages`` — the best optimum's flow gap (an unresolved
     transcription, :func:`flow_gap`) above ``unresolved_flow`` (probes above ``probe_flow``), or, on
@@ -54,10 +62,10 @@ def screen_distrusted(problem: Problem, best: Result, screened: Sequence[Screene
     (:func:`screen_trust`; the lighter probes too) — or None."""
     gap = flow_gap(problem, best)
     if gap > st.unresolved_flow:
-        return f"the best optimum's flow gap {gap:.2g} > {st.unresolved_flow:g}", gap > st.probe_flow, False
+        return Distrust(f"the best optimum's flow gap {gap:.2g} > {st.unresolved_flow:g}", gap > st.probe_flow, False)
     if problem.resolved and (ratio := screen_trust(best, screened)) < st.screen_trust:
-        return (f"the best optimum at {ratio:.3g} × the cheapest screened cost (< {st.screen_trust:g}): the "
-                f"screen's splines do not follow its optima"), bool(st.distrust_probe_stages), True
+        return Distrust(f"the best optimum at {ratio:.3g} × the cheapest screened cost (< {st.screen_trust:g}): "
+                        f"the screen's splines do not follow its optima", bool(st.distrust_probe_stages), True)
     return None
 
 
