@@ -17,7 +17,7 @@ convex programming. The package is built in wings, each importing only those bel
 from typing import TYPE_CHECKING, Any
 
 from .errors import AccuracyWarning, InvalidParameterError, MissingDependencyError, ScpArmError, UnsupportedProblemError
-from .problem.arm import Arm, IKResult, IKSolution
+from .model.arm import Arm, IKResult, IKSolution
 from .problem.definition import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem
 from .problem.presets import preset
 from .problem.state_space import AccelModel, TorqueModel

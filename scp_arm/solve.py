@@ -22,7 +22,7 @@ from .executors import workers
 from .methods.guesses import Guess
 from .methods.local_solve import solve_local
 from .methods.time_optimal import certified_by_relaxation
-from .problem.arm import Arm, Array
+from .model.arm import Arm, Array
 from .problem.definition import Constraints, ControlMode, JointBC, PoseBC, Problem
 from .problem.presets import PresetName, preset
 from .results.result import Result, Status, start_record

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InvalidParameterError, MissingDependencyError, ScpArmError
-from ..problem.arm import Arm
+from ..model.arm import Arm
 from ..problem.definition import ControlMode, JointBC, Objective, PoseBC, Problem
 from ..problem.presets import preset
 from .parser import NOT_GIVEN, vary_flags, vary_tokens

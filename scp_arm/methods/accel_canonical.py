@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import UnsupportedProblemError
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import JointBC, Problem
 from ..results.result import Status
 

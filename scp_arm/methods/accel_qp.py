@@ -32,7 +32,7 @@ import scipy.sparse.linalg as spla
 
 from ..errors import InvalidParameterError, UnsupportedProblemError
 from ..problem.accel_kkt import active_set_solve, joint_qps
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import ControlMode, JointBC, Objective, Problem
 from ..results.finalize import finalize
 from ..results.result import Result, Status

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.constraints import path_violations
 from ..problem.definition import JointBC, Problem
 from ..problem.transcription import end_state_map

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InvalidParameterError, UnsupportedProblemError
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import Constraints, ControlMode, JointBC, Objective, Problem
 from ..problem.transcription import double_integrator_rollout, end_state_map
 from ..results.result import Status

@@ -13,7 +13,7 @@ from functools import partial
 
 import numpy as np
 
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import RANGES, Problem
 from ..problem.nlp import build_dilated_nlp, build_nlp, dilate, dilation_applies, horizon_bounds, undilate
 from ..problem.transcription import choose_substeps

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import InvalidParameterError
 from ..executors import run_tasks
-from ..problem.arm import Arm, IKSolution, wrap_angle
+from ..model.arm import Arm, IKSolution, wrap_angle
 from ..problem.definition import JointBC, PoseBC, Problem
 from ..results.result import Branch, Infeasibility, Result, Status
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..methods.poses import compile_pose
-from ..problem.arm import Arm, Array
+from ..model.arm import Arm, Array
 from ..problem.definition import ControlMode, JointBC, Objective, PoseBC, Problem
 from ..problem.transcription import RK4, LinearStep
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..executors import run_tasks
-from ..problem.arm import Arm
+from ..model.arm import Arm
 from ..results.closed_loop import Simulation, simulate
 from ..results.result import Result
 from ..results.tracking import TrackingController

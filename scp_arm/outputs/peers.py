@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import ControlMode, JointBC, Problem
 from ..problem.nlp import build_nlp
 

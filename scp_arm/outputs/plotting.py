@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .._io import atomic_write
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import ControlMode, Problem
 from ..results.result import Result
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import JointBC, PoseBC, Problem
 from .convexity_verdicts import ground_certificate
 from .plotting import save_figure

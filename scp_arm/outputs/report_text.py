@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import JointBC, PoseBC, Problem
 from ..problem.state_space import AccelModel
 from ..results.result import Result

@@ -51,7 +51,7 @@ SPEC_FILE = "sweep.json"
 
 def problem_definition(problem: Problem) -> str:
     """The full definition of a problem as canonical JSON (sorted keys)."""
-    return json.dumps(jsonable(asdict(problem)), sort_keys=True, allow_nan=False)
+    return json.dumps(jsonable(problem.to_dict()), sort_keys=True, allow_nan=False)
 
 
 @dataclass(frozen=True)

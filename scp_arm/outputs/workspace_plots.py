@@ -12,7 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .._io import atomic_write
-from ..problem.arm import Arm, Array
+from ..model.arm import Arm, Array
 from ..problem.definition import PoseBC
 from ..results.result import Result
 from .plotting import panel
@@ -97,7 +97,7 @@ def _ground(ax: Any, height: float | None) -> None:
 def _yaw_gap_inset(ax: Any, yaws: list[float], colours: tuple[str, ...], requested: float) -> None:
     """A zoomed number line of the yaw [rad]: the reachable yaws at the goal position, the
     requested one and the gap between the nearest and it."""
-    from ..problem.arm import wrap_angle
+    from ..model.arm import wrap_angle
 
     d = [float(wrap_angle(y - requested)) for y in yaws]
     j = int(np.argmin(np.abs(d)))

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-from .arm import Array
+from ..model.arm import Array
 from .definition import JointBC, Problem
 
 __all__ = ["JointKKT", "JointQP", "active_set_solve", "equality_solve", "joint_qps", "kkt_residual"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .arm import Array, wrap_angle
+from ..model.arm import Array, wrap_angle
 from .definition import JointBC, PoseBC, Problem
 
 __all__ = ["boundary_violations", "node_violations", "path_violations"]

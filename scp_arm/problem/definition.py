@@ -8,15 +8,16 @@ presets of it (:func:`preset`), not separate programs.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from enum import Enum
 from typing import Any
 
 import numpy as np
 
 from ..errors import InvalidParameterError
-from .arm import Arm, wrap_angle
-from .arm import _as_float as _finite
+from ..model.arm import Arm, wrap_angle
+from ..model.base import Manipulator
+from ..model.base import _as_float as _finite
 from .state_space import AccelModel, StateSpaceModel, TorqueModel
 from .transcription import RK4, LinearStep
 
@@ -212,7 +213,7 @@ class Problem:
     """
 
     name: str = "accel"
-    arm: Arm = field(default_factory=Arm)
+    arm: Manipulator = field(default_factory=Arm)
     control: ControlMode = ControlMode.ACCEL
     objective: Objective = Objective.ENERGY
     start: BoundaryCondition = field(default_factory=lambda: JointBC((0.1, 0.5), label="theta0"))
@@ -226,12 +227,16 @@ class Problem:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
             raise InvalidParameterError("name", self.name, "must be a string")
-        if not isinstance(self.arm, Arm):
-            raise InvalidParameterError("arm", self.arm, "must be an Arm")
+        if not isinstance(self.arm, Manipulator):
+            raise InvalidParameterError("arm", self.arm, "must be an Arm (or a scp_arm.Manipulator of your own)")
         if not isinstance(self.constraints, Constraints):
             raise InvalidParameterError("constraints", self.constraints, "must be a Constraints")
         object.__setattr__(self, "control", _enum(ControlMode, "control", self.control))
         object.__setattr__(self, "objective", _enum(Objective, "objective", self.objective))
+        if self.control is ControlMode.ACCEL and not self.arm.fully_actuated:
+            raise InvalidParameterError(
+                "control", "accel", f"needs both joints driven, and the arm drives {_driven(self.arm)} only: "
+                "acceleration control would prescribe an undriven joint's motion (use control='torque')")
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 2:
             raise InvalidParameterError("N", self.N, "must be an integer >= 2")
         object.__setattr__(self, "N", int(_in_range("N", int(self.N), "N")))
@@ -330,6 +335,14 @@ class Problem:
         """The substep count of each of the N intervals."""
         return self.substeps if isinstance(self.substeps, tuple) else (self.substeps,) * self.N
 
+    def to_dict(self) -> dict[str, Any]:
+        """The problem's fields as plain data (``dataclasses.asdict``, the arm by its own
+        :meth:`~scp_arm.model.base.Manipulator.to_dict`)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out = {k: (v if k == "arm" else asdict(v) if is_dataclass(v) else v) for k, v in out.items()}
+        out["arm"] = self.arm.to_dict()
+        return out
+
     def replace(self, **changes: Any) -> Problem:
         """A copy with fields changed (validated again). A per-interval ``substeps`` does not
         survive a change of N: unless given, the new grid takes its largest count everywhere."""
@@ -402,6 +415,11 @@ def bang_bang_time(start: JointBC, goal: JointBC, amax: tuple[float, float]) -> 
     joint (bang-bang is time-optimal for a double integrator)."""
     delta = np.abs(np.subtract(goal.theta, start.theta))
     return float(np.max(2.0 * np.sqrt(delta / np.asarray(amax))))
+
+
+def _driven(arm: Manipulator) -> str:
+    """'the shoulder' or 'the elbow': the driven joint of an underactuated arm."""
+    return "the shoulder" if arm.actuated[0] else "the elbow"
 
 
 def _enum(kind: type[Enum], name: str, value: Any) -> Any:

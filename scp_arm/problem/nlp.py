@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import UnsupportedProblemError
 from ..scp import NLP
-from .arm import Array
+from ..model.arm import Array
 from .definition import RANGES, ControlMode, JointBC, Problem, bang_bang_time
 from .transcription import RK4, LinearStep
 

@@ -13,7 +13,7 @@ from dataclasses import replace
 from typing import Any, Literal
 
 from ..errors import InvalidParameterError
-from .arm import Arm
+from ..model.arm import Arm
 from .definition import BoundaryCondition, Constraints, ControlMode, Objective, PoseBC, Problem
 
 __all__ = ["PRESETS", "PresetName", "preset", "title"]

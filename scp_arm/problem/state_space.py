@@ -1,5 +1,5 @@
 """The arm as a state-space model ẋ = f(x, u) under acceleration or torque control, with the
-Jacobians and Hessians every transcription uses (shapes as in :mod:`~scp_arm.problem.arm`)."""
+Jacobians and Hessians every transcription uses (shapes as in :mod:`~scp_arm.model.arm`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .arm import Arm, Array
+from ..model.arm import Arm, Array
 
 __all__ = ["AccelModel", "StateSpaceModel", "TorqueModel"]
 

@@ -20,7 +20,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidParameterError
-from .arm import Array
+from ..model.arm import Array
 from .state_space import StateSpaceModel
 
 __all__ = ["RK4", "LinearStep", "double_integrator_rollout", "end_state_map", "zoh"]

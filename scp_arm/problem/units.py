@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-from .arm import ARM_RANGES, Arm
+from ..model.arm import ARM_RANGES
+from ..model.base import Manipulator
 from .definition import ControlMode, Objective, Problem
 
 __all__ = ["TUNED_TORQUE", "characteristic_torque", "control_unit", "cost_unit", "in_torque_unit", "torque_unit"]
@@ -24,7 +25,7 @@ __all__ = ["TUNED_TORQUE", "characteristic_torque", "control_unit", "cost_unit",
 TUNED_TORQUE = (1.0, 1000.0)
 
 
-def characteristic_torque(arm: Arm) -> float:
+def characteristic_torque(arm: Manipulator) -> float:
     """|g_1| of the outstretched arm plus M_11 × 1 rad/s² [N·m]: proportional to the masses
     (and nonzero without gravity)."""
     return abs(float(arm.gravity((0.0, 0.0))[0])) + float(arm.mass_matrix((0.0, 0.0))[0, 0])
@@ -43,18 +44,26 @@ def torque_unit(problem: Problem) -> float:
     power = round(math.log2(tau / math.sqrt(lo * hi)))
     # the masses stay within the arm's ranges (a lopsided arm keeps part of its scale)
     m_lo, m_hi = ARM_RANGES["m1"][0], ARM_RANGES["m1"][1]
-    masses = (problem.arm.m1, problem.arm.m2)
+    if problem.arm.scaled(1.0) is None:  # a model that cannot be rescaled: N·m
+        return 1.0
+    masses = _masses(problem.arm)
     power = min(power, math.floor(math.log2(min(masses) / m_lo)))
     power = max(power, math.ceil(math.log2(max(masses) / m_hi)))
     return 2.0**power
 
 
+def _masses(arm: Manipulator) -> tuple[float, ...]:
+    """The arm's link masses (those the ranges bound), where it has them."""
+    return tuple(float(getattr(arm, n)) for n in ("m1", "m2") if hasattr(arm, n)) or (1.0,)
+
+
 def in_torque_unit(problem: Problem, unit: float) -> Problem:
-    """``problem`` with torques measured in ``unit`` N·m: both masses and the torque limits
+    """``problem`` with torques measured in ``unit`` N·m: the arm's masses, inertias, damping and armature and the torque limits
     divided by it (every torque of the motions divided by it, the motions the same)."""
     if unit == 1.0:
         return problem
-    arm = replace(problem.arm, m1=problem.arm.m1 / unit, m2=problem.arm.m2 / unit)
+    arm = problem.arm.scaled(1.0 / unit)
+    assert arm is not None
     c = problem.constraints
     if c.tau_max is not None:
         c = replace(c, tau_max=(c.tau_max[0] / unit, c.tau_max[1] / unit))

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import InvalidParameterError
-from ..problem.arm import Arm, Array
+from ..model.arm import Arm, Array
 from ..problem.constraints import path_violations
 from ..problem.definition import ControlMode
 from ..problem.state_space import TorqueModel

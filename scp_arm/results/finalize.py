@@ -9,7 +9,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import Problem
 from ..scp import NLP
 from .result import DEFECT_TOL, KKT_TOL, VIOLATION_TOL, Certificate, IterationRecord, Result, Status

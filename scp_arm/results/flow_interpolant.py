@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InvalidParameterError
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import ControlMode, Problem
 
 __all__ = ["interpolant", "interval_of", "times"]

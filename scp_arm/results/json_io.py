@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InvalidParameterError
-from ..problem.arm import Arm
+from ..model.arm import Arm
 from ..problem.definition import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem
 from .result import (
     SCHEMA_VERSION,
@@ -34,7 +34,7 @@ from .result import (
     Verification,
 )
 
-__all__ = ["load", "problem_from_dict", "result_from_dict"]
+__all__ = ["arm_from_dict", "load", "problem_from_dict", "result_from_dict"]
 
 
 def load(source: str | Path) -> Result:
@@ -49,12 +49,29 @@ def load(source: str | Path) -> Result:
     return result_from_dict(data)
 
 
+def arm_from_dict(d: dict[str, Any]) -> Arm:
+    """The :class:`~scp_arm.model.arm.Arm` of :meth:`Arm.to_dict` (a user's own model cannot be read
+    back from its name: :class:`~scp_arm.errors.InvalidParameterError` says so)."""
+    if not isinstance(d, dict):
+        raise InvalidParameterError("arm", d, "must be the arm's parameters (an object)")
+    if d.get("kind") == "custom":
+        raise InvalidParameterError("arm", d.get("class"), "is a user's own model: a result JSON keeps its class "
+                                    "name only; solve the problem again with that model")
+    kw = dict(d)
+    if isinstance(kw.get("actuated"), list):
+        kw["actuated"] = tuple(kw["actuated"])
+    try:
+        return Arm(**kw)
+    except TypeError as exc:
+        raise InvalidParameterError("arm", sorted(d), f"has keys Arm does not take ({exc})") from None
+
+
 def problem_from_dict(d: dict[str, Any]) -> Problem:
     """The :class:`~scp_arm.problem.definition.Problem` of ``dataclasses.asdict(problem)`` read back
     from JSON (lists for tuples, enum values for enums); validated as any Problem."""
     c: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["constraints"].items()}
     substeps = d.get("substeps", 1)
-    return Problem(name=d["name"], arm=Arm(**d["arm"]), control=ControlMode(d["control"]),
+    return Problem(name=d["name"], arm=arm_from_dict(d["arm"]), control=ControlMode(d["control"]),
                    objective=Objective(d["objective"]), start=_boundary(d["start"]), goal=_boundary(d["goal"]),
                    T=float(d["T"]), N=int(d["N"]), constraints=Constraints(**c),
                    substeps=tuple(substeps) if isinstance(substeps, list) else int(substeps),

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InvalidParameterError
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import ControlMode, Problem
 from ..status import IterationRecord, Status
 
@@ -307,7 +307,7 @@ class Result:
         """A JSON-ready dict (NaN becomes null); see the module docstring for the keys."""
         d: dict[str, Any] = {
             "schema_version": SCHEMA_VERSION, "problem": self.problem.name,
-            "problem_definition": asdict(self.problem), "status": self.status, "message": self.message,
+            "problem_definition": self.problem.to_dict(), "status": self.status, "message": self.message,
             "objective": self.objective, "T": self.T, "N": self.N, "control": self.problem.control,
             "solver": self.solver, "iterations": self.iterations, "solve_time_s": self.solve_time_s,
             "t": self.t, "x": self.x, "u": self.u,

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import InvalidParameterError
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import Problem
 
 __all__ = ["ANGLE_TOL", "RATE_TOL", "TrackingController", "default_weights", "riccati", "tvlqr"]

@@ -18,7 +18,7 @@ import numpy as np
 from ..executors import RollingTasks, run_tasks, workers
 from ..methods.guesses import Guess, starting_guesses
 from ..methods.local_solve import capped, solve_local
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import Objective, Problem
 from ..problem.units import cost_unit, in_torque_unit, torque_unit
 from ..progress import progress_bar

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.units import cost_unit
 from ..results.result import LocalOptimum, Result, Status
 from .settings import SearchSettings

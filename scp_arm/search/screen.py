@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..methods.guesses import Guess
-from ..problem.arm import Array
+from ..model.arm import Array
 from ..problem.definition import ControlMode, JointBC, Problem
 
 __all__ = ["ScreenSettings", "Screened", "fine_guess", "screen"]

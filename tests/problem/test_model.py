@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from scp_arm import AccelModel, Arm, InvalidParameterError, TorqueModel
-from scp_arm.problem.arm import wrap_angle
+from scp_arm.model.arm import wrap_angle
 
 ARM = Arm()
 
