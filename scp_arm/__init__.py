@@ -4,7 +4,9 @@ The accel problem is one convex QP; nonconvex problems are solved by sequential
 convex programming. The package is built in wings, each importing only those below it:
 
 * ``scp_arm.scp`` — the SCP engine (knows no arm);
-* ``scp_arm.problem`` — the arm, problem definitions, presets, constraints, the transcription;
+* ``scp_arm.model`` — the arm: the :class:`Manipulator` protocol and the rigid two-link :class:`Arm`
+  (knows no solver);
+* ``scp_arm.problem`` — problem definitions, presets, constraints, the transcription;
 * ``scp_arm.results`` — the Result, its sampling, the verification;
 * ``scp_arm.methods`` — the accel QP, time-optimal, poses, guesses, the local solve;
 * ``scp_arm.search`` — the global search over starts;
@@ -18,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from .errors import AccuracyWarning, InvalidParameterError, MissingDependencyError, ScpArmError, UnsupportedProblemError
 from .model.arm import Arm, IKResult, IKSolution
+from .model.base import Manipulator
 from .problem.definition import Constraints, ControlMode, JointBC, Objective, PoseBC, Problem
 from .problem.presets import preset
 from .problem.state_space import AccelModel, TorqueModel
@@ -26,6 +29,7 @@ from .results.json_io import load
 from .results.result import (
     Branch,
     Certificate,
+    EnergyBound,
     Infeasibility,
     IterationRecord,
     Result,
@@ -64,12 +68,14 @@ __all__ = [
     "Certificate",
     "Constraints",
     "ControlMode",
+    "EnergyBound",
     "IKResult",
     "IKSolution",
     "Infeasibility",
     "InvalidParameterError",
     "IterationRecord",
     "JointBC",
+    "Manipulator",
     "MissingDependencyError",
     "Objective",
     "ParetoFront",

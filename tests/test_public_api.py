@@ -11,7 +11,8 @@ import pytest
 import scp_arm
 
 PUBLIC = [
-    "AccelModel", "AccuracyWarning", "Arm", "Branch", "Certificate", "Constraints", "ControlMode", "IKResult",
+    "AccelModel", "AccuracyWarning", "Arm", "Branch", "Certificate", "Constraints", "ControlMode", "EnergyBound",
+    "IKResult", "Manipulator",
     "IKSolution", "Infeasibility", "InvalidParameterError", "IterationRecord", "JointBC", "MissingDependencyError",
     "Objective", "ParetoFront", "PoseBC", "Problem", "Result", "SCPSettings", "ScpArmError", "Simulation",
     "StartRecord", "Status", "TorqueModel", "TrackingController", "UnsupportedProblemError", "Verification", "load",
@@ -28,7 +29,7 @@ def test_every_public_name_is_importable_from_the_package() -> None:
         exec(f"from scp_arm import {name}", {})
 
 
-@pytest.mark.parametrize("wing", ["scp", "problem", "results", "methods", "search", "outputs", "cli"])
+@pytest.mark.parametrize("wing", ["scp", "model", "problem", "results", "methods", "search", "outputs", "cli"])
 def test_every_module_of_a_wing_imports_and_names_its_exports(wing: str) -> None:
     package = importlib.import_module(f"scp_arm.{wing}")
     modules = [m.name for m in pkgutil.iter_modules(package.__path__) if m.name != "__main__"]

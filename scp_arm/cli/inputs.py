@@ -17,8 +17,8 @@ from ..problem.definition import ControlMode, JointBC, Objective, PoseBC, Proble
 from ..problem.presets import preset
 from .parser import NOT_GIVEN, vary_flags, vary_tokens
 
-__all__ = ["build_problem", "check_counts", "check_distinct", "check_output", "dask_client", "read_guess",
-           "sweep_points"]
+__all__ = ["ARM_FLAGS", "build_arm", "build_problem", "check_counts", "check_distinct", "check_output", "dask_client",
+           "read_guess", "sweep_points"]
 
 
 #: a --guess file larger than this is no result of ours
@@ -32,8 +32,7 @@ def build_problem(args: argparse.Namespace) -> Problem:
         if getattr(args, joint) is not None and getattr(args, pose) is not None:
             raise _bad(f"--{joint}/--{pose}", (getattr(args, joint), getattr(args, pose)),
                        "give one of the two: the same end cannot be both a joint state and a pose")
-    arm_kw = {k: getattr(args, k) for k in ("m1", "m2", "l1", "l2", "g") if getattr(args, k) is not None}
-    base = preset(args.problem, Arm(**arm_kw))
+    base = preset(args.problem, build_arm(args))
     changes: dict[str, Any] = {}
     for key in ("N", "T", "substeps"):
         if getattr(args, key) is not None:
@@ -79,6 +78,18 @@ def build_problem(args: argparse.Namespace) -> Problem:
         raise _bad("--ground-margin", args.ground_margin, "needs the ground constraints (--ground): without "
                    "them the margin has no effect")
     return problem
+
+
+#: the Arm parameters that have a flag of their own
+ARM_FLAGS = ("m1", "m2", "l1", "l2", "g", "lc1", "lc2", "I1", "I2", "b1", "b2", "J1", "J2", "payload", "actuated")
+
+
+def build_arm(args: argparse.Namespace) -> Arm:
+    """The arm of ``--arm`` (the seed's by default) with every parameter flag over it."""
+    spec = getattr(args, "arm", None)
+    arm = Arm() if spec is None else Arm.resolve(spec)
+    kw = {k: getattr(args, k) for k in ARM_FLAGS if getattr(args, k, None) is not None}
+    return replace(arm, **kw) if kw else arm
 
 
 def check_counts(args: argparse.Namespace) -> None:

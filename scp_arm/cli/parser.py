@@ -86,9 +86,25 @@ def _add_problem_args(s: argparse.ArgumentParser) -> None:
     g.add_argument("--ground-margin", type=float, help="ground margin [m] (>= 0)")
     g.add_argument("--theta2-margin", type=_margin, default=argparse.SUPPRESS,
                    help="self-collision margin [rad]: -π+m <= θ2 <= π-m; 'none' drops it")
-    g = s.add_argument_group("arm parameters")
-    for name, unit in (("m1", "kg"), ("m2", "kg"), ("l1", "m"), ("l2", "m"), ("g", "m/s²")):
-        g.add_argument(f"--{name}", type=float, help=f"[{unit}]")
+    g = s.add_argument_group("arm parameters", "the seed's point-mass arm unless --arm names another; each flag "
+                             "overrides one parameter (scp-arm docs problem)")
+    g.add_argument("--arm", metavar="NAME|FILE",
+                   help="a named arm (seed, uniform-rods, acrobot, pendubot, luus) or a .toml/.json file of Arm's keys")
+    for name, unit, what in (("m1", "kg", "link 1's mass"), ("m2", "kg", "link 2's mass"),
+                             ("l1", "m", "link 1's length"), ("l2", "m", "link 2's length"),
+                             ("g", "m/s²", "gravity along -y (0: a horizontal arm)"),
+                             ("lc1", "m", "link 1's centre of mass from the shoulder (default: l1)"),
+                             ("lc2", "m", "link 2's centre of mass from the elbow (default: l2)"),
+                             ("I1", "kg·m²", "link 1's inertia about its centre of mass"),
+                             ("I2", "kg·m²", "link 2's inertia about its centre of mass"),
+                             ("b1", "N·m·s/rad", "viscous damping of the shoulder"),
+                             ("b2", "N·m·s/rad", "viscous damping of the elbow"),
+                             ("J1", "kg·m²", "motor armature (reflected rotor inertia) of the shoulder"),
+                             ("J2", "kg·m²", "motor armature of the elbow"),
+                             ("payload", "kg", "a point mass at the end effector")):
+        g.add_argument(f"--{name}", type=float, help=f"{what} [{unit}]")
+    g.add_argument("--actuated", choices=["both", "shoulder", "elbow"],
+                   help="the driven joints: both, the shoulder only (pendubot), the elbow only (acrobot)")
 
 
 def _add_solver_arg(g: Any) -> None:

@@ -31,8 +31,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import InvalidParameterError, UnsupportedProblemError
-from ..problem.accel_kkt import active_set_solve, joint_qps
 from ..model.arm import Array
+from ..problem.accel_kkt import active_set_solve, joint_qps
 from ..problem.definition import ControlMode, JointBC, Objective, Problem
 from ..results.finalize import finalize
 from ..results.result import Result, Status

@@ -113,6 +113,7 @@ def initial_guess(problem: Problem) -> Guess:
     c = problem.constraints
     relaxed = problem.replace(
         control=ControlMode.ACCEL, objective=Objective.ENERGY, T=guess_horizon(problem),
+        arm=problem.arm if problem.arm.fully_actuated else problem.arm.with_actuation("both"),
         constraints=Constraints(theta2_margin=c.theta2_margin, vmax=c.vmax,
                                 amax=c.amax if problem.control is ControlMode.ACCEL else None))
     closed = min_energy_closed_form(relaxed)

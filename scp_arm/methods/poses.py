@@ -18,7 +18,8 @@ import numpy as np
 
 from ..errors import InvalidParameterError
 from ..executors import run_tasks
-from ..model.arm import Arm, IKSolution, wrap_angle
+from ..model.arm import IKSolution, wrap_angle
+from ..model.base import Manipulator
 from ..problem.definition import JointBC, PoseBC, Problem
 from ..results.result import Branch, Infeasibility, Result, Status
 
@@ -47,7 +48,7 @@ def yaw_matches(solutions: tuple[IKSolution, ...], yaw: float | None) -> tuple[t
     return tuple(s for s, d in zip(solutions, diffs) if d <= YAW_TOL), min(diffs, default=math.inf)
 
 
-def compile_pose(arm: Arm, bc: PoseBC, end: str) -> PoseOptions:
+def compile_pose(arm: Manipulator, bc: PoseBC, end: str) -> PoseOptions:
     """IK branches of a pose boundary condition that match its yaw (when given)."""
     ik = arm.ik(bc.x, bc.y)
     pose = (bc.x, bc.y, bc.yaw)

@@ -36,6 +36,8 @@ from .base import (
     actuation_name,
     wrap_angle,
 )
+from .named import arm_from_file, named_arm, resolve_arm, uniform_rods
+from .urdf import arm_from_urdf
 
 __all__ = ["ARM_RANGES", "Arm", "Array", "Coefficients", "IKResult", "IKSolution", "Manipulator", "wrap_angle"]
 
@@ -123,6 +125,50 @@ class Arm(Manipulator):
         object.__setattr__(self, "_c", self._coefficients())
         self._check_positive_definite()
 
+    # ------------------------------------------------------------------ named arms, files
+    @classmethod
+    def named(cls, name: str, **overrides: Any) -> Arm:
+        """A named arm (``seed``, ``uniform-rods``, ``acrobot``, ``pendubot``, ``luus``; see
+        :mod:`~scp_arm.model.named`), any parameter overridden."""
+        return named_arm(cls, name, **overrides)
+
+    @classmethod
+    def acrobot(cls, **overrides: Any) -> Arm:
+        """Drake's acrobot: m 1, 1 kg; l 1, 2 m; lc 0.5, 1 m; I 0.083, 0.33 kg·m²; b 0.1, 0.1; elbow driven."""
+        return cls.named("acrobot", **overrides)
+
+    @classmethod
+    def pendubot(cls, **overrides: Any) -> Arm:
+        """The acrobot's links with the shoulder driven."""
+        return cls.named("pendubot", **overrides)
+
+    @classmethod
+    def luus(cls, **overrides: Any) -> Arm:
+        """Luus's horizontal arm (Weinreb–Bryson) as uniform rods: M = [[7/3, 3/2 cos θ2], [·, 4/3]] in
+        absolute angles, g = 0."""
+        return cls.named("luus", **overrides)
+
+    @classmethod
+    def uniform_rods(cls, m1: float = 1.0, m2: float = 1.0, l1: float = 1.0, l2: float = 1.0, g: float = 9.81,
+                     **overrides: Any) -> Arm:
+        """Two uniform rods: lc = l/2, I = m l²/12."""
+        return uniform_rods(cls, m1, m2, l1, l2, g, **overrides)
+
+    @classmethod
+    def from_file(cls, path: Any) -> Arm:
+        """An arm from a TOML or JSON file with Arm's keys (:func:`~scp_arm.model.named.arm_from_file`)."""
+        return arm_from_file(cls, path)
+
+    @classmethod
+    def from_urdf(cls, path: Any, *, g: float = 9.81, **overrides: Any) -> Arm:
+        """An arm from a planar two-revolute-joint URDF (:func:`~scp_arm.model.urdf.arm_from_urdf`)."""
+        return arm_from_urdf(cls, path, g=g, **overrides)
+
+    @classmethod
+    def resolve(cls, spec: str) -> Arm:
+        """``--arm NAME|FILE``: a named arm, or a .toml/.json file of Arm's keys."""
+        return resolve_arm(cls, spec)
+
     # ------------------------------------------------------------------ parameters
     @property
     def com1(self) -> float:
@@ -173,6 +219,10 @@ class Arm(Manipulator):
     def scaled(self, factor: float) -> Arm:
         """The arm with masses, inertias, damping, armature and payload multiplied by ``factor``."""
         return replace(self, **{name: getattr(self, name) * factor for name in _MASS_LIKE})
+
+    def with_actuation(self, actuated: Any) -> Arm:
+        """The same arm with another input map."""
+        return replace(self, actuated=actuation(actuated))
 
     def to_dict(self) -> dict[str, Any]:
         """The parameters, as ``Arm(**d)`` takes them back (the input map by its name)."""

@@ -162,6 +162,15 @@ class Manipulator(ABC):
         """One line naming the model and its parameters."""
         return f"{type(self).__qualname__} (l1 = {self.l1:g} m, l2 = {self.l2:g} m)"
 
+    def with_actuation(self, actuated: Any) -> Manipulator:
+        """The same model with another input map (``"both"``, ``"shoulder"``, ``"elbow"`` or two booleans):
+        e.g. a fully driven twin of an acrobot, whose paths the guesses plan under acceleration control."""
+        import copy
+
+        twin = copy.copy(self)
+        object.__setattr__(twin, "actuated", actuation(actuated))
+        return twin
+
     # ------------------------------------------------------------------ input map
     @property
     def fully_actuated(self) -> bool:
@@ -353,7 +362,7 @@ class Manipulator(ABC):
 
     def _inverse_mass(self, theta: Array) -> Array:
         """M(θ)⁻¹, ``(..., 2, 2)``."""
-        return np.linalg.inv(self.mass_matrix(theta))
+        return np.asarray(np.linalg.inv(self.mass_matrix(theta)), dtype=float)
 
 
 def _se2(angle: Array, length: float) -> Array:

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from ..methods.poses import compile_pose
-from ..model.arm import Arm, Array
+from ..model.arm import Array
+from ..model.base import Manipulator
 from ..problem.definition import ControlMode, JointBC, Objective, PoseBC, Problem
 from ..problem.transcription import RK4, LinearStep
 
@@ -56,12 +57,12 @@ class ConvexityVerdict:
 
 
 # ------------------------------------------------------------------ certificates
-def ground_values(arm: Arm, theta: Array, margin: float = 0.0) -> Array:
+def ground_values(arm: Manipulator, theta: Array, margin: float = 0.0) -> Array:
     """min(y_elbow, y_ee) − margin at configurations θ ``(..., 2)``: feasible when ≥ 0."""
     return np.minimum(arm.elbow_position(theta)[..., 1], arm.ee_position(theta)[..., 1]) - margin
 
 
-def ground_certificate(arm: Arm, theta2_bounds: tuple[float, float] | None, margin: float = 0.0,
+def ground_certificate(arm: Manipulator, theta2_bounds: tuple[float, float] | None, margin: float = 0.0,
                        samples: int = 400, seed: int = 0) -> dict[str, Any]:
     """Two (θ1, θ2) points satisfying the ground and self-collision constraints whose midpoint
     violates the ground constraint, found by search over feasible samples (the largest violation)."""
@@ -127,7 +128,7 @@ def time_certificate(problem: Problem) -> dict[str, Any]:
                          "(h_b, x_b, u_b) but not for their average: h·u and h·θ̇ are bilinear"}
 
 
-def pose_certificate(arm: Arm, x: float, y: float) -> dict[str, Any] | None:
+def pose_certificate(arm: Manipulator, x: float, y: float) -> dict[str, Any] | None:
     """The IK branches of a position are feasible for the pose equality; their midpoint is not."""
     ik = arm.ik(x, y)
     if len(ik.solutions) < 2:
@@ -230,7 +231,7 @@ def analyse(problem: Problem) -> ConvexityVerdict:
     return ConvexityVerdict(problem.name, convex, tuple(parts), tuple(notes))
 
 
-def _pose_part(arm: Arm, bc: PoseBC, end: str) -> tuple[PartVerdict, str | None]:
+def _pose_part(arm: Manipulator, bc: PoseBC, end: str) -> tuple[PartVerdict, str | None]:
     """The verdict on one pose equality (compiled by IK), and a note when it admits no configuration."""
     label = f"{end} pose ({bc.x:g}, {bc.y:g}{'' if bc.yaw is None else f', {bc.yaw:g}'})"
     options = compile_pose(arm, bc, end)

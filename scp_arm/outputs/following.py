@@ -11,13 +11,14 @@ bounds, and its noise from its own seed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, is_dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from ..errors import InvalidParameterError
 from ..executors import run_tasks
-from ..model.arm import Arm
+from ..model.base import Manipulator
 from ..results.closed_loop import Simulation, simulate
 from ..results.result import Result
 from ..results.tracking import TrackingController
@@ -27,7 +28,7 @@ __all__ = ["MASSES", "REPORT_CASES", "REPORT_TRIALS", "Case", "Outcome", "Report
            "summary_rows", "table"]
 
 #: the arm parameters a mass error may name
-MASSES = ("m1", "m2")
+MASSES = ("m1", "m2", "I1", "I2", "b1", "b2", "J1", "J2", "payload")
 
 
 @dataclass(frozen=True)
@@ -42,11 +43,14 @@ class Case:
     seed: int | None = None
     random: bool = False
 
-    def arm(self, nominal: Arm) -> Arm | None:
+    def arm(self, nominal: Manipulator) -> Manipulator | None:
         """The perturbed arm (None: the nominal one)."""
         if not self.mass_error:
             return None
-        return replace(nominal, **{k: getattr(nominal, k) * (1.0 + e) for k, e in self.mass_error})
+        if not is_dataclass(nominal):
+            raise InvalidParameterError("mass_error", dict(self.mass_error),
+                                        "perturbs the parameters of an Arm; this model has none it can name")
+        return replace(nominal, **{k: getattr(nominal, k) * (1.0 + e) for k, e in self.mass_error})  # type: ignore[type-var]
 
 
 @dataclass(frozen=True, eq=False)

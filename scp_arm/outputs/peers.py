@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from ..model.arm import Array
+from ..errors import UnsupportedProblemError
+from ..model.arm import Arm, Array
 from ..problem.definition import ControlMode, JointBC, Problem
 from ..problem.nlp import build_nlp
 
@@ -39,21 +40,24 @@ class IpoptResult:
 
 
 def _mcg_sx(problem: Problem, x: Any) -> tuple[Any, ...]:
-    """Symbolic M11, M12, M22, c1, c2, g1, g2 of the arm at state x (CasADi SX)."""
+    """Symbolic M11, M12, M22 and the bias h1, h2 = c + g + damping of the arm at state x (CasADi SX),
+    from the rigid arm's constants (:attr:`~scp_arm.model.arm.Arm.coefficients`)."""
     import casadi as ca
 
     arm = problem.arm
-    m1, m2, l1, l2, g = arm.m1, arm.m2, arm.l1, arm.l2, arm.g
+    if not isinstance(arm, Arm):
+        raise UnsupportedProblemError("the CasADi peers write the rigid Arm's closed forms; "
+                                      f"{type(arm).__qualname__} is a model of your own")
+    co = arm.coefficients
     th1, th2, d1, d2 = x[0], x[1], x[2], x[3]
     c2, s2 = ca.cos(th2), ca.sin(th2)
-    m11 = m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2)
-    m12 = m2 * (l1 * l2 * c2 + l2**2)
-    m22 = m2 * l2**2
-    cc1 = -m2 * l1 * l2 * s2 * (2 * d1 * d2 + d2**2)
-    cc2 = m2 * l1 * l2 * d1**2 * s2
-    g2 = m2 * g * l2 * ca.cos(th1 + th2)
-    g1 = (m1 + m2) * l1 * g * ca.cos(th1) + g2
-    return m11, m12, m22, cc1, cc2, g1, g2
+    m11 = co.m11 + 2 * co.k * c2
+    m12 = co.m12 + co.k * c2
+    m22 = co.m22
+    g2 = co.g2 * ca.cos(th1 + th2)
+    h1 = -co.k * s2 * (2 * d1 * d2 + d2**2) + co.g1 * ca.cos(th1) + g2 + co.b1 * d1
+    h2 = co.k * d1**2 * s2 + g2 + co.b2 * d2
+    return m11, m12, m22, h1, h2
 
 
 def _dynamics_sx(problem: Problem) -> Any:
@@ -64,8 +68,9 @@ def _dynamics_sx(problem: Problem) -> Any:
     if problem.control is ControlMode.ACCEL:
         acc = u
     else:
-        m11, m12, m22, cc1, cc2, g1, g2 = _mcg_sx(problem, x)
-        r1, r2 = u[0] - cc1 - g1, u[1] - cc2 - g2
+        m11, m12, m22, h1, h2 = _mcg_sx(problem, x)
+        act = problem.arm.actuated
+        r1, r2 = (u[0] if act[0] else 0) - h1, (u[1] if act[1] else 0) - h2
         det = m11 * m22 - m12 * m12
         acc = ca.vertcat((m22 * r1 - m12 * r2) / det, (-m12 * r1 + m11 * r2) / det)
     return ca.Function("f", [x, u], [ca.vertcat(x[2], x[3], acc)])
@@ -267,8 +272,8 @@ def _inverse_dynamics_sx(problem: Problem) -> Any:
 
     x = ca.SX.sym("x", 4)
     a = ca.SX.sym("a", 2)
-    m11, m12, m22, cc1, cc2, g1, g2 = _mcg_sx(problem, x)
-    tau = ca.vertcat(m11 * a[0] + m12 * a[1] + cc1 + g1, m12 * a[0] + m22 * a[1] + cc2 + g2)
+    m11, m12, m22, h1, h2 = _mcg_sx(problem, x)
+    tau = ca.vertcat(m11 * a[0] + m12 * a[1] + h1, m12 * a[0] + m22 * a[1] + h2)
     return ca.Function("tau", [x, a], [tau])
 
 

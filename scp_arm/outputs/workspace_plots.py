@@ -12,7 +12,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .._io import atomic_write
-from ..model.arm import Arm, Array
+from ..model.arm import Array
+from ..model.base import Manipulator
 from ..problem.definition import PoseBC
 from ..results.result import Result
 from .plotting import panel
@@ -21,7 +22,7 @@ __all__ = ["GIF_FPS", "gif_frame_durations", "plot_feasible_region", "plot_pose_
            "save_animation"]
 
 
-def plot_feasible_region(arm: Arm, theta2_bounds: tuple[float, float] | None, certificate: dict | None = None,
+def plot_feasible_region(arm: Manipulator, theta2_bounds: tuple[float, float] | None, certificate: dict | None = None,
                          path: Array | None = None, margin: float = 0.0, resolution: int = 361,
                          ax: Any = None) -> Figure:
     """Feasible (θ1, θ2) under the ground and self-collision constraints, sampled on a grid,
@@ -66,13 +67,13 @@ def plot_feasible_region(arm: Arm, theta2_bounds: tuple[float, float] | None, ce
     return fig
 
 
-def _draw_arm(ax: Any, arm: Arm, theta: Array, **kw: Any) -> None:
+def _draw_arm(ax: Any, arm: Manipulator, theta: Array, **kw: Any) -> None:
     el = arm.elbow_position(theta)
     ee = arm.ee_position(theta)
     ax.plot([0.0, el[0], ee[0]], [0.0, el[1], ee[1]], "-o", **kw)
 
 
-def _workspace_view(ax: Any, arm: Arm, theta: Array | None = None) -> None:
+def _workspace_view(ax: Any, arm: Manipulator, theta: Array | None = None) -> None:
     """Equal axes sized from the reach l1 + l2 [m]: x over the whole reach, y down to the lowest
     point of the drawn configurations ``theta`` ``(K, 2)`` (or the whole reach without them)."""
     r = arm.l1 + arm.l2
@@ -125,7 +126,7 @@ def _yaw_gap_inset(ax: Any, yaws: list[float], colours: tuple[str, ...], request
     ins.tick_params(labelsize=6)
 
 
-def plot_pose_analysis(arm: Arm, start: tuple[float, float, float | None],
+def plot_pose_analysis(arm: Manipulator, start: tuple[float, float, float | None],
                        goal: tuple[float, float, float | None], *, ground: float | None = None,
                        ax: Any = None) -> Figure:
     """The proof of a pose problem's (in)feasibility by inverse kinematics: the workspace annulus,
@@ -171,7 +172,7 @@ def plot_pose_analysis(arm: Arm, start: tuple[float, float, float | None],
     return fig
 
 
-def plot_snapshots(result: Result, arm: Arm | None = None, *, frames: int = 12, title: str | None = None,
+def plot_snapshots(result: Result, arm: Manipulator | None = None, *, frames: int = 12, title: str | None = None,
                    ax: Any = None) -> Figure:
     """A stroboscopic picture of the motion: the arm at evenly spaced nodes, darker with time, the
     end-effector path, the ground only when the problem has it; axes sized from l1 + l2.
@@ -217,7 +218,7 @@ def gif_frame_durations(T: float, fps: float = GIF_FPS, max_frames: int = 400) -
     return [10 * (edges[j + 1] - edges[j]) for j in range(n)]
 
 
-def save_animation(result: Result, arm: Arm | None, path: str | os.PathLike[str], *,
+def save_animation(result: Result, arm: Manipulator | None, path: str | os.PathLike[str], *,
                    fps: float = GIF_FPS, max_frames: int = 400, dpi: int = 60) -> Path:
     """An animated GIF of the motion in real time: it lasts T seconds (to 10 ms; see
     :func:`gif_frame_durations`), frame j showing the arm at t = j·T/n by the exact flow between the

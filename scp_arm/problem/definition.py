@@ -339,7 +339,8 @@ class Problem:
         """The problem's fields as plain data (``dataclasses.asdict``, the arm by its own
         :meth:`~scp_arm.model.base.Manipulator.to_dict`)."""
         out = {f.name: getattr(self, f.name) for f in fields(self)}
-        out = {k: (v if k == "arm" else asdict(v) if is_dataclass(v) else v) for k, v in out.items()}
+        out = {k: (v if k == "arm" or not is_dataclass(v) else asdict(v))  # type: ignore[arg-type]
+               for k, v in out.items()}
         out["arm"] = self.arm.to_dict()
         return out
 

@@ -14,8 +14,8 @@ from collections.abc import Callable
 import numpy as np
 
 from ..errors import UnsupportedProblemError
-from ..scp import NLP
 from ..model.arm import Array
+from ..scp import NLP
 from .definition import RANGES, ControlMode, JointBC, Problem, bang_bang_time
 from .transcription import RK4, LinearStep
 
@@ -84,7 +84,8 @@ def _dynamics_hessian(problem: Problem) -> Callable[[Array, Array, Array, Array]
 
 
 def _bounds(problem: Problem) -> tuple[Array, Array, Array, Array, Array, Array]:
-    """(x_lo, x_hi ``(N+1, 4)``, u_lo, u_hi ``(N, 2)``, p_lo, p_hi): θ2, |θ̇|, direct control limits, h."""
+    """(x_lo, x_hi ``(N+1, 4)``, u_lo, u_hi ``(N, 2)``, p_lo, p_hi): θ2, |θ̇|, direct control limits
+    (an undriven joint's torque pinned to 0), h."""
     N, c = problem.N, problem.constraints
     x_lo, x_hi = np.full((N + 1, 4), -np.inf), np.full((N + 1, 4), np.inf)
     if c.theta2_bounds is not None:
@@ -95,6 +96,9 @@ def _bounds(problem: Problem) -> tuple[Array, Array, Array, Array, Array, Array]
     direct_limit = c.amax if problem.control is ControlMode.ACCEL else c.tau_max
     if direct_limit is not None:
         u_hi[:], u_lo[:] = np.asarray(direct_limit), -np.asarray(direct_limit)
+    if problem.control is ControlMode.TORQUE:  # an undriven joint's torque is 0 by construction
+        undriven = ~np.asarray(problem.arm.actuated)
+        u_lo[:, undriven] = u_hi[:, undriven] = 0.0
     if problem.free_time:
         t_lo, t_hi, _ = horizon_bounds(problem)
         p_lo, p_hi = np.array([t_lo / problem.N]), np.array([t_hi / problem.N])

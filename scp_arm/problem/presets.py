@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 from ..errors import InvalidParameterError
 from ..model.arm import Arm
+from ..model.base import Manipulator
 from .definition import BoundaryCondition, Constraints, ControlMode, Objective, PoseBC, Problem
 
 __all__ = ["PRESETS", "PresetName", "preset", "title"]
@@ -21,32 +22,32 @@ __all__ = ["PRESETS", "PresetName", "preset", "title"]
 PresetName = Literal["accel", "torque", "time", "ee-pose"]
 
 
-def _accel(arm: Arm) -> Problem:
+def _accel(arm: Manipulator) -> Problem:
     return Problem(name="accel", arm=arm)
 
 
-def _torque(arm: Arm) -> Problem:
+def _torque(arm: Manipulator) -> Problem:
     return Problem(name="torque", arm=arm, control=ControlMode.TORQUE)
 
 
-def _time(arm: Arm) -> Problem:
+def _time(arm: Manipulator) -> Problem:
     return Problem(
         name="time", arm=arm, objective=Objective.TIME, T=1.0,
         constraints=Constraints(theta2_margin=0.01, ground=True, amax=(10.0, 10.0)))
 
 
-def _ee_pose(arm: Arm) -> Problem:
+def _ee_pose(arm: Manipulator) -> Problem:
     return Problem(
         name="ee-pose", arm=arm, control=ControlMode.TORQUE,
         start=PoseBC(0.8, 0.0, 0.0, label="pose0"), goal=PoseBC(0.4, 0.4, 1.8, label="posef"),
         constraints=Constraints(theta2_margin=0.1, ground=True))
 
 
-PRESETS: dict[str, Callable[[Arm], Problem]] = {"accel": _accel, "torque": _torque, "time": _time,
+PRESETS: dict[str, Callable[[Manipulator], Problem]] = {"accel": _accel, "torque": _torque, "time": _time,
                                                 "ee-pose": _ee_pose}
 
 
-def preset(name: PresetName, arm: Arm | None = None, *, control: ControlMode | str | None = None,
+def preset(name: PresetName, arm: Manipulator | None = None, *, control: ControlMode | str | None = None,
            objective: Objective | str | None = None, start: BoundaryCondition | None = None,
            goal: BoundaryCondition | None = None, T: float | None = None, N: int | None = None,
            constraints: Constraints | None = None, substeps: int | None = None) -> Problem:
@@ -60,8 +61,8 @@ def preset(name: PresetName, arm: Arm | None = None, *, control: ControlMode | s
     (naming it and the range)."""
     if not isinstance(name, str) or name not in PRESETS:
         raise InvalidParameterError("problem", name, f"must be one of {', '.join(PRESETS)}")
-    if arm is not None and not isinstance(arm, Arm):
-        raise InvalidParameterError("arm", arm, "must be an Arm")
+    if arm is not None and not isinstance(arm, Manipulator):
+        raise InvalidParameterError("arm", arm, "must be an Arm (or a scp_arm.Manipulator of your own)")
     base = PRESETS[name](arm if arm is not None else Arm())
     given = {"control": control, "objective": objective, "start": start, "goal": goal, "T": T, "N": N,
              "constraints": constraints, "substeps": substeps}

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..model.arm import Arm, Array
+from ..model.base import Manipulator
 
 __all__ = ["AccelModel", "StateSpaceModel", "TorqueModel"]
 
@@ -39,7 +40,7 @@ class StateSpaceModel(Protocol):
         ...
 
     @property
-    def arm(self) -> Arm:
+    def arm(self) -> Manipulator:
         ...
 
     def f(self, x: ArrayLike, u: ArrayLike) -> Array:
@@ -77,7 +78,7 @@ class AccelModel:
     so that torques τ = M θ̈ + c + g can be recovered along a trajectory.
     """
 
-    arm: Arm = Arm()  # noqa: RUF009 (Arm is a frozen dataclass: one shared default is safe)
+    arm: Manipulator = Arm()  # noqa: RUF009 (Arm is a frozen dataclass: one shared default is safe)
     nx: int = 4
     nu: int = 2
     name: str = "accel"
@@ -139,7 +140,7 @@ class AccelModel:
 class TorqueModel:
     """Torque control u = τ: the nonlinear ẋ = [θ̇; M(θ)⁻¹(τ − c − g)] of Q1; y = x."""
 
-    arm: Arm = Arm()  # noqa: RUF009 (Arm is a frozen dataclass: one shared default is safe)
+    arm: Manipulator = Arm()  # noqa: RUF009 (Arm is a frozen dataclass: one shared default is safe)
     nx: int = 4
     nu: int = 2
     name: str = "torque"

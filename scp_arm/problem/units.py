@@ -58,8 +58,8 @@ def _masses(arm: Manipulator) -> tuple[float, ...]:
 
 
 def in_torque_unit(problem: Problem, unit: float) -> Problem:
-    """``problem`` with torques measured in ``unit`` N·m: the arm's masses, inertias, damping and armature and the torque limits
-    divided by it (every torque of the motions divided by it, the motions the same)."""
+    """``problem`` with torques measured in ``unit`` N·m: the arm's masses, inertias, damping and
+    armature and the torque limits divided by it (every torque of the motions divided by it, the motions the same)."""
     if unit == 1.0:
         return problem
     arm = problem.arm.scaled(1.0 / unit)

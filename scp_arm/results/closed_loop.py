@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike
 
 from ..errors import InvalidParameterError
 from ..model.arm import Arm, Array
+from ..model.base import Manipulator
 from ..problem.constraints import path_violations
 from ..problem.definition import ControlMode
 from ..problem.state_space import TorqueModel
@@ -56,7 +57,7 @@ class Simulation:
         return bool(np.isfinite(self.final_error) and self.final_error <= tol)
 
 
-def simulate(result: Result, controller: TrackingController | None = None, *, arm: Arm | None = None,
+def simulate(result: Result, controller: TrackingController | None = None, *, arm: Manipulator | None = None,
              x0: ArrayLike | None = None, torque_noise: float = 0.0, seed: int | None = None) -> Simulation:
     """Run ``result``'s controls on the arm (module docstring): open loop (``controller`` None) or
     with a :class:`~scp_arm.results.tracking.TrackingController` from :meth:`Result.tracking`,

@@ -10,9 +10,10 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..model.arm import Array
+from ..problem.bounds import energy_lower_bound
 from ..problem.definition import Problem
 from ..scp import NLP
-from .result import DEFECT_TOL, KKT_TOL, VIOLATION_TOL, Certificate, IterationRecord, Result, Status
+from .result import DEFECT_TOL, KKT_TOL, VIOLATION_TOL, Certificate, EnergyBound, IterationRecord, Result, Status
 from .verify import energy_objective, verify
 
 __all__ = ["finalize"]
@@ -53,4 +54,12 @@ def finalize(problem: Problem, *, status: Status, message: str, x: Array, u: Arr
                   solve_time_s=solve_time_s, verification=ver, history=history, method=method,
                   optimality=optimality if status is Status.OPTIMAL else "", initial_guess=initial_guess,
                   timings=dict(timings or {}), nonconvex_parts=tuple(problem.nonconvex_parts()),
-                  certificate=certificate)
+                  certificate=certificate, energy_bound=_energy_bound(problem, objective))
+
+
+def _energy_bound(problem: Problem, objective: float) -> EnergyBound | None:
+    """The mechanics' lower bound on J where one applies (:func:`~scp_arm.problem.bounds.energy_lower_bound`)."""
+    bound = energy_lower_bound(problem)
+    if bound is None:
+        return None
+    return EnergyBound(bound.value, objective / bound.value, bound.justification)

@@ -98,6 +98,16 @@ class Certificate:
 
 
 @dataclass(frozen=True)
+class EnergyBound:
+    """A lower bound on the optimal energy J of the problem (mechanics alone, no solve) and the ratio
+    of the returned J to it: the answer is within that factor of the global optimum."""
+
+    lower_bound: float
+    ratio: float  # J / lower bound (≥ 1 for any feasible motion)
+    justification: str
+
+
+@dataclass(frozen=True)
 class StartRecord:
     """One local solve of a multistart: the guess it started from and where it ended."""
 
@@ -195,6 +205,7 @@ class Result:
     timings: Mapping[str, float] = field(default_factory=dict)  # [s] per phase, and counts
     nonconvex_parts: tuple[str, ...] = ()
     certificate: Certificate | None = None  # free final time only
+    energy_bound: EnergyBound | None = None  # damped rest-to-rest torque moves (scp_arm.problem.bounds)
     starts: tuple[StartRecord, ...] = ()  # the screened starts and local solves behind this result (multistart)
     local_optima: tuple[LocalOptimum, ...] = ()  # the distinct optima a search found, best first
     branches: tuple[Branch, ...] = ()  # pose problems: one per IK combination
@@ -301,6 +312,9 @@ class Result:
             else:
                 parts.append(f"lower bound {cert.lower_bound_s:.10g} s, gap {cert.gap_s:.2e} s"
                              + (" (globally optimal)" if cert.globally_optimal else ""))
+        eb = self.energy_bound
+        if eb is not None:
+            parts.append(f"energy bound J >= {eb.lower_bound:.6g} (J/bound {eb.ratio:.3g})")
         return "  ".join(parts)
 
     def to_dict(self) -> dict[str, Any]:
@@ -320,6 +334,8 @@ class Result:
             d["initial_guess"] = self.initial_guess
         if self.certificate is not None:
             d["certificate"] = asdict(self.certificate)
+        if self.energy_bound is not None:
+            d["energy_bound"] = asdict(self.energy_bound)
         if self.starts:
             d["starts"] = [asdict(s) for s in self.starts]
         if self.local_optima:

@@ -15,8 +15,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..problem.accel_kkt import joint_qps, kkt_residual
 from ..model.arm import Array
+from ..problem.accel_kkt import joint_qps, kkt_residual
 from ..problem.constraints import node_violations, path_violations
 from ..problem.definition import ControlMode, Problem
 from ..problem.transcription import RK4, double_integrator_rollout, end_state_map

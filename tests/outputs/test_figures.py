@@ -16,11 +16,11 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 from scp_arm import Arm, Constraints, ControlMode, InvalidParameterError, preset, solve, solve_torque
+from scp_arm.model.arm import wrap_angle
 from scp_arm.outputs.bench import BenchRow, write
 from scp_arm.outputs.plotting import plot_bench, plot_convergence, plot_trajectory, trajectory_panels
 from scp_arm.outputs.report_figures import pose_analysis_figure
 from scp_arm.outputs.workspace_plots import gif_frame_durations, plot_snapshots, save_animation
-from scp_arm.model.arm import wrap_angle
 from scp_arm.progress import interactive, progress_bar
 
 
