@@ -29,6 +29,23 @@ def arms(draw: st.DrawFn):
 
 
 @st.composite
+def rigid_arms(draw: st.DrawFn, actuated: bool = True):
+    """Random rigid arms: masses 0.1–10 kg, lengths 0.1–1 m, centres of mass anywhere from −0.3 l
+    to 1.2 l, inertias up to m l²/3, damping 0–2, armature 0–0.5, a payload 0–2 kg, g 0–20; with
+    ``actuated`` also a random input map."""
+    from scp_arm import Arm
+
+    m1, m2 = draw(st.floats(0.1, 10.0)), draw(st.floats(0.1, 10.0))
+    l1, l2 = draw(st.floats(0.1, 1.0)), draw(st.floats(0.1, 1.0))
+    return Arm(m1=m1, m2=m2, l1=l1, l2=l2, g=draw(st.floats(0.0, 20.0)),
+               lc1=draw(st.floats(-0.3, 1.2)) * l1, lc2=draw(st.floats(-0.3, 1.2)) * l2,
+               I1=draw(st.floats(0.01, 1.0)) * m1 * l1 * l1 / 3, I2=draw(st.floats(0.01, 1.0)) * m2 * l2 * l2 / 3,
+               b1=draw(st.floats(0.0, 2.0)), b2=draw(st.floats(0.0, 2.0)), J1=draw(st.floats(0.0, 0.5)),
+               J2=draw(st.floats(0.0, 0.5)), payload=draw(st.floats(0.0, 2.0)),
+               actuated=draw(st.sampled_from(["both", "shoulder", "elbow"])) if actuated else "both")
+
+
+@st.composite
 def states(draw: st.DrawFn) -> np.ndarray:
     return np.array([draw(angles), draw(angles), draw(rates), draw(rates)])
 

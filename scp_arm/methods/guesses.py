@@ -22,7 +22,7 @@ from .closed_form import min_energy_closed_form
 from .time_optimal import time_lower_bound
 
 __all__ = ["Guess", "guess_horizon", "initial_guess", "min_energy_closed_form", "path_class_guesses",
-           "probe_guesses", "resampled", "starting_guesses", "via_point_guess"]
+           "probe_guesses", "pumping_guesses", "resampled", "starting_guesses", "via_point_guess"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -188,6 +188,31 @@ def path_class_guesses(problem: Problem) -> list[Guess]:
     return out
 
 
+def pumping_guesses(problem: Problem) -> list[Guess]:
+    """Energy-pumping guesses for an underactuated arm (swing-ups): the upper arm swings about hanging
+    (θ1 = −π/2) 1, 2 or 3 times with a growing amplitude, either way first, the elbow folding against
+    the swing or with it (via points at j T/(k + 1)), before it reaches the goal. Inadmissible via points
+    are left out; none for a fully driven arm (its straight and swing classes cover such moves)."""
+    assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
+    if problem.arm.fully_actuated:
+        return []
+    bounds = problem.constraints.theta2_bounds or (-math.pi, math.pi)
+    fold = min(bounds[1] - 0.3, 1.5)
+    out = []
+    for k in (1, 2, 3):
+        for first in (1.0, -1.0):
+            for phase in (1.0, -1.0):
+                vias = []
+                for j in range(1, k + 1):
+                    side = first * (-1.0) ** (j - 1)
+                    amp = math.pi * 0.9 * j / (k + 1)
+                    vias.append((j / (k + 1), (-0.5 * math.pi + side * amp, phase * side * fold * j / (k + 1))))
+                if all(_admissible(problem, v) for _, v in vias):
+                    signs = ("+" if first > 0 else "−") + ("+" if phase > 0 else "−")
+                    out.append(via_point_guess(problem, vias, f"pumping {k} swing{'s' * (k > 1)} {signs}"))
+    return out
+
+
 #: seed and count of the pseudo-random via-point guesses (deterministic: the same for every run)
 _RANDOM_SEED, _RANDOM_STARTS = 20261214, 20
 #: where the random via points fall: one at 0.3T..0.7T with θ1 within ±3π/2 of the mean, or two
@@ -244,7 +269,8 @@ def starting_guesses(problem: Problem, limit: int | None = None, random: bool = 
        limit on the side of the end states' mean θ2;
     3. "raised": through a via point at T/2 with the upper arm 0.6 rad above the mean θ1;
     4. … the path-class guesses (:func:`path_class_guesses`);
-    5. … the seeded random via-point guesses (:func:`random_via_guesses`), unless ``random`` is False.
+    5. … energy-pumping swings for an underactuated arm (:func:`pumping_guesses`);
+    6. … the seeded random via-point guesses (:func:`random_via_guesses`), unless ``random`` is False.
     """
     assert isinstance(problem.start, JointBC) and isinstance(problem.goal, JointBC)
     cap = 10**6 if limit is None else limit
@@ -260,6 +286,8 @@ def starting_guesses(problem: Problem, limit: int | None = None, random: bool = 
             out.append(g)
     if len(out) < cap:
         out += path_class_guesses(problem)[: cap - len(out)]
+    if len(out) < cap:
+        out += pumping_guesses(problem)[: cap - len(out)]
     if len(out) < cap and random:
         out += random_via_guesses(problem)[: cap - len(out)]
     return out

@@ -268,8 +268,10 @@ class _Surrogate:
         else:
             tau = arm.inverse_dynamics(th, dth, ddth)
         if p.control is ControlMode.TORQUE:
-            terms.add(tau * self.sw, lambda: tau_jac * self.sw[..., None],
-                      lambda: arm.inverse_dynamics_hessian(th, dth, ddth, tau * self.sw**2))
+            # an undriven joint's torque must vanish: its residual weighs as a penalty, not as effort
+            sw = self.sw if arm.fully_actuated else self.sw * np.where(arm.actuated, 1.0, self.sr)
+            terms.add(tau * sw, lambda: tau_jac * sw[..., None],
+                      lambda: arm.inverse_dynamics_hessian(th, dth, ddth, tau * sw**2))
         else:
             terms.add(ddth * self.sw, lambda: terms.unit(2) * self.sw[..., None])
         return tau, (lambda: tau_jac)

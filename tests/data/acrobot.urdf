@@ -13,11 +13,13 @@
       <inertia ixx="0.002" ixy="0" ixz="0" iyy="0.33" iyz="0" izz="0.33"/></inertial>
   </link>
   <link name="hand"/>
-  <joint name="shoulder" type="continuous">
+  <joint name="shoulder" type="revolute">
+    <limit lower="-1000" upper="1000" effort="100" velocity="100"/>
     <parent link="base_link"/><child link="upper_link"/><axis xyz="0 1 0"/>
     <dynamics damping="0.1"/>
   </joint>
-  <joint name="elbow" type="continuous">
+  <joint name="elbow" type="revolute">
+    <limit lower="-1000" upper="1000" effort="100" velocity="100"/>
     <parent link="upper_link"/><child link="lower_link"/><origin xyz="-1 0 0"/><axis xyz="0 1 0"/>
     <dynamics damping="0.1"/>
   </joint>

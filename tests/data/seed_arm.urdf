@@ -12,10 +12,12 @@
       <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
   </link>
   <link name="tip"/>
-  <joint name="shoulder" type="continuous">
+  <joint name="shoulder" type="revolute">
+    <limit lower="-1000" upper="1000" effort="100" velocity="100"/>
     <parent link="base"/><child link="upper"/><axis xyz="0 0 1"/>
   </joint>
-  <joint name="elbow" type="continuous">
+  <joint name="elbow" type="revolute">
+    <limit lower="-1000" upper="1000" effort="100" velocity="100"/>
     <parent link="upper"/><child link="lower"/><origin xyz="0.5 0 0"/><axis xyz="0 0 1"/>
   </joint>
   <joint name="tip_joint" type="fixed">
