@@ -97,8 +97,22 @@ def cli_args(p: Problem) -> list[str]:
     a = p.arm
     args = ["solve", "torque", "--N", str(p.N), "--T", repr(p.T),
             "--theta0", *map(repr, p.start.theta), "--thetaf", *map(repr, p.goal.theta),  # type: ignore[union-attr]
-            "--m1", repr(a.m1), "--m2", repr(a.m2), "--l1", repr(a.l1), "--l2", repr(a.l2)]
+            *arm_flags(a)]
+    if p.constraints.tau_max is not None:
+        args += ["--tau-max", *map(repr, p.constraints.tau_max)]
     return args + (["--ground"] if p.constraints.ground else ["--no-ground"])
+
+
+def arm_flags(arm: object) -> list[str]:
+    """The CLI flags of every parameter of an Arm that is not at the seed's default."""
+    from scp_arm import Arm
+
+    assert isinstance(arm, Arm)
+    default, out = Arm().to_dict(), []
+    for k, v in arm.to_dict().items():
+        if k in ("m1", "m2", "l1", "l2") or v != default[k]:
+            out += [f"--{k}", v if isinstance(v, str) else repr(v)]
+    return out
 
 
 def cli_wall(p: Problem) -> tuple[float, float]:

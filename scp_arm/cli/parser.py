@@ -19,7 +19,7 @@ __all__ = ["DOCS", "NOT_GIVEN", "PARETO_DEFAULT_LIMITS", "build_parser", "vary_f
 PARETO_DEFAULT_LIMITS = {"accel": 10.0, "torque": 30.0}
 
 #: the documents ``scp-arm docs`` prints (files of scp_arm/docs)
-DOCS = ("problem", "search", "tracking")
+DOCS = ("problem", "model", "search", "tracking")
 
 
 #: what a negative number looks like (argparse's own test misses -1e5, -inf and -nan, and then
