@@ -32,8 +32,10 @@ def build_problem(args: argparse.Namespace) -> Problem:
         if getattr(args, joint) is not None and getattr(args, pose) is not None:
             raise _bad(f"--{joint}/--{pose}", (getattr(args, joint), getattr(args, pose)),
                        "give one of the two: the same end cannot be both a joint state and a pose")
-    base = preset(args.problem, build_arm(args))
-    changes: dict[str, Any] = {}
+    base = preset(args.problem)
+    # the arm validated with the other changes (an acrobot is refused under acceleration control, not before
+    # --control torque applies)
+    changes: dict[str, Any] = {"arm": build_arm(args)}
     for key in ("N", "T", "substeps"):
         if getattr(args, key) is not None:
             changes[key] = getattr(args, key)
@@ -73,7 +75,7 @@ def build_problem(args: argparse.Namespace) -> Problem:
         ckw["theta2_margin"] = args.theta2_margin
     if ckw:
         changes["constraints"] = replace(cons, **ckw)
-    problem = base.replace(**changes) if changes else base
+    problem = base.replace(**changes)
     if args.ground_margin is not None and not problem.constraints.ground:
         raise _bad("--ground-margin", args.ground_margin, "needs the ground constraints (--ground): without "
                    "them the margin has no effect")

@@ -413,9 +413,7 @@ class Arm(Manipulator):
         c2, s2 = np.cos(th2), np.sin(th2)
         th12 = th1 + th2
         g2 = co.g2 * np.cos(th12)
-        m22 = co.m22
-        m12 = co.m12 + k * c2
-        m11 = co.m11 + (2 * k) * c2
+        m11, m12, m22 = self._m(c2)
         ks2 = k * s2
         tau1 = tau[..., 0] if co.act1 else 0.0
         tau2 = tau[..., 1] if co.act2 else 0.0

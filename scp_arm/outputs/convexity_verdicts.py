@@ -91,7 +91,7 @@ def dynamics_certificate(problem: Problem, seed: int = 1) -> dict[str, Any]:
     scale = np.maximum(np.abs(problem.arm.gravity(problem.start.theta)), 1.0)
     trajs = []
     for _ in range(2):
-        u = rng.normal(size=(n, 2)) * scale
+        u = rng.normal(size=(n, 2)) * scale * np.asarray(problem.arm.actuated)  # an undriven joint: τ_i = 0
         xs = [x0]
         for k in range(n):
             xs.append(step(xs[-1], u[k]))

@@ -106,7 +106,8 @@ _STUDIES = ("global_search_study", "global_search_study_seed1", "global_search_s
             "global_search_study_seed7", "global_search_study_seed8")
 #: outputs of the slow commands (``scp-arm bench``, ``analysis/global_search_study.py``) that a
 #: report run carries over from the previous report instead of recomputing
-CARRIED = ("bench.md", "bench_scaling.png", "bench.json", "resolved_study.md", "resolved_study.json") + tuple(
+CARRIED = ("bench.md", "bench_scaling.png", "bench.json", "resolved_study.md", "resolved_study.json",
+           "rigid_arm_study.md", "rigid_arm_study.json") + tuple(
     f"{s}.{ext}" for s in _STUDIES for ext in ("md", "json"))
 
 
@@ -128,6 +129,12 @@ def _carry_bench(out: Path, tmp: Path) -> list[str]:
                      "36 seeded random torque moves (T 1.9–3 s, N 40–100), the arm's exact flow between the nodes "
                      f"(flow_tol 1e-6) ({made('resolved_study.md', 'python analysis/resolved_study.py --out report')})"
                      ": [resolved_study.md](resolved_study.md).\n")
+        if "rigid_arm_study.md" in names:
+            fh.write("\n## Other rigid arms: the default search against IPOPT from 20 starts\n\n"
+                     "Seeded torque moves of random rigid arms (link inertias, centres of mass off the link ends, "
+                     "payload, damping, armature; horizontal and torque-limited ones), resolved "
+                     f"({made('rigid_arm_study.md', 'python analysis/rigid_arm_study.py --out report')}): "
+                     "[rigid_arm_study.md](rigid_arm_study.md).\n")
         if "global_search_study.md" in names:
             more = [f"{s}.md" for s in _STUDIES[1:] if f"{s}.md" in names]
             study = made("global_search_study.md", "python analysis/global_search_study.py --out report")
@@ -260,7 +267,8 @@ def _debris_prefix(out: Path) -> str:
 
 #: the files of a report whose marker has no manifest (written before the manifest was)
 _LEGACY_FILES = re.compile(r"(report\.md|results\.json|(fig|anim|snapshots|bench)_[\w.-]+\.(png|gif)|"
-                           r"bench\.(md|json)|bench_scaling\.png|(global_search|resolved)_study[\w-]*\.(md|json))")
+                           r"bench\.(md|json)|bench_scaling\.png|"
+                           r"(global_search|resolved|rigid_arm)_study[\w-]*\.(md|json))")
 
 
 def _foreign(folder: Path) -> list[str] | None:

@@ -32,12 +32,17 @@ def test_the_model_documents_user_model_solves_and_its_derivatives_are_exact():
     rng = np.random.default_rng(5)
     for _ in range(10):
         q, w = rng.normal(size=6), rng.normal(size=2)
-        tau, jac = model.inverse_dynamics_jacobian(q[:2], q[2:4], q[4:])
-        np.testing.assert_allclose(jac, fd_jacobian(lambda v: model.inverse_dynamics_jacobian(v[:2], v[2:4], v[4:])[0],
-                                                    q), atol=1e-7)
+        _, jac = model.inverse_dynamics_jacobian(q[:2], q[2:4], q[4:])
+
+        def tau(v, m=model):
+            return m.inverse_dynamics_jacobian(v[:2], v[2:4], v[4:])[0]
+
+        def grad(v, m=model, w=w):
+            return w @ m.inverse_dynamics_jacobian(v[:2], v[2:4], v[4:])[1]
+
+        np.testing.assert_allclose(jac, fd_jacobian(tau, q), atol=1e-7)
         hess = model.inverse_dynamics_hessian(q[:2], q[2:4], q[4:], w)
-        np.testing.assert_allclose(hess, fd_jacobian(lambda v: w @ model.inverse_dynamics_jacobian(
-            v[:2], v[2:4], v[4:])[1], q), atol=1e-7)
+        np.testing.assert_allclose(hess, fd_jacobian(grad, q), atol=1e-7)
         # the bias at rest is the potential's gradient (the spring), M is symmetric positive definite
         np.testing.assert_allclose(model.gravity(q[:2]), fd_jacobian(model.potential, q[:2]), atol=1e-8)
         m = model.mass_matrix(q[:2])
