@@ -16,6 +16,7 @@ In normalised time s = t/T (the module :mod:`~scp_arm.methods.accel_qp` states t
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -103,6 +104,7 @@ class Canonical:
     b_map: sp.csr_matrix  # ... and their map from the parameter vector (constant last)
     build_time_s: float
     solvers: dict[float, Any] = field(default_factory=dict)  # Clarabel solvers by tolerance
+    lock: threading.Lock = field(default_factory=threading.Lock)  # one update-and-solve at a time (threads)
 
     def b(self, values: dict[str, Array]) -> Array:
         """The canonical b ``(zero + nonneg,)`` for parameter values."""
@@ -118,14 +120,15 @@ class Canonical:
         """Clarabel on (P, q, A, b) — its solver for ``tol`` made once, then updated with b."""
         import clarabel
 
-        solver = self.solvers.get(tol)
-        if solver is None:
-            solver = clarabel.DefaultSolver(self.P, self.q, self.A, b, self.cones(), _settings(tol))
-            self.solvers[tol] = solver
-        else:
-            solver.update(b=b)
-        sol = solver.solve()
-        return self._read(sol)
+        with self.lock:  # the solver is updated in place: a second thread must not update it mid-solve
+            solver = self.solvers.get(tol)
+            if solver is None:
+                solver = clarabel.DefaultSolver(self.P, self.q, self.A, b, self.cones(), _settings(tol))
+                self.solvers[tol] = solver
+            else:
+                solver.update(b=b)
+            sol = solver.solve()
+            return self._read(sol)
 
     def solve_raw(self, b: Array, tol: float) -> tuple[float, float]:
         """The limit: Clarabel's own setup and solve on the canonical QP, a fresh solver
@@ -174,20 +177,23 @@ def _settings(tol: float) -> Any:
 
 
 _CACHE: OrderedDict[Structure, Canonical] = OrderedDict()
+_CACHE_LOCK = threading.Lock()
 
 
 def canonical(problem: Problem) -> Canonical:
     """The canonical QP of ``problem``'s structure (built on first use in this process, the
     :data:`KEPT` most recent kept)."""
     key = structure_of(problem)
-    hit = _CACHE.get(key)
-    if hit is not None:
-        _CACHE.move_to_end(key)
-        return hit
+    with _CACHE_LOCK:
+        hit = _CACHE.get(key)
+        if hit is not None:
+            _CACHE.move_to_end(key)
+            return hit
     built = _build(key, problem)
-    _CACHE[key] = built
-    while len(_CACHE) > KEPT:
-        _CACHE.popitem(last=False)
+    with _CACHE_LOCK:
+        built = _CACHE.setdefault(key, built)  # (another thread may have built it meanwhile: one is kept)
+        while len(_CACHE) > KEPT:
+            _CACHE.popitem(last=False)
     return built
 
 

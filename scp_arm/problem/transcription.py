@@ -12,6 +12,7 @@ Shapes: ``x`` ``(K, nx)``, ``u`` ``(K, nu)``; Jacobians ``(K, nx, nx)`` and ``(K
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -57,7 +58,16 @@ class _Sweep(NamedTuple):
 #: the last sweep (at most one): RK4.hessian at the same point (the SCP's exact Hessian at the
 #: iterate whose Jacobians it has, the polish's at its Newton point) reuses its stages,
 #: jacobians_h at the same point again (the KKT check of the returned point) its result
-_SWEEP: list[_Sweep] = []
+_LOCAL = threading.local()
+
+
+def _last() -> list[_Sweep]:
+    """This thread's last sweep (a list of at most one): per thread, so that solves in threads never
+    read each other's stages."""
+    sweeps = getattr(_LOCAL, "sweeps", None)
+    if sweeps is None:
+        sweeps = _LOCAL.sweeps = []
+    return sweeps
 
 #: θ̈ = u as ẋ = Ax + Bu with x = (θ, θ̇)
 _DI_A = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
@@ -263,8 +273,9 @@ class RK4:
         s = float(self.substeps)
         key = self._sweep_key(x, u) if self.substeps == 1 else None
         # the same point again (a verification): copies of the last result (∂F/∂h if it has it)
-        if key is not None and _SWEEP and _SWEEP[0].with_h >= with_h and _SWEEP[0].key == key:
-            return tuple(a.copy() for a in _SWEEP[0].result)  # type: ignore[return-value]
+        last = _last()
+        if key is not None and last and last[0].with_h >= with_h and last[0].key == key:
+            return tuple(a.copy() for a in last[0].result)  # type: ignore[return-value]
         inputs, fjs = [], []
         for _ in range(self.substeps):
             k, a, b = fj = m.f_and_jacobians(x, u)
@@ -296,7 +307,7 @@ class RK4:
             jx = step_x @ jx
         if key is not None:  # kept for hessian() at the same point (the stages ∂k_j/∂(x, u) before the last)
             result = (x.copy(), jx.copy(), ju.copy(), jh.copy())
-            _SWEEP[:] = [_Sweep(key, with_h, inputs, fjs, kxs[:3], kus[:3], result)]
+            last[:] = [_Sweep(key, with_h, inputs, fjs, kxs[:3], kus[:3], result)]
         return x, jx, ju, jh
 
     def _sweep_key(self, x: Array, u: Array) -> tuple[Any, ...]:  # (one uniform substep only)
@@ -304,9 +315,10 @@ class RK4:
 
     def _last_sweep(self, x: Array, u: Array) -> tuple[list[Array], list[Any], list[Array], list[Array]] | None:
         """The stages of the last :meth:`jacobians_h` (one substep) if it was at this (x, u), else None."""
-        if self.substeps != 1 or not _SWEEP or _SWEEP[0].key != self._sweep_key(x, u):
+        last = _last()
+        if self.substeps != 1 or not last or last[0].key != self._sweep_key(x, u):
             return None
-        sw = _SWEEP[0]
+        sw = last[0]
         return sw.inputs, sw.fjs, sw.kxs, sw.kus
 
 

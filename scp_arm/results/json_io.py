@@ -35,19 +35,85 @@ from .result import (
     Verification,
 )
 
-__all__ = ["arm_from_dict", "load", "problem_from_dict", "result_from_dict"]
+__all__ = ["DEMOTED", "arm_from_dict", "load", "problem_from_dict", "recheck", "result_from_dict"]
+
+
+#: the message of a result that claimed to be optimal and whose claim does not hold on re-checking
+DEMOTED = "loaded as optimal, but re-checked it is not"
 
 
 def load(source: str | Path) -> Result:
-    """The result in the JSON file ``source`` (a path), as :meth:`Result.to_json` wrote it.
-    Raises :class:`~scp_arm.errors.InvalidParameterError` when it is not one."""
+    """The result in the JSON file ``source`` (a path), as :meth:`Result.to_json` wrote it, its claim
+    re-checked (:func:`recheck`): an ``optimal`` whose numbers do not hold comes back ``solver_error``
+    with the reason. Raises :class:`~scp_arm.errors.InvalidParameterError` when it is not a result
+    (or its arrays have the wrong shapes)."""
     path = Path(source)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError, RecursionError) as exc:
         raise InvalidParameterError("source", str(source), f"is not a result JSON of scp_arm ({type(exc).__name__}: "
                                     f"{str(exc)[:100]})") from None
-    return result_from_dict(data)
+    return recheck(result_from_dict(data))
+
+
+def recheck(result: Result) -> Result:
+    """``result`` as it is when its claim holds, else demoted to ``solver_error`` with the reason.
+
+    Refused (:class:`~scp_arm.errors.InvalidParameterError`): t, x, u whose shapes are not (N+1,),
+    (N+1, 4), (N, 2) for its N and its problem's N. Re-checked for an ``optimal`` result: finite
+    trajectory and objective, times from 0 increasing to T, T the problem's (fixed final time), the
+    objective recomputed from u (or T), and the verification again on the problem's transcription —
+    the dynamics defect and the node violations within their tolerances and, on a resolved problem,
+    the exact flow within ``flow_tol``."""
+    n, p = result.N, result.problem
+    want = {"t": (n + 1,), "x": (n + 1, 4), "u": (n, 2)}
+    for name, shape in want.items():
+        got = getattr(result, name).shape
+        if got != shape:
+            raise InvalidParameterError(name, f"shape {got}", f"must be {shape} for N = {n}")
+    if n != p.N:
+        raise InvalidParameterError("N", n, f"must be the problem's N = {p.N}")
+    if result.status is not Status.OPTIMAL:
+        return result
+    why = _claim_fails(result)
+    if why is None:
+        return result
+    from .verify import verify
+
+    ver = result.verification
+    if np.all(np.isfinite(result.x)) and np.all(np.isfinite(result.u)) and math.isfinite(result.T) and result.T > 0:
+        with np.errstate(all="ignore"):
+            ver = verify(p, result.x, result.u, result.T, continuous=False, kkt=False)
+    return dataclasses.replace(result, status=Status.SOLVER_ERROR, optimality="", message=f"{DEMOTED}: {why}",
+                               verification=ver)
+
+
+def _claim_fails(r: Result) -> str | None:
+    """Why an optimal result's numbers do not hold (None: they do)."""
+    from .result import DEFECT_TOL, VIOLATION_TOL
+    from .verify import energy_objective, verify
+
+    p = r.problem
+    if not (np.all(np.isfinite(r.x)) and np.all(np.isfinite(r.u))):
+        return "its trajectory has NaN or infinite values"
+    if not (math.isfinite(r.objective) and math.isfinite(r.T) and r.T > 0):
+        return f"its objective {r.objective} or horizon T = {r.T} is not a finite number (T > 0)"
+    if not (r.t[0] == 0.0 and np.all(np.diff(r.t) > 0) and math.isclose(r.t[-1], r.T, rel_tol=1e-12)):
+        return "its times do not increase from 0 to T"
+    if not p.free_time and not math.isclose(r.T, p.T, rel_tol=1e-12):
+        return f"its horizon T = {r.T:.12g} s is not its problem's T = {p.T:.12g} s"
+    with np.errstate(all="ignore"):
+        j = r.T if p.free_time else energy_objective(np.asarray(r.u))
+        if not math.isclose(j, r.objective, rel_tol=1e-9, abs_tol=1e-300):
+            return f"its objective {r.objective:.10g} is not the one its controls give ({j:.10g})"
+        v = verify(p, r.x, r.u, r.T, continuous=p.resolved, kkt=False)
+    if not v.max_dynamics_defect <= DEFECT_TOL:
+        return f"its dynamics defect is {v.max_dynamics_defect:.3g} (tol {DEFECT_TOL:g})"
+    if not v.max_constraint_violation <= VIOLATION_TOL:
+        return f"its constraint violation is {v.max_constraint_violation:.3g} (tol {VIOLATION_TOL:g})"
+    if p.resolved and p.flow_tol is not None and not v.max_flow_defect <= p.flow_tol:
+        return f"the exact flow misses a node by {v.max_flow_defect:.3g} > flow_tol = {p.flow_tol:g}"
+    return None
 
 
 def arm_from_dict(d: dict[str, Any]) -> Arm:

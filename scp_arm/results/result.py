@@ -174,6 +174,16 @@ class Infeasibility:
     mismatch_rad: float | None = None  # |requested yaw − nearest reachable yaw|
 
 
+def frozen_array(value: Any) -> Array:
+    """A read-only float copy of ``value`` whose writeable flag cannot be set again (a view of a
+    read-only base)."""
+    base = np.array(value, dtype=float, copy=True)
+    base.flags.writeable = False
+    view = base.view()
+    view.flags.writeable = False
+    return view
+
+
 @dataclass(frozen=True)
 class Result:
     """Outcome of a solve.
@@ -210,6 +220,13 @@ class Result:
     local_optima: tuple[LocalOptimum, ...] = ()  # the distinct optima a search found, best first
     branches: tuple[Branch, ...] = ()  # pose problems: one per IK combination
     infeasibility: tuple[Infeasibility, ...] = ()  # the proof when status is INFEASIBLE
+
+    def __post_init__(self) -> None:
+        # the trajectory is the result's own, read-only: a caller cannot change what the status,
+        # the objective and the verification were computed from (copies on the way in, views of a
+        # read-only base, so that the flag cannot be set back)
+        for name in ("t", "x", "u"):
+            object.__setattr__(self, name, frozen_array(getattr(self, name)))
 
     @property
     def name(self) -> str:
