@@ -60,3 +60,25 @@ def _fmt(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:.10g}"
     return repr(value) if isinstance(value, str) else str(value)
+
+
+def is_integer(value: Any) -> bool:
+    """Is ``value`` an integer the way every count of the package takes one: Python's or numpy's, never a
+    boolean or a string or a float?"""
+    import numbers
+
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool) and type(value).__name__ != "bool_"
+
+
+def count(name: str, value: Any, low: int = 1) -> int:
+    """``value`` as a Python int >= ``low`` (numpy integers accepted), else
+    :class:`InvalidParameterError` saying what was given."""
+    if not is_integer(value) or value < low:
+        given = f" (given a {type(value).__name__})" if not is_integer(value) else ""
+        raise InvalidParameterError(name, value, f"must be an integer >= {low}{given}")
+    return int(value)
+
+
+class WorkLimitError(ScpArmError):
+    """A solve or a simulation that would take (or took) more memory or time than its limit: the
+    message gives the estimate and how to lift the limit. The CLI exits 2, one line."""

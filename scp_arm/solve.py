@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .errors import AccuracyWarning, InvalidParameterError
+from .errors import AccuracyWarning, InvalidParameterError, count
 from .executors import workers
 from .methods.guesses import Guess
 from .methods.local_solve import solve_local
@@ -25,6 +25,7 @@ from .methods.time_optimal import certified_by_relaxation
 from .model.arm import Arm, Array
 from .problem.definition import Constraints, ControlMode, JointBC, PoseBC, Problem
 from .problem.presets import PresetName, preset
+from .problem.work import check_work
 from .results.result import Result, Status, start_record
 from .results.verify import accuracy_warning, flow_gate, verify
 from .scp import SCPSettings
@@ -88,9 +89,8 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
     """
     if not isinstance(problem, Problem):
         raise InvalidParameterError("problem", problem, "must be a Problem (e.g. preset('accel'))")
-    for name, value in (("starts", starts), ("jobs", jobs)):
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise InvalidParameterError(name, value, "must be an integer >= 1")
+    starts = None if starts is None else count("starts", starts)
+    jobs = None if jobs is None else count("jobs", jobs)
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise InvalidParameterError("executor", executor, "must be a concurrent.futures Executor or a "
                                     "dask.distributed Client (with .submit)")
@@ -100,6 +100,8 @@ def solve(problem: Problem, *, starts: int | None = None, jobs: int | None = Non
             raise InvalidParameterError("flow_tol", flow_tol, "applies to torque control only (acceleration "
                                         "control's ZOH flow is exact); leave it out or give None")
         problem = problem.replace(flow_tol=flow_tol)
+    if scp_settings is None or scp_settings.work_limits:
+        check_work(problem, 1 if guess is not None else starts, 1 if jobs == 1 else 2)
     opts = _Options(starts, relaxation_first, solver, qp_settings, scp_settings or SCPSettings(),
                     search_settings, jobs, executor, log)
     if problem.joint_space:
@@ -252,6 +254,9 @@ def _given(problem: Problem, guess: tuple[Array, Array] | Result) -> Guess:
     if x.shape != (problem.N + 1, 4) or u.shape != (problem.N, 2):
         raise InvalidParameterError("guess", f"shapes {x.shape}, {u.shape}",
                                     f"must be ({problem.N + 1}, 4) and ({problem.N}, 2)")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
+        raise InvalidParameterError("guess", "non-finite values", "must be finite numbers (x and u, as the CLI's "
+                                    "--guess must)")
     return Guess("given", x, u, problem.T, "given by the caller")
 
 

@@ -75,7 +75,8 @@ def solve_command(args: argparse.Namespace) -> int:
         result = solve(problem, starts=starts, jobs=args.jobs,
                        relaxation_first=not args.no_shortcut,
                        solver=args.solver, verify_continuous=not args.no_continuous_check, guess=guess,
-                       scp_settings=SCPSettings(verbose=args.verbose), log=lambda line: print(line, file=sys.stderr),
+                       scp_settings=SCPSettings(verbose=args.verbose, work_limits=not args.force),
+                       log=lambda line: print(line, file=sys.stderr),
                        search_settings=search_st)
     caught = [w for w in caught if issubclass(w.category, AccuracyWarning)]
     out = sys.stderr if args.json == "-" else sys.stdout

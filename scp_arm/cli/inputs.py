@@ -183,8 +183,18 @@ def read_guess(path: str, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     if d.get("control") != problem.control.value:
         raise InvalidParameterError("--guess", path, f"is a {d.get('control')}-controlled result; the problem is "
                                     f"{problem.control.value}-controlled")
-    if x.ndim != 2 or x.shape[1] != 4 or u.shape != (x.shape[0] - 1, 2) or not np.all(np.isfinite(x)):
+    if (x.ndim != 2 or x.shape[1] != 4 or u.shape != (x.shape[0] - 1, 2) or not np.all(np.isfinite(x))
+            or not np.all(np.isfinite(u))):
         raise InvalidParameterError("--guess", path, "has no finite trajectory (x (N+1, 4), u (N, 2))")
+    if d.get("status") == "optimal" and "schema_version" in d:  # a result that claims an optimum: re-checked
+        from ..results.json_io import DEMOTED, recheck, result_from_dict
+
+        try:
+            checked = recheck(result_from_dict(d))
+        except InvalidParameterError as exc:
+            raise InvalidParameterError("--guess", path, f"is not a valid result ({exc})") from None
+        if checked.message.startswith(DEMOTED):
+            raise InvalidParameterError("--guess", path, checked.message)
     from ..methods.guesses import resampled
 
     if u.shape[0] == problem.N:

@@ -156,6 +156,8 @@ def _add_solve(sub: Any) -> None:
     g.add_argument("--plot", metavar="FILE", help="write θ, θ̇ and the control against t (PNG, PDF, SVG)")
     g.add_argument("--convergence-plot", metavar="FILE", help="write the SCP convergence history (SCP problems)")
     g.add_argument("--verbose", action="store_true", help="one line per SCP iteration on stderr")
+    g.add_argument("--force", action="store_true", help="solve even when the estimated memory or time of a "
+                   "nonconvex problem is above the limits (8 GB or half the machine's memory, 1 h)")
     g.add_argument("--starts", type=int, metavar="K",
                    help="initial guesses per nonconvex joint problem (default: the global search over every "
                         "path class; 1: one local solve from the straight-line guess)")

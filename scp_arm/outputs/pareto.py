@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from ..errors import InvalidParameterError
+from ..errors import InvalidParameterError, is_integer
 from ..problem.definition import ControlMode, Objective, Problem
 from ..progress import progress_bar
 from ..results.result import Result, Status
@@ -150,7 +150,7 @@ def pareto_front(problem: Problem, *, points: int = 10, T_max: float | None = No
 
     if problem.objective is not Objective.ENERGY:
         raise InvalidParameterError("problem", problem.name, "the front needs the energy objective")
-    if isinstance(points, bool) or not isinstance(points, int) or not 1 <= points <= MAX_POINTS:
+    if not is_integer(points) or not 1 <= points <= MAX_POINTS:
         raise InvalidParameterError("--points", points, f"must be an integer in [1, {MAX_POINTS}] (one solve each)")
     c = problem.constraints
     limit = c.amax if problem.control is ControlMode.ACCEL else c.tau_max

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from .._io import atomic_write, atomic_write_text
-from ..errors import InvalidParameterError, MissingDependencyError
+from ..errors import InvalidParameterError, MissingDependencyError, count, is_integer
 from ..executors import completed
 from ..problem.definition import Problem
 from ..progress import progress_bar
@@ -80,8 +80,7 @@ def solve_many(problems: Sequence[Problem], *, executor: Any = None, jobs: int |
     moves of a grid). ``progress``: a bar over the problems on stderr
     (None: when stderr is a terminal). Raises :class:`~scp_arm.errors.InvalidParameterError` for
     a ``jobs`` that is not an integer >= 1."""
-    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
-        raise InvalidParameterError("jobs", jobs, "must be an integer >= 1")
+    jobs = None if jobs is None else count("jobs", jobs)
     opts = tuple(sorted(solve_options.items()))
     out: list[Result | None] = [None] * len(problems)
     bar = progress_bar(len(problems), "solving", "problem", enabled=progress)
@@ -121,7 +120,7 @@ def _convex_batches(problems: Sequence[Problem], options: Mapping[str, Any]) -> 
     from ..solve import convex_batch
 
     starts = options.get("starts")
-    valid_starts = starts is None or (isinstance(starts, int) and not isinstance(starts, bool) and starts >= 1)
+    valid_starts = starts is None or (is_integer(starts) and starts >= 1)
     if not set(options) <= _CONVEX_OPTIONS | _CONVEX_IGNORES or not valid_starts:
         return [], list(range(len(problems)))  # (solve() refuses a bad value, by name, for every problem)
     convex = [i for i, p in enumerate(problems) if isinstance(p, Problem) and convex_batch(p) is not None]
@@ -209,12 +208,26 @@ def _saved_rows(out: Path) -> dict[str, dict[str, Any]]:
     pieces = out / ROWS_DIR
     if pieces.is_dir():
         for path in sorted(pieces.glob("*.json")):
-            try:
-                piece = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, ValueError):  # pragma: no cover - pieces are written atomically
-                continue
+            piece = _read_piece(path)
             rows[piece["row"]["key"]] = piece
     return rows
+
+
+def _read_piece(path: Path) -> dict[str, Any]:
+    """One saved row ({"row": {"key": …, …}, "timing": …}). A file that is not one — unreadable,
+    not JSON, or JSON of another layout (``{}``, ``[]``, ``null``) — raises OSError naming it, as a
+    truncated results.parquet does: a sweep never resumes on pieces it cannot trust."""
+    why = None
+    try:
+        piece = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as exc:
+        piece, why = None, f"not readable JSON ({type(exc).__name__})"
+    if why is None and not (isinstance(piece, dict) and isinstance(piece.get("row"), dict)
+                            and isinstance(piece["row"].get("key"), str) and "timing" in piece):
+        why = "not a saved row of this sweep"
+    if why is not None:
+        raise OSError(f"{path} is {why}; solve the sweep again with --restart (or move it away)")
+    return piece
 
 
 def read_rows(path: str | os.PathLike[str]) -> list[dict[str, Any]]:

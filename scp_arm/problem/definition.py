@@ -80,9 +80,11 @@ def _pair(name: str, value: Any, *, positive: bool = False, scalar: bool = True,
     out = []
     for v in arr:
         try:
+            if isinstance(v, (str, bytes, bool, np.bool_)):
+                raise TypeError(type(v).__name__)
             f = float(v)
         except (TypeError, ValueError):
-            raise InvalidParameterError(name, value, "must be finite numbers") from None
+            raise InvalidParameterError(name, value, f"must be finite numbers (given a {type(v).__name__})") from None
         if not math.isfinite(f) or (positive and not f > 0):
             raise InvalidParameterError(
                 name, value, "must be finite numbers > 0" if positive else "must be finite numbers")

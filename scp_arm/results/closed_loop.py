@@ -11,12 +11,13 @@ realise the commanded accelerations, so ``arm`` does not apply there).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import InvalidParameterError
+from ..errors import InvalidParameterError, WorkLimitError
 from ..model.arm import Arm, Array
 from ..model.base import Manipulator
 from ..problem.constraints import path_violations
@@ -57,15 +58,22 @@ class Simulation:
         return bool(np.isfinite(self.final_error) and self.final_error <= tol)
 
 
+#: [s] the wall time a simulation may take before it is given up (a flow too fast to integrate)
+TIME_BUDGET = 60.0
+
+
 def simulate(result: Result, controller: TrackingController | None = None, *, arm: Manipulator | None = None,
-             x0: ArrayLike | None = None, torque_noise: float = 0.0, seed: int | None = None) -> Simulation:
+             x0: ArrayLike | None = None, torque_noise: float = 0.0, seed: int | None = None,
+             time_budget_s: float = TIME_BUDGET) -> Simulation:
     """Run ``result``'s controls on the arm (module docstring): open loop (``controller`` None) or
     with a :class:`~scp_arm.results.tracking.TrackingController` from :meth:`Result.tracking`,
     on ``arm`` (None: the problem's own; torque control only), from ``x0`` ``(4,)`` (None: the
     result's start), with torque noise of standard deviation ``torque_noise`` × the largest nominal
     |u| of each joint, drawn per interval from ``seed``. Raises
     :class:`~scp_arm.errors.InvalidParameterError` for a result without a finite trajectory, a
-    controller of another grid, x0 of the wrong shape, or a negative noise level."""
+    controller of another grid, x0 of the wrong shape, or a negative noise level;
+    :class:`~scp_arm.errors.WorkLimitError` when the integration runs past ``time_budget_s`` [s] of wall
+    time (a flow too fast to integrate: absurd torques)."""
     from scipy.integrate import solve_ivp  # (on demand: a solve loads no ODE solver)
 
     if not (np.all(np.isfinite(result.x)) and np.all(np.isfinite(result.u))):
@@ -98,6 +106,15 @@ def simulate(result: Result, controller: TrackingController | None = None, *, ar
     xs[0] = start
     clipped = 0
     taus = np.linspace(0.0, h, SAMPLES_PER_INTERVAL)
+    deadline, calls = time.monotonic() + time_budget_s, [0]
+
+    def budget(f: Array) -> Array:
+        calls[0] += 1
+        if calls[0] % 2000 == 0 and time.monotonic() > deadline:
+            raise WorkLimitError(f"the simulation ran past its time budget of {time_budget_s:g} s at interval {k} of "
+                                 f"{n} (|ẋ| up to {float(np.max(np.abs(f))):.3g}: a flow too fast to integrate)")
+        return f
+
     for k in range(n):
         uk = controller.control(k, xs[k]) if controller is not None else result.u[k].copy()
         if noise is not None:
@@ -115,8 +132,8 @@ def simulate(result: Result, controller: TrackingController | None = None, *, ar
             th, v = xs[k, :2], xs[k, 2:]
             samples[k] = np.hstack([th + v * taus[:, None] + 0.5 * uk * taus[:, None] ** 2, v + uk * taus[:, None]])
         else:
-            sol = solve_ivp(lambda _t, y, tau=uk: model.f(y, tau), (0.0, h), xs[k], method="DOP853", rtol=1e-12,
-                            atol=1e-12, t_eval=taus)
+            sol = solve_ivp(lambda _t, y, tau=uk: budget(model.f(y, tau)), (0.0, h), xs[k], method="DOP853",
+                            rtol=1e-12, atol=1e-12, t_eval=taus)
             samples[k] = sol.y.T if sol.success and sol.y.shape[1] == taus.size else np.nan
         xs[k + 1] = samples[k, -1]
     err = np.max(np.abs(xs - result.x), axis=1)

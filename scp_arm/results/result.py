@@ -318,6 +318,8 @@ class Result:
         parts += [f"iterations {self.iterations}", f"solve {1e3 * self.solve_time_s:.1f} ms"]
         if v is not None:
             parts += [f"defect {v.max_dynamics_defect:.2e}", f"violation {v.max_constraint_violation:.2e}"]
+            if not math.isnan(v.max_refined_violation):  # the path constraints between the nodes, on the exact flow
+                parts[-1] += f" (between nodes {v.max_refined_violation:.2e})"
             if not math.isnan(v.kkt_residual):
                 parts.append(f"kkt {v.kkt_residual:.1e}")
             if not math.isnan(v.max_flow_defect):

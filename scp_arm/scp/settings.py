@@ -11,7 +11,9 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Literal, get_args
 
-from ..errors import InvalidParameterError
+import numpy as np
+
+from ..errors import InvalidParameterError, count
 
 __all__ = ["HessianKind", "QPBackendKind", "SCPSettings"]
 
@@ -63,6 +65,7 @@ class SCPSettings:
     # (backend.make_backend, backend.banded_ipm_applies) in a local solve, Clarabel in the global search's
     scale_floor: float = 1e-2  # smallest scale of a component (its own units)
     verbose: bool = False  # one line per iteration through ``log``
+    work_limits: bool = True  # refuse a solve whose estimated memory or time is above the limits (problem/work.py)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -73,9 +76,8 @@ class SCPSettings:
                 if not isinstance(v, bool):
                     raise InvalidParameterError(f.name, v, "must be True or False")
             elif f.type in ("int",):
-                if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                    raise InvalidParameterError(f.name, v, "must be an integer >= 1")
-            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                object.__setattr__(self, f.name, count(f.name, v))
+            elif isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) or not (
                     math.isfinite(v) or (f.name in _MAY_BE_INF and v == math.inf)):
                 what = "must be a finite number or inf" if f.name in _MAY_BE_INF else "must be a finite number"
                 raise InvalidParameterError(f.name, v, what)

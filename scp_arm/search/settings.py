@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from ..errors import InvalidParameterError
+from ..errors import InvalidParameterError, is_integer
 from .screen import ScreenSettings
 
 __all__ = ["SearchSettings"]
@@ -94,7 +94,7 @@ _Check = tuple[Callable[[Any], bool], str]
 
 
 def _count(low: int) -> _Check:
-    return (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= low), f"must be an integer >= {low}"
+    return (lambda v: is_integer(v) and v >= low), f"must be an integer >= {low}"
 
 
 def _number(low: float, *, strict: bool = False, high: float = math.inf, inf: bool = False) -> _Check:

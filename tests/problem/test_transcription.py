@@ -118,7 +118,7 @@ def test_rk4_hessian_after_jacobians_at_the_same_point_reuses_the_sweep_bit_for_
     arm = Arm(m1=1.7, m2=0.6, l1=0.45, l2=0.35)
     x, u, w = rng.normal(size=(9, 4)), rng.normal(size=(9, 2)) * 5, rng.normal(size=(9, 4))
     rk = RK4(TorqueModel(arm), 0.05)
-    tr._SWEEP.clear()
+    tr._last().clear()
     fresh = rk.hessian(x, u, w)
     assert rk._last_sweep(x, u) is None  # hessian itself keeps nothing
     rk.jacobians_h(x, u)
@@ -138,7 +138,7 @@ def test_rk4_jacobians_again_at_the_same_point_are_copies_of_the_same_numbers():
     rng = np.random.default_rng(4)
     x, u = rng.normal(size=(7, 4)), rng.normal(size=(7, 2)) * 5
     rk = RK4(TorqueModel(Arm()), 0.04)
-    tr._SWEEP.clear()
+    tr._last().clear()
     first = rk.jacobians_h(x, u)
     again = RK4(TorqueModel(Arm()), 0.04).jacobians_h(x, u)
     for a, b in zip(first, again):
@@ -154,9 +154,9 @@ def test_rk4_jacobians_without_the_step_derivative_are_the_same_and_never_serve_
     rng = np.random.default_rng(5)
     x, u = rng.normal(size=(6, 4)), rng.normal(size=(6, 2)) * 5
     rk = RK4(TorqueModel(Arm()), 0.03)
-    tr._SWEEP.clear()
+    tr._last().clear()
     full = rk.jacobians_h(x, u)
-    tr._SWEEP.clear()
+    tr._last().clear()
     plain = rk.jacobians_h(x, u, with_h=False)  # fixed final time: ∂F/∂h skipped, kept as zero
     assert all(np.array_equal(a, b) for a, b in zip(full[:3], plain[:3])) and not np.any(plain[3])
     again = rk.jacobians_h(x, u)  # the cached sweep has no ∂F/∂h: swept again
