@@ -96,7 +96,7 @@ def write(rows: list[dict], out: Path, peer_starts: int, seed: int) -> None:
     (out / "rigid_arm_study.json").write_text(json.dumps(rows, indent=1, default=float) + "\n", encoding="utf-8")
     n, at, off = len(rows), sum(r["at_best"] for r in rows), sum(r["off"] for r in rows)
     opt = sum(r["ours_status"] == "optimal" and r["ours_flow"] <= 1e-6 for r in rows)
-    lines = [f"<!-- run {run_stamp()} -->", "# Torque moves on other rigid arms", "",
+    lines = [run_stamp(), "# Torque moves on other rigid arms", "",
              f"{n} seeded moves (seed {seed}) of random rigid arms (inertias, centres of mass off the link ends, "
              "payload, damping, armature; a third horizontal, a third torque-limited): our default `solve` "
              f"against IPOPT from {peer_starts} starts on 16 uniform RK4 substeps (analysis/rigid_arm_study.py). "
