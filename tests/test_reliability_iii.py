@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Problem, SCPSettings, preset, simulate, solve
+from scp_arm import Arm, InvalidParameterError, JointBC, SCPSettings, preset, simulate, solve
 from scp_arm.errors import WorkLimitError
 from scp_arm.problem.work import MAX_BYTES, MAX_SECONDS, check_work, estimate_work
 
@@ -24,16 +24,30 @@ def _cli(args: list[str], cwd) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize("content", ["{}", "[]", "null", '{"row": {"key": 3}, "timing": null}', "not json {"])
 def test_a_sweep_piece_that_is_not_a_row_is_refused_like_an_unreadable_one(tmp_path, content):
     pytest.importorskip("pyarrow")
-    args = ["sweep", "accel", "--vary", "T=1.5,2.0", "--jobs", "1", "--out", "sw"]
-    assert _cli(args, tmp_path).returncode == 0
+    from scp_arm.outputs.sweep import ROWS_DIR, SweepPoint, run_sweep
+
+    points = [SweepPoint({"T": t}, preset("accel", N=10, T=t)) for t in (1.5, 2.0)]
+    run_sweep(points, tmp_path / "sw", jobs=1)
     (tmp_path / "sw" / "results.parquet").unlink()  # an unfinished run: its pieces are what it resumes from
-    rows = tmp_path / "sw" / ".rows"
+    rows = tmp_path / "sw" / ROWS_DIR
     rows.mkdir(exist_ok=True)
     (rows / "bad.json").write_text(content, encoding="utf-8")
+    with pytest.raises(OSError, match="--restart") as err:
+        run_sweep(points, tmp_path / "sw", jobs=1)
+    assert "bad.json" in str(err.value) and "\n" not in str(err.value)
+    assert (rows / "bad.json").read_text(encoding="utf-8") == content  # never overwritten
+
+
+def test_the_cli_resuming_on_a_piece_that_is_not_a_row_exits_4_in_one_line(tmp_path):
+    pytest.importorskip("pyarrow")
+    args = ["sweep", "accel", "--vary", "T=1.5,2.0", "--N", "10", "--jobs", "1", "--out", "sw"]
+    assert _cli(args, tmp_path).returncode == 0
+    (tmp_path / "sw" / "results.parquet").unlink()
+    (tmp_path / "sw" / ".rows").mkdir(exist_ok=True)
+    (tmp_path / "sw" / ".rows" / "bad.json").write_text("{}", encoding="utf-8")
     r = _cli(args, tmp_path)
     err = r.stderr.strip().splitlines()
     assert r.returncode == 4 and len(err) == 1 and "bad.json" in err[0] and "--restart" in err[0], r.stderr
-    assert (rows / "bad.json").read_text(encoding="utf-8") == content  # never overwritten
 
 
 def test_numpy_integers_are_integers_and_strings_are_not_numbers():
@@ -81,9 +95,7 @@ def test_the_work_estimate_refuses_a_search_of_a_hundred_thousand_intervals(tmp_
 
 
 def test_a_simulation_past_its_time_budget_ends_with_a_reason():
-    p = Problem(name="fast", arm=Arm(), control="torque", start=JointBC((0.1, 0.5)), goal=JointBC((1.0, 1.9)), N=4,
-                constraints=Constraints(theta2_margin=None))
-    r = solve(p, starts=1)
+    r = solve(preset("torque", N=20), starts=1)
     from dataclasses import replace
 
     absurd = replace(r, u=np.full((4, 2), 1e12))

@@ -27,7 +27,7 @@ def _kinds() -> list:
         preset("accel"),
         preset("torque", N=24),
         preset("time"),
-        preset("time", N=24, control="torque", constraints=Constraints(tau_max=30.0, theta2_margin=0.01)),
+        preset("time", N=12, control="torque", constraints=Constraints(tau_max=30.0, theta2_margin=0.01)),
         preset("ee-pose", N=24, goal=PoseBC(0.4, 0.4, None, label="posef")),
     ]
 

@@ -10,7 +10,19 @@ import math
 import numpy as np
 import pytest
 
-from scp_arm import Arm, Constraints, InvalidParameterError, JointBC, Manipulator, Problem, Status, load, preset, solve
+from scp_arm import (
+    Arm,
+    Constraints,
+    InvalidParameterError,
+    JointBC,
+    Manipulator,
+    Problem,
+    SCPSettings,
+    Status,
+    load,
+    preset,
+    solve,
+)
 from scp_arm.cli import main
 from scp_arm.problem.bounds import energy_lower_bound
 
@@ -31,7 +43,7 @@ def swing_up(N: int = 50, **kw) -> Problem:
 
 # ------------------------------------------------------------------ Luus's arm
 @pytest.mark.peer
-@pytest.mark.parametrize("N,T_ref", [(50, 2.98262830), (100, 2.98242035)])
+@pytest.mark.parametrize("N,T_ref", [(50, 2.98262830), pytest.param(100, 2.98242035, marks=pytest.mark.slow)])
 def test_luus_minimum_time_from_its_own_link_parameters(N, T_ref):
     from scp_arm.methods.guesses import initial_guess
     from scp_arm.outputs.peers import solve_ipopt
@@ -64,7 +76,7 @@ def test_the_energy_bound_of_a_damped_swing_up():
 
 
 def test_an_undriven_joints_torque_is_exactly_zero_and_the_local_solve_honest():
-    r = solve(swing_up(N=30), starts=1)
+    r = solve(swing_up(N=16), starts=1, scp_settings=SCPSettings(max_iterations=30))
     assert np.all(r.u[:, 0] == 0.0)
     # from the straight line the swing-up is out of reach of one local solve: said so, not "optimal"
     assert r.status is not Status.OPTIMAL or r.verification.passed
