@@ -25,6 +25,7 @@ from .problem.definition import Constraints, ControlMode, JointBC, Objective, Po
 from .problem.presets import preset
 from .problem.state_space import AccelModel, TorqueModel
 from .results.closed_loop import Simulation, simulate
+from .results.export import TrajectoryExport, replay
 from .results.json_io import load
 from .results.result import (
     Branch,
@@ -89,11 +90,13 @@ __all__ = [
     "Status",
     "TorqueModel",
     "TrackingController",
+    "TrajectoryExport",
     "UnsupportedProblemError",
     "Verification",
     "load",
     "pareto_front",
     "preset",
+    "replay",
     "simulate",
     "solve",
     "solve_accel",

@@ -15,7 +15,8 @@ PUBLIC = [
     "IKResult", "Manipulator",
     "IKSolution", "Infeasibility", "InvalidParameterError", "IterationRecord", "JointBC", "MissingDependencyError",
     "Objective", "ParetoFront", "PoseBC", "Problem", "Result", "SCPSettings", "ScpArmError", "Simulation",
-    "StartRecord", "Status", "TorqueModel", "TrackingController", "UnsupportedProblemError", "Verification", "load",
+    "StartRecord", "Status", "TorqueModel", "TrackingController", "TrajectoryExport", "replay",
+    "UnsupportedProblemError", "Verification", "load",
     "pareto_front", "preset", "simulate", "solve", "solve_accel", "solve_ee_pose", "solve_many", "solve_time",
     "solve_torque",
 ]

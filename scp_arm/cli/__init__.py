@@ -35,6 +35,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         command = {"solve": commands.solve_command, "report": commands.report_command,
                    "bench": commands.bench_command, "sweep": commands.sweep_command,
                    "pareto": commands.pareto_command, "track": commands.track_command,
+                   "export": commands.export_command,
                    "docs": commands.docs_command}[args.command]
         return command(args)
     except ScpArmError as exc:

@@ -264,6 +264,28 @@ def track_command(args: argparse.Namespace) -> int:
     return EXIT_OK if arrived else EXIT_SOLVER
 
 
+def export_command(args: argparse.Namespace) -> int:
+    """``scp-arm export``: the result's motion at ``--rate`` in ``--format``, written atomically (nothing
+    half-written); a result that is not a verified optimum is refused (exit 2)."""
+    from ..results.export import export_trajectory
+    from ..results.json_io import load
+
+    check_output("--out", args.out, figure=False)
+    if not Path(args.result).is_file():
+        raise InvalidParameterError("RESULT.json", args.result, "is not a file: give a result JSON of scp-arm solve")
+    stream = export_trajectory(load(args.result), args.rate, gains=args.gains)
+    text = stream.text(args.format)
+    if args.out == "-":
+        sys.stdout.write(text)
+    else:
+        from .._io import atomic_write_text
+
+        atomic_write_text(args.out, text)
+        print(f"{len(stream.t)} rows ({stream.rate_hz:g} Hz and every node, 0 to {stream.T:.6g} s"
+              f"{', with gains' if stream.K is not None else ''}) written to {args.out}")
+    return EXIT_OK
+
+
 def mass_errors(items: list[str]) -> dict[str, float]:
     """--mass-error NAME=E, each once, NAME m1 or m2, E a number > -1."""
     from ..outputs.following import MASSES

@@ -140,6 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep(sub)
     _add_pareto(sub)
     _add_track(sub)
+    _add_export(sub)
     _add_docs(sub)
     _add_bench(sub)
     return p
@@ -256,6 +257,21 @@ def _add_track(sub: Any) -> None:
     g.add_argument("--json", metavar="FILE", help="write the runs as JSON ('-' for stdout)")
     g.add_argument("--plot", metavar="FILE", help="write the nominal, open- and closed-loop paths and the "
                    "controls of the given case (PNG, PDF, SVG)")
+
+
+def _add_export(sub: Any) -> None:
+    """``scp-arm export``: a result's motion at a controller's rate."""
+    ep = sub.add_parser("export", help="write a result's motion at a control rate (t, q, q̇, q̈, τ on the exact flow, "
+                        "optionally the feedback gains) as CSV, JSON or a ROS JointTrajectory")
+    ep.add_argument("result", metavar="RESULT.json", help="an optimal result of scp-arm solve (its --json output)")
+    ep.add_argument("--rate", type=float, required=True, metavar="HZ",
+                    help="the controller's rate [Hz], at least the grid's N/T (rows at i/HZ and at every node)")
+    ep.add_argument("--format", choices=["csv", "json", "joint-trajectory"], default="csv",
+                    help="csv: '#' comment lines, then t,q1,q2,qd1,qd2,qdd1,qdd2,tau1,tau2 (default); json; "
+                         "joint-trajectory: trajectory_msgs/JointTrajectory's fields as JSON")
+    ep.add_argument("--gains", action="store_true", help="add the time-varying LQR's gains K (2 × 4) and the nominal "
+                    "state (u = u_ff - K (x - x_nom))")
+    ep.add_argument("--out", required=True, metavar="FILE", help="the file to write ('-' for stdout)")
 
 
 def _add_docs(sub: Any) -> None:

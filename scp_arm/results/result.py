@@ -297,6 +297,14 @@ class Result:
                                         "problem's answer: track the result of its best branch)")
         return tvlqr(self.problem, self.x, self.u, self.T, Q, R, Qf)
 
+    def export(self, rate_hz: float, *, gains: bool = False, Q: Any = None, R: Any = None, Qf: Any = None) -> Any:
+        """The motion at a controller's rate ``rate_hz`` [Hz] and at every node: t, q, q̇, q̈, τ on the exact
+        flow, with the feedback gains K(t) when ``gains`` (:func:`~scp_arm.results.export.export_trajectory`;
+        ``.csv()``, ``.to_dict()``, ``.joint_trajectory()``). Only for an optimal joint-space result."""
+        from .export import export_trajectory
+
+        return export_trajectory(self, rate_hz, gains=gains, Q=Q, R=R, Qf=Qf)
+
     def summary(self) -> str:
         """One line: status, objective, grid, effort, the verification's figures, the certificate."""
         if self.status is Status.INFEASIBLE and not np.all(np.isfinite(self.x)):
