@@ -49,7 +49,7 @@ def test_forty_binding_accel_qps_of_one_structure_from_four_threads_are_the_seri
         _same(a, b)
 
 
-@pytest.mark.parametrize("k", range(5))
+@pytest.mark.parametrize("k", [0, 1, 2, *(pytest.param(k, marks=pytest.mark.slow) for k in (3, 4))])
 def test_every_problem_kind_from_four_threads_is_the_serial_answer(k):
     problem = _kinds()[k]
     serial = solve(problem, starts=1, jobs=1)

@@ -43,7 +43,8 @@ def swing_up(N: int = 50, **kw) -> Problem:
 
 # ------------------------------------------------------------------ Luus's arm
 @pytest.mark.peer
-@pytest.mark.parametrize("N,T_ref", [(50, 2.98262830), pytest.param(100, 2.98242035, marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("N,T_ref", [(50, 2.98262830), (100, 2.98242035)])
 def test_luus_minimum_time_from_its_own_link_parameters(N, T_ref):
     from scp_arm.methods.guesses import initial_guess
     from scp_arm.outputs.peers import solve_ipopt
@@ -195,3 +196,10 @@ def test_bad_arms_on_the_cli_are_one_line_and_exit_2(argv, fragment, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and fragment in err[0]
+
+
+def test_luus_minimum_time_at_n_50_is_2_9826283():
+    # the fast check (the comparison with IPOPT on the same transcription runs in the slow set)
+    r = solve(luus(50), starts=1)
+    assert r.status is Status.OPTIMAL and r.verification.max_flow_defect <= 1e-6
+    assert r.T == pytest.approx(2.98262830, abs=1e-7)
