@@ -73,6 +73,9 @@ def build_problem(args: argparse.Namespace) -> Problem:
         ckw["ground_margin"] = args.ground_margin
     if hasattr(args, "theta2_margin"):
         ckw["theta2_margin"] = args.theta2_margin
+    for flag in ("theta1_limits", "theta2_limits"):
+        if getattr(args, flag, None) is not None:
+            ckw[flag] = tuple(getattr(args, flag))
     if ckw:
         changes["constraints"] = replace(cons, **ckw)
     problem = base.replace(**changes)

@@ -86,6 +86,10 @@ def _add_problem_args(s: argparse.ArgumentParser) -> None:
     g.add_argument("--ground-margin", type=float, help="ground margin [m] (>= 0)")
     g.add_argument("--theta2-margin", type=_margin, default=argparse.SUPPRESS,
                    help="self-collision margin [rad]: -π+m <= θ2 <= π-m; 'none' drops it")
+    g.add_argument("--theta1-limits", type=float, nargs=2, metavar=("LO", "HI"),
+                   help="joint limits LO <= θ1 <= HI [rad] at every node")
+    g.add_argument("--theta2-limits", type=float, nargs=2, metavar=("LO", "HI"),
+                   help="joint limits LO <= θ2 <= HI [rad] at every node (with the self-collision margin)")
     g = s.add_argument_group("arm parameters", "the seed's point-mass arm unless --arm names another; each flag "
                              "overrides one parameter (scp-arm docs problem)")
     g.add_argument("--arm", metavar="NAME|FILE",

@@ -47,12 +47,14 @@ class Structure:
     theta2: bool
     amax: bool
     vmax: bool
+    theta1: bool = False
 
 
 def structure_of(problem: Problem) -> Structure:
     """The structure of the acceleration QP of ``problem``."""
     c = problem.constraints
-    return Structure(problem.N, c.theta2_bounds is not None, c.amax is not None, c.vmax is not None)
+    return Structure(problem.N, c.theta2_bounds is not None, c.amax is not None, c.vmax is not None,
+                     c.theta1_bounds is not None)
 
 
 def parameter_values(problem: Problem) -> dict[str, Array]:
@@ -63,6 +65,8 @@ def parameter_values(problem: Problem) -> dict[str, Array]:
            "xf": np.concatenate([problem.goal.theta, T * np.asarray(problem.goal.dtheta)])}
     if c.theta2_bounds is not None:
         out["th2"] = np.asarray(c.theta2_bounds, dtype=float)
+    if c.theta1_bounds is not None:
+        out["th1"] = np.asarray(c.theta1_bounds, dtype=float)
     if c.amax is not None:
         out["a"] = np.asarray(c.amax, dtype=float) * T * T
     if c.vmax is not None:
@@ -212,6 +216,9 @@ def _build(key: Structure, problem: Problem) -> Canonical:
     if key.theta2:
         th2 = params["th2"] = cp.Parameter(2, name="theta2_bounds")
         cons += [TH[:, 1] >= th2[0], TH[:, 1] <= th2[1]]
+    if key.theta1:
+        th1 = params["th1"] = cp.Parameter(2, name="theta1_bounds")
+        cons += [TH[:, 0] >= th1[0], TH[:, 0] <= th1[1]]
     for name, flag, var in (("a", key.amax, W), ("v", key.vmax, V)):
         if flag:
             lim = params[name] = cp.Parameter(2, nonneg=True, name=f"{name}_limit")

@@ -341,9 +341,11 @@ def _bounds(problem: Problem, iT: np.ndarray, iV: np.ndarray, iW: np.ndarray) ->
     idx_l: list[np.ndarray] = []
     val_l: list[Array] = []
     sgn_l: list[Array] = []
-    if c.theta2_bounds is not None:
-        inner = iT[1:n, 1]
-        for bound, sg in ((c.theta2_bounds[1], 1.0), (c.theta2_bounds[0], -1.0)):
+    for j, bounds in enumerate(c.angle_bounds):
+        if bounds is None:
+            continue
+        inner = iT[1:n, j]
+        for bound, sg in ((bounds[1], 1.0), (bounds[0], -1.0)):
             idx_l.append(inner)
             val_l.append(np.full(inner.size, bound))
             sgn_l.append(np.full(inner.size, sg))

@@ -101,7 +101,10 @@ def _accel_qp(relaxed: Problem) -> tuple[Array, Array]:
 
     res = AccelQP(relaxed).solve(verify_continuous=False)
     if res.status is not Status.OPTIMAL:  # without the acceleration and velocity limits
-        relaxed = relaxed.replace(constraints=Constraints(theta2_margin=relaxed.constraints.theta2_margin))
+        rc = relaxed.constraints
+        bare = Constraints(theta2_margin=rc.theta2_margin, theta1_limits=rc.theta1_limits,
+                           theta2_limits=rc.theta2_limits)
+        relaxed = relaxed.replace(constraints=bare)
         res = AccelQP(relaxed).solve(verify_continuous=False)
     if res.status is not Status.OPTIMAL:
         raise UnsupportedProblemError(f"no initial guess: the acceleration QP failed ({res.message})")
@@ -114,7 +117,8 @@ def initial_guess(problem: Problem) -> Guess:
     relaxed = problem.replace(
         control=ControlMode.ACCEL, objective=Objective.ENERGY, T=guess_horizon(problem),
         arm=problem.arm if problem.arm.fully_actuated else problem.arm.with_actuation("both"),
-        constraints=Constraints(theta2_margin=c.theta2_margin, vmax=c.vmax,
+        constraints=Constraints(theta2_margin=c.theta2_margin, vmax=c.vmax, theta1_limits=c.theta1_limits,
+                                theta2_limits=c.theta2_limits,
                                 amax=c.amax if problem.control is ControlMode.ACCEL else None))
     closed = min_energy_closed_form(relaxed)
     x, u = closed if closed is not None else _accel_qp(relaxed)
@@ -155,10 +159,11 @@ _SWING_STEPS = (0, -2, 2, -4, 4, -3, 3, -1, 1, -6, 6, -5, 5)
 
 
 def _admissible(problem: Problem, theta: tuple[float, float]) -> bool:
-    """Does the configuration satisfy the θ2 bounds and the ground (the static constraints)?"""
+    """Does the configuration satisfy the joint bounds and the ground (the static constraints)?"""
     c = problem.constraints
-    if c.theta2_bounds is not None and not c.theta2_bounds[0] <= theta[1] <= c.theta2_bounds[1]:
-        return False
+    for j, bounds in enumerate(c.angle_bounds):
+        if bounds is not None and not bounds[0] <= theta[j] <= bounds[1]:
+            return False
     if c.ground:
         arm = problem.arm
         low = min(float(arm.elbow_position(theta)[1]), float(arm.ee_position(theta)[1]))

@@ -76,8 +76,12 @@ def path_class(r: Result) -> str:
         return "n/a"
     tags = []
     problem, c = r.problem, r.problem.constraints
-    if c.theta2_bounds is not None and np.any(np.abs(r.x[:, 1]) >= c.theta2_bounds[1] - 1e-7):
+    if c.theta2_bounds is not None and (np.any(r.x[:, 1] >= c.theta2_bounds[1] - 1e-7)
+                                        or np.any(r.x[:, 1] <= c.theta2_bounds[0] + 1e-7)):
         tags.append("forearm folded against the θ2 limit")
+    if c.theta1_bounds is not None and (np.any(r.x[:, 0] >= c.theta1_bounds[1] - 1e-7)
+                                        or np.any(r.x[:, 0] <= c.theta1_bounds[0] + 1e-7)):
+        tags.append("upper arm against its θ1 limit")
     if c.ground:
         inner = r.x[1:-1, :2]
         if np.any(problem.arm.elbow_position(inner)[:, 1] <= c.ground_margin + 1e-7):

@@ -201,6 +201,9 @@ def analyse(problem: Problem) -> ConvexityVerdict:
         parts.append(PartVerdict("free final time", "dynamics", "nonconvex",
                                  "h is a variable: h·u and h·θ̇ are bilinear in the discrete dynamics",
                                  time_certificate(problem)))
+    if c.theta1_bounds is not None:
+        lo, hi = c.theta1_bounds
+        parts.append(PartVerdict(f"{lo:.4f} ≤ θ1 ≤ {hi:.4f}", "constraint", "affine", "a box on a state"))
     if c.theta2_bounds is not None:
         lo, hi = c.theta2_bounds
         parts.append(PartVerdict(f"{lo:.4f} ≤ θ2 ≤ {hi:.4f}", "constraint", "affine", "a box on a state"))

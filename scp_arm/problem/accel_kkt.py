@@ -75,8 +75,9 @@ def joint_qps(problem: Problem) -> tuple[JointQP, JointQP]:
     out = []
     for j in range(2):
         lo, hi = np.full(3 * n + 2, -np.inf), np.full(3 * n + 2, np.inf)
-        if j == 1 and c.theta2_bounds is not None:
-            lo[1:n], hi[1:n] = c.theta2_bounds
+        bounds = c.angle_bounds[j]
+        if bounds is not None:
+            lo[1:n], hi[1:n] = bounds
         if c.vmax is not None:
             lo[n + 2:2 * n + 1], hi[n + 2:2 * n + 1] = -c.vmax[j] * h, c.vmax[j] * h
         if c.amax is not None:

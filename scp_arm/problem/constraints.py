@@ -17,17 +17,17 @@ __all__ = ["boundary_violations", "node_violations", "path_violations"]
 def path_violations(problem: Problem, x: Array, u: Array) -> dict[str, Array]:
     """Per-constraint violation of the path constraints at paired (x, u), each ``(...)``.
 
-    x ``(..., 4)``, u ``(..., 2)``. Names: ``theta2``, ``ground_elbow``, ``ground_ee``,
+    x ``(..., 4)``, u ``(..., 2)``. Names: ``theta1``, ``theta2``, ``ground_elbow``, ``ground_ee``,
     ``amax``, ``tau_max``, ``vmax`` (only those the problem has).
     """
     c = problem.constraints
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     out: dict[str, Array] = {}
-    bounds = c.theta2_bounds
-    if bounds is not None:
-        th2 = x[..., 1]
-        out["theta2"] = np.maximum(np.maximum(bounds[0] - th2, th2 - bounds[1]), 0.0)
+    for j, bounds in enumerate(c.angle_bounds):
+        if bounds is not None:
+            th = x[..., j]
+            out[f"theta{j + 1}"] = np.maximum(np.maximum(bounds[0] - th, th - bounds[1]), 0.0)
     if c.ground:
         arm = problem.arm
         out["ground_elbow"] = np.maximum(c.ground_margin - arm.elbow_position(x[..., :2])[..., 1], 0.0)

@@ -148,6 +148,8 @@ class Constraints:
     """Path constraints, each enforced at every node.
 
     theta2_margin — self-collision: −π + margin ≤ θ2 ≤ π − margin [rad], margin in [0, π); None: off;
+    theta1_limits, theta2_limits — joint limits lo ≤ θ_i ≤ hi [rad] (asymmetric; None: off; θ2's are
+    intersected with the self-collision bounds);
     ground — elbow and end effector at y ≥ ground_margin [m] (nonconvex);
     amax — |θ̈_i| ≤ amax_i [rad/s²] (one value for both joints, or two); None: off;
     tau_max — |τ_i| ≤ tau_max_i [N·m]; None: off;
@@ -160,11 +162,16 @@ class Constraints:
     amax: tuple[float, float] | None = None
     tau_max: tuple[float, float] | None = None
     vmax: tuple[float, float] | None = None
+    theta1_limits: tuple[float, float] | None = None
+    theta2_limits: tuple[float, float] | None = None
 
     def __init__(self, theta2_margin: float | None = 0.1, ground: bool = False, ground_margin: float = 0.0,
-                 amax: Limit | None = None, tau_max: Limit | None = None, vmax: Limit | None = None) -> None:
+                 amax: Limit | None = None, tau_max: Limit | None = None, vmax: Limit | None = None,
+                 theta1_limits: tuple[float, float] | None = None,
+                 theta2_limits: tuple[float, float] | None = None) -> None:
         for name, value in (("theta2_margin", theta2_margin), ("ground", ground), ("ground_margin", ground_margin),
-                            ("amax", amax), ("tau_max", tau_max), ("vmax", vmax)):
+                            ("amax", amax), ("tau_max", tau_max), ("vmax", vmax), ("theta1_limits", theta1_limits),
+                            ("theta2_limits", theta2_limits)):
             object.__setattr__(self, name, value)
         self.__post_init__()
 
@@ -185,6 +192,17 @@ class Constraints:
             v = getattr(self, name)
             if v is not None:
                 object.__setattr__(self, name, _pair(name, v, positive=True, kind=name))
+        for name in ("theta1_limits", "theta2_limits"):
+            v = getattr(self, name)
+            if v is not None:
+                lo, hi = _pair(name, v, scalar=False, kind="angle")
+                if not lo < hi:
+                    raise InvalidParameterError(name, v, "must be (lo, hi) with lo < hi [rad]")
+                object.__setattr__(self, name, (lo, hi))
+        b2 = self.theta2_bounds
+        if b2 is not None and not b2[0] < b2[1]:
+            raise InvalidParameterError("theta2_limits", self.theta2_limits, f"leave no room within the "
+                                        f"self-collision bounds of theta2_margin = {self.theta2_margin:g}")
 
     @property
     def ground_height(self) -> float | None:
@@ -193,10 +211,23 @@ class Constraints:
 
     @property
     def theta2_bounds(self) -> tuple[float, float] | None:
-        """(lower, upper) bound on θ2 [rad] or None."""
-        if self.theta2_margin is None:
-            return None
-        return (-math.pi + self.theta2_margin, math.pi - self.theta2_margin)
+        """(lower, upper) bound on θ2 [rad] or None: the self-collision bounds and the joint limits together."""
+        margin = None if self.theta2_margin is None else (-math.pi + self.theta2_margin, math.pi - self.theta2_margin)
+        if self.theta2_limits is None:
+            return margin
+        if margin is None:
+            return self.theta2_limits
+        return (max(margin[0], self.theta2_limits[0]), min(margin[1], self.theta2_limits[1]))
+
+    @property
+    def theta1_bounds(self) -> tuple[float, float] | None:
+        """(lower, upper) bound on θ1 [rad] or None (the joint limits)."""
+        return self.theta1_limits
+
+    @property
+    def angle_bounds(self) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
+        """Per joint, (lower, upper) [rad] or None."""
+        return self.theta1_bounds, self.theta2_bounds
 
 
 @dataclass(frozen=True)
@@ -358,10 +389,14 @@ class Problem:
         c = self.constraints
         bounds = c.theta2_bounds
         if bounds is not None and not (bounds[0] - BC_TOL <= bc.theta[1] <= bounds[1] + BC_TOL):
-            raise InvalidParameterError(
-                bc.label, bc.theta,
-                f"θ2 = {bc.theta[1]:.6g} lies outside the self-collision bounds "
-                f"[{bounds[0]:.6g}, {bounds[1]:.6g}] rad (theta2_margin = {c.theta2_margin:g})")
+            what = (f"self-collision bounds [{bounds[0]:.6g}, {bounds[1]:.6g}] rad (theta2_margin = "
+                    f"{c.theta2_margin:g})" if c.theta2_limits is None else
+                    f"bounds [{bounds[0]:.6g}, {bounds[1]:.6g}] rad (theta2_limits and theta2_margin)")
+            raise InvalidParameterError(bc.label, bc.theta, f"θ2 = {bc.theta[1]:.6g} lies outside the {what}")
+        b1 = c.theta1_bounds
+        if b1 is not None and not (b1[0] - BC_TOL <= bc.theta[0] <= b1[1] + BC_TOL):
+            raise InvalidParameterError(bc.label, bc.theta, f"θ1 = {bc.theta[0]:.6g} lies outside the joint limits "
+                                        f"theta1_limits = [{b1[0]:.6g}, {b1[1]:.6g}] rad")
         if c.ground:
             y_elbow = float(self.arm.elbow_position(bc.theta)[1])
             y_ee = float(self.arm.ee_position(bc.theta)[1])

@@ -88,8 +88,9 @@ def _bounds(problem: Problem) -> tuple[Array, Array, Array, Array, Array, Array]
     (an undriven joint's torque pinned to 0), h."""
     N, c = problem.N, problem.constraints
     x_lo, x_hi = np.full((N + 1, 4), -np.inf), np.full((N + 1, 4), np.inf)
-    if c.theta2_bounds is not None:
-        x_lo[:, 1], x_hi[:, 1] = c.theta2_bounds
+    for j, bounds in enumerate(c.angle_bounds):
+        if bounds is not None:
+            x_lo[:, j], x_hi[:, j] = bounds
     if c.vmax is not None:
         x_hi[:, 2:], x_lo[:, 2:] = np.asarray(c.vmax), -np.asarray(c.vmax)
     u_lo, u_hi = np.full((N, 2), -np.inf), np.full((N, 2), np.inf)
@@ -283,8 +284,9 @@ def build_dilated_nlp(problem: Problem) -> NLP:
         return x @ A.T + u @ B.T, np.broadcast_to(A, (n, 5, 5)), np.broadcast_to(B, (n, 5, 2)), empty_p
 
     x_lo, x_hi = np.full((N + 1, 5), -np.inf), np.full((N + 1, 5), np.inf)
-    if c.theta2_bounds is not None:
-        x_lo[:, 1], x_hi[:, 1] = c.theta2_bounds
+    for j, bounds in enumerate(c.angle_bounds):
+        if bounds is not None:
+            x_lo[:, j], x_hi[:, j] = bounds
     t_lo, t_hi, _ = horizon_bounds(problem)
     x_lo[:, 4], x_hi[:, 4] = t_lo**2, t_hi**2
     nan = np.full(1, np.nan)

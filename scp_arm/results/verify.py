@@ -215,8 +215,8 @@ def _double_integrator_kkt(problem: Problem, x: Array, u: Array, T: float) -> tu
             or c.ground or c.tau_max is not None):
         return None
     # inactive: a margin at every node (the same relative 1e-6 as the generic check's active set)
-    inactive = not ((c.theta2_bounds is not None and (np.min(x[:, 1] - c.theta2_bounds[0]) <= 1e-6
-                                                       or np.max(x[:, 1] - c.theta2_bounds[1]) >= -1e-6))
+    inactive = not (any(b is not None and (np.min(x[:, j] - b[0]) <= 1e-6 or np.max(x[:, j] - b[1]) >= -1e-6)
+                        for j, b in enumerate(c.angle_bounds))
                     or (c.amax is not None and np.any(np.abs(u) >= np.asarray(c.amax) * (1 - 1e-6)))
                     or (c.vmax is not None and np.any(np.abs(x[:, 2:]) >= np.asarray(c.vmax) * (1 - 1e-6))))
     if not inactive:

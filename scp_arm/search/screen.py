@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -280,14 +281,16 @@ class _Surrogate:
                    tau_jac: Callable[[], Array] | None) -> None:
         """The inequalities' penalties: θ2 bounds, ground, acceleration, velocity and torque limits."""
         arm, c = self.p.arm, self.p.constraints
-        if c.theta2_bounds is not None:
-            lo, hi = c.theta2_bounds
-            t2 = th[..., 1:2]
-            if t2.max() > hi or t2.min() < lo:  # (the common case, inside: nothing to add)
-                e2 = np.zeros((2, 6))
-                e2[0, 1], e2[1, 1] = 1.0, -1.0
-                terms.penalty(np.concatenate([t2 - hi, lo - t2], axis=-1),
-                              lambda: np.broadcast_to(e2, th.shape[:2] + (2, 6)))
+        for j, bounds in enumerate(c.angle_bounds):
+            if bounds is None:
+                continue
+            lo, hi = bounds
+            tj = th[..., j:j + 1]
+            if tj.max() > hi or tj.min() < lo:  # (the common case, inside: nothing to add)
+                ej = np.zeros((2, 6))
+                ej[0, j], ej[1, j] = 1.0, -1.0
+                terms.penalty(np.concatenate([tj - hi, lo - tj], axis=-1), partial(np.broadcast_to, ej,
+                                                                                   th.shape[:2] + (2, 6)))
         if c.ground:
             y = np.stack([arm.elbow_position(th)[..., 1], arm.ee_position(th)[..., 1]], axis=-1)
 
