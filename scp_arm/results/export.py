@@ -27,7 +27,7 @@ from ..model.arm import Array
 from ..model.base import Manipulator
 from ..problem.definition import ControlMode
 from ..problem.state_space import TorqueModel
-from .result import Result, Status
+from ..status import Status
 
 __all__ = ["FORMATS", "JOINT_NAMES", "TrajectoryExport", "export_trajectory", "replay"]
 
@@ -147,16 +147,18 @@ def sample_times(T: float, n: int, rate_hz: float) -> Array:
     return np.sort(np.concatenate([nodes, grid[(near > MERGE_TOL) & (grid < T)]]))
 
 
-def export_trajectory(result: Result, rate_hz: float, *, gains: bool = False, Q: Any = None, R: Any = None,
+def export_trajectory(result: Any, rate_hz: float, *, gains: bool = False, Q: Any = None, R: Any = None,
                       Qf: Any = None) -> TrajectoryExport:
-    """The motion of ``result`` at ``rate_hz`` [Hz] and every node (module docstring); ``gains``: with
-    the time-varying LQR's K (weights ``Q``, ``R``, ``Qf`` as :meth:`Result.tracking` takes them).
+    """The motion of ``result`` (a :class:`~scp_arm.results.result.Result`) at ``rate_hz`` [Hz] and every
+    node (module docstring); ``gains``: with the time-varying LQR's K (weights ``Q``, ``R``, ``Qf`` as
+    :meth:`Result.tracking` takes them).
 
     Only a verified result is exported: :class:`~scp_arm.errors.InvalidParameterError` for one that is
     not optimal (with its reason), a pose problem's (export its best branch's joint-space result), or a
     rate that is not a finite number ≥ N/T (the grid's own rate: a slower stream cannot hold the
     controls)."""
-    if not isinstance(result, Result):
+    # (a Result: this module is imported by Result.export, so it takes the result by its fields)
+    if not all(hasattr(result, a) for a in ("status", "problem", "sample", "sample_controls", "tracking")):
         raise InvalidParameterError("result", type(result).__name__, "must be a Result")
     if result.status is not Status.OPTIMAL:
         raise InvalidParameterError("result", result.status.value, f"must be optimal to be exported (a motion that is "
