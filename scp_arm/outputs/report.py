@@ -273,7 +273,9 @@ _LEGACY_FILES = re.compile(r"(report\.md|results\.json|(fig|anim|snapshots|bench
 
 def _foreign(folder: Path) -> list[str] | None:
     """The entries of ``folder`` this command did not write (None: it holds no report of ours at
-    all). A report's marker lists its files; anything else in it is the user's."""
+    all). A report's marker lists its files; the outputs of our slow commands (:data:`CARRIED`, written
+    into a report by ``scp-arm bench`` and the studies, and carried into the next one) are ours too;
+    anything else in it is the user's."""
     marker = folder / MARKER
     if not marker.is_file():
         return None
@@ -284,7 +286,7 @@ def _foreign(folder: Path) -> list[str] | None:
     listed = {ln[2:] for ln in lines if ln.startswith("- ")}
     names = sorted(p.name for p in folder.iterdir() if p.name != MARKER)
     if listed:
-        return [n for n in names if n not in listed]
+        return [n for n in names if n not in listed and n not in CARRIED]
     return [n for n in names if not _LEGACY_FILES.fullmatch(n)]
 
 
