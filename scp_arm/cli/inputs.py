@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import InvalidParameterError, MissingDependencyError, ScpArmError
 from ..model.arm import Arm
 from ..problem.definition import ControlMode, JointBC, Objective, PoseBC, Problem
-from ..problem.presets import preset
+from ..problem.presets import has_floor, preset
 from .parser import NOT_GIVEN, vary_flags, vary_tokens
 
 __all__ = ["ARM_FLAGS", "build_arm", "build_problem", "check_counts", "check_distinct", "check_output", "dask_client",
@@ -69,6 +69,8 @@ def build_problem(args: argparse.Namespace) -> Problem:
             ckw[flag] = tuple(vals) if len(vals) == 2 else (vals[0], vals[0])
     if args.ground is not None:
         ckw["ground"] = args.ground
+    elif cons.ground and not has_floor(changes["arm"]):  # a horizontal arm: no floor in its plane
+        ckw["ground"] = False
     if args.ground_margin is not None:
         ckw["ground_margin"] = args.ground_margin
     if hasattr(args, "theta2_margin"):

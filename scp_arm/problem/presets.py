@@ -17,7 +17,7 @@ from ..model.arm import Arm
 from ..model.base import Manipulator
 from .definition import BoundaryCondition, Constraints, ControlMode, Objective, PoseBC, Problem
 
-__all__ = ["PRESETS", "PresetName", "preset", "title"]
+__all__ = ["PRESETS", "PresetName", "has_floor", "preset", "title"]
 
 PresetName = Literal["accel", "torque", "time", "ee-pose"]
 
@@ -30,17 +30,23 @@ def _torque(arm: Manipulator) -> Problem:
     return Problem(name="torque", arm=arm, control=ControlMode.TORQUE)
 
 
+def has_floor(arm: Manipulator) -> bool:
+    """Does the arm move in a vertical plane (gravity along −y), so that y = 0 is a floor? A horizontal
+    arm (g = 0) has none in its plane: the presets' ground constraints apply under gravity only."""
+    return getattr(arm, "g", 1.0) != 0.0
+
+
 def _time(arm: Manipulator) -> Problem:
     return Problem(
         name="time", arm=arm, objective=Objective.TIME, T=1.0,
-        constraints=Constraints(theta2_margin=0.01, ground=True, amax=(10.0, 10.0)))
+        constraints=Constraints(theta2_margin=0.01, ground=has_floor(arm), amax=(10.0, 10.0)))
 
 
 def _ee_pose(arm: Manipulator) -> Problem:
     return Problem(
         name="ee-pose", arm=arm, control=ControlMode.TORQUE,
         start=PoseBC(0.8, 0.0, 0.0, label="pose0"), goal=PoseBC(0.4, 0.4, 1.8, label="posef"),
-        constraints=Constraints(theta2_margin=0.1, ground=True))
+        constraints=Constraints(theta2_margin=0.1, ground=has_floor(arm)))
 
 
 PRESETS: dict[str, Callable[[Manipulator], Problem]] = {"accel": _accel, "torque": _torque, "time": _time,

@@ -198,6 +198,20 @@ def test_bad_arms_on_the_cli_are_one_line_and_exit_2(argv, fragment, capsys):
     assert len(err) == 1 and fragment in err[0]
 
 
+def test_a_horizontal_arm_has_no_floor_the_time_presets_ground_is_off_unless_asked(capsys):
+    from scp_arm.problem.presets import has_floor
+
+    assert not has_floor(Arm.luus()) and has_floor(Arm())
+    assert not preset("time", Arm.luus()).constraints.ground and preset("time").constraints.ground
+    args = ["solve", "time", "--arm", "luus", "--control", "torque", "--tau-max", "1", "--theta0", "0", "0.5",
+            "--thetaf", "0.522", "0.5", "--N", "20", "--starts", "1"]
+    assert main(args) == 0
+    free = float(capsys.readouterr().out.split("T = ")[1].split()[0])
+    assert main([*args, "--ground"]) == 0  # asked for: the elbow kept at y >= 0 (θ1 >= 0) costs time
+    grounded = float(capsys.readouterr().out.split("T = ")[1].split()[0])
+    assert grounded > free + 0.1
+
+
 def test_luus_minimum_time_at_n_50_is_2_9826283():
     # the fast check (the comparison with IPOPT on the same transcription runs in the slow set)
     r = solve(luus(50), starts=1)
