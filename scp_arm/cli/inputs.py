@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import InvalidParameterError, MissingDependencyError, ScpArmError
 from ..model.arm import Arm
 from ..problem.definition import ControlMode, JointBC, Objective, PoseBC, Problem
-from ..problem.presets import has_floor, preset
+from ..problem.presets import preset
 from .parser import NOT_GIVEN, vary_flags, vary_tokens
 
 __all__ = ["ARM_FLAGS", "build_arm", "build_problem", "check_counts", "check_distinct", "check_output", "dask_client",
@@ -32,10 +32,11 @@ def build_problem(args: argparse.Namespace) -> Problem:
         if getattr(args, joint) is not None and getattr(args, pose) is not None:
             raise _bad(f"--{joint}/--{pose}", (getattr(args, joint), getattr(args, pose)),
                        "give one of the two: the same end cannot be both a joint state and a pose")
-    base = preset(args.problem)
-    # the arm validated with the other changes (an acrobot is refused under acceleration control, not before
-    # --control torque applies)
-    changes: dict[str, Any] = {"arm": build_arm(args)}
+    arm = build_arm(args)
+    # the preset's defaults for this arm (its ground follows the arm's gravity); an underactuated arm is put in
+    # with the other changes, so that it is refused under acceleration control only if --control leaves it so
+    base = preset(args.problem, arm if arm.fully_actuated else arm.with_actuation("both"))
+    changes: dict[str, Any] = {"arm": arm}
     for key in ("N", "T", "substeps"):
         if getattr(args, key) is not None:
             changes[key] = getattr(args, key)
@@ -69,8 +70,6 @@ def build_problem(args: argparse.Namespace) -> Problem:
             ckw[flag] = tuple(vals) if len(vals) == 2 else (vals[0], vals[0])
     if args.ground is not None:
         ckw["ground"] = args.ground
-    elif cons.ground and not has_floor(changes["arm"]):  # a horizontal arm: no floor in its plane
-        ckw["ground"] = False
     if args.ground_margin is not None:
         ckw["ground_margin"] = args.ground_margin
     if hasattr(args, "theta2_margin"):

@@ -26,7 +26,6 @@ from numpy.typing import ArrayLike
 
 from ..errors import InvalidParameterError
 from .base import (
-    ACTUATION,
     Array,
     IKResult,
     IKSolution,
@@ -201,8 +200,8 @@ class Arm(Manipulator):
         a = (self.I1 + m1 * lc1 * lc1) + (self.I2 + m2 * (l1 * l1 + lc2 * lc2)) + mp * (l1 * l1 + l2 * l2)
         g1 = (m1 + m2 + mp) * l1 * g if lc1 == l1 else (m1 * lc1 + (m2 + mp) * l1) * g
         g2 = m2 * g * lc2 + mp * g * l2
-        act = actuation(self.actuated)
-        return Coefficients(a + self.J1, d, d + self.J2, k, g1, g2, self.b1, self.b2, act[0], act[1])
+        act1, act2 = actuation(self.actuated)  # (already the pair: __post_init__ set it)
+        return Coefficients(a + self.J1, d, d + self.J2, k, g1, g2, self.b1, self.b2, act1, act2)
 
     def _check_positive_definite(self) -> None:
         """det M(θ2) = (M11)(M22) − M12² is concave in cos θ2: positive on [−1, 1] iff at both ends."""
@@ -497,5 +496,3 @@ def _lead_shape(x: Array, u: Array) -> tuple[int, ...]:
     a, b = x.shape[:-1], u.shape[:-1]
     return a if a == b else np.broadcast_shapes(a, b)
 
-
-assert set(ACTUATION) == {"both", "shoulder", "elbow"}

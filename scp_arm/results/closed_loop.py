@@ -62,6 +62,23 @@ class Simulation:
 TIME_BUDGET = 60.0
 
 
+class _Budget:
+    """The wall-clock budget of one simulation, checked every 2000 evaluations of the dynamics."""
+
+    def __init__(self, seconds: float, intervals: int) -> None:
+        self.seconds, self.intervals, self.interval = seconds, intervals, 0
+        self.deadline, self.calls = time.monotonic() + seconds, 0
+
+    def __call__(self, f: Array) -> Array:
+        """``f`` (ẋ) passed through; :class:`~scp_arm.errors.WorkLimitError` past the deadline."""
+        self.calls += 1
+        if self.calls % 2000 == 0 and time.monotonic() > self.deadline:
+            raise WorkLimitError(f"the simulation ran past its time budget of {self.seconds:g} s at interval "
+                                 f"{self.interval} of {self.intervals} (|ẋ| up to {float(np.max(np.abs(f))):.3g}: "
+                                 "a flow too fast to integrate)")
+        return f
+
+
 def simulate(result: Result, controller: TrackingController | None = None, *, arm: Manipulator | None = None,
              x0: ArrayLike | None = None, torque_noise: float = 0.0, seed: int | None = None,
              time_budget_s: float = TIME_BUDGET) -> Simulation:
@@ -106,16 +123,9 @@ def simulate(result: Result, controller: TrackingController | None = None, *, ar
     xs[0] = start
     clipped = 0
     taus = np.linspace(0.0, h, SAMPLES_PER_INTERVAL)
-    deadline, calls = time.monotonic() + time_budget_s, [0]
-
-    def budget(f: Array) -> Array:
-        calls[0] += 1
-        if calls[0] % 2000 == 0 and time.monotonic() > deadline:
-            raise WorkLimitError(f"the simulation ran past its time budget of {time_budget_s:g} s at interval {k} of "
-                                 f"{n} (|ẋ| up to {float(np.max(np.abs(f))):.3g}: a flow too fast to integrate)")
-        return f
-
+    budget = _Budget(time_budget_s, n)
     for k in range(n):
+        budget.interval = k
         uk = controller.control(k, xs[k]) if controller is not None else result.u[k].copy()
         if noise is not None:
             uk = uk + noise[k]

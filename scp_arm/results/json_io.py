@@ -75,45 +75,40 @@ def recheck(result: Result) -> Result:
         raise InvalidParameterError("N", n, f"must be the problem's N = {p.N}")
     if result.status is not Status.OPTIMAL:
         return result
-    why = _claim_fails(result)
+    why, ver = _claim_fails(result)
     if why is None:
         return result
-    from .verify import verify
-
-    ver = result.verification
-    if np.all(np.isfinite(result.x)) and np.all(np.isfinite(result.u)) and math.isfinite(result.T) and result.T > 0:
-        with np.errstate(all="ignore"):
-            ver = verify(p, result.x, result.u, result.T, continuous=False, kkt=False)
     return dataclasses.replace(result, status=Status.SOLVER_ERROR, optimality="", message=f"{DEMOTED}: {why}",
-                               verification=ver)
+                               verification=ver if ver is not None else result.verification)
 
 
-def _claim_fails(r: Result) -> str | None:
-    """Why an optimal result's numbers do not hold (None: they do)."""
+def _claim_fails(r: Result) -> tuple[str | None, Verification | None]:
+    """Why an optimal result's numbers do not hold (None: they do), and the verification recomputed
+    from its trajectory (None where it has none to verify: not finite, or no valid horizon)."""
     from .result import DEFECT_TOL, VIOLATION_TOL
     from .verify import energy_objective, verify
 
     p = r.problem
     if not (np.all(np.isfinite(r.x)) and np.all(np.isfinite(r.u))):
-        return "its trajectory has NaN or infinite values"
+        return "its trajectory has NaN or infinite values", None
     if not (math.isfinite(r.objective) and math.isfinite(r.T) and r.T > 0):
-        return f"its objective {r.objective} or horizon T = {r.T} is not a finite number (T > 0)"
-    if not (r.t[0] == 0.0 and np.all(np.diff(r.t) > 0) and math.isclose(r.t[-1], r.T, rel_tol=1e-12)):
-        return "its times do not increase from 0 to T"
-    if not p.free_time and not math.isclose(r.T, p.T, rel_tol=1e-12):
-        return f"its horizon T = {r.T:.12g} s is not its problem's T = {p.T:.12g} s"
+        return f"its objective {r.objective} or horizon T = {r.T} is not a finite number (T > 0)", None
     with np.errstate(all="ignore"):
-        j = r.T if p.free_time else energy_objective(np.asarray(r.u))
-        if not math.isclose(j, r.objective, rel_tol=1e-9, abs_tol=1e-300):
-            return f"its objective {r.objective:.10g} is not the one its controls give ({j:.10g})"
         v = verify(p, r.x, r.u, r.T, continuous=p.resolved, kkt=False)
+        j = r.T if p.free_time else energy_objective(np.asarray(r.u))
+    if not (r.t[0] == 0.0 and np.all(np.diff(r.t) > 0) and math.isclose(r.t[-1], r.T, rel_tol=1e-12)):
+        return "its times do not increase from 0 to T", v
+    if not p.free_time and not math.isclose(r.T, p.T, rel_tol=1e-12):
+        return f"its horizon T = {r.T:.12g} s is not its problem's T = {p.T:.12g} s", v
+    if not math.isclose(j, r.objective, rel_tol=1e-9, abs_tol=1e-300):
+        return f"its objective {r.objective:.10g} is not the one its controls give ({j:.10g})", v
     if not v.max_dynamics_defect <= DEFECT_TOL:
-        return f"its dynamics defect is {v.max_dynamics_defect:.3g} (tol {DEFECT_TOL:g})"
+        return f"its dynamics defect is {v.max_dynamics_defect:.3g} (tol {DEFECT_TOL:g})", v
     if not v.max_constraint_violation <= VIOLATION_TOL:
-        return f"its constraint violation is {v.max_constraint_violation:.3g} (tol {VIOLATION_TOL:g})"
+        return f"its constraint violation is {v.max_constraint_violation:.3g} (tol {VIOLATION_TOL:g})", v
     if p.resolved and p.flow_tol is not None and not v.max_flow_defect <= p.flow_tol:
-        return f"the exact flow misses a node by {v.max_flow_defect:.3g} > flow_tol = {p.flow_tol:g}"
-    return None
+        return f"the exact flow misses a node by {v.max_flow_defect:.3g} > flow_tol = {p.flow_tol:g}", v
+    return None, None
 
 
 def arm_from_dict(d: dict[str, Any]) -> Arm:
