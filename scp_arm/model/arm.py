@@ -127,8 +127,23 @@ class Arm(Manipulator):
     # ------------------------------------------------------------------ named arms, files
     @classmethod
     def named(cls, name: str, **overrides: Any) -> Arm:
-        """A named arm (``seed``, ``uniform-rods``, ``acrobot``, ``pendubot``, ``luus``; see
-        :mod:`~scp_arm.model.named`), any parameter overridden."""
+        """A named arm (:mod:`~scp_arm.model.named`).
+
+        Parameters
+        ----------
+        name : str
+            ``seed``, ``uniform-rods``, ``acrobot``, ``pendubot`` or ``luus``.
+        **overrides
+            Any Arm parameter over the named arm's (units as :class:`Arm`'s).
+
+        Returns
+        -------
+        Arm
+
+        Raises
+        ------
+        InvalidParameterError
+            An unknown name, or a parameter out of its range."""
         return named_arm(cls, name, **overrides)
 
     @classmethod
@@ -155,12 +170,45 @@ class Arm(Manipulator):
 
     @classmethod
     def from_file(cls, path: Any) -> Arm:
-        """An arm from a TOML or JSON file with Arm's keys (:func:`~scp_arm.model.named.arm_from_file`)."""
+        """An arm from a file (:func:`~scp_arm.model.named.arm_from_file`).
+
+        Parameters
+        ----------
+        path : str or Path
+            A ``.toml`` or ``.json`` file of Arm's keys, optionally under ``[arm]``; ``base = NAME`` starts
+            from a named arm.
+
+        Returns
+        -------
+        Arm
+
+        Raises
+        ------
+        InvalidParameterError
+            An unreadable file, unknown keys, or a parameter out of its range."""
         return arm_from_file(cls, path)
 
     @classmethod
     def from_urdf(cls, path: Any, *, g: float = 9.81, **overrides: Any) -> Arm:
-        """An arm from a planar two-revolute-joint URDF (:func:`~scp_arm.model.urdf.arm_from_urdf`)."""
+        """An arm from a planar two-revolute-joint URDF (:mod:`~scp_arm.model.urdf`).
+
+        Parameters
+        ----------
+        path : str or Path
+            The URDF: two revolute joints with parallel axes, a fixed tip frame on link 2.
+        g : float, default 9.81
+            Gravity [m/s²] along the arm's −up (a URDF carries none).
+        **overrides
+            Any Arm parameter (e.g. ``J1`` [kg·m²], ``actuated``).
+
+        Returns
+        -------
+        Arm
+
+        Raises
+        ------
+        InvalidParameterError
+            Another chain (with the reason), or an unreadable file."""
         return arm_from_urdf(cls, path, g=g, **overrides)
 
     @classmethod

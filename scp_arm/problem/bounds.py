@@ -28,9 +28,18 @@ class EnergyBoundValue:
 
 
 def energy_lower_bound(problem: Problem) -> EnergyBoundValue | None:
-    """The damping bound J ≥ 4 b ΔV / T (module docstring) where it applies: torque control, the
-    energy objective over a fixed T, joint-space ends at rest, a potential rise ΔV > 0 and damping
-    b > 0 on every driven joint; else None."""
+    """The damping bound J ≥ 4 b ΔV / T (module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        Any problem; the bound applies under torque control, the energy objective over a fixed T,
+        joint-space ends at rest, a potential rise ΔV > 0 and damping b > 0 on every driven joint.
+
+    Returns
+    -------
+    EnergyBoundValue or None
+        The bound on J [N²·m²] with its justification, or None where it does not apply."""
     a, z = problem.start, problem.goal
     if (problem.control is not ControlMode.TORQUE or problem.objective is not Objective.ENERGY
             or not isinstance(a, JointBC) or not isinstance(z, JointBC) or any(a.dtheta) or any(z.dtheta)):

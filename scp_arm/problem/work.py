@@ -53,8 +53,21 @@ def _duration(s: float) -> str:
 
 
 def estimate_work(problem: Problem, starts: int | None = None, workers: int = 1) -> WorkEstimate:
-    """The estimate for ``problem`` (module docstring), its default search (``starts`` None) or
-    ``starts`` local solves, on ``workers`` processes; zero-ish for a convex problem."""
+    """The estimate for ``problem`` (module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem to be solved.
+    starts : int or None
+        None: the default search; else that many local solves.
+    workers : int, default 1
+        Worker processes (each holds its own copy of the transcription).
+
+    Returns
+    -------
+    WorkEstimate
+        Peak memory [B] and wall time [s]; near zero for a convex problem (one QP in O(N))."""
     if not problem.nonconvex_parts():
         return WorkEstimate(BASE_BYTES + 2e3 * problem.N, 1e-5 * problem.N)
     substeps = problem.max_substeps if problem.flow_tol is None else 1

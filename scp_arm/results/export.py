@@ -153,10 +153,28 @@ def export_trajectory(result: Any, rate_hz: float, *, gains: bool = False, Q: An
     node (module docstring); ``gains``: with the time-varying LQR's K (weights ``Q``, ``R``, ``Qf`` as
     :meth:`Result.tracking` takes them).
 
-    Only a verified result is exported: :class:`~scp_arm.errors.InvalidParameterError` for one that is
-    not optimal (with its reason), a pose problem's (export its best branch's joint-space result), or a
-    rate that is not a finite number ≥ N/T (the grid's own rate: a slower stream cannot hold the
-    controls)."""
+    Parameters
+    ----------
+    result : Result
+        An optimal joint-space result (a pose problem's: export its best branch's result).
+    rate_hz : float
+        The controller's rate [Hz], finite and at least the grid's N/T.
+    gains : bool, default False
+        Add K(t) ``(M, 2, 4)`` of the time-varying LQR (:meth:`Result.tracking`).
+    Q, R, Qf : array_like or None
+        The LQR's weights, as :meth:`Result.tracking` takes them (None: Bryson's rule).
+
+    Returns
+    -------
+    TrajectoryExport
+        Rows at i/rate_hz and at every node: t ``(M,)`` [s], q, qd, qdd, tau ``(M, 2)`` [rad, rad/s,
+        rad/s², N·m], K ``(M, 2, 4)`` or None.
+
+    Raises
+    ------
+    InvalidParameterError
+        A result that is not optimal (with its reason) or not joint-space, or a rate that is not a
+        finite number ≥ N/T (a slower stream cannot hold each interval's control)."""
     # (a Result: this module is imported by Result.export, so it takes the result by its fields)
     if not all(hasattr(result, a) for a in ("status", "problem", "sample", "sample_controls", "tracking")):
         raise InvalidParameterError("result", type(result).__name__, "must be a Result")
@@ -201,8 +219,25 @@ def replay(stream: TrajectoryExport, arm: Manipulator, x0: Any = None, *, feedba
     """Run ``stream`` on ``arm`` as a controller at its rate would: at each row's time the state x is
     measured, the control u = u_ff − K (x − x_nom) computed (u_ff alone without gains or ``feedback``) —
     a torque, or under acceleration control the torque M q̈ + h of that q̈ — and held to the next row;
-    the arm's exact flow (DOP853, ``rtol``) from ``x0`` ``(4,)`` (None: the stream's first row).
-    Returns the states at the rows, ``(M, 4)``."""
+    the arm's exact flow (DOP853, ``rtol``) between the rows.
+
+    Parameters
+    ----------
+    stream : TrajectoryExport
+        What :func:`export_trajectory` made.
+    arm : Manipulator
+        The arm it is run on (the planned one, or a perturbed one).
+    x0 : array_like ``(4,)`` or None
+        The start state [rad, rad/s] (None: the stream's first row).
+    feedback : bool, default True
+        Apply the stream's gains (when it has them).
+    rtol : float, default 1e-10
+        The integrator's relative tolerance.
+
+    Returns
+    -------
+    ndarray ``(M, 4)``
+        The states at the rows' times [rad, rad/s]."""
     from scipy.integrate import solve_ivp
 
     model = TorqueModel(arm)

@@ -64,7 +64,23 @@ def recheck(result: Result) -> Result:
     trajectory and objective, times from 0 increasing to T, T the problem's (fixed final time), the
     objective recomputed from u (or T), and the verification again on the problem's transcription —
     the dynamics defect and the node violations within their tolerances and, on a resolved problem,
-    the exact flow within ``flow_tol``."""
+    the exact flow within ``flow_tol``.
+
+    Parameters
+    ----------
+    result : Result
+        A result read from outside (a file).
+
+    Returns
+    -------
+    Result
+        ``result`` itself, or a copy with status ``solver_error``, the reason after :data:`DEMOTED` in
+        its message and the verification recomputed from its trajectory.
+
+    Raises
+    ------
+    InvalidParameterError
+        Arrays of the wrong shape for N, or an N other than the problem's."""
     n, p = result.N, result.problem
     want = {"t": (n + 1,), "x": (n + 1, 4), "u": (n, 2)}
     for name, shape in want.items():
